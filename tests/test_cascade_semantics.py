@@ -1,0 +1,81 @@
+"""What priority means: gauss (Prop. 4) versus lexicographic, on compatible and conflicting tasks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import build_stack, end_effector
+
+import wbc
+from wbc.cascade import Hierarchy, Level, solve_cascade
+from wbc.qp.backends import ProxsuiteBackend
+from wbc.tasks import FramePosition, Posture, RestPosture
+
+
+def compatible_stack(robot: wbc.Robot, cascade: str) -> wbc.Controller:
+    """Hand position (3 rows) above one elbow joint (1 row): 4 rows on 7 DOF, always compatible."""
+    ctrl = wbc.Controller(robot, metric="M^-1", cascade=cascade)
+    hand = FramePosition(end_effector(robot), kp=200.0, kd=30.0)
+    hand.set_target(np.array([0.4, 0.2, 0.5]))
+    ctrl.add_task(hand, level=0, name="hand")
+    ctrl.add_task(Posture([0.3], kp=50.0, kd=10.0, joints=[robot.joint_names[3]]), level=1, name="elbow")
+    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10.0, kd=6.0), compensate=True)
+    return ctrl
+
+
+def test_gauss_disturbs_a_compatible_lower_task_lexicographic_does_not(arm: wbc.Robot) -> None:
+    rng = np.random.default_rng(0)
+    gauss, lex = compatible_stack(arm, "gauss"), compatible_stack(arm, "lexicographic")
+    disturbed = 0
+    for _ in range(50):
+        q, qd = arm.random_state(rng)
+        rg, rl = gauss.solve(q, qd, 0.0), lex.solve(q, qd, 0.0)
+        scale = max(1.0, float(np.linalg.norm(gauss.build(q, qd, 0.0).task_levels[1][1])))
+        assert rg.residuals[0] <= 1e-7 * scale and rl.residuals[0] <= 1e-7 * scale  # both achieve the top
+        assert rl.residuals[1] <= 1e-7 * scale  # lexicographic achieves the compatible lower task
+        disturbed += rg.residuals[1] > 1e-3 * scale  # Prop. 4: the top correction disturbs it
+    assert disturbed >= 45
+
+
+def test_lower_level_never_degrades_a_higher_one(arm: wbc.Robot) -> None:
+    """Lexicographic: adding a conflicting lower level leaves the higher residuals as they were."""
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        seed = int(rng.integers(0, 2**31))
+        two = build_stack(arm, 3, np.random.default_rng(seed), cascade="lexicographic")
+        q, qd = arm.random_state(rng)
+        full = two.solve(q, qd, 0.0)
+        two.disable("posture")
+        top_two = two.solve(q, qd, 0.0)
+        assert np.allclose(full.residuals[:2], top_two.residuals[:2], rtol=1e-6, atol=1e-7)
+
+
+def test_conflicting_level_is_met_in_least_squares() -> None:
+    """Two 1-D levels asking x0 = 1 then x0 = 2 on a 2-D problem: the second one gets residual 1."""
+    H = np.eye(2)
+    levels = [Level(np.array([[1.0, 0.0]]), np.array([1.0])), Level(np.array([[1.0, 0.0], [0.0, 1.0]]),
+                                                                     np.array([2.0, 3.0]))]
+    h = Hierarchy(levels, H, np.zeros(2))
+    lex = solve_cascade(h, "lexicographic", ProxsuiteBackend())
+    assert lex.status is wbc.cascade.CascadeStatus.LEAST_SQUARES
+    assert np.allclose(lex.x, [1.0, 3.0], atol=1e-9)
+    gauss = solve_cascade(h, "gauss", ProxsuiteBackend())
+    # Prop. 4: level 1 first gives (2, 3); level 0 then moves x0 to 1 at least N-cost: (1, 3)
+    assert np.allclose(gauss.x, [1.0, 3.0], atol=1e-9)
+
+
+def test_unknown_cascade_lists_the_valid_ones() -> None:
+    h = Hierarchy([], np.eye(2), np.zeros(2))
+    with pytest.raises(wbc.errors.UnknownChoiceError, match=r"gauss.*lexicographic"):
+        solve_cascade(h, "strict", ProxsuiteBackend())
+
+
+def test_hierarchy_saves_and_replays(tmp_path: object, arm: wbc.Robot) -> None:
+    rng = np.random.default_rng(2)
+    ctrl = build_stack(arm, 3, rng, torque_limits=True)
+    q, qd = arm.random_state(rng)
+    problem = ctrl.build(q, qd, 0.0)
+    path = f"{tmp_path}/tick.npz"
+    problem.hierarchy.save(path)
+    replay = solve_cascade(Hierarchy.load(path), "gauss", ProxsuiteBackend())
+    assert np.allclose(replay.x, ctrl.solve(q, qd, 0.0).u, rtol=1e-9, atol=1e-9)

@@ -1,0 +1,36 @@
+"""wbc: QP-based whole-body control on the Gauss-principle framework.
+
+Every task is an acceleration-level equality ``A qdd = b``; each tick solves a
+QP whose Hessian is the metric ``N``, with strict priorities by a cascade of
+levels. The paper's closed forms (:mod:`wbc.oracle`) are the reference the QP
+must match.
+"""
+
+from wbc import errors, oracle, tasks, trajectories
+from wbc.cascade import Hierarchy, Level, solve_cascade
+from wbc.controller import Controller, StackEntry, TickResult, TickStatus
+from wbc.metrics import Metric
+from wbc.robot import Robot, RobotInfo, Terms
+from wbc.robots import load_robot, shipped_robots
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Controller",
+    "Hierarchy",
+    "Level",
+    "Metric",
+    "Robot",
+    "RobotInfo",
+    "StackEntry",
+    "Terms",
+    "TickResult",
+    "TickStatus",
+    "errors",
+    "load_robot",
+    "oracle",
+    "shipped_robots",
+    "solve_cascade",
+    "tasks",
+    "trajectories",
+]

@@ -1,0 +1,300 @@
+"""Strict priorities by a cascade of QPs, in the two semantics of DESIGN §1.
+
+A :class:`Hierarchy` is what one tick hands to the solver: over a decision
+vector ``x`` (the motor command ``u`` on a fixed base),
+
+- ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the
+  stacked (``sqrt(weight)``-scaled) rows of the tasks of that level;
+- ``cost, reference``: the metric part ``(x - x1)^T H0 (x - x1)``;
+- ``equality``: hard equalities every QP keeps (e.g. floating-base dynamics);
+- ``inequality``: hard ``l <= C x <= u`` (e.g. torque limits) on the returned ``x``.
+
+``priority`` means exactly this, once, for both semantics:
+
+``"gauss"`` -- Prop. 4 of the paper. From the lowest level to the highest,
+    ``x_sum <- argmin ||x - x_sum||_H0`` s.t. level ``i`` only. A higher level
+    enforces its own task and may disturb a lower one, even a compatible one.
+    Inequalities bound the command, so they enter the last step (level 0) only.
+
+``"lexicographic"`` -- strict hierarchical least squares. Level ``k`` minimises
+    ``||E_k x - e_k||`` among the minimisers of every higher level; what freedom
+    is left is resolved by ``min ||x - x1||_H0``. A lower level can never
+    degrade a higher one; compatible levels are all achieved.
+
+A level that cannot be met exactly (conflict, singularity, an active
+inequality) is met in the least-squares sense: a first QP finds its smallest
+residual ``w``, the level is then imposed as ``E x = e + w``. When a level is
+full row rank and compatible with the ones kept before it, that first QP is
+skipped (checked by a Cholesky factorisation of the stacked rows' Gram matrix).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+import scipy.linalg
+
+from wbc.errors import UnknownChoiceError
+from wbc.qp.backends import Backend
+from wbc.qp.problem import QPProblem, QPSolution
+
+Array = npt.NDArray[np.float64]
+
+CASCADE_NAMES = ("gauss", "lexicographic")
+
+#: a stack of rows counts as full row rank when its Gram matrix's Cholesky
+#: pivots stay above this fraction of the largest diagonal entry
+RANK_TOLERANCE = 1e-12
+
+#: relative weight of the metric term added to a least-squares stage for backends that
+#: need a strictly convex QP (it biases that stage's residual by about this fraction)
+STRICT_CONVEXITY = 1e-12
+
+
+class Level(NamedTuple):
+    """One priority level: ``E x = e``, ``E`` of shape ``(k, n)``."""
+
+    E: Array
+    e: Array
+
+
+@dataclass
+class Hierarchy:
+    """The per-tick prioritised problem (see the module docstring)."""
+
+    levels: list[Level]
+    cost: Array
+    reference: Array
+    equality: Level | None = None
+    inequality: tuple[Array, Array, Array] | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.reference.size)
+
+    def save(self, path: str | Path) -> None:
+        """Write the hierarchy to ``.npz``, to replay a tick with :meth:`load`."""
+        arrays: dict[str, Array] = {"cost": self.cost, "reference": self.reference}
+        for i, lv in enumerate(self.levels):
+            arrays[f"E{i}"], arrays[f"e{i}"] = lv.E, lv.e
+        if self.equality is not None:
+            arrays["Aeq"], arrays["beq"] = self.equality.E, self.equality.e
+        if self.inequality is not None:
+            arrays["C"], arrays["l"], arrays["u"] = self.inequality
+        arrays["n_levels"] = np.array(float(len(self.levels)))
+        np.savez(path, **arrays)  # type: ignore[arg-type]
+
+    @staticmethod
+    def load(path: str | Path) -> Hierarchy:
+        with np.load(path) as f:
+            levels = [Level(np.array(f[f"E{i}"]), np.array(f[f"e{i}"])) for i in range(int(f["n_levels"]))]
+            eq = Level(np.array(f["Aeq"]), np.array(f["beq"])) if "Aeq" in f else None
+            ineq = (np.array(f["C"]), np.array(f["l"]), np.array(f["u"])) if "C" in f else None
+            return Hierarchy(levels, np.array(f["cost"]), np.array(f["reference"]), eq, ineq)
+
+
+class CascadeStatus(enum.Enum):
+    """How a tick was solved."""
+
+    SOLVED = "solved"
+    """every level imposed exactly"""
+    LEAST_SQUARES = "least_squares"
+    """at least one level met in the least-squares sense (conflict, singularity or active limit)"""
+    FAILED = "failed"
+    """a QP failed; the caller must use its fallback"""
+
+
+class CascadeResult(NamedTuple):
+    """``x``; ``status``; the residual ``||E_i x - e_i||`` of every level; QPs solved; solver message."""
+
+    x: Array
+    status: CascadeStatus
+    residuals: Array
+    qp_count: int
+    message: str
+
+
+def _unit_rows(E: Array, e: Array) -> tuple[Array, Array]:
+    """Rows of ``E x = e`` scaled to unit norm (zero rows left as they are)."""
+    norms = np.linalg.norm(E, axis=1)
+    norms[norms == 0] = 1.0
+    return E / norms[:, None], e / norms
+
+
+def independent_rows(levels: list[Level]) -> list[Level]:
+    """A maximal linearly independent subset of the rows of ``levels`` (pivoted QR of the
+    stacked ``E^T``), as one level. For a consistent system the solution set is unchanged."""
+    E = np.vstack([lv.E for lv in levels])
+    e = np.concatenate([lv.e for lv in levels])
+    if E.shape[0] == 0:
+        return []
+    _, R, piv = scipy.linalg.qr(E.T, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rank = int(np.sum(d > RANK_TOLERANCE**0.5 * d[0])) if d.size and d[0] > 0 else 0
+    keep = np.sort(piv[:rank])
+    return [Level(E[keep], e[keep])]
+
+
+def full_row_rank(E: Array) -> bool:
+    """True when the rows of ``E`` are linearly independent (numerically)."""
+    if E.shape[0] == 0:
+        return True
+    if E.shape[0] > E.shape[1]:
+        return False
+    G = E @ E.T
+    try:
+        L = np.linalg.cholesky(G)
+    except np.linalg.LinAlgError:
+        return False
+    scale = float(np.max(np.diag(G)))
+    return bool(scale > 0 and np.min(np.diag(L)) ** 2 > RANK_TOLERANCE * scale)
+
+
+@dataclass
+class _Run:
+    """Book-keeping of one cascade solve."""
+
+    hierarchy: Hierarchy
+    backend: Backend
+    qp_count: int = 0
+    relaxed: bool = False
+    failure: str = ""
+
+    def solve(self, H: Array, g: Array, eqs: list[Level], slot: str, bounded: bool = True) -> QPSolution | None:
+        """One QP: ``min 1/2 x^T H x + g^T x`` s.t. ``eqs``, the hard equality and (if ``bounded``)
+        the inequalities.
+
+        The problem is normalised before the backend sees it (the cost by its largest diagonal
+        entry, every constraint row to unit norm), which leaves the solution unchanged and makes
+        the backend's absolute tolerances relative: ``M^-2`` on an arm spans six decades.
+        """
+        h = self.hierarchy
+        all_eqs = eqs + ([h.equality] if h.equality is not None else [])
+        A, b = _unit_rows(np.vstack([lv.E for lv in all_eqs]), np.concatenate([lv.e for lv in all_eqs])) \
+            if all_eqs else (None, None)
+        C, lo, hi = h.inequality if h.inequality is not None and bounded else (None, None, None)
+        if C is not None and lo is not None and hi is not None:
+            norms = np.linalg.norm(C, axis=1)
+            norms[norms == 0] = 1.0
+            C, lo, hi = C / norms[:, None], lo / norms, hi / norms
+        scale = 1.0 / max(float(np.max(np.abs(np.diag(H)))), 1e-300)
+        sol = self.backend.solve(QPProblem.make(scale * H, scale * g, A, b, C, lo, hi), slot)
+        self.qp_count += 1
+        if not sol.found:
+            self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
+            return None
+        return sol
+
+    def closest(self, x_ref: Array, eqs: list[Level], slot: str, bounded: bool = True) -> Array | None:
+        """``argmin ||x - x_ref||_H0`` subject to ``eqs`` and the hierarchy's hard constraints."""
+        H0 = self.hierarchy.cost
+        sol = self.solve(H0, -H0 @ x_ref, eqs, slot, bounded)
+        return None if sol is None else sol.x
+
+    def least_squares(
+        self, level: Level, eqs: list[Level], slot: str, bounded: bool = True
+    ) -> tuple[list[Level], Array] | None:
+        """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2`` (plus a vanishing
+        ``H0`` term for backends that need a strictly convex QP). Returns ``eqs + [level]``
+        re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``): consistent by construction, so its
+        linearly dependent rows can be dropped without changing the solution set; and ``x*``."""
+        self.relaxed = True
+        E, e = level
+        H, g = E.T @ E, -E.T @ e
+        if self.backend.needs_strictly_convex:
+            H0 = self.hierarchy.cost
+            eps = STRICT_CONVEXITY * float(np.trace(H)) / float(np.trace(H0))
+            H, g = H + eps * H0, g - eps * H0 @ self.hierarchy.reference
+        sol = self.solve(H, g, eqs, slot + ":ls", bounded)
+        if sol is None:
+            return None
+        return independent_rows([Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]]), sol.x
+
+
+def _level_fits(level: Level, kept: list[Level], equality: Level | None) -> bool:
+    rows = [lv.E for lv in kept] + [level.E] + ([equality.E] if equality is not None else [])
+    return full_row_rank(np.vstack(rows))
+
+
+def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> CascadeResult:
+    """Solve ``hierarchy`` by the cascade ``semantics`` (``"gauss"`` or ``"lexicographic"``)."""
+    if semantics not in CASCADE_NAMES:
+        raise UnknownChoiceError("cascade", semantics, CASCADE_NAMES)
+    run = _Run(hierarchy, backend)
+    x = _gauss(run) if semantics == "gauss" else _lexicographic(run)
+    if x is None or not np.all(np.isfinite(x)):
+        return CascadeResult(
+            np.full(hierarchy.n, np.nan), CascadeStatus.FAILED, np.full(len(hierarchy.levels), np.nan),
+            run.qp_count, run.failure or "non-finite solution",
+        )
+    residuals = np.array([float(np.linalg.norm(lv.E @ x - lv.e)) for lv in hierarchy.levels])
+    status = CascadeStatus.LEAST_SQUARES if run.relaxed else CascadeStatus.SOLVED
+    return CascadeResult(x, status, residuals, run.qp_count, "")
+
+
+def _gauss(run: _Run) -> Array | None:
+    """Prop. 4, lowest level first. The inequalities bound the command, so they are imposed on the
+    last step (the top level) only: the intermediate sums are not commands, and bounding them
+    would make the result differ from Prop. 4 even where the final command is within bounds."""
+    h = run.hierarchy
+    x = h.reference
+    for i in reversed(range(len(h.levels))):
+        level, slot, bounded = h.levels[i], f"gauss{i}", i == 0
+        fits = _level_fits(level, [], h.equality)
+        x_new = run.closest(x, [level], slot, bounded) if fits else None
+        if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
+            met = run.least_squares(level, [], slot, bounded)
+            x_new = None if met is None else _closest_or_unique(run, x, *met, slot, bounded)
+        if x_new is None:
+            return None
+        x = x_new
+    if not h.levels and h.inequality is not None:
+        return run.closest(x, [], "gauss", True)
+    return x
+
+
+def _closest_or_unique(
+    run: _Run, x_ref: Array, kept: list[Level], x_kept: Array, slot: str, bounded: bool = True
+) -> Array | None:
+    """``argmin ||x - x_ref||_H0`` on ``kept``; when ``kept`` has ``n`` independent rows its only
+    point is ``x_kept``, which a QP would only recompute. ``x_kept`` satisfies ``kept`` and the hard
+    constraints, so it is also the answer when that QP fails, which happens when an active
+    inequality leaves ``kept`` a degenerate (near single-point) set: the levels are still met as
+    well as possible, only the ``H0`` tie-break among their minimisers is lost."""
+    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:
+        return x_kept
+    x = run.closest(x_ref, kept, slot, bounded)
+    return x_kept if x is None else x
+
+
+def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Array | None:
+    """Levels ``first, first+1, ...`` met in the least-squares sense after the exact ones in ``kept``."""
+    h = run.hierarchy
+    x_kept: Array | None = None
+    for i in range(first, len(h.levels)):
+        met = run.least_squares(h.levels[i], kept, f"lex{i}")
+        if met is None:
+            return None
+        kept, x_kept = met
+    if x_kept is None:
+        return run.closest(h.reference, kept, "lex")
+    return _closest_or_unique(run, h.reference, kept, x_kept, "lex")
+
+
+def _lexicographic(run: _Run) -> Array | None:
+    h = run.hierarchy
+    kept: list[Level] = []
+    for i, level in enumerate(h.levels):
+        if not _level_fits(level, kept, h.equality):
+            return _lexicographic_least_squares(run, kept, i)
+        kept.append(level)
+    x = run.closest(h.reference, kept, "lex")
+    if x is None and h.inequality is not None:
+        # independent levels, made incompatible by the inequalities: every level in least squares
+        return _lexicographic_least_squares(run, [], 0)
+    return x

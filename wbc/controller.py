@@ -1,0 +1,298 @@
+"""The whole-body controller: a stack of tasks, a metric, a solver, a cascade.
+
+One tick: ``(q, qd, t)`` -> :meth:`Robot.terms` (one pinocchio pass) -> each
+task's ``(A, b)`` -> the levels -> the solver -> ``u``. On a fixed base the
+decision variable is the motor command ``u`` and each level
+
+.. math:: A_i \\ddot q = b_i \\iff A_i M^{-1} u = b_i + A_i M^{-1} h
+
+is an equality in ``u``; the cost is ``(u - u1)^T N (u - u1)`` (eq. 13), with
+``u1`` the joint-space command of :meth:`Controller.set_joint_space`. With no
+inequality active the QP's answer is the closed form of :mod:`wbc.oracle`
+(eq. 12 for one level, Prop. 4 or the lexicographic recursion for several),
+which :meth:`Controller.oracle` evaluates for the same stack and state.
+
+Levels are integers, 0 the highest priority. Tasks in one level are stacked
+with their weights (rows scaled by ``sqrt(weight)``); they matter only when the
+level cannot be met exactly, where they weigh the least-squares residual.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import warnings
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from wbc import oracle as closed_form
+from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
+from wbc.errors import ConfigurationError, FallbackWarning, TaskError, UnknownChoiceError
+from wbc.metrics import Metric, MetricSpec
+from wbc.qp.backends import Backend, make_backend
+from wbc.robot import Robot, Terms
+from wbc.tasks.base import JointCommand, Task, TaskRows
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass
+class StackEntry:
+    """A task's place in a stack: its name, priority level, weight within the level, and switch."""
+
+    name: str
+    task: Task
+    level: int
+    weight: float
+    enabled: bool = True
+
+
+class TickStatus(enum.Enum):
+    """How a tick's command was obtained."""
+
+    SOLVED = "solved"
+    """every level met exactly (up to the solver tolerance)"""
+    LEAST_SQUARES = "least_squares"
+    """some level met only in the least-squares sense (conflict, singularity, active limit)"""
+    FALLBACK = "fallback"
+    """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
+
+
+class TickResult(NamedTuple):
+    """``u`` (shape ``(nu,)``, always finite), ``status``, the resulting ``qdd`` for the model,
+    the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message."""
+
+    u: Array
+    status: TickStatus
+    qdd: Array
+    residuals: Array
+    qp_count: int
+    message: str
+
+
+class TickProblem(NamedTuple):
+    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1`` and the QP hierarchy."""
+
+    terms: Terms
+    task_levels: list[tuple[Array, Array]]
+    u1: Array
+    metric: Array
+    hierarchy: Hierarchy
+
+
+class Controller:
+    """Gauss-principle whole-body controller.
+
+    Parameters
+    ----------
+    robot:
+        The robot (fixed base; floating-base control is not available yet).
+    metric:
+        ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
+        or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`).
+    solver:
+        ``"oracle"`` (the closed form), ``"proxsuite"`` (default), ``"osqp"``, or
+        ``"qpsolvers:<backend>"``.
+    cascade:
+        ``"gauss"`` (Prop. 4) or ``"lexicographic"`` (see :mod:`wbc.cascade`).
+    torque_limits:
+        Enforce ``|u| <= effort limit`` of the URDF as hard QP constraints.
+        The oracle cannot express them.
+    fallback_damping:
+        ``d`` [1/s] of the fallback command ``u = G(q) - d M qd`` returned,
+        clipped to the torque limits, when a solve fails.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        metric: MetricSpec = "M^-1",
+        solver: str = "proxsuite",
+        cascade: str = "gauss",
+        torque_limits: bool = False,
+        fallback_damping: float = 10.0,
+    ) -> None:
+        if robot.floating_base:
+            raise ConfigurationError(
+                f"{robot.name} has a floating base; floating-base control (contacts) is not available yet; "
+                "use a fixed-base robot such as 'panda' or 'talos_arm'"
+            )
+        if cascade not in CASCADE_NAMES:
+            raise UnknownChoiceError("cascade", cascade, CASCADE_NAMES)
+        if solver == "oracle" and torque_limits:
+            raise ConfigurationError(
+                "solver 'oracle' (the closed form) cannot express torque limits; "
+                "use a QP solver (proxsuite, osqp, qpsolvers:<backend>) or torque_limits=False"
+            )
+        if torque_limits and not np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)):
+            raise ConfigurationError(f"torque_limits needs finite positive effort limits; {robot.name} has "
+                                     f"{robot.effort_limit}")
+        if not (math.isfinite(fallback_damping) and fallback_damping >= 0):
+            raise ConfigurationError(f"fallback_damping must be finite and >= 0, got {fallback_damping}")
+        self.robot = robot
+        self.metric = Metric(metric, robot)
+        self.solver = solver
+        self.cascade = cascade
+        self.torque_limits = torque_limits
+        self.fallback_damping = float(fallback_damping)
+        self.backend: Backend | None = None if solver == "oracle" else make_backend(solver)
+        self._entries: dict[str, StackEntry] = {}
+        self.joint_space: JointCommand | None = None
+        self.compensate = False
+        nu = robot.nu
+        self._zero_u = np.zeros(nu)
+        self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
+
+    # -- the stack -------------------------------------------------------
+    def add_task(self, task: Task, level: int = 0, weight: float = 1.0, name: str | None = None) -> Task:
+        """Add ``task`` at priority ``level`` (0 highest) with ``weight`` (> 0) inside its level.
+
+        ``name`` defaults to the task type and frame (``"frame_position:panda_hand"``);
+        names are unique in a stack. Returns the task, bound to the robot.
+        """
+        if not isinstance(level, (int, np.integer)) or isinstance(level, bool) or level < 0:
+            raise ConfigurationError(f"level must be an integer >= 0 (0 is the highest priority), got {level!r}")
+        if not (math.isfinite(weight) and weight > 0):
+            raise ConfigurationError(f"weight must be a finite number > 0, got {weight!r}")
+        if name is None:
+            frame = getattr(task, "frame", None)
+            name = task.type_name + (f":{frame}" if frame else "")
+            base, k = name, 2
+            while name in self._entries:
+                name, k = f"{base}#{k}", k + 1
+        if name in self._entries:
+            raise ConfigurationError(f"a task named {name!r} is already in the stack; names: {list(self._entries)}")
+        task.bind(self.robot)
+        self._entries[name] = StackEntry(name, task, int(level), float(weight))
+        return task
+
+    def remove_task(self, name: str) -> Task:
+        """Take the task called ``name`` out of the stack and return it."""
+        return self._entries.pop(self._entry(name).name).task
+
+    def task(self, name: str) -> Task:
+        """The task called ``name`` (to retarget it live with ``set_target``)."""
+        return self._entry(name).task
+
+    def enable(self, name: str) -> None:
+        self._entry(name).enabled = True
+
+    def disable(self, name: str) -> None:
+        """Leave the task in the stack but out of the solve until :meth:`enable`."""
+        self._entry(name).enabled = False
+
+    @property
+    def entries(self) -> list[StackEntry]:
+        """The stack entries, by level then insertion order."""
+        return sorted(self._entries.values(), key=lambda e: e.level)
+
+    def _entry(self, name: str) -> StackEntry:
+        try:
+            return self._entries[name]
+        except KeyError:
+            raise TaskError(f"no task named {name!r}; the stack has: {list(self._entries)}") from None
+
+    def set_joint_space(self, command: JointCommand | None = None, compensate: bool = True) -> None:
+        """The joint-space command ``u1 = u0 (+ C + G if compensate)`` (Prop. 3, Sect. 2.3.2).
+
+        It acts in the ``N``-orthogonal null space of the tasks. Without this call ``u1 = 0``.
+        """
+        if command is not None:
+            command.bind(self.robot)
+        self.joint_space = command
+        self.compensate = bool(compensate)
+
+    # -- one tick --------------------------------------------------------
+    def joint_space_command(self, terms: Terms, t: float) -> Array:
+        """``u1`` at this tick."""
+        u1 = self._zero_u if self.joint_space is None else self.joint_space.compute(terms, t)
+        return u1 + terms.h if self.compensate else u1
+
+    def task_levels(self, terms: Terms, t: float) -> list[tuple[Array, Array]]:
+        """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied."""
+        by_level: dict[int, list[tuple[TaskRows, float]]] = {}
+        for entry in self._entries.values():
+            if entry.enabled:
+                by_level.setdefault(entry.level, []).append((entry.task.compute(terms, t), entry.weight))
+        levels = []
+        for key in sorted(by_level):
+            rows = by_level[key]
+            if len(rows) == 1 and rows[0][1] == 1.0:
+                levels.append((rows[0][0].A, rows[0][0].b))
+                continue
+            scale = [math.sqrt(w) for _, w in rows]
+            levels.append((
+                np.vstack([s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
+                np.concatenate([s * r.b for (r, _), s in zip(rows, scale, strict=True)]),
+            ))
+        return levels
+
+    def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickProblem:
+        """Assemble the tick's problem without solving it (see :class:`TickProblem`)."""
+        if not math.isfinite(t):
+            raise ConfigurationError(f"t must be finite, got {t}")
+        terms = self.robot.terms(q, qd)
+        task_levels = self.task_levels(terms, t)
+        u1 = self.joint_space_command(terms, t)
+        N = self.metric.matrix(terms)
+        Minv, h = terms.Minv, terms.h
+        levels = []
+        for A, b in task_levels:
+            E = A @ Minv
+            levels.append(Level(E, b + E @ h))
+        hierarchy = Hierarchy(levels, N, u1, None, self._inequality)
+        return TickProblem(terms, task_levels, u1, N, hierarchy)
+
+    def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:
+        """Solve one tick; the command is always finite (fallback and status on failure)."""
+        problem = self.build(q, qd, t)
+        terms = problem.terms
+        if self.backend is None:
+            u = self._closed_form(problem)
+            status, qp_count, message = TickStatus.SOLVED, 0, ""
+            if not np.all(np.isfinite(u)):
+                status, message = TickStatus.FALLBACK, "closed form not finite"
+        else:
+            result = solve_cascade(problem.hierarchy, self.cascade, self.backend)
+            u, qp_count, message = result.x, result.qp_count, result.message
+            status = {
+                CascadeStatus.SOLVED: TickStatus.SOLVED,
+                CascadeStatus.LEAST_SQUARES: TickStatus.LEAST_SQUARES,
+                CascadeStatus.FAILED: TickStatus.FALLBACK,
+            }[result.status]
+        if status is TickStatus.FALLBACK:
+            u = self.fallback_command(terms)
+        qdd = terms.Minv @ (u - terms.h)
+        residuals = np.array([float(np.linalg.norm(A @ qdd - b)) for A, b in problem.task_levels])
+        return TickResult(u, status, qdd, residuals, qp_count, message)
+
+    def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
+        """The motor command ``u`` [N m], shape ``(nu,)``, never NaN.
+
+        A failed solve returns :meth:`fallback_command` and emits a
+        :class:`~wbc.errors.FallbackWarning`; :meth:`solve` gives the status.
+        """
+        result = self.solve(q, qd, t)
+        if result.status is TickStatus.FALLBACK:
+            warnings.warn(f"wbc: tick at t={t} fell back to G(q) - d M qd: {result.message}", FallbackWarning,
+                          stacklevel=2)
+        return result.u
+
+    def oracle(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
+        """The paper's closed form for the same stack, metric, cascade and state (no inequalities)."""
+        return self._closed_form(self.build(q, qd, t))
+
+    def _closed_form(self, problem: TickProblem) -> Array:
+        terms = problem.terms
+        law = closed_form.gauss_cascade if self.cascade == "gauss" else closed_form.lexicographic_cascade
+        return law(terms.M, -terms.h, problem.task_levels, problem.metric, problem.u1)
+
+    def fallback_command(self, terms: Terms) -> Array:
+        """``G(q) - d M qd``: gravity compensation and inertia-scaled damping, within the torque limits."""
+        u: Array = terms.g - self.fallback_damping * (terms.M @ terms.qd)
+        if self.torque_limits:
+            u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
+        return u

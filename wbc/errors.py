@@ -1,0 +1,111 @@
+"""One exception hierarchy for wbc.
+
+Every error says what was wrong and what would be valid. Each class also
+derives from the closest built-in exception (``ValueError``, ``KeyError``,
+``ImportError``) so that generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import numpy.typing as npt
+
+
+def _choices(valid: Iterable[str]) -> str:
+    return ", ".join(repr(v) for v in valid)
+
+
+class WbcError(Exception):
+    """Base class of every error raised by wbc."""
+
+
+class ConfigurationError(WbcError, ValueError):
+    """A setting (metric, solver, cascade, gain, level, ...) is not valid."""
+
+
+class UnknownChoiceError(ConfigurationError):
+    """A name is not among the valid choices; the message lists them."""
+
+    def __init__(self, what: str, name: object, valid: Iterable[str]) -> None:
+        self.what = what
+        self.name = name
+        self.valid = tuple(valid)
+        super().__init__(f"unknown {what} {name!r}; valid {what}s are: {_choices(self.valid)}")
+
+
+class FrameNotFound(WbcError, KeyError):
+    """A frame name does not exist in the robot model; the message lists the frames."""
+
+    def __init__(self, name: str, frames: Iterable[str]) -> None:
+        self.name = name
+        self.frames = tuple(frames)
+        super().__init__(f"frame {name!r} not found; the robot has frames: {_choices(self.frames)}")
+
+    def __str__(self) -> str:  # KeyError would quote the message otherwise
+        return str(self.args[0])
+
+
+class JointNotFound(WbcError, KeyError):
+    """A joint name does not exist in the robot model; the message lists the joints."""
+
+    def __init__(self, name: str, joints: Iterable[str]) -> None:
+        self.name = name
+        self.joints = tuple(joints)
+        super().__init__(f"joint {name!r} not found; the robot has joints: {_choices(self.joints)}")
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class RobotNotFound(WbcError, FileNotFoundError):
+    """A robot name or path could not be resolved; the message lists the known robots."""
+
+
+class ShapeError(WbcError, ValueError):
+    """An array has the wrong shape; the message gives the expected one."""
+
+
+class InvalidState(WbcError, ValueError):
+    """The state ``(q, qd, t)`` holds NaN or inf, or has the wrong size."""
+
+
+class MetricError(WbcError, ValueError):
+    """A custom metric is not a symmetric positive-definite matrix of the right size."""
+
+
+class BackendNotInstalled(WbcError, ImportError):
+    """A QP backend was requested whose Python package is not installed."""
+
+
+class TaskError(WbcError, ValueError):
+    """A task is misconfigured (no target, wrong target shape, ...)."""
+
+
+class FallbackWarning(UserWarning):
+    """A tick could not be solved and the documented fallback command was returned."""
+
+
+def check_vector(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
+    """Return ``value`` as a finite float vector of length ``size`` or raise :class:`ShapeError`."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise ShapeError(f"{name} must have shape ({size},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ShapeError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def check_gain(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
+    """Return a non-negative gain broadcast to length ``size`` (a scalar or a vector)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,):
+        raise ConfigurationError(f"gain {name} must be a scalar or have shape ({size},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigurationError(f"gain {name} must be finite and >= 0, got {arr}")
+    return arr

@@ -1,0 +1,147 @@
+"""The paper's closed-form laws, literally: the reference the QP must match.
+
+Notation as in the paper: ``M qdd = u + F`` with ``F = -h = -(C + G)``; a task
+``A qdd = b``; a metric ``N`` (SPD). These functions use ``np.linalg.pinv`` and
+matrix square roots on purpose: they are the specification, not the fast path.
+
+- :func:`prop1`, eq. (6): ``u = N^-1/2 (A M^-1 N^-1/2)^+ (b - A M^-1 F)``
+- :func:`prop3`, eq. (12): ``u = u1 + N^-1/2 (A M^-1 N^-1/2)^+ (b - A M^-1 (F + u1))``
+- :func:`gauss_cascade`, Prop. 4: ``u = u1 + u2(u1) + u3(u1 + u2) + ...``
+- :func:`lexicographic_cascade`: strict hierarchical least squares by the
+  recursive null-space projector, the ``N``-norm resolving the freedom left
+- specialised laws: eq. (18) :func:`inverse_dynamics`, eq. (22)
+  :func:`overactuated_inverse_dynamics`, eq. (29) :func:`resolved_acceleration`,
+  eq. (30) :func:`operational_space`, eq. (31) :func:`identity_metric_law`
+
+Levels are given highest priority FIRST (the paper numbers the highest LAST).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+#: singular values below ``PINV_RCOND * sigma_max`` count as zero in every pseudo-inverse here;
+#: without it the projected matrices ``D P`` of the recursion, whose null directions carry
+#: round-off of order 1e-15, would be inverted along those directions
+PINV_RCOND = 1e-10
+
+
+def pinv(D: npt.ArrayLike, scale: float | None = None) -> Array:
+    """The pseudo-inverse ``D^+``, singular values below ``PINV_RCOND * scale`` counted as zero.
+
+    ``scale`` defaults to ``D``'s largest singular value; the recursion passes the norm of the
+    unprojected ``D_i``, so that a level entirely projected away (``D P`` pure round-off) is
+    recognised as such instead of being inverted.
+    """
+    U, s, Vt = np.linalg.svd(np.asarray(D, dtype=float), full_matrices=False)
+    cut = PINV_RCOND * (s[0] if scale is None and s.size else (scale or 0.0))
+    inv = np.where(s > cut, 1.0 / np.where(s > cut, s, 1.0), 0.0)
+    return np.asarray((Vt.T * inv) @ U.T)
+
+
+TaskLevel = tuple[Array, Array]  # (A, b) of one level
+
+
+def spd_sqrt(N: Array) -> tuple[Array, Array]:
+    """``(N^1/2, N^-1/2)`` of a symmetric positive-definite ``N``, by eigendecomposition."""
+    w, V = np.linalg.eigh(0.5 * (N + N.T))
+    if w[0] <= 0:
+        raise np.linalg.LinAlgError(f"metric is not positive definite (smallest eigenvalue {w[0]:.3g})")
+    s = np.sqrt(w)
+    return (V * s) @ V.T, (V / s) @ V.T
+
+
+def prop1(M: Array, F: Array, A: Array, b: Array, N: Array) -> Array:
+    """Eq. (6): the command minimising ``u^T N u`` subject to ``A qdd = b``."""
+    return prop3(M, F, A, b, N, np.zeros(M.shape[0]))
+
+
+def prop3(M: Array, F: Array, A: Array, b: Array, N: Array, u1: Array) -> Array:
+    """Eq. (12): ``u1`` plus the minimal-``N`` correction that achieves ``A qdd = b``."""
+    _, N_ih = spd_sqrt(N)
+    Minv = np.linalg.inv(M)
+    D = A @ Minv @ N_ih
+    return u1 + N_ih @ pinv(D) @ (b - A @ Minv @ (F + u1))
+
+
+def gauss_cascade(M: Array, F: Array, levels: Sequence[TaskLevel], N: Array, u1: Array) -> Array:
+    """Prop. 4: each level, from the lowest priority to the highest, adds the minimal-``N``
+    correction ``u_i(u_sum)`` that achieves its own task given everything below it."""
+    u = np.array(u1, dtype=float)
+    for A, b in reversed(levels):
+        u = prop3(M, F, A, b, N, u)
+    return u
+
+
+def lexicographic_cascade(M: Array, F: Array, levels: Sequence[TaskLevel], N: Array, u1: Array) -> Array:
+    """Strict hierarchical least squares, highest priority first.
+
+    In ``z = N^1/2 (u - u1)`` every level reads ``D_i z = r_i`` with
+    ``D_i = A_i M^-1 N^-1/2`` and ``r_i = b_i - A_i M^-1 (F + u1)``. The recursion
+
+    .. math:: z_i = z_{i-1} + (D_i P_{i-1})^+ (r_i - D_i z_{i-1}), \\quad
+              P_i = P_{i-1} - (D_i P_{i-1})^+ D_i P_{i-1}, \\quad z_0 = 0,\\ P_0 = I
+
+    makes each level's residual least-squares minimal while keeping every
+    higher level's optimum, and ``z`` of minimal norm, i.e. ``u`` closest to
+    ``u1`` in the ``N`` norm. Returns ``u = u1 + N^-1/2 z``.
+    """
+    _, N_ih = spd_sqrt(N)
+    Minv = np.linalg.inv(M)
+    n = M.shape[0]
+    z = np.zeros(n)
+    P = np.eye(n)
+    for A, b in levels:
+        D = A @ Minv @ N_ih
+        r = b - A @ Minv @ (F + u1)
+        DP_pinv = pinv(D @ P, scale=float(np.linalg.norm(D, 2)))
+        z = z + DP_pinv @ (r - D @ z)
+        P = P - DP_pinv @ (D @ P)
+    return np.asarray(u1 + N_ih @ z)
+
+
+# -- specialised laws of Sect. 3 ---------------------------------------------------------------
+
+
+def inverse_dynamics(M: Array, h: Array, b: Array) -> Array:
+    """Eq. (18): with ``A = I`` every metric and every ``u1`` give ``u = M b + C + G``,
+    ``b = qdd_d + Kd (qd_d - qd) + Kp (q_d - q)``."""
+    return M @ b + h
+
+
+def overactuated_inverse_dynamics(M: Array, h: Array, D: Array, b: Array) -> Array:
+    """Eq. (22): actuators ``D u = M qdd + h`` (e.g. muscle pairs, eq. 20) give
+    ``u = D^+ M b + D^+ (C + G)``."""
+    Dp = pinv(D)
+    return Dp @ M @ b + Dp @ h
+
+
+def resolved_acceleration(M: Array, h: Array, J: Array, b: Array, u0: Array) -> Array:
+    """Eq. (29), ``N = M^-2`` and ``u1 = u0 + C + G``:
+    ``u = M J^+ b + M (I - J^+ J) M^-1 u0 + C + G`` (``b`` of eq. 28, ``Jdot qd`` inside)."""
+    Jp = pinv(J)
+    n = M.shape[0]
+    return M @ Jp @ b + M @ (np.eye(n) - Jp @ J) @ np.linalg.solve(M, u0) + h
+
+
+def operational_space(M: Array, h: Array, J: Array, b: Array, u0: Array) -> Array:
+    """Eq. (30), ``N = M^-1`` and ``u1 = u0 + C + G`` (Khatib):
+    ``u = J^T (J M^-1 J^T)^-1 b + C + G + M (I - M^-1 J^T (J M^-1 J^T)^-1 J) M^-1 u0``."""
+    Minv = np.linalg.inv(M)
+    Lam = np.linalg.inv(J @ Minv @ J.T)
+    n = M.shape[0]
+    return J.T @ Lam @ b + h + M @ (np.eye(n) - Minv @ J.T @ Lam @ J) @ Minv @ u0
+
+
+def identity_metric_law(M: Array, h: Array, J: Array, b: Array, u1: Array) -> Array:
+    """Eq. (31), ``N = I``:
+    ``u = (J M^-1)^+ (b + J M^-1 (C + G)) + (I - (J M^-1)^+ J M^-1) u1``."""
+    JMi = J @ np.linalg.inv(M)
+    P = pinv(JMi)
+    n = M.shape[0]
+    return P @ (b + JMi @ h) + (np.eye(n) - P @ JMi) @ u1

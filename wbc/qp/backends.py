@@ -1,0 +1,201 @@
+"""QP backends behind one interface: ``Backend.solve(problem, slot) -> QPSolution``.
+
+``slot`` names the place of the QP in the per-tick sequence (e.g. ``"level0"``):
+backends that keep state (proxsuite, osqp) keep one solver object per slot
+and problem shape, built once and warm-started from the previous tick.
+
+=======================  ==================================  =========================
+solver name              backend                             tolerance (absolute)
+=======================  ==================================  =========================
+``proxsuite``            proxsuite dense ProxQP, warm start  ``1e-12``; ``1e-9`` accepted
+                                                             at the iteration limit
+``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
+``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own
+=======================  ==================================  =========================
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from wbc.errors import BackendNotInstalled, UnknownChoiceError
+from wbc.qp.problem import Array, QPProblem, QPSolution
+
+INSTALL_HINTS = {
+    "proxsuite": "pip install proxsuite",
+    "osqp": "pip install osqp",
+    "qpsolvers": "pip install qpsolvers",
+}
+
+
+def _require(module: str, install: str) -> None:
+    if importlib.util.find_spec(module) is None:
+        raise BackendNotInstalled(f"QP backend {module!r} is not installed; install it with: {install}")
+
+
+class Backend(ABC):
+    """A QP solver. Subclasses convert :class:`QPProblem` to their API and back."""
+
+    name: str
+    #: True when the backend cannot take a positive semi-definite (singular) Hessian
+    needs_strictly_convex: bool = False
+
+    @abstractmethod
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        """Solve ``problem``; never raises on a failed solve (``found`` is False instead)."""
+
+
+def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
+    x = np.array(x, dtype=float) if x is not None else np.full(problem.n, np.nan)
+    found = bool(ok and x.shape == (problem.n,) and np.all(np.isfinite(x)))
+    residual = problem.primal_residual(x) if found else float("inf")
+    return QPSolution(x, found, status, iterations, residual)
+
+
+class ProxsuiteBackend(Backend):
+    """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
+
+    name = "proxsuite"
+
+    def __init__(self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 2000) -> None:
+        _require("proxsuite", INSTALL_HINTS["proxsuite"])
+        import proxsuite
+
+        self._proxqp = proxsuite.proxqp
+        self.eps_abs = eps_abs
+        self.accept_abs = accept_abs
+        self.max_iter = max_iter
+        self._qps: dict[tuple[str, int, int, int], Any] = {}
+
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        n, n_eq, n_in = problem.n, problem.A.shape[0], problem.C.shape[0]
+        key = (slot, n, n_eq, n_in)
+        qp = self._qps.get(key)
+        A, b = (problem.A, problem.b) if n_eq else (None, None)
+        C, lo, hi = (problem.C, problem.l, problem.u) if n_in else (None, None, None)
+        if qp is None:
+            qp = self._proxqp.dense.QP(n, n_eq, n_in)
+            qp.settings.eps_abs = self.eps_abs
+            qp.settings.eps_rel = 0.0
+            qp.settings.max_iter = self.max_iter
+            # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
+            # verdict can only be a false positive of a cost whose eigenvalues span many decades
+            qp.settings.eps_dual_inf = 1e-30
+            qp.settings.verbose = False
+            qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.init(problem.H, problem.g, A, b, C, lo, hi)
+            self._qps[key] = qp
+        else:
+            qp.update(H=problem.H, g=problem.g, A=A, b=b, C=C, l=lo, u=hi, update_preconditioner=True)
+        qp.solve()
+        info = qp.results.info
+        status = str(info.status).rsplit(".", 1)[-1]
+        ok = info.status == self._proxqp.PROXQP_SOLVED
+        if info.status == self._proxqp.PROXQP_MAX_ITER_REACHED and max(info.pri_res, info.dua_res) <= self.accept_abs:
+            ok, status = True, f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
+        return _finish(problem, qp.results.x, ok, status, int(info.iter))
+
+
+def _dense_csc(M: Array, upper: bool = False) -> Any:
+    """``M`` as a CSC matrix that stores every entry (upper triangle only if ``upper``), zeros included,
+    so that its sparsity pattern never changes from one tick to the next."""
+    import scipy.sparse as sp
+
+    rows, cols = M.shape
+    if upper:
+        indices = np.concatenate([np.arange(j + 1) for j in range(cols)]).astype(np.int64)
+        indptr = np.concatenate([[0], np.cumsum(np.arange(1, cols + 1))]).astype(np.int64)
+        data = np.concatenate([M[: j + 1, j] for j in range(cols)])
+    else:
+        indices = np.tile(np.arange(rows), cols).astype(np.int64)
+        indptr = (np.arange(cols + 1) * rows).astype(np.int64)
+        data = M.T.reshape(-1).copy()
+    return sp.csc_matrix((data, indices, indptr), shape=M.shape)
+
+
+class OsqpBackend(Backend):
+    """OSQP (ADMM on the sparse KKT system) with solution polishing, one solver per (slot, shape)."""
+
+    name = "osqp"
+
+    def __init__(self, eps_abs: float = 1e-7, max_iter: int = 20000) -> None:
+        _require("osqp", INSTALL_HINTS["osqp"])
+        import osqp
+
+        self._osqp = osqp
+        self.settings = dict(
+            eps_abs=eps_abs, eps_rel=0.0, max_iter=max_iter, polishing=True, verbose=False,
+            polish_refine_iter=10, warm_starting=True,
+        )
+        self._solvers: dict[tuple[str, int, int], Any] = {}
+
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        K = np.vstack([problem.A, problem.C])
+        lo = np.concatenate([problem.b, problem.l])
+        hi = np.concatenate([problem.b, problem.u])
+        key = (slot, problem.n, K.shape[0])
+        solver = self._solvers.get(key)
+        P = _dense_csc(problem.H, upper=True)
+        if solver is None:
+            solver = self._osqp.OSQP()
+            solver.setup(P, problem.g, _dense_csc(K), lo, hi, **self.settings)
+            self._solvers[key] = solver
+        else:
+            solver.update(Px=P.data, Ax=_dense_csc(K).data, q=problem.g, l=lo, u=hi)
+        res = solver.solve(raise_error=False)
+        status = str(res.info.status)
+        ok = status.lower().startswith("solved") and "inaccurate" not in status.lower()
+        return _finish(problem, res.x, ok, status, int(res.info.iter))
+
+
+class QpsolversBackend(Backend):
+    """Any backend of the ``qpsolvers`` package, by name (``qpsolvers:daqp``, ``qpsolvers:proxqp``, ...)."""
+
+    def __init__(self, solver: str, **options: Any) -> None:
+        _require("qpsolvers", INSTALL_HINTS["qpsolvers"])
+        import qpsolvers
+
+        self._qpsolvers = qpsolvers
+        if solver not in qpsolvers.available_solvers:
+            raise BackendNotInstalled(
+                f"qpsolvers backend {solver!r} is not installed; installed: "
+                f"{', '.join(qpsolvers.available_solvers)}; install it with: pip install qpsolvers[{solver}] "
+                f"(or pip install {solver})"
+            )
+        self.solver = solver
+        self.name = f"qpsolvers:{solver}"
+        self.needs_strictly_convex = solver not in ("proxqp", "osqp", "clarabel", "piqp", "scs")
+        self.options = options
+
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        finite_hi, finite_lo = np.isfinite(problem.u), np.isfinite(problem.l)
+        G = np.vstack([problem.C[finite_hi], -problem.C[finite_lo]])
+        h = np.concatenate([problem.u[finite_hi], -problem.l[finite_lo]])
+        qp = self._qpsolvers.Problem(
+            problem.H, problem.g,
+            G if G.shape[0] else None, h if h.size else None,
+            problem.A if problem.A.shape[0] else None, problem.b if problem.b.size else None,
+        )
+        try:
+            sol = self._qpsolvers.solve_problem(qp, solver=self.solver, **self.options)
+        except Exception as exc:  # a backend error becomes a failed solve, reported in the status
+            return _finish(problem, None, False, f"{type(exc).__name__}: {exc}", 0)
+        return _finish(problem, sol.x, bool(sol.found), "found" if sol.found else "not found", 0)
+
+
+SOLVER_NAMES = ("oracle", "proxsuite", "osqp", "qpsolvers:<backend>")
+
+
+def make_backend(name: str) -> Backend:
+    """The backend for a solver name (not ``"oracle"``, which needs no QP)."""
+    if name == "proxsuite":
+        return ProxsuiteBackend()
+    if name == "osqp":
+        return OsqpBackend()
+    if name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"):
+        return QpsolversBackend(name.split(":", 1)[1])
+    raise UnknownChoiceError("solver", name, SOLVER_NAMES)

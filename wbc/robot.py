@@ -1,0 +1,249 @@
+"""The robot model and the per-tick terms every task reads.
+
+A :class:`Robot` wraps a pinocchio model and its (preallocated) data. Once per
+control tick :meth:`Robot.terms` runs ONE pinocchio pass and returns a
+:class:`Terms` object holding the rigid-body dynamics
+
+.. math:: M(q)\\,\\ddot q + h(q, \\dot q) = u, \\qquad F = -h = -(C + G),
+
+and lazily, per frame, the placement, the Jacobian and the drift
+:math:`\\dot J \\dot q` that tasks read. Units: SI (m, rad, kg, N, N m, s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from wbc.errors import FrameNotFound, InvalidState, JointNotFound
+
+Array = npt.NDArray[np.float64]
+
+FREE_FLYER = "JointModelFreeFlyer"
+
+
+def is_floating_base(model: pin.Model) -> bool:
+    """True when the first joint of ``model`` is a free flyer (a 6-DOF unactuated base).
+
+    Decided by the joint's type, never by its name.
+    """
+    return bool(model.njoints > 1 and model.joints[1].shortname() == FREE_FLYER)
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """What a robot file says beyond the model: a description and the usual end-effector frame."""
+
+    description: str = ""
+    end_effector: str | None = None
+    source: Path | None = None
+
+
+class Robot:
+    """A rigid-body robot: pinocchio model, its data, limits and rest posture.
+
+    Parameters
+    ----------
+    model:
+        A pinocchio model. Fixed base, or floating base with a free flyer as
+        its first joint.
+    name:
+        A name for messages and reports.
+    q_rest:
+        Rest configuration, shape ``(nq,)``; defaults to ``pin.neutral(model)``.
+    info:
+        Description and end-effector frame, as read from a robot file.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        name: str = "robot",
+        q_rest: npt.ArrayLike | None = None,
+        info: RobotInfo | None = None,
+    ) -> None:
+        self.model = model
+        self.info = info if info is not None else RobotInfo()
+        self.data = model.createData()
+        self.name = name
+        self.floating_base = is_floating_base(model)
+        self.nq = model.nq
+        self.nv = model.nv
+        # a free flyer has 6 velocity coordinates, none actuated
+        self.n_unactuated = 6 if self.floating_base else 0
+        self.nu = self.nv - self.n_unactuated
+        first = 2 if self.floating_base else 1
+        self.joint_names: tuple[str, ...] = tuple(model.names[i] for i in range(first, model.njoints))
+        self.frame_names: tuple[str, ...] = tuple(f.name for f in model.frames)
+        self._frame_ids = {name_: i for i, name_ in enumerate(self.frame_names)}
+        self.S: Array = np.hstack([np.zeros((self.nu, self.n_unactuated)), np.eye(self.nu)])
+        """Actuation selection matrix, shape ``(nu, nv)``: ``qd_actuated = S qd``."""
+        self.effort_limit: Array = np.array(model.effortLimit[self.n_unactuated :], dtype=float)
+        """Torque limits of the actuated joints [N m or N], shape ``(nu,)``."""
+        self.velocity_limit: Array = np.array(model.velocityLimit[self.n_unactuated :], dtype=float)
+        self.lower_position_limit: Array = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper_position_limit: Array = np.array(model.upperPositionLimit, dtype=float)
+        self.q_neutral: Array = pin.neutral(model)
+        self.q_rest: Array = self.q_neutral.copy() if q_rest is None else self.check_q(q_rest, "q_rest")
+        self._zero_v = np.zeros(self.nv)
+
+    @classmethod
+    def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None) -> Robot:
+        """Wrap a pinocchio model built in code (e.g. ``pin.buildSampleModelManipulator()``)."""
+        return cls(model, name=name, q_rest=q_rest)
+
+    def __repr__(self) -> str:
+        base = "floating" if self.floating_base else "fixed"
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, nu={self.nu}, base={base})"
+
+    # -- names -----------------------------------------------------------
+    def frame_id(self, name: str) -> int:
+        """Index of frame ``name``; raises :class:`FrameNotFound` listing the frames."""
+        try:
+            return self._frame_ids[name]
+        except KeyError:
+            raise FrameNotFound(name, self.frame_names) from None
+
+    def velocity_indices(self, joints: list[str] | tuple[str, ...]) -> npt.NDArray[np.intp]:
+        """Velocity-vector indices of the named joints (each of one DOF or more)."""
+        out: list[int] = []
+        for joint in joints:
+            if joint not in self.joint_names:
+                raise JointNotFound(joint, self.joint_names)
+            j = self.model.getJointId(joint)
+            out.extend(range(self.model.idx_vs[j], self.model.idx_vs[j] + self.model.nvs[j]))
+        return np.array(out, dtype=np.intp)
+
+    def configuration_indices(self, joints: list[str] | tuple[str, ...]) -> npt.NDArray[np.intp]:
+        """Configuration-vector indices of the named joints."""
+        out: list[int] = []
+        for joint in joints:
+            if joint not in self.joint_names:
+                raise JointNotFound(joint, self.joint_names)
+            j = self.model.getJointId(joint)
+            out.extend(range(self.model.idx_qs[j], self.model.idx_qs[j] + self.model.nqs[j]))
+        return np.array(out, dtype=np.intp)
+
+    # -- validation ------------------------------------------------------
+    def check_q(self, q: npt.ArrayLike, name: str = "q") -> Array:
+        return _check_state_vector(name, q, self.nq)
+
+    def check_v(self, v: npt.ArrayLike, name: str = "qd") -> Array:
+        return _check_state_vector(name, v, self.nv)
+
+    def random_state(self, rng: np.random.Generator, speed: float = 1.0) -> tuple[Array, Array]:
+        """A random configuration within the joint limits and a random velocity [rad/s]."""
+        lo = np.where(np.isfinite(self.lower_position_limit), self.lower_position_limit, -np.pi)
+        hi = np.where(np.isfinite(self.upper_position_limit), self.upper_position_limit, np.pi)
+        lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
+        if self.nq == self.nv and not self.floating_base:
+            q = rng.uniform(lo, hi)
+        else:  # non-Euclidean joints: pinocchio's sampler, seeded from rng
+            pin.seed(int(rng.integers(0, 2**31 - 1)))
+            q = pin.randomConfiguration(self.model, lo, hi)
+        if self.floating_base:  # keep the base near the origin, unit quaternion
+            q[:3] = rng.uniform(-0.5, 0.5, 3)
+            quat = rng.normal(size=4)
+            q[3:7] = quat / np.linalg.norm(quat)
+        return q, speed * rng.uniform(-1.0, 1.0, self.nv)
+
+    # -- the tick --------------------------------------------------------
+    def terms(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> Terms:
+        """Run the one pinocchio pass of a tick and return its :class:`Terms`.
+
+        ``computeAllTerms`` gives ``M``, ``h = C + G``, ``G``, the joint
+        Jacobians, the CoM and its Jacobian; ``computeMinverse`` gives
+        ``M^-1`` by the recursive ABA-like algorithm (no dense inversion);
+        ``forwardKinematics`` with ``qdd = 0`` gives the bias accelerations
+        from which every drift ``Jdot qd`` is read. The result refers to this
+        robot's data and is valid until the next call.
+        """
+        q = self.check_q(q)
+        qd = self.check_v(qd)
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, qd)
+        minv = pin.computeMinverse(model, data, q)
+        pin.forwardKinematics(model, data, q, qd, self._zero_v)
+        pin.updateFramePlacements(model, data)
+        return Terms(robot=self, q=q, qd=qd, M=data.M, Minv=minv, h=data.nle, g=data.g)
+
+
+def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr)).tolist()
+        raise InvalidState(f"{name} must be finite; entries {bad} are NaN or inf")
+    return arr
+
+
+@dataclass
+class Terms:
+    """Everything a task may read at one tick; computed by :meth:`Robot.terms`.
+
+    ``M`` [kg m^2] is the joint-space inertia, ``Minv`` its inverse, ``h`` the
+    nonlinear effects ``C qd + G`` [N m] and ``g`` the gravity torque ``G``.
+    Frame quantities are computed on first use and cached for this tick only.
+    """
+
+    robot: Robot
+    q: Array
+    qd: Array
+    M: Array
+    Minv: Array
+    h: Array
+    g: Array
+    _jacobians: dict[int, Array] = field(default_factory=dict, repr=False)
+    _com_drift: Array | None = field(default=None, repr=False)
+
+    def frame_placement(self, frame: int) -> pin.SE3:
+        """World placement of frame ``frame`` (by index)."""
+        return self.robot.data.oMf[frame]
+
+    def frame_jacobian(self, frame: int) -> Array:
+        """Frame Jacobian in the LOCAL_WORLD_ALIGNED convention, shape ``(6, nv)``.
+
+        Rows 0-2 map ``qd`` to the frame origin's linear velocity in world
+        axes [m/s], rows 3-5 to its angular velocity in world axes [rad/s].
+        """
+        jac = self._jacobians.get(frame)
+        if jac is None:
+            robot = self.robot
+            jac = pin.getFrameJacobian(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
+            self._jacobians[frame] = jac
+        return jac
+
+    def frame_velocity(self, frame: int) -> Array:
+        """``J qd`` of the frame: linear [m/s] then angular [rad/s] velocity, world axes."""
+        return self.frame_jacobian(frame) @ self.qd
+
+    def frame_drift(self, frame: int) -> Array:
+        """``Jdot qd`` of the frame (classical acceleration at ``qdd = 0``), shape ``(6,)``.
+
+        The linear part includes the ``omega x v`` term, so that
+        ``xdd = J qdd + Jdot qd`` holds for the frame origin [m/s^2, rad/s^2].
+        """
+        robot = self.robot
+        acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
+        return np.asarray(acc.vector)
+
+    def com(self) -> Array:
+        """Centre of mass in world coordinates [m]."""
+        return np.asarray(self.robot.data.com[0])
+
+    def com_jacobian(self) -> Array:
+        """CoM Jacobian, shape ``(3, nv)``."""
+        return np.asarray(self.robot.data.Jcom)
+
+    def com_drift(self) -> Array:
+        """``Jcom_dot qd`` [m/s^2], from the bias accelerations of this tick."""
+        if self._com_drift is None:
+            robot = self.robot
+            pin.centerOfMass(robot.model, robot.data, pin.KinematicLevel.ACCELERATION, False)
+            self._com_drift = np.array(robot.data.acom[0])
+        return self._com_drift

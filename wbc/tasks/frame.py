@@ -1,0 +1,143 @@
+"""Frame tasks: position (eqs. 23-28), orientation on SO(3), and the full pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from wbc.errors import ShapeError, TaskError
+from wbc.robot import Robot, Terms
+from wbc.tasks.base import Array, Task, TaskRows
+from wbc.trajectories import Constant, ConstantRotation, RotationPoint, Trajectory
+
+
+def _as_trajectory(target: Trajectory | npt.ArrayLike, dim: int) -> Trajectory:
+    traj = target if isinstance(target, Trajectory) else Constant(target)
+    if traj.dim != dim:
+        raise ShapeError(f"a position target must have {dim} components, got {traj.dim}")
+    return traj
+
+
+class FrameTask(Task):
+    """Common part of the frame tasks: the frame name, resolved at :meth:`bind`."""
+
+    def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike, dim: int) -> None:
+        self.frame = frame
+        self.frame_index = -1
+        super().__init__(kp, kd, dim)
+
+    def bind(self, robot: Robot) -> None:
+        self.frame_index = robot.frame_id(self.frame)
+        super().bind(robot)
+
+    def _no_target(self) -> TaskError:
+        return TaskError(f"{type(self).__name__}({self.frame!r}) has no target; call set_target first")
+
+
+class FramePosition(FrameTask):
+    """Track a position ``x_d(t)`` [m] of the frame origin, world axes.
+
+    ``A = J_lin`` (eq. 27), ``b = xdd_d + Kd (xd_d - J qd) + Kp (x_d - x) - Jdot qd`` (eq. 28).
+    """
+
+    type_name = "frame_position"
+
+    def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
+        super().__init__(frame, kp, kd, 3)
+        self.target: Trajectory | None = None
+
+    def set_target(self, target: Trajectory | npt.ArrayLike) -> None:
+        """A trajectory of 3D positions, or a constant position [m]."""
+        self.target = _as_trajectory(target, 3)
+
+    def position(self, terms: Terms) -> Array:
+        return np.asarray(terms.frame_placement(self.frame_index).translation)
+
+    def compute(self, terms: Terms, t: float) -> TaskRows:
+        if self.target is None:
+            raise self._no_target()
+        ref = self.target.sample(t)
+        J = terms.frame_jacobian(self.frame_index)[:3]
+        b = self.attractor(
+            ref.acceleration, ref.velocity, J @ terms.qd, ref.position - self.position(terms),
+            terms.frame_drift(self.frame_index)[:3],
+        )
+        return TaskRows(J, b)
+
+
+class FrameOrientation(FrameTask):
+    """Track an orientation ``R_d(t)``; the error lives on SO(3).
+
+    ``e = log3(R_d R^T)`` is the world-axes rotation vector taking the frame's
+    rotation ``R`` to ``R_d`` [rad]; ``A = J_ang`` and
+    ``b = wd_d + Kd (w_d - J_ang qd) + Kp e - (Jdot qd)_ang``.
+    """
+
+    type_name = "frame_orientation"
+
+    def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
+        super().__init__(frame, kp, kd, 3)
+        self.target: ConstantRotation | None = None
+
+    def set_target(self, target: ConstantRotation | npt.ArrayLike) -> None:
+        """A rotation target: a 3x3 rotation matrix or a :class:`ConstantRotation`."""
+        self.target = target if isinstance(target, ConstantRotation) else ConstantRotation(target)
+
+    def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
+        R = terms.frame_placement(self.frame_index).rotation
+        return np.asarray(pin.log3(ref.rotation @ R.T))
+
+    def compute(self, terms: Terms, t: float) -> TaskRows:
+        if self.target is None:
+            raise self._no_target()
+        ref = self.target.sample(t)
+        J = terms.frame_jacobian(self.frame_index)[3:]
+        b = self.attractor(
+            ref.angular_acceleration, ref.angular_velocity, J @ terms.qd,
+            self.rotation_error(terms, ref), terms.frame_drift(self.frame_index)[3:],
+        )
+        return TaskRows(J, b)
+
+
+class FramePose(FrameTask):
+    """Position and orientation together (6 rows: linear then angular).
+
+    The target is a ``pin.SE3`` or a 4x4 homogeneous matrix, or a pair
+    ``(position trajectory, rotation)``. Gains may be 6-vectors.
+    """
+
+    type_name = "frame_pose"
+
+    def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
+        super().__init__(frame, kp, kd, 6)
+        self._position = FramePosition(frame, self.kp[:3], self.kd[:3])
+        self._orientation = FrameOrientation(frame, self.kp[3:], self.kd[3:])
+
+    def bind(self, robot: Robot) -> None:
+        super().bind(robot)
+        self._position.bind(robot)
+        self._orientation.bind(robot)
+
+    def set_target(self, target: pin.SE3 | npt.ArrayLike | tuple[Trajectory, npt.ArrayLike]) -> None:
+        """An SE3 / 4x4 pose, or ``(position trajectory or vector, 3x3 rotation)``."""
+        if isinstance(target, pin.SE3):
+            position, rotation = target.translation, target.rotation
+        elif isinstance(target, tuple):
+            position, rotation = target
+        else:
+            T = np.asarray(target, dtype=float)
+            if T.shape != (4, 4):
+                raise ShapeError(f"a pose target must be a pin.SE3, a 4x4 matrix or a pair, got shape {T.shape}")
+            position, rotation = T[:3, 3], T[:3, :3]
+        self._position.set_target(position)
+        self._orientation.set_target(rotation)
+
+    @property
+    def target(self) -> tuple[Trajectory | None, ConstantRotation | None]:
+        return self._position.target, self._orientation.target
+
+    def compute(self, terms: Terms, t: float) -> TaskRows:
+        lin = self._position.compute(terms, t)
+        ang = self._orientation.compute(terms, t)
+        return TaskRows(np.vstack([lin.A, ang.A]), np.concatenate([lin.b, ang.b]))
