@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/bench_tick.py [--ticks 5000] [--warmup 500] [--quick] [--json out.json]
-                                    [--breakdown] [--no-gc]
+                                    [--breakdown] [--no-gc] [--width 0.2] [--height 0.1]
+                                    [--only TEXT ...]
 
 Every case closes the loop on a simple plant: the command ``u`` of a tick drives
 a semi-implicit Euler step of the same model (``qdd = pin.aba(model, data, q, qd, u)``,
@@ -11,13 +12,17 @@ a semi-implicit Euler step of the same model (``qdd = pin.aba(model, data, q, qd
 ``robot.q_rest`` at rest, so the warm-started QP solvers see the state sequence a
 real controller sees. Only the ``ctrl.tick(q, qd, t)`` call is timed
 (``time.perf_counter_ns``); the plant step and the bookkeeping are not. The first
-``--warmup`` ticks are run but not recorded.
+``--warmup`` ticks are run but not recorded. Should the plant diverge (a non-finite state, or
+a joint speed above 100 rad/s: an unreachable target drives the undamped operational-space
+law into a singularity), it is put back at ``q_rest`` at rest and the ``resets`` column
+counts it; the trajectory time runs on.
 
 Stacks (task gains ``kp = 100``, ``kd = 20``; metric ``M^-1``):
 
 ``arm``
     level 0 ``FramePosition`` of the end-effector tracking a figure eight
-    (centre = the hand at ``q_rest``, 0.2 m x 0.1 m, period 4 s, plane ``yz``), and the
+    (centre = the hand at ``q_rest``, ``--width`` 0.2 m x ``--height`` 0.1 m, period 4 s, plane
+    ``yz``), and the
     joint-space command ``RestPosture(q_rest, kp=10, kd=6)`` with ``compensate=True``.
 ``3-level``
     level 0 the same ``FramePosition``, level 1 ``FrameOrientation`` holding the hand's
@@ -28,7 +33,7 @@ Stacks (task gains ``kp = 100``, ``kd = 20``; metric ``M^-1``):
 
 Columns: median and p99 of the per-tick time [µs], the mean and the maximum, the number
 of QPs per tick, the RMS tracking error of the hand position [mm] over the timed ticks,
-and the count of each :class:`wbc.TickStatus` over the timed ticks. The status is read
+the plant resets, and the count of each :class:`wbc.TickStatus` over the timed ticks. The status is read
 from a subclass of :class:`wbc.Controller` whose ``solve`` keeps its last
 :class:`wbc.TickResult` (``tick`` calls ``solve``), which adds one Python call (well
 under 1 µs) to each timed tick.
@@ -80,8 +85,21 @@ REST_KP, REST_KD = 10.0, 6.0
 """gains of the rest posture / posture task"""
 ROBOTS = ("panda", "talos_arm")
 ARM_SOLVERS = ("oracle", "proxsuite", "osqp", "qpsolvers:daqp")
+ARM_STACKS = ("arm", "3-level")
 STATUSES = tuple(s.value for s in TickStatus)
-PROGRESS_EVERY = 250
+PROGRESS_EVERY = 50
+QD_RESET = 100.0
+"""a joint speed [rad/s] above which the plant counts as diverged and is reset"""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What every case shares: timed and warm-up ticks, and the figure eight's size [m]."""
+
+    ticks: int
+    warmup: int
+    width: float = 0.2
+    height: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -111,6 +129,7 @@ class CaseResult:
     max_us: float
     qp_per_tick: float
     tracking_rms_mm: float
+    resets: int
     statuses: dict[str, int]
 
 
@@ -157,13 +176,20 @@ class Plant:
     def __init__(self, robot: Robot) -> None:
         self.model = robot.model
         self.data = robot.model.createData()
-        self.q: Array = robot.q_rest.copy()
+        self.q_rest = robot.q_rest.copy()
+        self.q: Array = self.q_rest.copy()
         self.qd: Array = np.zeros(robot.nv)
 
-    def step(self, u: Array) -> None:
-        qdd = pin.aba(self.model, self.data, self.q, self.qd, u)
-        self.qd = self.qd + DT * qdd
-        self.q = pin.integrate(self.model, self.q, DT * self.qd)
+    def step(self, u: Array) -> bool:
+        """Advance by ``DT`` under ``u``; if the state diverges, reset it to rest and return True."""
+        with np.errstate(all="ignore"):
+            qdd = pin.aba(self.model, self.data, self.q, self.qd, u)
+            self.qd = self.qd + DT * qdd
+            self.q = pin.integrate(self.model, self.q, DT * self.qd)
+        if np.all(np.isfinite(self.q)) and np.all(np.abs(self.qd) <= QD_RESET):  # False for NaN too
+            return False
+        self.q, self.qd = self.q_rest.copy(), np.zeros_like(self.qd)
+        return True
 
 
 def hand_pose_at_rest(robot: Robot, frame: str) -> tuple[Array, Array]:
@@ -180,11 +206,11 @@ def end_effector(robot: Robot) -> str:
     return frame
 
 
-def make_controller(robot: Robot, case: Case) -> tuple[RecordingController, FigureEight]:
+def make_controller(robot: Robot, case: Case, settings: Settings) -> tuple[RecordingController, FigureEight]:
     """The controller of ``case`` (``terms`` cases get the ``arm`` stack with the oracle) and its hand target."""
     frame = end_effector(robot)
     center, rotation = hand_pose_at_rest(robot, frame)
-    eight = FigureEight(center, width=0.2, height=0.1, period=4.0, plane="yz")
+    eight = FigureEight(center, width=settings.width, height=settings.height, period=4.0, plane="yz")
     if case.stack == "terms":
         solver, cascade = "oracle", "gauss"
     else:
@@ -206,18 +232,24 @@ def make_controller(robot: Robot, case: Case) -> tuple[RecordingController, Figu
 
 
 class Progress:
-    """A tick counter on stderr (in place on a terminal, one line per case otherwise)."""
+    """A tick counter on stderr: in place on a terminal, else a line every few seconds of a long case."""
 
     def __init__(self, index: int, count: int, label: str, total: int) -> None:
         self.prefix = f"[{index}/{count}] {label}"
         self.total = total
         self.tty = sys.stderr.isatty()
+        self.interval = 0.25 if self.tty else 10.0
+        self.last = time.monotonic()
         if not self.tty:
             print(f"{self.prefix}: {total} ticks", file=sys.stderr, flush=True)
 
     def update(self, k: int) -> None:
-        if self.tty and k % PROGRESS_EVERY == 0:
-            print(f"\r{self.prefix}: {k}/{self.total}", end="", file=sys.stderr, flush=True)
+        if k % PROGRESS_EVERY:
+            return
+        now = time.monotonic()
+        if now - self.last >= self.interval:
+            self.last = now
+            print(f"\r{self.prefix}: {k}/{self.total}", end="" if self.tty else "\n", file=sys.stderr, flush=True)
 
     def done(self) -> None:
         if self.tty:
@@ -232,13 +264,14 @@ def closed_loop(
     warmup: int,
     progress: Progress,
     timed: Callable[[Array, Array, float], None] | None = None,
-) -> tuple[npt.NDArray[np.int64], Counter[str], int, float]:
+) -> tuple[npt.NDArray[np.int64], Counter[str], int, float, int]:
     """Run ``warmup + n_ticks`` closed-loop ticks; time ``ctrl.tick`` (or ``timed`` if given, then tick untimed).
 
-    Returns the per-tick times [ns] of the last ``n_ticks`` ticks, their status counts, their QP count and
-    the RMS hand tracking error [m].
+    Returns the per-tick times [ns] of the last ``n_ticks`` ticks, their status counts, their QP count,
+    the RMS hand tracking error [m] and the number of plant resets over them.
     """
     plant = Plant(robot)
+    resets = 0
     frame_id = robot.frame_id(end_effector(robot))
     samples = np.empty(n_ticks, dtype=np.int64)
     statuses: Counter[str] = Counter()
@@ -267,21 +300,24 @@ def closed_loop(
             # robot.data holds the kinematics of this tick's state (ctrl.tick ran robot.terms last)
             error = robot.data.oMf[frame_id].translation - eight.sample(t).position
             squared_error += float(error @ error)
-        plant.step(u)
+        if plant.step(u) and k >= warmup:
+            resets += 1
         progress.update(k + 1)
     progress.done()
-    return samples, statuses, qp_count, (squared_error / max(n_ticks, 1)) ** 0.5
+    return samples, statuses, qp_count, (squared_error / max(n_ticks, 1)) ** 0.5, resets
 
 
-def run_case(case: Case, n_ticks: int, warmup: int, progress: Progress) -> CaseResult:
+def run_case(case: Case, settings: Settings, progress: Progress) -> CaseResult:
     robot = wbc.load_robot(case.robot)  # a fresh robot (and pinocchio data) per case
-    ctrl, eight = make_controller(robot, case)
+    ctrl, eight = make_controller(robot, case, settings)
+    n_ticks = settings.ticks
 
     def terms_only(q: Array, qd: Array, t: float) -> None:
         robot.terms(q, qd)
 
     timed = terms_only if case.stack == "terms" else None
-    samples, statuses, qp_count, rms = closed_loop(robot, ctrl, eight, n_ticks, warmup, progress, timed)
+    samples, statuses, qp_count, rms, resets = closed_loop(robot, ctrl, eight, n_ticks, settings.warmup, progress,
+                                                           timed)
     us = samples / 1e3
     return CaseResult(
         case=case,
@@ -292,6 +328,7 @@ def run_case(case: Case, n_ticks: int, warmup: int, progress: Progress) -> CaseR
         max_us=float(np.max(us)),
         qp_per_tick=qp_count / n_ticks if case.stack != "terms" else 0.0,
         tracking_rms_mm=1e3 * rms,
+        resets=resets,
         statuses={s: statuses[s] for s in STATUSES if statuses[s]} if case.stack != "terms" else {},
     )
 
@@ -320,7 +357,7 @@ class Breakdown:
     mean_us: dict[str, float]
 
 
-def run_breakdown(case: Case, n_ticks: int, warmup: int, progress: Progress) -> Breakdown:
+def run_breakdown(case: Case, settings: Settings, progress: Progress) -> Breakdown:
     """Stage times of ``case`` on the closed-loop states (see :data:`BREAKDOWN_NOTES`).
 
     A second controller with the same stack and its own timed backend (its own warm start) goes
@@ -328,8 +365,9 @@ def run_breakdown(case: Case, n_ticks: int, warmup: int, progress: Progress) -> 
     that drives the plant is timed as a whole on the same state, for comparison with the sum.
     """
     robot = wbc.load_robot(case.robot)
-    ctrl, _ = make_controller(robot, case)
-    probe, _ = make_controller(robot, case)
+    ctrl, _ = make_controller(robot, case, settings)
+    probe, _ = make_controller(robot, case, settings)
+    n_ticks, warmup = settings.ticks, settings.warmup
     assert probe.backend is not None, "the breakdown needs a QP solver"
     backend = TimedBackend(probe.backend)
     limits = (np.eye(robot.nu), -robot.effort_limit, robot.effort_limit.copy()) if case.limits else None
@@ -386,7 +424,7 @@ def run_breakdown(case: Case, n_ticks: int, warmup: int, progress: Progress) -> 
 
 HEADER = (
     f"{'robot':<10} {'stack':<8} {'solver':<15} {'cascade':<14} {'limits':<6} {'median µs':>10} {'p99 µs':>9} "
-    f"{'mean µs':>9} {'max µs':>9} {'QP/tick':>7} {'track mm':>8}  status"
+    f"{'mean µs':>9} {'max µs':>9} {'QP/tick':>7} {'track mm':>8} {'resets':>6}  status"
 )
 
 
@@ -396,8 +434,8 @@ def format_row(r: CaseResult) -> str:
     qps = f"{r.qp_per_tick:7.2f}" if c.stack != "terms" else f"{'-':>7}"
     return (
         f"{c.robot:<10} {c.stack:<8} {c.solver:<15} {c.cascade:<14} {'yes' if c.limits else 'no':<6} "
-        f"{r.median_us:10.1f} {r.p99_us:9.1f} {r.mean_us:9.1f} {r.max_us:9.1f} {qps} {r.tracking_rms_mm:8.2f}  "
-        f"{statuses}"
+        f"{r.median_us:10.1f} {r.p99_us:9.1f} {r.mean_us:9.1f} {r.max_us:9.1f} {qps} {r.tracking_rms_mm:8.2f} "
+        f"{r.resets:6d}  {statuses}"
     )
 
 
@@ -440,6 +478,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--json", metavar="PATH", help="also write the results to this JSON file")
     parser.add_argument("--breakdown", action="store_true", help="also time the stages of a proxsuite tick")
     parser.add_argument("--no-gc", action="store_true", help="disable the garbage collector while timing")
+    parser.add_argument("--only", metavar="TEXT", action="append", default=[],
+                        help="run only the cases whose label (e.g. 'talos_arm arm proxsuite gauss limits') contains "
+                             "TEXT; repeat to give several")
+    parser.add_argument("--width", type=float, default=0.2, help="figure-eight width (horizontal, y) [m]")
+    parser.add_argument("--height", type=float, default=0.1, help="figure-eight height (vertical, z) [m]")
     args = parser.parse_args(argv)
     if args.ticks is None:
         args.ticks = 300 if args.quick else 5000
@@ -447,19 +490,27 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.warmup = 50 if args.quick else 500
     if args.ticks < 1 or args.warmup < 0:
         parser.error("--ticks must be >= 1 and --warmup >= 0")
+    if not (args.width > 0 and args.height > 0):
+        parser.error("--width and --height must be > 0")
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    settings = Settings(ticks=args.ticks, warmup=args.warmup, width=args.width, height=args.height)
     env = environment()
-    cases = all_cases()
+    def selected(case: Case) -> bool:
+        return not args.only or any(text in case.label for text in args.only)
+
+    cases = [case for case in all_cases() if selected(case)]
     breakdown_cases = [
-        Case(robot, stack, "proxsuite", "gauss", False) for robot in ROBOTS for stack in ("arm", "3-level")
+        case for case in (Case(robot, stack, "proxsuite", "gauss", False) for robot in ROBOTS for stack in ARM_STACKS)
+        if selected(case)
     ] if args.breakdown else []
     count = len(cases) + len(breakdown_cases)
-    print(f"wbc tick benchmark: {args.ticks} timed ticks per case after {args.warmup} warm-up ticks, dt = {DT} s, "
-          f"gc {'off' if args.no_gc else 'on'}")
+    total = settings.ticks + settings.warmup
+    print(f"wbc tick benchmark: {settings.ticks} timed ticks per case after {settings.warmup} warm-up ticks, "
+          f"dt = {DT} s, figure eight {settings.width} m x {settings.height} m, gc {'off' if args.no_gc else 'on'}")
     print(f"python {env['python']} on {env['platform']}; "
           + ", ".join(f"{k} {v}" for k, v in env["versions"].items()))
     results: list[CaseResult] = []
@@ -470,12 +521,9 @@ def main(argv: list[str] | None = None) -> int:
             gc.disable()
         try:
             for i, case in enumerate(cases, 1):
-                results.append(run_case(case, args.ticks, args.warmup, Progress(i, count, case.label, args.ticks
-                                                                                 + args.warmup)))
+                results.append(run_case(case, settings, Progress(i, count, case.label, total)))
             for i, case in enumerate(breakdown_cases, len(cases) + 1):
-                breakdowns.append(run_breakdown(case, args.ticks, args.warmup,
-                                                Progress(i, count, "breakdown " + case.label,
-                                                         args.ticks + args.warmup)))
+                breakdowns.append(run_breakdown(case, settings, Progress(i, count, "breakdown " + case.label, total)))
         finally:
             gc.enable()
     print()
@@ -487,8 +535,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(format_breakdown(breakdowns)))
     if args.json:
         payload = {
-            "ticks": args.ticks,
-            "warmup": args.warmup,
+            "settings": asdict(settings),
             "dt": DT,
             "gc": not args.no_gc,
             "environment": env,

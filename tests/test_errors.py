@@ -168,7 +168,7 @@ class FailingBackend(Backend):
     name = "failing"
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        return QPSolution(np.full(problem.n, np.nan), False, "made to fail", 0, float("inf"))
+        return QPSolution(np.full(problem.n, np.nan), False, "made to fail", 0)
 
 
 def test_failed_solve_returns_the_documented_fallback(panda: wbc.Robot) -> None:

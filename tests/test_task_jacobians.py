@@ -546,20 +546,34 @@ def test_compute_without_target_is_a_task_error(make: Callable[[], wbc.tasks.Tas
         task.compute(robot.terms(robot.q_rest, np.zeros(robot.nv)), 0.0)
 
 
-def test_unbound_joint_task_is_a_task_error() -> None:
+TASKS_WITH_TARGET = [
+    lambda: _with_target(FramePosition("panda_hand", 1.0, 1.0), [0.3, 0.0, 0.5]),
+    lambda: _with_target(FrameOrientation("panda_hand", 1.0, 1.0), np.eye(3)),
+    lambda: _with_target(FramePose("panda_hand", 1.0, 1.0), pin.SE3.Identity()),
+    lambda: Posture(np.zeros(7), 1.0, 1.0),
+]
+
+
+def _with_target(task: FramePosition | FrameOrientation | FramePose, target: object) -> wbc.tasks.Task:
+    task.set_target(target)  # type: ignore[arg-type]
+    return task
+
+
+@pytest.mark.parametrize("make", TASKS_WITH_TARGET)
+def test_unbound_task_is_a_task_error(make: Callable[[], wbc.tasks.Task]) -> None:
     robot = get_robot("panda")
-    task = Posture(np.zeros(7), 1.0, 1.0)
     with pytest.raises(TaskError, match="not bound"):
-        task.compute(robot.terms(robot.q_rest, np.zeros(robot.nv)), 0.0)
+        make().compute(robot.terms(robot.q_rest, np.zeros(robot.nv)), 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: frame tasks do not check they are bound (frame_index -1)")
-def test_unbound_frame_task_is_a_task_error() -> None:
-    robot = get_robot("panda")
-    task = FramePosition("panda_hand", 1.0, 1.0)
-    task.set_target([0.3, 0.0, 0.5])
+@pytest.mark.parametrize("make", TASKS_WITH_TARGET)
+def test_terms_of_another_robot_are_a_task_error(make: Callable[[], wbc.tasks.Task]) -> None:
+    panda, other = get_robot("panda"), wbc.load_robot("panda")  # same model, another Robot object
+    task = make()
+    task.bind(panda)
+    task.compute(panda.terms(panda.q_rest, np.zeros(7)), 0.0)
     with pytest.raises(TaskError):
-        task.compute(robot.terms(robot.q_rest, np.zeros(robot.nv)), 0.0)
+        task.compute(other.terms(other.q_rest, np.zeros(7)), 0.0)
 
 
 def test_target_shapes_are_checked() -> None:

@@ -31,6 +31,7 @@ skipped (checked by a Cholesky factorisation of the stacked rows' Gram matrix).
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -38,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
+import scipy.linalg.lapack
 
 from wbc.errors import UnknownChoiceError
 from wbc.qp.backends import Backend
@@ -119,10 +121,28 @@ class CascadeResult(NamedTuple):
     message: str
 
 
+_EMPTY = np.zeros(0)
+_EMPTY_ROWS: dict[int, Array] = {}
+
+
+def _empty_rows(n: int) -> tuple[Array, Array]:
+    """A ``(0, n)`` block and its ``(0,)`` right-hand side (shared, never written to)."""
+    rows = _EMPTY_ROWS.get(n)
+    if rows is None:
+        rows = _EMPTY_ROWS[n] = np.zeros((0, n))
+    return rows, _EMPTY
+
+
+def _row_norms(E: Array) -> Array:
+    """Euclidean norm of each row, zero rows counted as 1."""
+    norms = np.sqrt(np.einsum("ij,ij->i", E, E))
+    norms[norms == 0] = 1.0
+    return norms
+
+
 def _unit_rows(E: Array, e: Array) -> tuple[Array, Array]:
     """Rows of ``E x = e`` scaled to unit norm (zero rows left as they are)."""
-    norms = np.linalg.norm(E, axis=1)
-    norms[norms == 0] = 1.0
+    norms = _row_norms(E)
     return E / norms[:, None], e / norms
 
 
@@ -141,18 +161,19 @@ def independent_rows(levels: list[Level]) -> list[Level]:
 
 
 def full_row_rank(E: Array) -> bool:
-    """True when the rows of ``E`` are linearly independent (numerically)."""
-    if E.shape[0] == 0:
+    """True when the rows of ``E`` are linearly independent (numerically): the Cholesky factor of
+    ``E E^T`` exists and its pivots stay above :data:`RANK_TOLERANCE` of the largest diagonal entry."""
+    k = E.shape[0]
+    if k == 0:
         return True
-    if E.shape[0] > E.shape[1]:
+    if k > E.shape[1]:
         return False
     G = E @ E.T
-    try:
-        L = np.linalg.cholesky(G)
-    except np.linalg.LinAlgError:
+    L, info = scipy.linalg.lapack.dpotrf(G, lower=1, clean=0)
+    if info != 0:
         return False
-    scale = float(np.max(np.diag(G)))
-    return bool(scale > 0 and np.min(np.diag(L)) ** 2 > RANK_TOLERANCE * scale)
+    d = L.diagonal()
+    return bool(d.min() ** 2 > RANK_TOLERANCE * G.diagonal().max())
 
 
 @dataclass
@@ -174,16 +195,21 @@ class _Run:
         the backend's absolute tolerances relative: ``M^-2`` on an arm spans six decades.
         """
         h = self.hierarchy
-        all_eqs = eqs + ([h.equality] if h.equality is not None else [])
-        A, b = _unit_rows(np.vstack([lv.E for lv in all_eqs]), np.concatenate([lv.e for lv in all_eqs])) \
-            if all_eqs else (None, None)
-        C, lo, hi = h.inequality if h.inequality is not None and bounded else (None, None, None)
-        if C is not None and lo is not None and hi is not None:
-            norms = np.linalg.norm(C, axis=1)
-            norms[norms == 0] = 1.0
+        all_eqs = eqs if h.equality is None else [*eqs, h.equality]
+        if len(all_eqs) == 1:
+            A, b = _unit_rows(*all_eqs[0])
+        elif all_eqs:
+            A, b = _unit_rows(np.vstack([lv.E for lv in all_eqs]), np.concatenate([lv.e for lv in all_eqs]))
+        else:
+            A, b = _empty_rows(h.n)
+        if h.inequality is not None and bounded:
+            C, lo, hi = h.inequality
+            norms = _row_norms(C)
             C, lo, hi = C / norms[:, None], lo / norms, hi / norms
-        scale = 1.0 / max(float(np.max(np.abs(np.diag(H)))), 1e-300)
-        sol = self.backend.solve(QPProblem.make(scale * H, scale * g, A, b, C, lo, hi), slot)
+        else:
+            C, lo, hi = _empty_rows(h.n) + (_EMPTY,)
+        scale = 1.0 / max(float(H.diagonal().max()), 1e-300)  # never <= 0: H is PSD and nonzero
+        sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot)
         self.qp_count += 1
         if not sol.found:
             self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
@@ -193,7 +219,7 @@ class _Run:
     def closest(self, x_ref: Array, eqs: list[Level], slot: str, bounded: bool = True) -> Array | None:
         """``argmin ||x - x_ref||_H0`` subject to ``eqs`` and the hierarchy's hard constraints."""
         H0 = self.hierarchy.cost
-        sol = self.solve(H0, -H0 @ x_ref, eqs, slot, bounded)
+        sol = self.solve(H0, H0 @ -x_ref, eqs, slot, bounded)
         return None if sol is None else sol.x
 
     def least_squares(
@@ -217,6 +243,10 @@ class _Run:
 
 
 def _level_fits(level: Level, kept: list[Level], equality: Level | None) -> bool:
+    """Can ``level`` be imposed exactly beside ``kept`` (and the hard equality)? Yes when the
+    stacked rows are independent; that needs no QP, only a small Cholesky factorisation."""
+    if not kept and equality is None:
+        return full_row_rank(level.E)
     rows = [lv.E for lv in kept] + [level.E] + ([equality.E] if equality is not None else [])
     return full_row_rank(np.vstack(rows))
 
@@ -232,7 +262,7 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> Cas
             np.full(hierarchy.n, np.nan), CascadeStatus.FAILED, np.full(len(hierarchy.levels), np.nan),
             run.qp_count, run.failure or "non-finite solution",
         )
-    residuals = np.array([float(np.linalg.norm(lv.E @ x - lv.e)) for lv in hierarchy.levels])
+    residuals = np.array([math.sqrt(r @ r) for r in (lv.E @ x - lv.e for lv in hierarchy.levels)])
     status = CascadeStatus.LEAST_SQUARES if run.relaxed else CascadeStatus.SOLVED
     return CascadeResult(x, status, residuals, run.qp_count, "")
 

@@ -61,6 +61,13 @@ class TickStatus(enum.Enum):
     """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
 
 
+_TICK_STATUS = {
+    CascadeStatus.SOLVED: TickStatus.SOLVED,
+    CascadeStatus.LEAST_SQUARES: TickStatus.LEAST_SQUARES,
+    CascadeStatus.FAILED: TickStatus.FALLBACK,
+}
+
+
 class TickResult(NamedTuple):
     """``u`` (shape ``(nu,)``, always finite), ``status``, the resulting ``qdd`` for the model,
     the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message."""
@@ -253,20 +260,20 @@ class Controller:
         if self.backend is None:
             u = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
-            if not np.all(np.isfinite(u)):
+            if not math.isfinite(u @ u):
                 status, message = TickStatus.FALLBACK, "closed form not finite"
+            residuals = None
         else:
             result = solve_cascade(problem.hierarchy, self.cascade, self.backend)
             u, qp_count, message = result.x, result.qp_count, result.message
-            status = {
-                CascadeStatus.SOLVED: TickStatus.SOLVED,
-                CascadeStatus.LEAST_SQUARES: TickStatus.LEAST_SQUARES,
-                CascadeStatus.FAILED: TickStatus.FALLBACK,
-            }[result.status]
+            status = _TICK_STATUS[result.status]
+            residuals = result.residuals  # E x - e of each level is A qdd - b
         if status is TickStatus.FALLBACK:
             u = self.fallback_command(terms)
+            residuals = None
         qdd = terms.Minv @ (u - terms.h)
-        residuals = np.array([float(np.linalg.norm(A @ qdd - b)) for A, b in problem.task_levels])
+        if residuals is None:
+            residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
         return TickResult(u, status, qdd, residuals, qp_count, message)
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:

@@ -12,7 +12,8 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -176,13 +177,12 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(arr @ arr):  # one reduction; NaN, inf (or |x| > 1e154) end here
         bad = np.flatnonzero(~np.isfinite(arr)).tolist()
         raise InvalidState(f"{name} must be finite; entries {bad} are NaN or inf")
     return arr
 
 
-@dataclass
 class Terms:
     """Everything a task may read at one tick; computed by :meth:`Robot.terms`.
 
@@ -191,15 +191,18 @@ class Terms:
     Frame quantities are computed on first use and cached for this tick only.
     """
 
-    robot: Robot
-    q: Array
-    qd: Array
-    M: Array
-    Minv: Array
-    h: Array
-    g: Array
-    _jacobians: dict[int, Array] = field(default_factory=dict, repr=False)
-    _com_drift: Array | None = field(default=None, repr=False)
+    __slots__ = ("M", "Minv", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
+
+    def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, Minv: Array, h: Array, g: Array) -> None:
+        self.robot = robot
+        self.q = q
+        self.qd = qd
+        self.M = M
+        self.Minv = Minv
+        self.h = h
+        self.g = g
+        self._jacobians: dict[int, Array] = {}
+        self._com_drift: Array | None = None
 
     def frame_placement(self, frame: int) -> pin.SE3:
         """World placement of frame ``frame`` (by index)."""

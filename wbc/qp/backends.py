@@ -17,6 +17,7 @@ solver name              backend                             tolerance (absolute
 from __future__ import annotations
 
 import importlib.util
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -51,9 +52,8 @@ class Backend(ABC):
 
 def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
     x = np.array(x, dtype=float) if x is not None else np.full(problem.n, np.nan)
-    found = bool(ok and x.shape == (problem.n,) and np.all(np.isfinite(x)))
-    residual = problem.primal_residual(x) if found else float("inf")
-    return QPSolution(x, found, status, iterations, residual)
+    found = bool(ok and x.shape == (problem.n,) and math.isfinite(x @ x))
+    return QPSolution(x, found, status, iterations)
 
 
 class ProxsuiteBackend(Backend):
@@ -90,7 +90,7 @@ class ProxsuiteBackend(Backend):
             qp.init(problem.H, problem.g, A, b, C, lo, hi)
             self._qps[key] = qp
         else:
-            qp.update(H=problem.H, g=problem.g, A=A, b=b, C=C, l=lo, u=hi, update_preconditioner=True)
+            qp.update(H=problem.H, g=problem.g, A=A, b=b, C=C, l=lo, u=hi, update_preconditioner=False)
         qp.solve()
         info = qp.results.info
         status = str(info.status).rsplit(".", 1)[-1]

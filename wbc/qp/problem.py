@@ -77,10 +77,10 @@ class QPProblem(NamedTuple):
 
 
 class QPSolution(NamedTuple):
-    """``x`` (NaN-free only when ``found``), the backend's status text, iterations, and residual."""
+    """``x`` (finite only when ``found``), the backend's status text and its iteration count.
+    ``QPProblem.primal_residual(x)`` gives the constraint violation on demand."""
 
     x: Array
     found: bool
     status: str
     iterations: int
-    primal_residual: float

@@ -52,9 +52,12 @@ class Task(ABC):
         """Resolve names (frames, joints) against ``robot``; raises if any is unknown."""
         self.robot = robot
 
-    def _bound(self) -> Robot:
+    def _bound(self, terms: Terms | None = None) -> Robot:
+        """The robot this task is bound to; raises if it is unbound or ``terms`` are another robot's."""
         if self.robot is None:
             raise TaskError(f"{type(self).__name__} is not bound to a robot; add it to a Controller first")
+        if terms is not None and terms.robot is not self.robot:
+            raise TaskError(f"{type(self).__name__} is bound to {self.robot.name!r}, not to {terms.robot.name!r}")
         return self.robot
 
     @abstractmethod

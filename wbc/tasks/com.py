@@ -28,6 +28,7 @@ class CoM(Task):
         self.target = _as_trajectory(target, 3)
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
+        self._bound(terms)
         if self.target is None:
             raise TaskError("CoM has no target; call set_target first")
         ref = self.target.sample(t)

@@ -55,6 +55,7 @@ class FramePosition(FrameTask):
         return np.asarray(terms.frame_placement(self.frame_index).translation)
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
+        self._bound(terms)
         if self.target is None:
             raise self._no_target()
         ref = self.target.sample(t)
@@ -89,6 +90,7 @@ class FrameOrientation(FrameTask):
         return np.asarray(pin.log3(ref.rotation @ R.T))
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
+        self._bound(terms)
         if self.target is None:
             raise self._no_target()
         ref = self.target.sample(t)

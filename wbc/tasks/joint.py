@@ -63,14 +63,14 @@ class JointTrajectory(Task):
 
     def error(self, terms: Terms, t: float) -> Array:
         """``q_d(t) - q`` on the tracked joints (manifold difference)."""
-        robot = self._bound()
+        robot = self._bound(terms)
         q_full = self._q_full
         q_full[:] = terms.q
         q_full[self._q_idx] = self.trajectory.sample(t).position
         return np.asarray(pin.difference(robot.model, terms.q, q_full)[self._v_idx])
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
-        self._bound()
+        self._bound(terms)
         ref = self.trajectory.sample(t)
         err = self.error(terms, t)
         b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_idx], err, 0.0 * err)
