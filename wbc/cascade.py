@@ -135,7 +135,7 @@ def _empty_rows(n: int) -> tuple[Array, Array]:
 
 def _row_norms(E: Array) -> Array:
     """Euclidean norm of each row, zero rows counted as 1."""
-    norms = np.sqrt(np.einsum("ij,ij->i", E, E))
+    norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
     norms[norms == 0] = 1.0
     return norms
 
@@ -207,7 +207,7 @@ class _Run:
             norms = _row_norms(C)
             C, lo, hi = C / norms[:, None], lo / norms, hi / norms
         else:
-            C, lo, hi = _empty_rows(h.n) + (_EMPTY,)
+            C, lo, hi = (*_empty_rows(h.n), _EMPTY)
         scale = 1.0 / max(float(H.diagonal().max()), 1e-300)  # never <= 0: H is PSD and nonzero
         sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot)
         self.qp_count += 1
