@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_tick.py [--ticks 5000] [--warmup 500] [--quick] [--json out.json]
-                                    [--breakdown] [--no-gc] [--width 0.2] [--height 0.1]
+                                    [--breakdown] [--no-gc] [--width 0.1] [--height 0.1]
                                     [--only TEXT ...]
 
 Every case closes the loop on a simple plant: the command ``u`` of a tick drives
@@ -21,7 +21,7 @@ Stacks (task gains ``kp = 100``, ``kd = 20``; metric ``M^-1``):
 
 ``arm``
     level 0 ``FramePosition`` of the end-effector tracking a figure eight
-    (centre = the hand at ``q_rest``, ``--width`` 0.2 m x ``--height`` 0.1 m, period 4 s, plane
+    (centre = the hand at ``q_rest``, ``--width`` 0.1 m x ``--height`` 0.1 m (inside both arms' reach), period 4 s, plane
     ``yz``), and the
     joint-space command ``RestPosture(q_rest, kp=10, kd=6)`` with ``compensate=True``.
 ``3-level``
@@ -41,8 +41,9 @@ under 1 µs) to each timed tick.
 ``--breakdown`` adds, for the proxsuite ``arm`` and ``3-level`` (gauss) cases, where a
 tick's time goes: a second controller with the same stack and its own (timed) backend
 goes through the steps of ``Controller.solve`` one public call at a time (``robot.terms``,
-``task_levels``, ``joint_space_command``, the level assembly, ``wbc.solve_cascade``, the
-residuals) on the same states as the controller that drives the plant.
+``task_levels``, ``joint_space_command``, the level assembly, ``wbc.solve_cascade``, ``qdd``)
+on the same states as the controller that drives the plant; the ``sum`` and ``tick`` rows
+show whether that mirror still matches ``Controller.solve``.
 
 This is a benchmark, not a test: nothing is asserted.
 """
@@ -98,7 +99,7 @@ class Settings:
 
     ticks: int
     warmup: int
-    width: float = 0.2
+    width: float = 0.1
     height: float = 0.1
 
 
@@ -342,8 +343,8 @@ BREAKDOWN_NOTES = {
     "u1": "ctrl.joint_space_command(terms, t): RestPosture (or 0) + h",
     "assembly": "metric N, E = A M^-1, e = b + E h per level, Hierarchy (as in Controller.build)",
     "backend": "Backend.solve calls inside solve_cascade: QP conversion, solver, solution check",
-    "cascade-other": "solve_cascade minus backend: rank checks, stacking, QPProblem.make, residuals",
-    "post": "qdd = M^-1 (u - h), per-level residuals (as in Controller.solve)",
+    "cascade-other": "solve_cascade minus backend: rank checks, row scaling, stacking, QPProblem, residuals",
+    "post": "qdd = M^-1 (u - h) (as in Controller.solve, which takes the residuals from the cascade)",
     "sum": "sum of the stages above",
     "tick": "ctrl.tick(q, qd, t) of the controller that drives the plant, same state",
 }
@@ -395,8 +396,7 @@ def run_breakdown(case: Case, settings: Settings, progress: Progress) -> Breakdo
         backend.elapsed_ns = 0
         result = wbc.solve_cascade(hierarchy, probe.cascade, backend)
         t5 = clock()
-        qdd = terms.Minv @ (result.x - terms.h)
-        np.array([float(np.linalg.norm(A @ qdd - b)) for A, b in task_levels])
+        terms.Minv @ (result.x - terms.h)  # qdd (the residuals come with the cascade's result)
         t6 = clock()
         u = ctrl.tick(q, qd, t)
         t7 = clock()
@@ -481,7 +481,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--only", metavar="TEXT", action="append", default=[],
                         help="run only the cases whose label (e.g. 'talos_arm arm proxsuite gauss limits') contains "
                              "TEXT; repeat to give several")
-    parser.add_argument("--width", type=float, default=0.2, help="figure-eight width (horizontal, y) [m]")
+    parser.add_argument("--width", type=float, default=0.1, help="figure-eight width (horizontal, y) [m]")
     parser.add_argument("--height", type=float, default=0.1, help="figure-eight height (vertical, z) [m]")
     args = parser.parse_args(argv)
     if args.ticks is None:

@@ -216,26 +216,57 @@ class _Run:
             return None
         return sol
 
+    def bounded(self, bounded: bool) -> bool:
+        """Whether a QP asked to be ``bounded`` really has inequalities."""
+        return bounded and self.hierarchy.inequality is not None
+
     def closest(self, x_ref: Array, eqs: list[Level], slot: str, bounded: bool = True) -> Array | None:
-        """``argmin ||x - x_ref||_H0`` subject to ``eqs`` and the hierarchy's hard constraints."""
-        H0 = self.hierarchy.cost
+        """``argmin ||x - x_ref||_H0`` subject to ``eqs`` and the hierarchy's hard constraints.
+
+        When the equalities (checked independent by the caller) number ``n``, their one
+        solution is the answer and a linear solve replaces the QP; with inequalities it must
+        also satisfy them, or there is no answer.
+        """
+        h = self.hierarchy
+        all_eqs = eqs if h.equality is None else [*eqs, h.equality]
+        if sum(lv.e.size for lv in all_eqs) == h.n:
+            A = np.vstack([lv.E for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].E
+            b = np.concatenate([lv.e for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].e
+            x: Array = np.linalg.solve(A, b)
+            inequality = h.inequality if bounded else None
+            if inequality is not None:
+                C, lo, hi = inequality
+                cx = C @ x
+                tol = 1e-9 * (1.0 + np.abs(cx))
+                if np.any(cx < lo - tol) or np.any(cx > hi + tol):
+                    self.failure = f"{slot}: the only point of the equalities violates the inequalities"
+                    return None
+            return x
+        H0 = h.cost
         sol = self.solve(H0, H0 @ -x_ref, eqs, slot, bounded)
         return None if sol is None else sol.x
 
     def least_squares(
-        self, level: Level, eqs: list[Level], slot: str, bounded: bool = True
+        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True
     ) -> tuple[list[Level], Array] | None:
-        """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2`` (plus a vanishing
-        ``H0`` term for backends that need a strictly convex QP). Returns ``eqs + [level]``
-        re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``): consistent by construction, so its
-        linearly dependent rows can be dropped without changing the solution set; and ``x*``."""
+        """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2``.
+
+        Where inequalities are imposed, or the backend needs a strictly convex QP, the cost
+        gains ``eps ||x - x_ref||_H0^2`` with ``eps`` :data:`STRICT_CONVEXITY` relative: then
+        ``x*`` is (to that relative bias) the ``H0``-closest minimiser itself, and no second QP
+        is needed, which matters because with an active bound that second QP is degenerate.
+
+        Returns ``eqs + [level]`` re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``):
+        consistent by construction, so its linearly dependent rows can be dropped without
+        changing the solution set; and ``x*``.
+        """
         self.relaxed = True
         E, e = level
         H, g = E.T @ E, -E.T @ e
-        if self.backend.needs_strictly_convex:
+        if self.bounded(bounded) or self.backend.needs_strictly_convex:
             H0 = self.hierarchy.cost
             eps = STRICT_CONVEXITY * float(np.trace(H)) / float(np.trace(H0))
-            H, g = H + eps * H0, g - eps * H0 @ self.hierarchy.reference
+            H, g = H + eps * H0, g - eps * H0 @ x_ref
         sol = self.solve(H, g, eqs, slot + ":ls", bounded)
         if sol is None:
             return None
@@ -278,7 +309,7 @@ def _gauss(run: _Run) -> Array | None:
         fits = _level_fits(level, [], h.equality)
         x_new = run.closest(x, [level], slot, bounded) if fits else None
         if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
-            met = run.least_squares(level, [], slot, bounded)
+            met = run.least_squares(level, [], slot, x, bounded)
             x_new = None if met is None else _closest_or_unique(run, x, *met, slot, bounded)
         if x_new is None:
             return None
@@ -291,25 +322,30 @@ def _gauss(run: _Run) -> Array | None:
 def _closest_or_unique(
     run: _Run, x_ref: Array, kept: list[Level], x_kept: Array, slot: str, bounded: bool = True
 ) -> Array | None:
-    """``argmin ||x - x_ref||_H0`` on ``kept``; when ``kept`` has ``n`` independent rows its only
-    point is ``x_kept``, which a QP would only recompute. ``x_kept`` satisfies ``kept`` and the hard
-    constraints, so it is also the answer when that QP fails, which happens when an active
-    inequality leaves ``kept`` a degenerate (near single-point) set: the levels are still met as
-    well as possible, only the ``H0`` tie-break among their minimisers is lost."""
-    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:
+    """``argmin ||x - x_ref||_H0`` on ``kept``, the levels re-targeted at ``x_kept``.
+
+    No QP is needed when ``kept`` has ``n`` independent rows (``x_kept`` is its only point) or
+    when inequalities are imposed (``x_kept`` is already the regularised closest point, see
+    :meth:`_Run.least_squares`). Should that QP fail, ``x_kept`` is still an answer that meets
+    every level as well as possible; only the ``H0`` tie-break among its minimisers is lost.
+    """
+    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n or run.bounded(bounded):
         return x_kept
     x = run.closest(x_ref, kept, slot, bounded)
     return x_kept if x is None else x
 
 
 def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Array | None:
-    """Levels ``first, first+1, ...`` met in the least-squares sense after the exact ones in ``kept``."""
+    """Levels ``first, first+1, ...`` met in the least-squares sense after the exact ones in ``kept``.
+
+    Should a lower level's QP fail, the answer of the levels above it is returned: the
+    hierarchy is kept, the lower levels are given up (the status says least squares)."""
     h = run.hierarchy
     x_kept: Array | None = None
     for i in range(first, len(h.levels)):
-        met = run.least_squares(h.levels[i], kept, f"lex{i}")
+        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
         if met is None:
-            return None
+            return x_kept
         kept, x_kept = met
     if x_kept is None:
         return run.closest(h.reference, kept, "lex")

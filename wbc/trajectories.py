@@ -144,20 +144,20 @@ class FigureEight(Trajectory):
         self.height = _positive("height", height)
         self.period = _positive("period", period)
         self.plane = plane
-        i, j = PLANES[plane]
-        self._e1 = np.zeros(3)
-        self._e1[i] = 1.0
-        self._e2 = np.zeros(3)
-        self._e2[j] = 1.0
 
     def sample(self, t: float) -> TrajectoryPoint:
         w = 2.0 * math.pi / self.period
         a, b = 0.5 * self.width, 0.5 * self.height
         s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
         s1, c1 = math.sin(w * t), math.cos(w * t)
-        pos = self.center + self._e1 * (a * s2) + self._e2 * (b * s1)
-        vel = self._e1 * (2 * w * a * c2) + self._e2 * (w * b * c1)
-        acc = self._e1 * (-4 * w * w * a * s2) + self._e2 * (-w * w * b * s1)
+        i, j = PLANES[self.plane]
+        pos = self.center.copy()
+        vel = np.zeros(3)
+        acc = np.zeros(3)
+        pos[i] += a * s2
+        pos[j] += b * s1
+        vel[i], vel[j] = 2 * w * a * c2, w * b * c1
+        acc[i], acc[j] = -4 * w * w * a * s2, -w * w * b * s1
         return TrajectoryPoint(pos, vel, acc)
 
 

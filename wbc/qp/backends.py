@@ -61,14 +61,21 @@ class ProxsuiteBackend(Backend):
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 2000) -> None:
+    def __init__(
+        self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50
+    ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
+        # outer x inner iterations bound the time of a hard (degenerate or infeasible) QP to a
+        # few milliseconds; a well-posed tick takes 2-10 outer iterations
         self.max_iter = max_iter
+        self.max_iter_in = max_iter_in
+        self._solved = proxsuite.proxqp.PROXQP_SOLVED
+        self._max_iter = proxsuite.proxqp.PROXQP_MAX_ITER_REACHED
         self._qps: dict[tuple[str, int, int, int], Any] = {}
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
@@ -82,6 +89,7 @@ class ProxsuiteBackend(Backend):
             qp.settings.eps_abs = self.eps_abs
             qp.settings.eps_rel = 0.0
             qp.settings.max_iter = self.max_iter
+            qp.settings.max_iter_in = self.max_iter_in
             # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
             # verdict can only be a false positive of a cost whose eigenvalues span many decades
             qp.settings.eps_dual_inf = 1e-30
@@ -93,28 +101,41 @@ class ProxsuiteBackend(Backend):
             qp.update(H=problem.H, g=problem.g, A=A, b=b, C=C, l=lo, u=hi, update_preconditioner=False)
         qp.solve()
         info = qp.results.info
-        status = str(info.status).rsplit(".", 1)[-1]
-        ok = info.status == self._proxqp.PROXQP_SOLVED
-        if info.status == self._proxqp.PROXQP_MAX_ITER_REACHED and max(info.pri_res, info.dua_res) <= self.accept_abs:
-            ok, status = True, f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
-        return _finish(problem, qp.results.x, ok, status, int(info.iter))
+        code = info.status
+        if code == self._solved:
+            return _finish(problem, qp.results.x, True, "PROXQP_SOLVED", info.iter)
+        status = str(code).rsplit(".", 1)[-1]
+        ok = code == self._max_iter and max(info.pri_res, info.dua_res) <= self.accept_abs
+        if ok:
+            status = f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
+        return _finish(problem, qp.results.x, ok, status, info.iter)
 
 
-def _dense_csc(M: Array, upper: bool = False) -> Any:
-    """``M`` as a CSC matrix that stores every entry (upper triangle only if ``upper``), zeros included,
-    so that its sparsity pattern never changes from one tick to the next."""
-    import scipy.sparse as sp
+class _DenseCsc:
+    """The CSC layout of a dense ``rows x cols`` matrix storing every entry (zeros included; only
+    the upper triangle if ``upper``), so that the sparsity pattern OSQP sees never changes; built
+    once per shape, after which :meth:`data` is one fancy-indexing gather."""
 
-    rows, cols = M.shape
-    if upper:
-        indices = np.concatenate([np.arange(j + 1) for j in range(cols)]).astype(np.int64)
-        indptr = np.concatenate([[0], np.cumsum(np.arange(1, cols + 1))]).astype(np.int64)
-        data = np.concatenate([M[: j + 1, j] for j in range(cols)])
-    else:
-        indices = np.tile(np.arange(rows), cols).astype(np.int64)
-        indptr = (np.arange(cols + 1) * rows).astype(np.int64)
-        data = M.T.reshape(-1).copy()
-    return sp.csc_matrix((data, indices, indptr), shape=M.shape)
+    def __init__(self, rows: int, cols: int, upper: bool) -> None:
+        if upper:
+            r = [i for j in range(cols) for i in range(j + 1)]
+            c = [j for j in range(cols) for _ in range(j + 1)]
+            indptr = np.concatenate([[0], np.cumsum(np.arange(1, cols + 1))])
+        else:
+            r = [i for _ in range(cols) for i in range(rows)]
+            c = [j for j in range(cols) for _ in range(rows)]
+            indptr = np.arange(cols + 1) * rows
+        self.rows, self.cols = np.array(r, dtype=np.int64), np.array(c, dtype=np.int64)
+        self.indptr = indptr.astype(np.int64)
+        self.shape = (rows, cols)
+
+    def data(self, M: Array) -> Array:
+        return np.asarray(M[self.rows, self.cols], dtype=float)
+
+    def matrix(self, M: Array) -> Any:
+        import scipy.sparse as sp
+
+        return sp.csc_matrix((self.data(M), self.rows.copy(), self.indptr), shape=self.shape)
 
 
 class OsqpBackend(Backend):
@@ -131,21 +152,22 @@ class OsqpBackend(Backend):
             eps_abs=eps_abs, eps_rel=0.0, max_iter=max_iter, polishing=True, verbose=False,
             polish_refine_iter=10, warm_starting=True,
         )
-        self._solvers: dict[tuple[str, int, int], Any] = {}
+        self._solvers: dict[tuple[str, int, int], tuple[Any, _DenseCsc, _DenseCsc]] = {}
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
         K = np.vstack([problem.A, problem.C])
         lo = np.concatenate([problem.b, problem.l])
         hi = np.concatenate([problem.b, problem.u])
         key = (slot, problem.n, K.shape[0])
-        solver = self._solvers.get(key)
-        P = _dense_csc(problem.H, upper=True)
-        if solver is None:
+        entry = self._solvers.get(key)
+        if entry is None:
+            layout_P, layout_K = _DenseCsc(problem.n, problem.n, True), _DenseCsc(K.shape[0], problem.n, False)
             solver = self._osqp.OSQP()
-            solver.setup(P, problem.g, _dense_csc(K), lo, hi, **self.settings)
-            self._solvers[key] = solver
+            solver.setup(layout_P.matrix(problem.H), problem.g, layout_K.matrix(K), lo, hi, **self.settings)
+            self._solvers[key] = (solver, layout_P, layout_K)
         else:
-            solver.update(Px=P.data, Ax=_dense_csc(K).data, q=problem.g, l=lo, u=hi)
+            solver, layout_P, layout_K = entry
+            solver.update(Px=layout_P.data(problem.H), Ax=layout_K.data(K), q=problem.g, l=lo, u=hi)
         res = solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = status.lower().startswith("solved") and "inaccurate" not in status.lower()
