@@ -21,8 +21,8 @@ Stacks (task gains ``kp = 100``, ``kd = 20``; metric ``M^-1``):
 
 ``arm``
     level 0 ``FramePosition`` of the end-effector tracking a figure eight
-    (centre = the hand at ``q_rest``, ``--width`` 0.1 m x ``--height`` 0.1 m (inside both arms' reach), period 4 s, plane
-    ``yz``), and the
+    (centre = the hand at ``q_rest``, ``--width`` 0.1 m x ``--height`` 0.1 m, inside both arms'
+    reach, period 4 s, plane ``yz``), and the
     joint-space command ``RestPosture(q_rest, kp=10, kd=6)`` with ``compensate=True``.
 ``3-level``
     level 0 the same ``FramePosition``, level 1 ``FrameOrientation`` holding the hand's
