@@ -22,10 +22,15 @@ vector ``x`` (the motor command ``u`` on a fixed base),
     degrade a higher one; compatible levels are all achieved.
 
 A level that cannot be met exactly (conflict, singularity, an active
-inequality) is met in the least-squares sense: a first QP finds its smallest
-residual ``w``, the level is then imposed as ``E x = e + w``. When a level is
-full row rank and compatible with the ones kept before it, that first QP is
-skipped (checked by a Cholesky factorisation of the stacked rows' Gram matrix).
+inequality) is met in the least-squares sense: a first QP finds a minimiser
+``x*`` of its residual under the constraints kept so far, the level is then
+imposed as ``E x = E x*`` and a second QP picks the ``H0``-closest point of
+that set (skipped where the set is one point, or where inequalities are
+imposed: there the first QP carries a vanishing ``H0`` term that makes ``x*``
+that point already, because the second QP would be degenerate on an active
+bound). When a level is full row rank and compatible with the ones kept
+before it, the first QP is skipped (checked by a Cholesky factorisation of the
+stacked rows' Gram matrix).
 """
 
 from __future__ import annotations
@@ -53,8 +58,8 @@ CASCADE_NAMES = ("gauss", "lexicographic")
 #: pivots stay above this fraction of the largest diagonal entry
 RANK_TOLERANCE = 1e-12
 
-#: relative weight of the metric term added to a least-squares stage for backends that
-#: need a strictly convex QP (it biases that stage's residual by about this fraction)
+#: relative weight of the metric term added to a least-squares stage under inequalities, or for
+#: backends that need a strictly convex QP (it biases that stage's residual by about this fraction)
 STRICT_CONVEXITY = 1e-12
 
 

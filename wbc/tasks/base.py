@@ -64,6 +64,10 @@ class Task(ABC):
     def compute(self, terms: Terms, t: float) -> TaskRows:
         """``(A, b)`` of this task at the tick's state and time ``t`` [s]."""
 
+    @abstractmethod
+    def error(self, terms: Terms, t: float) -> Array:
+        """The task error ``x_d(t) - x`` (on the task's manifold), shape ``(dim,)``, in task units."""
+
     def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array) -> Array:
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift

@@ -6,7 +6,7 @@ import numpy.typing as npt
 
 from wbc.errors import TaskError
 from wbc.robot import Terms
-from wbc.tasks.base import Task, TaskRows
+from wbc.tasks.base import Array, Task, TaskRows
 from wbc.tasks.frame import _as_trajectory
 from wbc.trajectories import Trajectory
 
@@ -26,6 +26,13 @@ class CoM(Task):
     def set_target(self, target: Trajectory | npt.ArrayLike) -> None:
         """A trajectory of CoM positions, or a constant position [m]."""
         self.target = _as_trajectory(target, 3)
+
+    def error(self, terms: Terms, t: float) -> Array:
+        """``c_d(t) - c`` [m]."""
+        self._bound(terms)
+        if self.target is None:
+            raise TaskError("CoM has no target; call set_target first")
+        return self.target.sample(t).position - terms.com()
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)

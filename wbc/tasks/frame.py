@@ -54,6 +54,13 @@ class FramePosition(FrameTask):
     def position(self, terms: Terms) -> Array:
         return np.asarray(terms.frame_placement(self.frame_index).translation)
 
+    def error(self, terms: Terms, t: float) -> Array:
+        """``x_d(t) - x`` [m]."""
+        self._bound(terms)
+        if self.target is None:
+            raise self._no_target()
+        return self.target.sample(t).position - self.position(terms)
+
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
         if self.target is None:
@@ -84,6 +91,13 @@ class FrameOrientation(FrameTask):
     def set_target(self, target: ConstantRotation | npt.ArrayLike) -> None:
         """A rotation target: a 3x3 rotation matrix or a :class:`ConstantRotation`."""
         self.target = target if isinstance(target, ConstantRotation) else ConstantRotation(target)
+
+    def error(self, terms: Terms, t: float) -> Array:
+        """``log3(R_d R^T)`` [rad], world axes."""
+        self._bound(terms)
+        if self.target is None:
+            raise self._no_target()
+        return self.rotation_error(terms, self.target.sample(t))
 
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
         R = terms.frame_placement(self.frame_index).rotation
@@ -138,6 +152,10 @@ class FramePose(FrameTask):
     @property
     def target(self) -> tuple[Trajectory | None, ConstantRotation | None]:
         return self._position.target, self._orientation.target
+
+    def error(self, terms: Terms, t: float) -> Array:
+        """Position error [m] then rotation error [rad]."""
+        return np.concatenate([self._position.error(terms, t), self._orientation.error(terms, t)])
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         lin = self._position.compute(terms, t)
