@@ -8,6 +8,7 @@ must match.
 
 from wbc import errors, oracle, tasks, trajectories
 from wbc.cascade import Hierarchy, Level, solve_cascade
+from wbc.config import StackError, dump_stack, load_stack, write_stack
 from wbc.controller import Controller, StackEntry, TickResult, TickStatus
 from wbc.metrics import Metric
 from wbc.robot import Robot, RobotInfo, Terms
@@ -23,14 +24,18 @@ __all__ = [
     "Robot",
     "RobotInfo",
     "StackEntry",
+    "StackError",
     "Terms",
     "TickResult",
     "TickStatus",
+    "dump_stack",
     "errors",
     "load_robot",
+    "load_stack",
     "oracle",
     "shipped_robots",
     "solve_cascade",
     "tasks",
     "trajectories",
+    "write_stack",
 ]

@@ -6,6 +6,7 @@ vector ``x`` (the motor command ``u`` on a fixed base),
 - ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the
   stacked (``sqrt(weight)``-scaled) rows of the tasks of that level;
 - ``cost, reference``: the metric part ``(x - x1)^T H0 (x - x1)``;
+  ``cost_inverse``, ``H0^-1`` if the caller has it cheaply (else it is computed);
 - ``equality``: hard equalities every QP keeps (e.g. floating-base dynamics);
 - ``inequality``: hard ``l <= C x <= u`` (e.g. torque limits) on the returned ``x``.
 
@@ -79,10 +80,17 @@ class Hierarchy:
     reference: Array
     equality: Level | None = None
     inequality: tuple[Array, Array, Array] | None = None
+    cost_inverse: Array | None = None
 
     @property
     def n(self) -> int:
         return int(self.reference.size)
+
+    def metric_inverse(self) -> Array:
+        """``H0^-1``, for the rank checks (computed once if not given)."""
+        if self.cost_inverse is None:
+            self.cost_inverse = np.asarray(np.linalg.inv(self.cost))
+        return self.cost_inverse
 
     def save(self, path: str | Path) -> None:
         """Write the hierarchy to ``.npz``, to replay a tick with :meth:`load`."""
@@ -165,15 +173,20 @@ def independent_rows(levels: list[Level]) -> list[Level]:
     return [Level(E[keep], e[keep])]
 
 
-def full_row_rank(E: Array) -> bool:
+def full_row_rank(E: Array, W: Array | None = None) -> bool:
     """True when the rows of ``E`` are linearly independent (numerically): the Cholesky factor of
-    ``E E^T`` exists and its pivots stay above :data:`RANK_TOLERANCE` of the largest diagonal entry."""
+    the Gram matrix ``E W E^T`` exists and its pivots stay above :data:`RANK_TOLERANCE` of its
+    largest diagonal entry.
+
+    The cascade passes ``W = H0^-1``: then ``E W E^T = D D^T`` with ``D = A M^-1 N^-1/2``, the
+    matrix the closed form pseudo-inverts, so that both judge rank on the same, best-scaled rows.
+    """
     k = E.shape[0]
     if k == 0:
         return True
     if k > E.shape[1]:
         return False
-    G = E @ E.T
+    G = E @ E.T if W is None else E @ W @ E.T
     L, info = scipy.linalg.lapack.dpotrf(G, lower=1, clean=0)
     if info != 0:
         return False
@@ -278,13 +291,14 @@ class _Run:
         return independent_rows([Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]]), sol.x
 
 
-def _level_fits(level: Level, kept: list[Level], equality: Level | None) -> bool:
+def _level_fits(hierarchy: Hierarchy, level: Level, kept: list[Level]) -> bool:
     """Can ``level`` be imposed exactly beside ``kept`` (and the hard equality)? Yes when the
     stacked rows are independent; that needs no QP, only a small Cholesky factorisation."""
+    equality = hierarchy.equality
     if not kept and equality is None:
-        return full_row_rank(level.E)
+        return full_row_rank(level.E, hierarchy.metric_inverse())
     rows = [lv.E for lv in kept] + [level.E] + ([equality.E] if equality is not None else [])
-    return full_row_rank(np.vstack(rows))
+    return full_row_rank(np.vstack(rows), hierarchy.metric_inverse())
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> CascadeResult:
@@ -311,7 +325,7 @@ def _gauss(run: _Run) -> Array | None:
     x = h.reference
     for i in reversed(range(len(h.levels))):
         level, slot, bounded = h.levels[i], f"gauss{i}", i == 0
-        fits = _level_fits(level, [], h.equality)
+        fits = _level_fits(h, level, [])
         x_new = run.closest(x, [level], slot, bounded) if fits else None
         if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
             met = run.least_squares(level, [], slot, x, bounded)
@@ -350,6 +364,8 @@ def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Ar
     for i in range(first, len(h.levels)):
         met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
         if met is None:
+            if x_kept is None and kept:  # the exact levels above still hold
+                return run.closest(h.reference, kept, "lex:kept")
             return x_kept
         kept, x_kept = met
     if x_kept is None:
@@ -361,7 +377,7 @@ def _lexicographic(run: _Run) -> Array | None:
     h = run.hierarchy
     kept: list[Level] = []
     for i, level in enumerate(h.levels):
-        if not _level_fits(level, kept, h.equality):
+        if not _level_fits(h, level, kept):
             return _lexicographic_least_squares(run, kept, i)
         kept.append(level)
     x = run.closest(h.reference, kept, "lex")

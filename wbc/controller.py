@@ -111,6 +111,9 @@ class Controller:
     fallback_damping:
         ``d`` [1/s] of the fallback command ``u = G(q) - d M qd`` returned,
         clipped to the torque limits, when a solve fails.
+    rate:
+        The control rate the stack is meant for [Hz]; runners and the service
+        step at ``dt = 1 / rate``.
     """
 
     def __init__(
@@ -121,6 +124,7 @@ class Controller:
         cascade: str = "gauss",
         torque_limits: bool = False,
         fallback_damping: float = 10.0,
+        rate: float = 1000.0,
     ) -> None:
         if robot.floating_base:
             raise ConfigurationError(
@@ -139,12 +143,15 @@ class Controller:
                                      f"{robot.effort_limit}")
         if not (math.isfinite(fallback_damping) and fallback_damping >= 0):
             raise ConfigurationError(f"fallback_damping must be finite and >= 0, got {fallback_damping}")
+        if not (math.isfinite(rate) and rate > 0):
+            raise ConfigurationError(f"rate must be a finite number of Hz > 0, got {rate}")
         self.robot = robot
         self.metric = Metric(metric, robot)
         self.solver = solver
         self.cascade = cascade
         self.torque_limits = torque_limits
         self.fallback_damping = float(fallback_damping)
+        self.rate = float(rate)
         self.backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
         self.joint_space: JointCommand | None = None
@@ -212,6 +219,12 @@ class Controller:
         self.joint_space = command
         self.compensate = bool(compensate)
 
+    def to_dict(self) -> dict[str, object]:
+        """The stack in the YAML format of :mod:`wbc.config` (``wbc.load_stack`` of it rebuilds it)."""
+        from wbc.config import dump_stack
+
+        return dump_stack(self)
+
     # -- one tick --------------------------------------------------------
     def joint_space_command(self, terms: Terms, t: float) -> Array:
         """``u1`` at this tick."""
@@ -250,7 +263,7 @@ class Controller:
         for A, b in task_levels:
             E = A @ Minv
             levels.append(Level(E, b + E @ h))
-        hierarchy = Hierarchy(levels, N, u1, None, self._inequality)
+        hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.inverse(terms, N))
         return TickProblem(terms, task_levels, u1, N, hierarchy)
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:

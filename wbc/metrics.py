@@ -60,6 +60,7 @@ class Metric:
         nu = robot.nu
         self._constant: Array | None = None
         self._function: Callable[[Terms], npt.ArrayLike] | None = None
+        self._constant_inverse: Array | None = None
         if isinstance(spec, str):
             if spec not in METRIC_NAMES:
                 raise UnknownChoiceError("metric", spec, [*METRIC_NAMES, "an SPD matrix", "a callable"])
@@ -80,6 +81,9 @@ class Metric:
             self.name = "matrix"
             self._constant = check_spd(spec, nu)
 
+        if self._constant is not None:
+            self._constant_inverse = np.asarray(np.linalg.inv(self._constant), dtype=float)
+
     @property
     def is_constant(self) -> bool:
         """True when ``N`` does not depend on the state."""
@@ -93,6 +97,15 @@ class Metric:
             return check_spd(self._function(terms), self.robot.nu, f"metric {self.name!r} at this tick")
         minv_a = actuated_inverse_inertia(terms)
         return minv_a @ minv_a if self.name == "M^-2" else minv_a
+
+    def inverse(self, terms: Terms, N: Array) -> Array:
+        """``N^-1`` at this tick (``N`` is :meth:`matrix` of the same tick), by its closed form where
+        there is one: ``M^2`` for ``M^-2``, ``M`` for ``M^-1`` (fixed base)."""
+        if self._constant_inverse is not None:
+            return self._constant_inverse
+        if self._function is None and terms.robot.n_unactuated == 0:
+            return terms.M @ terms.M if self.name == "M^-2" else terms.M
+        return np.asarray(np.linalg.inv(N))
 
     def describe(self) -> str:
         return self.name

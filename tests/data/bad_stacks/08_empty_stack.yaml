@@ -1,0 +1,3 @@
+# expect: stack .*must be a non-empty list of levels
+robot: panda
+stack: []

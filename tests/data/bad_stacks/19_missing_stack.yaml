@@ -1,0 +1,3 @@
+# expect: missing key 'stack'
+robot: panda
+metric: I

@@ -1,0 +1,3 @@
+# expect: must be a mapping with keys 'robot', 'metric'
+- robot
+- panda

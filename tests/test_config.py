@@ -1,0 +1,158 @@
+"""YAML stacks: the shipped ones load and run; Python and YAML build identical controllers;
+load -> dump -> load gives the same torques; every malformed file gets a clear error."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+import wbc
+from wbc.cli import main
+from wbc.config import shipped_stacks, tasks_dir
+from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
+from wbc.trajectories import FigureEight
+
+BAD = sorted((Path(__file__).parent / "data" / "bad_stacks").glob("*.yaml"))
+
+
+def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q, qd = robot.random_state(rng, speed=0.5)
+        out.append((q, qd, float(rng.uniform(0, 8))))
+    return out
+
+
+@pytest.mark.parametrize("name", shipped_stacks())
+def test_shipped_stack_validates_and_runs_a_short_closed_loop(name: str) -> None:
+    ctrl = wbc.load_stack(name)
+    robot = ctrl.robot
+    data = robot.model.createData()
+    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
+    dt = 1.0 / ctrl.rate
+    for k in range(300):
+        result = ctrl.solve(q, qd, k * dt)
+        assert result.status is not wbc.TickStatus.FALLBACK
+        qd = qd + dt * pin.aba(robot.model, data, q, qd, result.u)
+        q = pin.integrate(robot.model, q, dt * qd)
+    top = ctrl.entries[0]
+    assert np.linalg.norm(top.task.error(robot.terms(q, qd), 300 * dt)) < 0.05
+
+
+@pytest.mark.parametrize("name", shipped_stacks())
+def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> None:
+    first = wbc.load_stack(name)
+    path = tmp_path / "again.yaml"
+    wbc.write_stack(first, path)
+    second = wbc.load_stack(path)
+    third = wbc.load_stack(first.to_dict())
+    for q, qd, t in states(first.robot, 10):
+        u = first.tick(q, qd, t)
+        assert np.max(np.abs(second.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+        assert np.max(np.abs(third.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+
+
+def test_python_and_yaml_build_identical_controllers() -> None:
+    """tasks/panda_three_levels.yaml rebuilt by hand with the Python API."""
+    robot = wbc.load_robot("panda")
+    ctrl = wbc.Controller(robot, metric="M^-1", cascade="lexicographic", torque_limits=True)
+    start = robot.terms(robot.q_rest, np.zeros(7))
+    hand_frame = robot.frame_id("panda_hand")
+    hand = FramePosition("panda_hand", kp=300, kd=35)
+    hand.set_target(wbc.trajectories.Sinusoid(start.frame_placement(hand_frame).translation.copy(),
+                                              [0.0, 0.1, 0.05], frequency=0.25))
+    ctrl.add_task(hand, level=0, name="hand")
+    down = FrameOrientation("panda_hand", kp=100, kd=20)
+    down.set_target(start.frame_placement(hand_frame).rotation.copy())
+    ctrl.add_task(down, level=1, name="point_down")
+    ctrl.add_task(Posture([0.3], kp=20, kd=9, joints=["panda_joint1"]), level=2, name="swivel")
+    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10, kd=6), compensate=True)
+    from_yaml = wbc.load_stack("panda_three_levels")
+    for q, qd, t in states(robot, 20, seed=1):
+        u = ctrl.tick(q, qd, t)
+        assert np.max(np.abs(from_yaml.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+
+
+def test_python_and_yaml_figure_eight() -> None:
+    robot = wbc.load_robot("talos_arm")
+    for metric, tag in (("M^-2", "M-2"), ("M^-1", "M-1"), ("I", "I")):
+        ctrl = wbc.Controller(robot, metric=metric, torque_limits=True)
+        frame = "gripper_left_base_link"
+        center = robot.terms(robot.q_rest, np.zeros(7)).frame_placement(robot.frame_id(frame)).translation.copy()
+        hand = FramePosition(frame, kp=400, kd=40)
+        hand.set_target(FigureEight(center, 0.1, 0.1, 8.0, "yz"))
+        ctrl.add_task(hand, name="hand")
+        ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10, kd=6), compensate=True)
+        from_yaml = wbc.load_stack(f"talos_arm_eight_{tag}")
+        for q, qd, t in states(robot, 10, seed=2):
+            u = ctrl.tick(q, qd, t)
+            assert np.max(np.abs(from_yaml.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+
+
+def test_live_retarget_and_switches_by_name() -> None:
+    ctrl = wbc.load_stack("panda_three_levels")
+    q, qd = ctrl.robot.q_rest, np.zeros(7)
+    before = ctrl.tick(q, qd, 0.0)
+    ctrl.task("swivel").set_target([0.5])  # type: ignore[attr-defined]
+    assert not np.allclose(ctrl.tick(q, qd, 0.0), before)
+    ctrl.disable("point_down")
+    assert len(ctrl.build(q, qd, 0.0).task_levels) == 2
+    assert ctrl.to_dict()["stack"][1][0]["enabled"] is False
+
+
+def test_dict_source_and_relative_robot_path(tmp_path: Path) -> None:
+    robot_file = tmp_path / "arm.yaml"
+    robot_file.write_text((wbc.robots.robots_dir() / "panda.yaml").read_text())
+    stack = tmp_path / "stack.yaml"
+    stack.write_text("robot: arm.yaml\nstack:\n  - - {type: posture, kp: 10, kd: 5}\n")
+    ctrl = wbc.load_stack(stack)
+    assert ctrl.robot.nv == 7
+    assert wbc.load_stack({"robot": "panda", "stack": [[{"type": "com", "kp": 1, "kd": 1}]]}).entries[0].task.dim == 3
+
+
+def test_stacks_are_packaged_data() -> None:
+    assert (tasks_dir() / "panda_eight_M-1.yaml").is_file()
+    assert len(shipped_stacks()) >= 8
+
+
+def test_the_bad_corpus_is_large() -> None:
+    assert len(BAD) >= 20
+
+
+@pytest.mark.parametrize("path", BAD, ids=lambda p: p.stem)
+def test_malformed_stack_gives_exit_2_and_one_clear_paragraph(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    expected = path.read_text().splitlines()[0].removeprefix("# expect: ")
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.count("\n") == 1, err  # one paragraph
+    assert str(path) in err
+    assert re.search(expected, err), err
+
+
+@pytest.mark.parametrize("path", BAD[:6], ids=lambda p: p.stem)
+def test_malformed_stack_raises_stack_error_from_python(path: Path) -> None:
+    with pytest.raises(wbc.StackError):
+        wbc.load_stack(path)
+
+
+def test_dump_refuses_what_it_cannot_write() -> None:
+    ctrl = wbc.Controller(wbc.Robot.from_pinocchio(pin.buildSampleModelManipulator()))
+    with pytest.raises(wbc.errors.ConfigurationError, match="built in code"):
+        ctrl.to_dict()
+    robot = wbc.load_robot("panda")
+    with pytest.raises(wbc.errors.ConfigurationError, match="callable metric"):
+        wbc.Controller(robot, metric=lambda terms: terms.Minv).to_dict()
+
+
+def test_yaml_round_trip_is_plain_yaml(tmp_path: Path) -> None:
+    path = tmp_path / "s.yaml"
+    wbc.write_stack(wbc.load_stack("panda_eight_M-2"), path)
+    data = yaml.safe_load(path.read_text())
+    assert data["metric"] == "M^-2" and data["stack"][0][0]["target"]["type"] == "figure_eight"
