@@ -25,6 +25,10 @@ from wbc.robots import load_robot, shipped_robots
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
+#: units of each task type's error norm
+UNITS = {"frame_position": "m", "com": "m", "frame_orientation": "rad", "frame_pose": "(m, rad)",
+         "posture": "rad", "joint_trajectory": "rad"}
+
 
 class RunFailed(Exception):
     """The command ran but did not succeed (exit code 1)."""
@@ -190,13 +194,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore", FallbackWarning)
             record = run_closed_loop(ctrl, plant, args.duration, progress=not args.json, log_path=args.log)
     except PlantDiverged as exc:
-        raise RunFailed(f"{exc}; the ticks recorded so far" + (f" are in {args.log}" if args.log else
-                        " were kept (use --log to save them)")) from None
+        raise RunFailed(str(exc) + ("" if args.log else " (use --log to save them)")) from None
     summary = _summary(ctrl, record)
     if args.plot:
-        _plot(record, args.plot, args.stack)
+        _plot(record, args.plot, args.stack, ctrl.robot.joint_names)
     text = [f"{args.stack} on {args.plant}: {summary['ticks']} ticks, {args.duration:g} s"]
-    text += [f"  {name:<24} RMS error {rms:.4g}" for name, rms in summary["rms_error"].items()]
+    units = {e.name: UNITS.get(e.task.type_name, "") for e in ctrl.entries}
+    text += [f"  {name:<24} RMS error {rms:.4g} {units.get(name, '')}" for name, rms in summary["rms_error"].items()]
     text += [f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {summary['torque_peak_joint']})",
              f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
              "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
@@ -229,7 +233,7 @@ def _summary(ctrl: Controller, record: Any) -> dict[str, Any]:
     }
 
 
-def _plot(record: Any, path: Path, title: str) -> None:
+def _plot(record: Any, path: Path, title: str, joints: Sequence[str]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,7 +245,9 @@ def _plot(record: Any, path: Path, title: str) -> None:
     ax_err.set_ylabel("task error norm")
     ax_err.legend(loc="upper right")
     ax_err.set_title(title)
-    ax_u.plot(record.t, record.u)
+    for j, name in enumerate(joints):
+        ax_u.plot(record.t, record.u[:, j], label=name)
+    ax_u.legend(loc="upper right", fontsize="x-small", ncol=2)
     ax_u.set_ylabel("u [N m]")
     ax_u.set_xlabel("t [s]")
     fig.tight_layout()

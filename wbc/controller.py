@@ -273,7 +273,9 @@ class Controller:
         if self.backend is None:
             u = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
-            if not math.isfinite(u @ u):
+            with np.errstate(over="ignore", invalid="ignore"):
+                finite = math.isfinite(u @ u)
+            if not finite:
                 status, message = TickStatus.FALLBACK, "closed form not finite"
             residuals = None
         else:
@@ -286,7 +288,8 @@ class Controller:
             residuals = None
         qdd = terms.Minv @ (u - terms.h)
         if residuals is None:
-            residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
+            with np.errstate(over="ignore", invalid="ignore"):
+                residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
         return TickResult(u, status, qdd, residuals, qp_count, message)
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:

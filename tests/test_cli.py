@@ -1,0 +1,88 @@
+"""The wbc command end to end, through subprocess: run, validate, compare, robots, tasks, bench."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BAD = Path(__file__).parent / "data" / "bad_stacks"
+
+
+def wbc(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "wbc.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_everywhere() -> None:
+    for command in ([], ["run"], ["validate"], ["compare"], ["bench"], ["robots"], ["tasks"]):
+        out = wbc(*command, "--help")
+        assert out.returncode == 0 and "usage: wbc" in out.stdout
+
+
+def test_robots_and_tasks() -> None:
+    robots = wbc("robots", "--json")
+    assert robots.returncode == 0
+    names = {r["name"]: r for r in json.loads(robots.stdout)["robots"]}
+    assert names["panda"]["nv"] == 7 and names["talos"]["base"] == "floating"
+    tasks = wbc("tasks")
+    assert tasks.returncode == 0
+    assert "frame_position     frame, kp, kd, target" in tasks.stdout and "figure_eight" in tasks.stdout
+
+
+def test_validate_good_and_bad() -> None:
+    good = wbc("validate", "panda_three_levels")
+    assert good.returncode == 0 and "3 level(s)" in good.stdout
+    bad = wbc("validate", str(BAD / "04_missing_frame.yaml"))
+    assert bad.returncode == 2
+    assert "frame 'panda_palm' not found" in bad.stderr and "Traceback" not in bad.stderr
+    usage = wbc("run", "panda_eight_M-1", "--duration", "-1")
+    assert usage.returncode == 2 and "must be > 0" in usage.stderr
+
+
+def test_run_writes_plot_log_and_summary(tmp_path: Path) -> None:
+    plot, log = tmp_path / "run.png", tmp_path / "run.csv"
+    out = wbc("run", "panda_eight_M-2", "--duration", "0.5", "--plot", str(plot), "--log", str(log), "--json")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["ticks"] == 500 and summary["status"] == {"solved": 500}
+    assert summary["rms_error"]["hand"] < 0.01
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    header = log.read_text().splitlines()[0]
+    assert header.startswith("t,") and "err:hand" in header
+
+
+def test_run_on_mujoco() -> None:
+    out = wbc("run", "talos_arm_eight_M-1", "--plant", "mujoco", "--duration", "0.5")
+    assert out.returncode == 0, out.stderr
+    assert "hand" in out.stdout and "status: solved=500" in out.stdout
+
+
+def test_compare_prints_the_largest_gap() -> None:
+    out = wbc("compare", "panda_eight_I", "--duration", "0.3", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["max_relative_gap"] < 1e-8
+
+
+def test_bench_prints_tick_times() -> None:
+    out = wbc("bench", "panda_joint_trajectory", "--ticks", "200")
+    assert out.returncode == 0 and "median" in out.stdout and "p99" in out.stdout
+
+
+@pytest.mark.parametrize("name", ["10_unknown_robot", "02_unknown_task_type", "01_yaml_syntax"])
+def test_bad_input_exit_code_through_subprocess(name: str) -> None:
+    out = wbc("run", str(BAD / f"{name}.yaml"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr and out.stderr.count("\n") == 1
+
+
+def test_a_diverging_run_exits_1_and_keeps_its_log(tmp_path: Path) -> None:
+    """20 Hz and stiff gains: the closed loop blows up within a second."""
+    stack = tmp_path / "diverge.yaml"
+    stack.write_text("robot: panda\nrate: 20\nsolver: oracle\nstack:\n  - - {name: hand, type: frame_position, "
+                     "frame: panda_hand, kp: 100000, kd: 1000, target: [0.5, 0.3, 0.3]}\n")
+    log = tmp_path / "diverge.csv"
+    out = wbc("run", str(stack), "--duration", "5", "--log", str(log))
+    assert out.returncode == 1 and "diverged" in out.stderr and "Traceback" not in out.stderr
+    assert len(log.read_text().splitlines()) >= 2  # header and the ticks before the blow-up
