@@ -293,16 +293,17 @@ def test_progress_reports(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def huge_after(ctrl: wbc.Controller, ticks: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Make ``ctrl.solve`` return 1e200 N m torques from tick ``ticks`` on."""
-    real = ctrl.solve
+    """Make ``ctrl.solve_problem`` (what the runner calls after ``build``) return 1e200 N m torques
+    from tick ``ticks`` on."""
+    real = ctrl.solve_problem
     count = [0]
 
-    def solve(q: Any, qd: Any, t: float) -> TickResult:
+    def solve_problem(problem: Any) -> TickResult:
         count[0] += 1
-        result = real(q, qd, t)
+        result = real(problem)
         return result if count[0] <= ticks else result._replace(u=np.full(ctrl.robot.nu, 1e200))
 
-    monkeypatch.setattr(ctrl, "solve", solve)
+    monkeypatch.setattr(ctrl, "solve_problem", solve_problem)
 
 
 @pytest.mark.parametrize("plant_name", ["pinocchio", "mujoco"])

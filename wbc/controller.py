@@ -268,7 +268,11 @@ class Controller:
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:
         """Solve one tick; the command is always finite (fallback and status on failure)."""
-        problem = self.build(q, qd, t)
+        return self.solve_problem(self.build(q, qd, t))
+
+    def solve_problem(self, problem: TickProblem) -> TickResult:
+        """Solve a problem made by :meth:`build` (build and solve are separate steps, so that a tick
+        can be inspected, saved with ``problem.hierarchy.save`` and replayed)."""
         terms = problem.terms
         if self.backend is None:
             u = self._closed_form(problem)

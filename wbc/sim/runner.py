@@ -2,7 +2,7 @@
 
 :func:`run_closed_loop` runs ``n = round(duration / dt)`` ticks. At tick ``k``
 (time ``t_k``, the plant's clock) it reads the plant state ``(q_k, qd_k)``,
-solves ``u_k = controller.solve(q_k, qd_k, t_k)`` (timed with
+solves ``u_k`` by ``controller.build`` then ``controller.solve_problem`` (timed with
 ``perf_counter``), records ``t_k, q_k, qd_k, u_k``, the norm of the error
 ``task.error(terms, t_k)`` of every enabled stack entry (NaN for a disabled
 one), the solve time and the tick status, then steps the plant with ``u_k``.
@@ -292,12 +292,13 @@ def run_closed_loop(
         t = plant.t
         start = perf()
         try:
-            result = controller.solve(q, qd, t)
+            problem = controller.build(q, qd, t)
+            result = controller.solve_problem(problem)
         except InvalidState as exc:
             raise stop(k, t, f"the controller rejected the state: {exc}") from exc
         solve_us = (perf() - start) * 1e6
-        if entries:  # the tick's terms again (solve does not hand them out), for the task errors
-            terms = robot.terms(q, qd)
+        if entries:  # the tick's own terms, still valid: nothing has run pinocchio since the build
+            terms = problem.terms
             for entry, col in zip(entries, err_cols, strict=True):
                 if entry.enabled:
                     e = entry.task.error(terms, t)
