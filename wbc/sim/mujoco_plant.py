@@ -6,29 +6,74 @@ the inertia pinocchio lumps on that joint (mass, centre of mass, full
 rotational inertia: every body fixed to the joint is already merged in), with
 a hinge (revolute) or slide (prismatic) joint on the same axis, the same
 armature, no damping, no limits, and a torque motor (gear 1, unbounded) on
-every joint. There are no geoms, hence no meshes and no contacts; gravity is
-pinocchio's ``model.gravity``. So the two simulators share only the numbers
-of the model, not the code of the dynamics: MuJoCo's recursive Newton-Euler
-and factorisation against pinocchio's ABA.
+every actuated joint. Gravity is pinocchio's ``model.gravity``. So the two
+simulators share only the numbers of the model, not the code of the dynamics:
+MuJoCo's recursive Newton-Euler and factorisation against pinocchio's ABA.
+
+**Floating base.** A free flyer becomes a MuJoCo free joint on the root body
+(no actuator: ``nu = nv - 6``). The conventions differ and are converted
+exactly in :meth:`MujocoPlant.reset`, :meth:`MujocoPlant.step` and
+:meth:`MujocoPlant.acceleration`; the plant's public ``q``, ``qd`` are always
+pinocchio's:
+
+- configuration: pinocchio ``[x, y, z, qx, qy, qz, qw]``, MuJoCo ``[x, y, z, qw, qx, qy, qz]``;
+- velocity: pinocchio ``[v, omega]``, both in the BASE frame; MuJoCo
+  ``[R v, omega]``, the linear part in WORLD axes, the angular in the base frame;
+- acceleration: pinocchio ``[vdot, omegadot]``; MuJoCo ``[R (vdot + omega x v), omegadot]``;
+
+with ``R`` the base orientation. The quaternion's sign is kept as given
+(``q`` and ``-q`` are the same orientation; neither simulator flips it).
+
+**Contacts.** Without contact boxes (the fixed-base default) there are no
+geoms at all and MuJoCo's contact stage is disabled. With contact boxes (the
+floating-base default: the frames ``left_sole_link`` and ``right_sole_link``,
+half sizes ``(0.1, 0.05, 0.005)`` m) the model gets a floor plane at
+``z = 0`` and, for each named frame, a box on the body that carries the frame,
+placed at the frame with its bottom face on the frame's origin (centre
+``hz`` above it along the frame's z). Only floor-box pairs collide (the
+boxes' ``contype``/``conaffinity`` bits exclude box-box and everything else
+has no geom), so :meth:`MujocoPlant.contact_forces` is exactly the
+foot-floor force.
+
+Contact parameters (:data:`CONTACT_SOLREF`, :data:`CONTACT_IMPRATIO`):
+``condim = 3`` (the four corners of a box resist yaw), friction ``mu = 1``,
+the default ``solimp``, ``solref = (0.005, 1)``: a critically damped contact
+with a 5 ms (5 ticks) time constant, 2.5 times MuJoCo's floor of ``2 dt`` at
+1 kHz (below it MuJoCo clamps ``timeconst`` to ``2 dt``), and an elliptic
+friction cone with ``impratio = 10``. Measured on Talos dropped 2 cm onto
+the floor under a stiff joint PD plus its static standing torques, at 1 kHz:
+after 1 s the total normal force is 0.9997 ``m g`` (std over the last 0.1 s
+4e-5 ``m g``: no chatter), the soles sink 0.08 mm into the floor, the
+landing peak is 3.9 ``m g``, the feet creep by 0.013 mm/s, a step takes
+about 45 us. MuJoCo's default ``solref = (0.02, 1)`` sinks 0.71 mm;
+``(0.002, 1)`` 0.014 mm with a harder landing (peak 5.3 ``m g``). The
+default pyramidal cone (``impratio = 1``) lets the feet creep 0.16 mm/s
+under the legs' internal lateral forces, at the same cost;
+``noslip_iterations = 10`` stops the creep too (0.005 mm/s) but costs 25 %
+more per step, so it stays 0 (set ``mj_model.opt.noslip_iterations`` to
+use it).
 
 The default integrator is MuJoCo's ``Euler``, which with no damping is the
 same semi-implicit Euler step as :class:`~wbc.sim.plant.PinocchioPlant`
-(``qvel += dt qacc``, then ``qpos`` integrated with the new ``qvel``).
-
-Fixed base only: floating-base robots (free flyer, contacts) are not supported yet.
+(``qvel += dt qacc``, then ``qpos`` integrated with the new ``qvel``). On a
+free joint the two integrate different coordinates (pinocchio ``exp6`` of
+the body twist, MuJoCo the world-frame linear velocity and the body-frame
+rotation), so there the trajectories agree to ``O(dt)``, not to round-off.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
 from wbc.errors import BackendNotInstalled, ConfigurationError, InvalidState, UnknownChoiceError
-from wbc.robot import Robot
-from wbc.sim.plant import Array, check_command, check_period
+from wbc.robot import FREE_FLYER, Robot
+from wbc.sim.plant import Array, as_number, check_command, check_period
 
 try:
     import mujoco
@@ -60,10 +105,41 @@ _JOINT_TYPES: dict[str, tuple[str, tuple[float, float, float] | None, int]] = {
 
 _MAXVAL = 1e10  # MuJoCo's mjMAXVAL: larger positions, velocities, accelerations or controls are "bad"
 
+SOLE_FRAMES = ("left_sole_link", "right_sole_link")
+"""Frames the floating-base default puts a contact box under (when the robot has them)."""
+SOLE_HALF_SIZES = (0.1, 0.05, 0.005)
+"""Default half sizes ``(hx, hy, hz)`` [m] of a foot contact box, in the sole frame's axes."""
+CONTACT_SOLREF = (0.005, 1.0)
+"""Default contact ``solref = (timeconst [s], dampratio)``: stiff (5 ms = 5 ticks at 1 kHz) and critically damped."""
+CONTACT_IMPRATIO = 10.0
+"""Ratio of frictional to normal constraint impedance (with the elliptic cone): stiffer friction, no creep."""
+_FLOOR_BIT, _BOX_BIT = 1, 2  # contype/conaffinity: floor-box pairs collide, box-box pairs do not
+
+HalfSizes = tuple[float, float, float]
+
+
+@dataclass
+class _Push:
+    """An external force [N] on MuJoCo body ``body`` at ``point`` (in the body's frame) for ``steps`` more steps."""
+
+    body: int
+    point: Array
+    force: Array
+    steps: int
+
 
 def _wxyz(rotation: Array) -> Array:
     x, y, z, w = pin.Quaternion(rotation).coeffs()
     return np.array([w, x, y, z])
+
+
+def _rotation(wxyz: Array) -> Array:
+    """Rotation matrix of a (not necessarily unit) quaternion ``[w, x, y, z]``."""
+    quat = np.asarray(wxyz, dtype=float)
+    quat = quat / np.linalg.norm(quat)
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
 
 
 def _body_name(model: pin.Model, joint: int) -> str:
@@ -73,14 +149,70 @@ def _body_name(model: pin.Model, joint: int) -> str:
     return f"{model.names[joint]}_body"
 
 
-def build_spec(robot: Robot, dt: float, integrator: str = "euler") -> mujoco.MjSpec:
-    """The ``MjSpec`` of ``robot`` (see the module docstring); raises for unsupported joints."""
-    model = robot.model
-    if robot.floating_base:
+def resolve_contact_boxes(robot: Robot, contact_boxes: Mapping[str, npt.ArrayLike] | None) -> dict[str, HalfSizes]:
+    """The contact boxes ``{frame name: (hx, hy, hz)}`` [m] the plant gets for ``contact_boxes``.
+
+    ``None`` means: none for a fixed base; for a floating base, a box of
+    :data:`SOLE_HALF_SIZES` under each of :data:`SOLE_FRAMES` the robot has,
+    and :class:`~wbc.errors.ConfigurationError` (listing the frames whose
+    name contains ``sole`` or ``foot``) when it has neither. ``{}`` means no
+    contacts at all (e.g. a free-floating robot). Unknown frames raise
+    :class:`~wbc.errors.FrameNotFound`; half sizes must be 3 finite numbers > 0.
+    """
+    if contact_boxes is None:
+        if not robot.floating_base:
+            return {}
+        found = {name: SOLE_HALF_SIZES for name in SOLE_FRAMES if name in robot.frame_names}
+        if not found:
+            candidates = [f for f in robot.frame_names if "sole" in f.lower() or "foot" in f.lower()]
+            listed = ", ".join(repr(f) for f in candidates) if candidates else "none"
+            raise ConfigurationError(
+                f"MujocoPlant: {robot.name} has a floating base but no frame {SOLE_FRAMES[0]!r} or "
+                f"{SOLE_FRAMES[1]!r} for the foot contact boxes (a floating base without them is not supported "
+                f"by the MuJoCo plant yet unless contact_boxes is given); frames with 'sole' or 'foot' in their "
+                f"name: {listed}; pass contact_boxes={{frame_name: (hx, hy, hz)}}, or {{}} for no contacts"
+            )
+        return found
+    if not isinstance(contact_boxes, Mapping):
         raise ConfigurationError(
-            f"MujocoPlant: {robot.name} has a floating base (free flyer); floating-base robots are not "
-            "supported by the MuJoCo plant yet; use a fixed-base robot such as 'panda' or 'talos_arm'"
+            f"contact_boxes must be a mapping {{frame_name: (hx, hy, hz)}} or None, got {contact_boxes!r}"
         )
+    boxes: dict[str, HalfSizes] = {}
+    for name, sizes in contact_boxes.items():
+        frame = robot.model.frames[robot.frame_id(str(name))]
+        if frame.parentJoint == 0:
+            raise ConfigurationError(f"contact_boxes: frame {name!r} is fixed to the world; it cannot carry a box")
+        arr = np.asarray(sizes, dtype=float) if _is_numeric(sizes) else np.full(0, math.nan)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise ConfigurationError(
+                f"contact_boxes[{name!r}] must be 3 half sizes (hx, hy, hz) > 0 [m], got {sizes!r}"
+            )
+        boxes[str(name)] = (float(arr[0]), float(arr[1]), float(arr[2]))
+    return boxes
+
+
+def _is_numeric(value: object) -> bool:
+    try:
+        np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def build_spec(
+    robot: Robot,
+    dt: float,
+    integrator: str = "euler",
+    contact_boxes: Mapping[str, HalfSizes] | None = None,
+    floor_friction: float = 1.0,
+    contact_solref: tuple[float, float] = CONTACT_SOLREF,
+) -> mujoco.MjSpec:
+    """The ``MjSpec`` of ``robot`` (see the module docstring); raises for unsupported joints.
+
+    ``contact_boxes`` are already resolved (:func:`resolve_contact_boxes`):
+    empty or ``None`` means no geoms and MuJoCo's contacts disabled.
+    """
+    model = robot.model
     if integrator not in INTEGRATORS:
         raise UnknownChoiceError("integrator", integrator, INTEGRATORS)
     spec = mujoco.MjSpec()
@@ -90,14 +222,23 @@ def build_spec(robot: Robot, dt: float, integrator: str = "euler") -> mujoco.MjS
     spec.option.timestep = dt
     spec.option.integrator = getattr(mujoco.mjtIntegrator, INTEGRATORS[integrator])
     spec.option.gravity = np.array(model.gravity.linear, dtype=float)
-    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    if contact_boxes:  # elliptic cone, impratio 10: MuJoCo's setting against creeping slip (module docstring)
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = CONTACT_IMPRATIO
+    else:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     bodies = {0: spec.worldbody}
-    for j in range(1, model.njoints):
+    first = 1
+    if robot.floating_base:
+        bodies[1] = _add_free_body(spec, model)
+        first = 2
+    for j in range(first, model.njoints):
         kind = model.joints[j].shortname()
         if kind not in _JOINT_TYPES:
             raise ConfigurationError(
                 f"MujocoPlant: joint {model.names[j]!r} is a {kind}; supported joint types are "
-                f"{', '.join(sorted(_JOINT_TYPES))}"
+                f"{', '.join(sorted(_JOINT_TYPES))} (and {FREE_FLYER} as the first joint)"
             )
         jtype, axis, _ = _JOINT_TYPES[kind]
         axis_vec = np.array(model.joints[j].extract().axis if axis is None else axis, dtype=float)
@@ -105,12 +246,7 @@ def build_spec(robot: Robot, dt: float, integrator: str = "euler") -> mujoco.MjS
         body = bodies[model.parents[j]].add_body(
             name=_body_name(model, j), pos=np.array(placement.translation), quat=_wxyz(placement.rotation)
         )
-        inertia = model.inertias[j]
-        rot = np.array(inertia.inertia)
-        body.explicitinertial = True
-        body.mass = float(inertia.mass)
-        body.ipos = np.array(inertia.lever)
-        body.fullinertia = np.array([rot[0, 0], rot[1, 1], rot[2, 2], rot[0, 1], rot[0, 2], rot[1, 2]])
+        _set_inertia(body, model.inertias[j])
         name = str(model.names[j])
         body.add_joint(
             name=name,
@@ -126,31 +262,114 @@ def build_spec(robot: Robot, dt: float, integrator: str = "euler") -> mujoco.MjS
         actuator.set_to_motor()
         actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    if contact_boxes:
+        _add_contacts(spec, bodies, model, contact_boxes, floor_friction, contact_solref)
     return spec
 
 
+def _set_inertia(body: mujoco.MjsBody, inertia: pin.Inertia) -> None:
+    rot = np.array(inertia.inertia)
+    body.explicitinertial = True
+    body.mass = float(inertia.mass)
+    body.ipos = np.array(inertia.lever)
+    body.fullinertia = np.array([rot[0, 0], rot[1, 1], rot[2, 2], rot[0, 1], rot[0, 2], rot[1, 2]])
+
+
+def _add_free_body(spec: mujoco.MjSpec, model: pin.Model) -> mujoco.MjsBody:
+    """The root body of a floating base: a MuJoCo free joint named like pinocchio's free flyer."""
+    if not model.jointPlacements[1].isIdentity():
+        raise ConfigurationError(
+            f"MujocoPlant: the free flyer {model.names[1]!r} has a non-identity joint placement; "
+            "only an identity placement (what pinocchio's URDF parser builds) is supported"
+        )
+    if np.any(np.asarray(model.armature[:6]) != 0):
+        raise ConfigurationError(
+            f"MujocoPlant: the free flyer {model.names[1]!r} has armature {np.asarray(model.armature[:6])}; "
+            "a free joint must have zero armature"
+        )
+    body = spec.worldbody.add_body(name=_body_name(model, 1))
+    _set_inertia(body, model.inertias[1])
+    body.add_freejoint(name=str(model.names[1]))
+    return body
+
+
+def _add_contacts(
+    spec: mujoco.MjSpec,
+    bodies: Mapping[int, mujoco.MjsBody],
+    model: pin.Model,
+    contact_boxes: Mapping[str, HalfSizes],
+    floor_friction: float,
+    solref: tuple[float, float],
+) -> None:
+    """The floor plane at ``z = 0`` and one box per frame, bottom face on the frame's origin."""
+    friction = np.array([floor_friction, 0.005, 0.0001])  # sliding, torsional, rolling (MuJoCo's defaults)
+    common = {"condim": 3, "friction": friction, "solref": np.array(solref, dtype=float)}
+    spec.worldbody.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=np.array([0.0, 0.0, 1.0]),
+        contype=_FLOOR_BIT, conaffinity=_FLOOR_BIT, **common,
+    )
+    for name, (hx, hy, hz) in contact_boxes.items():
+        frame = model.frames[model.getFrameId(name)]
+        placement = frame.placement
+        center = np.array(placement.translation) + np.array(placement.rotation) @ np.array([0.0, 0.0, hz])
+        bodies[frame.parentJoint].add_geom(
+            name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=np.array([hx, hy, hz]),
+            pos=center, quat=_wxyz(placement.rotation),
+            contype=_BOX_BIT, conaffinity=_FLOOR_BIT, **common,
+        )
+
+
 class MujocoPlant:
-    """MuJoCo simulation of a fixed-base robot, states in pinocchio's order.
+    """MuJoCo simulation of a fixed- or floating-base robot, states in pinocchio's order and conventions.
 
     Parameters
     ----------
     robot:
-        A fixed-base robot; a floating base raises :class:`~wbc.errors.ConfigurationError`.
+        The robot: fixed base, or floating base (a free flyer as its first joint).
     dt:
         MuJoCo's timestep [s] (default 1 ms).
     integrator:
         ``"euler"`` (default, semi-implicit), ``"implicitfast"``, ``"implicit"`` or ``"rk4"``.
+    contact_boxes:
+        ``{frame name: (hx, hy, hz)}``: a collision box of these half sizes [m]
+        under each frame, plus a floor plane at ``z = 0``. ``None`` (default):
+        none for a fixed base; the two sole frames for a floating base
+        (:func:`resolve_contact_boxes`). ``{}``: no contacts.
+    floor_friction:
+        Coulomb friction coefficient of the floor-box contacts (default 1).
+    contact_solref:
+        MuJoCo's ``solref = (timeconst [s], dampratio)`` of the contacts
+        (default :data:`CONTACT_SOLREF`); keep ``timeconst >= 2 dt``.
 
     ``mj_model`` and ``mj_data`` are MuJoCo's model and data. A bad (NaN or
     huge, by MuJoCo's own bound) state makes :meth:`step` return a NaN state,
-    as a diverged simulation, instead of MuJoCo's auto-reset.
+    as a diverged simulation, instead of MuJoCo's auto-reset. A floating base
+    is converted to and from pinocchio's free-flyer conventions (module
+    docstring). :meth:`push` and :meth:`apply_impulse` apply external
+    world-frame forces for some steps; :meth:`contact_forces` reads the
+    foot-floor forces.
     """
 
-    def __init__(self, robot: Robot, dt: float = 1e-3, integrator: str = "euler") -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        dt: float = 1e-3,
+        integrator: str = "euler",
+        contact_boxes: Mapping[str, npt.ArrayLike] | None = None,
+        floor_friction: float = 1.0,
+        contact_solref: tuple[float, float] = CONTACT_SOLREF,
+    ) -> None:
         self.robot = robot
         self.dt = check_period(dt)
         self.integrator = integrator
-        self.spec = build_spec(robot, self.dt, integrator)
+        self.contact_boxes: dict[str, HalfSizes] = resolve_contact_boxes(robot, contact_boxes)
+        """the collision boxes ``{frame name: (hx, hy, hz)}`` [m]; empty: no contacts"""
+        self.floor_friction = as_number("floor_friction", floor_friction, "a finite number >= 0")
+        if self.floor_friction < 0:
+            raise ConfigurationError(f"floor_friction must be a finite number >= 0, got {floor_friction!r}")
+        self.contact_solref = _check_solref(contact_solref)
+        self.spec = build_spec(robot, self.dt, integrator, self.contact_boxes, self.floor_friction,
+                               self.contact_solref)
         try:
             self.mj_model = self.spec.compile()
         except ValueError as exc:
@@ -158,9 +377,18 @@ class MujocoPlant:
         self.mj_data = mujoco.MjData(self.mj_model)
         self._scratch = mujoco.MjData(self.mj_model)
         model = robot.model
+        self._floating = robot.floating_base
+        first = 2 if self._floating else 1
+        # pinocchio joint index -> MuJoCo body id (the body that carries the joint and its frames)
+        self._body_of_joint = {0: 0}
+        for j in range(1, model.njoints):
+            self._body_of_joint[j] = int(self.mj_model.body(_body_name(model, j)).id)
+        if self._floating:
+            free = self.mj_model.joint(str(model.names[1]))
+            self._free_qpos, self._free_dof = int(free.qposadr[0]), int(free.dofadr[0])
         # index maps: pinocchio's q / qd entries <-> MuJoCo's qpos / qvel / ctrl entries, by joint name
         q_scalar, qpos_scalar, q_unbounded, qpos_unbounded, v_idx, dof_idx, act_idx = [], [], [], [], [], [], []
-        for j in range(1, model.njoints):
+        for j in range(first, model.njoints):
             name = str(model.names[j])
             mj_joint = self.mj_model.joint(name)
             qadr = int(mj_joint.qposadr[0])
@@ -177,56 +405,104 @@ class MujocoPlant:
         self._qpos_scalar = np.array(qpos_scalar, dtype=np.intp)
         self._q_unbounded = np.array(q_unbounded, dtype=np.intp)
         self._qpos_unbounded = np.array(qpos_unbounded, dtype=np.intp)
-        # pinocchio velocity index i <-> MuJoCo dof self._dof[i]; actuated joint i <-> ctrl self._ctrl[i]
+        # pinocchio velocity index n0 + i <-> MuJoCo dof self._dof[i]; actuated joint i <-> ctrl self._ctrl[i]
         order = np.argsort(v_idx)
+        self._v_joints = np.array(v_idx, dtype=np.intp)[order]
         self._dof = np.array(dof_idx, dtype=np.intp)[order]
         self._ctrl = np.array(act_idx, dtype=np.intp)[order]
+        self._box_geoms = {int(self.mj_model.geom(name).id): name for name in self.contact_boxes}
+        self._pushes: list[_Push] = []
         self._diverged = False
         self.reset(robot.q_rest, np.zeros(robot.nv))
 
     def __repr__(self) -> str:
-        return f"MujocoPlant({self.robot.name!r}, dt={self.dt}, integrator={self.integrator!r})"
+        boxes = f", contact_boxes={list(self.contact_boxes)}" if self.contact_boxes else ""
+        return f"MujocoPlant({self.robot.name!r}, dt={self.dt}, integrator={self.integrator!r}{boxes})"
 
     @property
     def t(self) -> float:
         """MuJoCo's ``data.time`` [s], 0 after :meth:`reset`."""
         return float(self.mj_data.time)
 
+    # -- state conversion ------------------------------------------------
     def _set_state(self, data: mujoco.MjData, q: Array, qd: Array) -> None:
         data.qpos[self._qpos_scalar] = q[self._q_scalar]
         if self._q_unbounded.size:  # pinocchio (cos, sin) -> MuJoCo angle
             data.qpos[self._qpos_unbounded] = np.arctan2(q[self._q_unbounded + 1], q[self._q_unbounded])
-        data.qvel[self._dof] = qd
+        data.qvel[self._dof] = qd[self._v_joints]
+        if self._floating:  # [x y z qx qy qz qw], [v omega] local -> [x y z qw qx qy qz], [R v, omega]
+            a, d = self._free_qpos, self._free_dof
+            wxyz = np.array([q[6], q[3], q[4], q[5]])
+            data.qpos[a : a + 3] = q[:3]
+            data.qpos[a + 3 : a + 7] = wxyz
+            data.qvel[d : d + 3] = _rotation(wxyz) @ qd[:3]
+            data.qvel[d + 3 : d + 6] = qd[3:6]
 
-    def _q(self) -> Array:
+    def _q(self, data: mujoco.MjData) -> Array:
         q = np.empty(self.robot.nq)
-        qpos = self.mj_data.qpos
+        qpos = data.qpos
         q[self._q_scalar] = qpos[self._qpos_scalar]
         if self._q_unbounded.size:
             angle = qpos[self._qpos_unbounded]
             q[self._q_unbounded], q[self._q_unbounded + 1] = np.cos(angle), np.sin(angle)
+        if self._floating:
+            a = self._free_qpos
+            q[:3] = qpos[a : a + 3]
+            q[3:6] = qpos[a + 4 : a + 7]
+            q[6] = qpos[a + 3]
         return q
 
+    def _qd(self, data: mujoco.MjData) -> Array:
+        qd = np.empty(self.robot.nv)
+        qd[self._v_joints] = data.qvel[self._dof]
+        if self._floating:  # the rotation of qpos, not data.xmat: after integration xmat is one step old
+            a, d = self._free_qpos, self._free_dof
+            qd[:3] = _rotation(data.qpos[a + 3 : a + 7]).T @ data.qvel[d : d + 3]
+            qd[3:6] = data.qvel[d + 3 : d + 6]
+        return qd
+
+    def _checked(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> tuple[Array, Array]:
+        q_ = self.robot.check_q(q)
+        qd_ = self.robot.check_v(qd)
+        if self._floating and not np.linalg.norm(q_[3:7]) > 1e-9:
+            raise InvalidState(f"q[3:7] is the base quaternion (x, y, z, w) and must not be zero, got {q_[3:7]}")
+        return q_, qd_
+
     def reset(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> None:
+        """Put the plant in state ``(q, qd)`` (pinocchio's conventions) at ``t = 0``; cancels any push."""
         try:
-            q_ = self.robot.check_q(q)
-            qd_ = self.robot.check_v(qd)
+            q_, qd_ = self._checked(q, qd)
         except InvalidState as exc:
             raise InvalidState(f"plant reset: {exc}") from None
         mujoco.mj_resetData(self.mj_model, self.mj_data)
         self._set_state(self.mj_data, q_, qd_)
         mujoco.mj_forward(self.mj_model, self.mj_data)
+        self._pushes = []
         self._diverged = False
 
     def acceleration(self, q: npt.ArrayLike, qd: npt.ArrayLike, u: npt.ArrayLike) -> Array:
-        """MuJoCo's ``qacc`` in pinocchio's order for state ``(q, qd)`` and command ``u`` (state untouched)."""
+        """MuJoCo's ``qacc`` in pinocchio's order and convention for state ``(q, qd)`` and command ``u``.
+
+        Contacts included, pushes not, the state untouched. For a free joint,
+        MuJoCo's world-frame linear acceleration ``a`` becomes pinocchio's
+        ``vdot = R^T a - omega x v`` (``v``, ``omega`` in the base frame).
+        """
         data = self._scratch
         mujoco.mj_resetData(self.mj_model, data)
-        self._set_state(data, self.robot.check_q(q), self.robot.check_v(qd))
+        q_, qd_ = self._checked(q, qd)
+        self._set_state(data, q_, qd_)
         data.ctrl[self._ctrl] = check_command(u, self.robot.nu)
         mujoco.mj_forward(self.mj_model, data)
-        return np.array(data.qacc[self._dof])
+        qdd = np.empty(self.robot.nv)
+        qdd[self._v_joints] = data.qacc[self._dof]
+        if self._floating:
+            d = self._free_dof
+            rot = _rotation(data.qpos[self._free_qpos + 3 : self._free_qpos + 7])
+            qdd[:3] = rot.T @ data.qacc[d : d + 3] - np.cross(qd_[3:6], qd_[:3])
+            qdd[3:6] = data.qacc[d + 3 : d + 6]
+        return qdd
 
+    # -- stepping --------------------------------------------------------
     def step(self, u: npt.ArrayLike) -> tuple[Array, Array]:
         """``mj_step`` with the state checks done here: a command, acceleration, position or velocity
         entry beyond MuJoCo's ``mjMAXVAL`` (1e10), or NaN, marks the plant diverged (NaN state from then
@@ -235,7 +511,10 @@ class MujocoPlant:
         model, data = self.mj_model, self.mj_data
         if not self._diverged and np.max(np.abs(u_), initial=0.0) < _MAXVAL:
             data.ctrl[self._ctrl] = u_
-            mujoco.mj_forward(model, data)
+            if self._pushes:
+                self._forward_with_pushes(model, data)
+            else:
+                mujoco.mj_forward(model, data)
             if np.max(np.abs(data.qacc), initial=0.0) < _MAXVAL:
                 self._integrate(model, data)
                 self._diverged = not (np.max(np.abs(data.qpos), initial=0.0) < _MAXVAL
@@ -246,7 +525,7 @@ class MujocoPlant:
             self._diverged = True
         if self._diverged:
             return np.full(self.robot.nq, math.nan), np.full(self.robot.nv, math.nan)
-        return self._q(), np.array(data.qvel[self._dof])
+        return self._q(data), self._qd(data)
 
     def _integrate(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """The integration half of ``mj_step`` (after ``mj_forward``), as MuJoCo dispatches it."""
@@ -256,3 +535,93 @@ class MujocoPlant:
             mujoco.mj_RungeKutta(model, data, 4)
         else:
             mujoco.mj_implicit(model, data)
+
+    def _forward_with_pushes(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """``mj_forward`` with ``xfrc_applied`` set from this step's kinematics (the point of
+        application moves with the body): the position stage, the pushes, then the rest."""
+        mujoco.mj_fwdPosition(model, data)
+        data.xfrc_applied[:] = 0.0
+        for push in self._pushes:
+            b = push.body
+            point = data.xpos[b] + data.xmat[b].reshape(3, 3) @ push.point
+            data.xfrc_applied[b, :3] += push.force
+            data.xfrc_applied[b, 3:] += np.cross(point - data.xipos[b], push.force)
+        mujoco.mj_forwardSkip(model, data, int(mujoco.mjtStage.mjSTAGE_POS), 0)
+        data.xfrc_applied[:] = 0.0  # mj_forward recomputes nothing from it until the next push step
+        for push in self._pushes:
+            push.steps -= 1
+        self._pushes = [p for p in self._pushes if p.steps > 0]
+
+    # -- external forces ---------------------------------------------------
+    def push(self, frame: str, force: npt.ArrayLike, duration: float = 0.01) -> int:
+        """Apply the world-frame ``force`` [N] at the origin of ``frame`` for the next
+        ``n = max(1, round(duration / dt))`` steps; returns ``n``.
+
+        The force acts on the MuJoCo body that carries the frame (MuJoCo's
+        ``xfrc_applied``: the force at the body's centre of mass plus the
+        moment of the lever from there to the frame, recomputed every step).
+        Pushes add up; :meth:`reset` cancels them.
+        """
+        frame_id = self.robot.frame_id(frame)
+        joint = int(self.robot.model.frames[frame_id].parentJoint)
+        if joint == 0:
+            raise ConfigurationError(f"push: frame {frame!r} is fixed to the world; push a frame of a moving body")
+        force_ = np.asarray(force, dtype=float)
+        if force_.shape != (3,) or not np.all(np.isfinite(force_)):
+            raise ConfigurationError(f"push: force must be 3 finite numbers [N] in world axes, got {force!r}")
+        seconds = as_number("duration", duration, "a finite number of seconds > 0")
+        if seconds <= 0:
+            raise ConfigurationError(f"push: duration must be a finite number of seconds > 0, got {duration!r}")
+        steps = max(1, round(seconds / self.dt))
+        point = np.array(self.robot.model.frames[frame_id].placement.translation, dtype=float)
+        self._pushes.append(_Push(self._body_of_joint[joint], point, force_.copy(), steps))
+        return steps
+
+    def apply_impulse(self, frame: str, impulse: npt.ArrayLike, duration: float = 0.01) -> int:
+        """Apply the world-frame ``impulse`` [N s] at the origin of ``frame``, spread as a constant
+        force ``impulse / (n dt)`` over the next ``n = max(1, round(duration / dt))`` steps
+        (so the impulse given is exactly ``impulse``); returns ``n``. See :meth:`push`."""
+        impulse_ = np.asarray(impulse, dtype=float)
+        if impulse_.shape != (3,) or not np.all(np.isfinite(impulse_)):
+            raise ConfigurationError(f"apply_impulse: impulse must be 3 finite numbers [N s], got {impulse!r}")
+        seconds = as_number("duration", duration, "a finite number of seconds > 0")
+        if seconds <= 0:
+            raise ConfigurationError(
+                f"apply_impulse: duration must be a finite number of seconds > 0, got {duration!r}"
+            )
+        steps = max(1, round(seconds / self.dt))
+        return self.push(frame, impulse_ / (steps * self.dt), steps * self.dt)
+
+    # -- contacts ------------------------------------------------------------
+    def contact_forces(self) -> dict[str, Array]:
+        """Total world-frame contact force [N] on each contact box, by frame name.
+
+        Summed over MuJoCo's active contacts (``mj_contactForce``) of the last
+        ``mj_forward``: after :meth:`step`, the force that acted during that
+        step; after :meth:`reset`, the force in the reset state. A box not in
+        contact gets zeros; ``{}`` when the plant has no contact boxes.
+        """
+        model, data = self.mj_model, self.mj_data
+        totals = {name: np.zeros(3) for name in self.contact_boxes}
+        wrench = np.zeros(6)
+        for i in range(data.ncon):
+            contact = data.contact[i]
+            if contact.efc_address < 0:  # beyond the margin: not a constraint, no force
+                continue
+            mujoco.mj_contactForce(model, data, i, wrench)
+            # the contact frame's rows are the normal (from geom1 to geom2) and two tangents, in world axes;
+            # the force is the one geom1 applies to geom2
+            force = contact.frame.reshape(3, 3).T @ wrench[:3]
+            geom1, geom2 = int(contact.geom[0]), int(contact.geom[1])
+            if geom2 in self._box_geoms:
+                totals[self._box_geoms[geom2]] += force
+            if geom1 in self._box_geoms:
+                totals[self._box_geoms[geom1]] -= force
+        return totals
+
+
+def _check_solref(solref: object) -> tuple[float, float]:
+    arr = np.asarray(solref, dtype=float) if _is_numeric(solref) else np.full(0, math.nan)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ConfigurationError(f"contact_solref must be (timeconst [s], dampratio), both > 0, got {solref!r}")
+    return float(arr[0]), float(arr[1])
