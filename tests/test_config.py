@@ -20,6 +20,23 @@ from wbc.trajectories import FigureEight
 BAD = sorted((Path(__file__).parent / "data" / "bad_stacks").glob("*.yaml"))
 
 
+def assert_same_controller(a: wbc.Controller, b: wbc.Controller, q: np.ndarray, qd: np.ndarray, t: float) -> None:
+    """Identical controllers build identical problems (to 1e-12) and give the same torques: to 1e-12 where
+    every level is met exactly; where a level is met in least squares under active torque limits the QP's
+    answer is defined to its tolerance only (the same problem solved twice differs by round-off amplified
+    by the ill-conditioning, here up to ~2e-10), so there to 1e-8."""
+    pa, pb = a.build(q, qd, t), b.build(q, qd, t)
+    assert len(pa.task_levels) == len(pb.task_levels)
+    for (A1, b1), (A2, b2) in zip(pa.task_levels, pb.task_levels, strict=True):
+        assert np.allclose(A1, A2, rtol=1e-12, atol=1e-12) and np.allclose(b1, b2, rtol=1e-12, atol=1e-12)
+    assert np.allclose(pa.metric, pb.metric, rtol=1e-12, atol=1e-12)
+    assert np.allclose(pa.u1, pb.u1, rtol=1e-12, atol=1e-12)
+    ra, rb = a.solve(q, qd, t), b.solve(q, qd, t)
+    assert ra.status is rb.status
+    tol = 1e-12 if ra.status is wbc.TickStatus.SOLVED else 1e-8
+    assert np.max(np.abs(ra.u - rb.u)) <= tol * max(1.0, float(np.max(np.abs(ra.u))))
+
+
 def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, float]]:
     rng = np.random.default_rng(seed)
     out = []
@@ -53,9 +70,8 @@ def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> Non
     second = wbc.load_stack(path)
     third = wbc.load_stack(first.to_dict())
     for q, qd, t in states(first.robot, 10):
-        u = first.tick(q, qd, t)
-        assert np.max(np.abs(second.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
-        assert np.max(np.abs(third.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+        assert_same_controller(first, second, q, qd, t)
+        assert_same_controller(first, third, q, qd, t)
 
 
 def test_python_and_yaml_build_identical_controllers() -> None:
@@ -75,8 +91,7 @@ def test_python_and_yaml_build_identical_controllers() -> None:
     ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10, kd=6), compensate=True)
     from_yaml = wbc.load_stack("panda_three_levels")
     for q, qd, t in states(robot, 20, seed=1):
-        u = ctrl.tick(q, qd, t)
-        assert np.max(np.abs(from_yaml.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+        assert_same_controller(ctrl, from_yaml, q, qd, t)
 
 
 def test_python_and_yaml_figure_eight() -> None:
@@ -91,8 +106,7 @@ def test_python_and_yaml_figure_eight() -> None:
         ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10, kd=6), compensate=True)
         from_yaml = wbc.load_stack(f"talos_arm_eight_{tag}")
         for q, qd, t in states(robot, 10, seed=2):
-            u = ctrl.tick(q, qd, t)
-            assert np.max(np.abs(from_yaml.tick(q, qd, t) - u)) <= 1e-12 * max(1.0, float(np.max(np.abs(u))))
+            assert_same_controller(ctrl, from_yaml, q, qd, t)
 
 
 def test_live_retarget_and_switches_by_name() -> None:

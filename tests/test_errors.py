@@ -139,9 +139,11 @@ def test_duplicate_and_unknown_task_names(panda: wbc.Robot) -> None:
         ctrl.task("elbow")
 
 
-def test_floating_base_control_not_yet_available() -> None:
-    with pytest.raises(errors.ConfigurationError, match="floating base"):
-        wbc.Controller(shipped_robot("talos"))
+def test_contacts_need_a_floating_base(panda: wbc.Robot) -> None:
+    from wbc.contacts import PointContact
+
+    with pytest.raises(errors.ConfigurationError, match="contacts are for floating-base robots"):
+        wbc.Controller(panda).add_contact(PointContact("panda_hand"))
 
 
 def test_singular_level_gives_a_finite_least_squares_command(panda: wbc.Robot) -> None:

@@ -6,7 +6,8 @@ vector ``x`` (the motor command ``u`` on a fixed base),
 - ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the
   stacked (``sqrt(weight)``-scaled) rows of the tasks of that level;
 - ``cost, reference``: the metric part ``(x - x1)^T H0 (x - x1)``;
-  ``cost_inverse``, ``H0^-1`` if the caller has it cheaply (else it is computed);
+  ``rank_weight``, the SPD weight ``W`` of the rank checks' Gram matrices ``E W E^T``
+  (default ``H0^-1``, which the caller may pass when it has it cheaply);
 - ``equality``: hard equalities every QP keeps (e.g. floating-base dynamics);
 - ``inequality``: hard ``l <= C x <= u`` (e.g. torque limits) on the returned ``x``.
 
@@ -80,17 +81,17 @@ class Hierarchy:
     reference: Array
     equality: Level | None = None
     inequality: tuple[Array, Array, Array] | None = None
-    cost_inverse: Array | None = None
+    rank_weight: Array | None = None
 
     @property
     def n(self) -> int:
         return int(self.reference.size)
 
-    def metric_inverse(self) -> Array:
-        """``H0^-1``, for the rank checks (computed once if not given)."""
-        if self.cost_inverse is None:
-            self.cost_inverse = np.asarray(np.linalg.inv(self.cost))
-        return self.cost_inverse
+    def rank_weight_matrix(self) -> Array:
+        """The weight of the rank checks: ``rank_weight``, or ``H0^-1`` (computed once)."""
+        if self.rank_weight is None:
+            self.rank_weight = np.asarray(np.linalg.inv(self.cost))
+        return self.rank_weight
 
     def save(self, path: str | Path) -> None:
         """Write the hierarchy to ``.npz``, to replay a tick with :meth:`load`."""
@@ -209,8 +210,9 @@ class _Run:
         the inequalities.
 
         The problem is normalised before the backend sees it (the cost by its largest diagonal
-        entry, every constraint row to unit norm), which leaves the solution unchanged and makes
-        the backend's absolute tolerances relative: ``M^-2`` on an arm spans six decades.
+        entry or gradient entry, every constraint row to unit norm), which leaves the solution
+        unchanged and makes the backend's absolute tolerances relative: ``M^-2`` on an arm spans
+        six decades, and a far reference makes ``g`` much larger than ``H``.
         """
         h = self.hierarchy
         all_eqs = eqs if h.equality is None else [*eqs, h.equality]
@@ -226,7 +228,8 @@ class _Run:
             C, lo, hi = C / norms[:, None], lo / norms, hi / norms
         else:
             C, lo, hi = (*_empty_rows(h.n), _EMPTY)
-        scale = 1.0 / max(float(H.diagonal().max()), 1e-300)  # never <= 0: H is PSD and nonzero
+        # one scalar for the objective: its largest curvature or slope becomes 1 (never <= 0: H is PSD)
+        scale = 1.0 / max(float(H.diagonal().max()), float(np.abs(g).max()), 1e-300)
         sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot)
         self.qp_count += 1
         if not sol.found:
@@ -296,9 +299,9 @@ def _level_fits(hierarchy: Hierarchy, level: Level, kept: list[Level]) -> bool:
     stacked rows are independent; that needs no QP, only a small Cholesky factorisation."""
     equality = hierarchy.equality
     if not kept and equality is None:
-        return full_row_rank(level.E, hierarchy.metric_inverse())
+        return full_row_rank(level.E, hierarchy.rank_weight_matrix())
     rows = [lv.E for lv in kept] + [level.E] + ([equality.E] if equality is not None else [])
-    return full_row_rank(np.vstack(rows), hierarchy.metric_inverse())
+    return full_row_rank(np.vstack(rows), hierarchy.rank_weight_matrix())
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> CascadeResult:

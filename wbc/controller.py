@@ -30,7 +30,9 @@ import numpy.typing as npt
 
 from wbc import oracle as closed_form
 from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
+from wbc.contacts import Contact, Ramp
 from wbc.errors import ConfigurationError, FallbackWarning, TaskError, UnknownChoiceError
+from wbc.floating import Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, make_backend
 from wbc.robot import Robot, Terms
@@ -61,6 +63,12 @@ class TickStatus(enum.Enum):
     """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
 
 
+def _duration(value: float) -> float:
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigurationError(f"a ramp duration must be a finite number of seconds >= 0, got {value!r}")
+    return float(value)
+
+
 _TICK_STATUS = {
     CascadeStatus.SOLVED: TickStatus.SOLVED,
     CascadeStatus.LEAST_SQUARES: TickStatus.LEAST_SQUARES,
@@ -78,6 +86,8 @@ class TickResult(NamedTuple):
     residuals: Array
     qp_count: int
     message: str
+    forces: dict[str, Array] = {}  # noqa: RUF012 -- read-only default of a NamedTuple
+    """floating base: each contact's force (wrench) in its frame [N, N m]"""
 
 
 class TickProblem(NamedTuple):
@@ -88,6 +98,8 @@ class TickProblem(NamedTuple):
     u1: Array
     metric: Array
     hierarchy: Hierarchy
+    layout: Layout | None = None
+    """floating base: where ``qdd``, ``tau`` and the contact forces sit in the QP's ``x``"""
 
 
 class Controller:
@@ -126,11 +138,6 @@ class Controller:
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
     ) -> None:
-        if robot.floating_base:
-            raise ConfigurationError(
-                f"{robot.name} has a floating base; floating-base control (contacts) is not available yet; "
-                "use a fixed-base robot such as 'panda' or 'talos_arm'"
-            )
         if cascade not in CASCADE_NAMES:
             raise UnknownChoiceError("cascade", cascade, CASCADE_NAMES)
         if solver == "oracle" and torque_limits:
@@ -154,6 +161,7 @@ class Controller:
         self.rate = float(rate)
         self.backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
+        self._contacts: dict[str, tuple[Contact, Ramp | None]] = {}
         self.joint_space: JointCommand | None = None
         self.compensate = False
         nu = robot.nu
@@ -225,11 +233,54 @@ class Controller:
 
         return dump_stack(self)
 
+    # -- contacts (floating base) ----------------------------------------
+    def add_contact(self, contact: Contact, name: str | None = None, t: float | None = None,
+                    duration: float = 0.0) -> Contact:
+        """Add a contact (floating base only); with ``t`` and ``duration`` its force bounds ramp up
+        from zero over ``[t, t + duration]`` [s]."""
+        if not self.robot.floating_base:
+            raise ConfigurationError(f"contacts are for floating-base robots; {self.robot.name} has a fixed base")
+        name = contact.frame if name is None else name
+        if name in self._contacts:
+            raise ConfigurationError(f"a contact named {name!r} exists already; contacts: {list(self._contacts)}")
+        contact.bind(self.robot)
+        ramp = None if t is None else Ramp(float(t), _duration(duration), rising=True)
+        self._contacts[name] = (contact, ramp)
+        return contact
+
+    def remove_contact(self, name: str, t: float | None = None, duration: float = 0.0) -> None:
+        """Remove a contact now, or ramp its force bounds down to zero over ``[t, t + duration]`` [s],
+        after which it is gone; the ramp keeps the torques from jumping."""
+        if name not in self._contacts:
+            raise ConfigurationError(f"no contact named {name!r}; contacts: {list(self._contacts)}")
+        if t is None:
+            del self._contacts[name]
+            return
+        contact, _ = self._contacts[name]
+        self._contacts[name] = (contact, Ramp(float(t), _duration(duration), rising=False))
+
+    @property
+    def contacts(self) -> dict[str, Contact]:
+        return {name: c for name, (c, _) in self._contacts.items()}
+
+    def active_contacts(self, t: float) -> list[tuple[str, Contact, float]]:
+        """``(name, contact, alpha)`` of the contacts in force at ``t``, ``alpha`` their bound scale."""
+        out = []
+        for name, (contact, ramp) in self._contacts.items():
+            if ramp is None:
+                out.append((name, contact, 1.0))
+            elif ramp.rising or not ramp.finished(t):
+                out.append((name, contact, ramp.alpha(t)))
+        return out
+
     # -- one tick --------------------------------------------------------
     def joint_space_command(self, terms: Terms, t: float) -> Array:
-        """``u1`` at this tick."""
+        """``u1`` at this tick, shape ``(nu,)`` (on a floating base: the actuated part of ``C + G``)."""
         u1 = self._zero_u if self.joint_space is None else self.joint_space.compute(terms, t)
-        return u1 + terms.h if self.compensate else u1
+        if not self.compensate:
+            return u1
+        k = self.robot.n_unactuated
+        return u1 + (terms.h if k == 0 else terms.h[k:])
 
     def task_levels(self, terms: Terms, t: float) -> list[tuple[Array, Array]]:
         """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied."""
@@ -258,6 +309,10 @@ class Controller:
         task_levels = self.task_levels(terms, t)
         u1 = self.joint_space_command(terms, t)
         N = self.metric.matrix(terms)
+        if self.robot.floating_base:
+            limit = self.robot.effort_limit if self.torque_limits else None
+            hierarchy, layout, _, _ = floating_hierarchy(terms, task_levels, self.active_contacts(t), N, u1, limit)
+            return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h
         levels = []
         for A, b in task_levels:
@@ -273,28 +328,35 @@ class Controller:
     def solve_problem(self, problem: TickProblem) -> TickResult:
         """Solve a problem made by :meth:`build` (build and solve are separate steps, so that a tick
         can be inspected, saved with ``problem.hierarchy.save`` and replayed)."""
-        terms = problem.terms
+        terms, layout = problem.terms, problem.layout
         if self.backend is None:
-            u = self._closed_form(problem)
+            x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
             with np.errstate(over="ignore", invalid="ignore"):
-                finite = math.isfinite(u @ u)
+                finite = math.isfinite(x @ x)
             if not finite:
                 status, message = TickStatus.FALLBACK, "closed form not finite"
             residuals = None
         else:
             result = solve_cascade(problem.hierarchy, self.cascade, self.backend)
-            u, qp_count, message = result.x, result.qp_count, result.message
+            x, qp_count, message = result.x, result.qp_count, result.message
             status = _TICK_STATUS[result.status]
             residuals = result.residuals  # E x - e of each level is A qdd - b
+        forces: dict[str, Array] = {}
         if status is TickStatus.FALLBACK:
             u = self.fallback_command(terms)
-            residuals = None
-        qdd = terms.Minv @ (u - terms.h)
+            qdd = np.full(self.robot.nv, np.nan) if layout is not None else terms.Minv @ (u - terms.h)
+            residuals = None if layout is None else np.full(len(problem.task_levels), np.nan)
+        elif layout is not None:
+            u, qdd = layout.tau(x), layout.qdd(x)
+            forces = {name: x[s] for name, s in layout.forces}
+        else:
+            u = x
+            qdd = terms.Minv @ (u - terms.h)
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
-        return TickResult(u, status, qdd, residuals, qp_count, message)
+        return TickResult(u, status, qdd, residuals, qp_count, message, forces)
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
         """The motor command ``u`` [N m], shape ``(nu,)``, never NaN.
@@ -309,17 +371,28 @@ class Controller:
         return result.u
 
     def oracle(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
-        """The paper's closed form for the same stack, metric, cascade and state (no inequalities)."""
-        return self._closed_form(self.build(q, qd, t))
+        """The closed form for the same stack, metric, cascade and state (no inequalities): the motor
+        command ``u`` (on a floating base, ``tau`` of the equality-constrained closed form)."""
+        problem = self.build(q, qd, t)
+        x = self._closed_form(problem)
+        return x if problem.layout is None else problem.layout.tau(x)
 
     def _closed_form(self, problem: TickProblem) -> Array:
+        """Fixed base: the paper's laws in ``u``. Floating base: the equality-constrained closed form
+        of the hierarchy in ``x = (qdd, tau, f)`` (:func:`wbc.oracle.hierarchy_closed_form`)."""
         terms = problem.terms
+        if problem.layout is not None:
+            h = problem.hierarchy
+            eq = (h.equality.E, h.equality.e) if h.equality is not None else None
+            return closed_form.hierarchy_closed_form(h.cost, h.reference, eq, h.levels, self.cascade)
         law = closed_form.gauss_cascade if self.cascade == "gauss" else closed_form.lexicographic_cascade
         return law(terms.M, -terms.h, problem.task_levels, problem.metric, problem.u1)
 
     def fallback_command(self, terms: Terms) -> Array:
-        """``G(q) - d M qd``: gravity compensation and inertia-scaled damping, within the torque limits."""
-        u: Array = terms.g - self.fallback_damping * (terms.M @ terms.qd)
+        """``G(q) - d M qd``: gravity compensation and inertia-scaled damping, within the torque limits
+        (on a floating base, its actuated part)."""
+        k = self.robot.n_unactuated
+        u: Array = (terms.g - self.fallback_damping * (terms.M @ terms.qd))[k:]
         if self.torque_limits:
             u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
         return u

@@ -145,3 +145,48 @@ def identity_metric_law(M: Array, h: Array, J: Array, b: Array, u1: Array) -> Ar
     P = pinv(JMi)
     n = M.shape[0]
     return P @ (b + JMi @ h) + (np.eye(n) - P @ JMi) @ u1
+
+
+# -- any hierarchy without inequalities (floating base) ---------------------------------------
+
+
+def hierarchy_closed_form(
+    cost: Array, reference: Array, equality: tuple[Array, Array] | None, levels: Sequence[TaskLevel], semantics: str
+) -> Array:
+    """The cascade's answer in closed form, for a :class:`~wbc.cascade.Hierarchy` without inequalities.
+
+    The hard equality ``K x = k`` is eliminated, ``x = x_p + Z y`` with ``x_p = K^+ k`` and ``Z``
+    an orthonormal null-space basis of ``K`` (SVD). In ``y`` the cost is
+    ``(y - y1)^T H_y (y - y1)`` with ``H_y = Z^T H0 Z`` (SPD when ``H0`` is positive on the null
+    space) and each level reads ``E_i Z y = e_i - E_i x_p``; there the fixed-base laws apply with
+    ``H_y`` in the place of ``N`` and ``E_i Z`` in the place of ``A M^-1``: Prop. 4 for ``"gauss"``,
+    the recursive projector for ``"lexicographic"``.
+    """
+    n = reference.size
+    if equality is None:
+        x_p, Z = np.zeros(n), np.eye(n)
+    else:
+        K, k = equality
+        _, s, Vt = np.linalg.svd(K)
+        rank = int(np.sum(s > PINV_RCOND * s[0])) if s.size else 0
+        x_p = pinv(K) @ k
+        Z = Vt[rank:].T
+    H_y = Z.T @ cost @ Z
+    y1 = np.linalg.solve(H_y, Z.T @ cost @ (reference - x_p))
+    _, H_ih = spd_sqrt(H_y)
+    rows = [(E @ Z, e - E @ x_p) for E, e in levels]
+    if semantics == "gauss":
+        y = y1.copy()
+        for D, r in reversed(rows):
+            Dn = D @ H_ih
+            y = y + H_ih @ pinv(Dn) @ (r - D @ y)
+    else:
+        z = np.zeros(y1.size)
+        P = np.eye(y1.size)
+        for D, r in rows:
+            Dn = D @ H_ih
+            DP_pinv = pinv(Dn @ P, scale=float(np.linalg.norm(Dn, 2)))
+            z = z + DP_pinv @ (r - D @ y1 - Dn @ z)
+            P = P - DP_pinv @ (Dn @ P)
+        y = y1 + H_ih @ z
+    return np.asarray(x_p + Z @ y)

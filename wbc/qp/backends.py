@@ -10,7 +10,8 @@ solver name              backend                             tolerance (absolute
 ``proxsuite``            proxsuite dense ProxQP, warm start  ``1e-12``; ``1e-9`` accepted
                                                              at the iteration limit
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
-``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own
+``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
+                                                             ``1e-10``, see ``QPSOLVERS_DEFAULTS``)
 =======================  ==================================  =========================
 """
 
@@ -93,6 +94,9 @@ class ProxsuiteBackend(Backend):
             # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
             # verdict can only be a false positive of a cost whose eigenvalues span many decades
             qp.settings.eps_dual_inf = 1e-30
+            # proxsuite's primal-infeasibility test (default 1e-4) fires at the first iteration on
+            # feasible floating-base QPs; a genuinely infeasible QP runs into the iteration caps
+            qp.settings.eps_primal_inf = 1e-12
             qp.settings.verbose = False
             qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             qp.init(problem.H, problem.g, A, b, C, lo, hi)
@@ -174,6 +178,10 @@ class OsqpBackend(Backend):
         return _finish(problem, res.x, ok, status, int(res.info.iter))
 
 
+#: tolerances wbc asks of qpsolvers backends whose defaults are loose (the others keep theirs)
+QPSOLVERS_DEFAULTS: dict[str, dict[str, float]] = {"proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0}}
+
+
 class QpsolversBackend(Backend):
     """Any backend of the ``qpsolvers`` package, by name (``qpsolvers:daqp``, ``qpsolvers:proxqp``, ...)."""
 
@@ -190,6 +198,7 @@ class QpsolversBackend(Backend):
             )
         self.solver = solver
         self.name = f"qpsolvers:{solver}"
+        options = {**QPSOLVERS_DEFAULTS.get(solver, {}), **options}
         self.needs_strictly_convex = solver not in ("proxqp", "osqp", "clarabel", "piqp", "scs")
         self.options = options
 

@@ -115,5 +115,7 @@ class RestPosture(JointCommand):
     def compute(self, terms: Terms, t: float) -> Array:
         robot = terms.robot
         acc = self.kp * pin.difference(robot.model, terms.q, self.q_rest) - self.kd * terms.qd
+        k = robot.n_unactuated
+        acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
         u0: Array = terms.M @ acc
-        return u0[robot.n_unactuated :]
+        return u0[k:]

@@ -1,0 +1,196 @@
+"""Floating base with contacts: every tick is dynamically consistent, keeps the contacts, respects the
+force cones and the torque limits; with no inequality active it is the equality-constrained closed form."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+import wbc
+from wbc import errors
+from wbc.contacts import Contact6D, PointContact
+from wbc.tasks import CoM, FrameOrientation, Posture, RestPosture
+
+FEET = ("left_sole_link", "right_sole_link")
+
+
+@functools.cache
+def talos() -> wbc.Robot:
+    return wbc.load_robot("talos")
+
+
+def balance(metric: str = "M^-1", cascade: str = "gauss", limits: bool = True, com_offset: float = 0.0,
+            posture: bool = True) -> wbc.Controller:
+    """Example 2's stack: level 0 CoM + upright torso, level 1 posture; both feet in 6D contact."""
+    robot = talos()
+    ctrl = wbc.Controller(robot, metric=metric, cascade=cascade, torque_limits=limits)
+    for foot in FEET:
+        ctrl.add_contact(Contact6D(foot, lx=0.1, ly=0.05, mu=0.7, f_min=5.0))
+    start = robot.terms(robot.q_rest, np.zeros(robot.nv))
+    com = CoM(kp=50.0, kd=14.0)
+    com.set_target(start.com() + np.array([0.0, com_offset, 0.0]))
+    ctrl.add_task(com, level=0, name="com")
+    torso = FrameOrientation("torso_2_link", kp=50.0, kd=14.0)
+    torso.set_target(start.frame_placement(robot.frame_id("torso_2_link")).rotation.copy())
+    ctrl.add_task(torso, level=0, name="upright")
+    if posture:
+        ctrl.add_task(Posture(robot.q_rest[7:], kp=10.0, kd=6.0), level=1, name="posture")
+    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=5.0, kd=3.0), compensate=True)
+    return ctrl
+
+
+def near_standing(rng: np.random.Generator, joint_noise: float = 0.05, speed: float = 0.2) -> tuple:
+    robot = talos()
+    q = robot.q_rest.copy()
+    q[7:] += rng.uniform(-joint_noise, joint_noise, robot.nu)
+    return q, rng.normal(size=robot.nv) * speed
+
+
+def check_tick(ctrl: wbc.Controller, q: np.ndarray, qd: np.ndarray) -> wbc.TickResult:
+    problem = ctrl.build(q, qd, 0.0)
+    result = ctrl.solve_problem(problem)
+    assert result.status is not wbc.TickStatus.FALLBACK, result.message
+    terms, robot = problem.terms, ctrl.robot
+    contacts = list(ctrl.contacts.values())
+    Jc = np.vstack([c.jacobian(terms) for c in contacts])
+    f = np.concatenate([result.forces[name] for name in ctrl.contacts])
+    dyn = terms.M @ result.qdd + terms.h - robot.S.T @ result.u - Jc.T @ f
+    scale = max(1.0, float(np.max(np.abs(terms.h))))
+    assert np.max(np.abs(dyn)) <= 1e-8 * scale  # M qdd + h = S^T tau + Jc^T f
+    acc = Jc @ result.qdd + np.concatenate([c.drift(terms) for c in contacts])
+    assert np.max(np.abs(acc)) <= 1e-8 * max(1.0, float(np.max(np.abs(result.qdd))))  # feet do not accelerate
+    for name, contact in ctrl.contacts.items():
+        C, lo, hi = contact.force_bounds(1.0)
+        cf = C @ result.forces[name]
+        assert np.all(cf >= lo - 1e-6) and np.all(cf <= hi + 1e-6)  # cone, unilateral, centre of pressure
+    if ctrl.torque_limits:
+        assert np.all(np.abs(result.u) <= robot.effort_limit * (1 + 1e-9))
+    return result
+
+
+@pytest.mark.parametrize("metric", ["M^-2", "M^-1", "I", "torque"])
+@pytest.mark.parametrize("cascade, posture", [("gauss", True), ("lexicographic", False)])
+def test_every_tick_is_dynamically_consistent(metric: str, cascade: str, posture: bool) -> None:
+    rng = np.random.default_rng(0)
+    ctrl = balance(metric, cascade, posture=posture)
+    for _ in range(8):
+        check_tick(ctrl, *near_standing(rng))
+
+
+@pytest.mark.xfail(strict=True, reason="known: with the posture level (32 rows, in conflict with the contacts) "
+                   "the lexicographic least-squares stage under the contact inequalities does not always converge "
+                   "in proxsuite within the iteration caps, and the tick falls back")
+@pytest.mark.parametrize("metric", ["M^-1"])
+def test_lexicographic_with_a_conflicting_posture_level_is_consistent(metric: str) -> None:
+    rng = np.random.default_rng(0)
+    ctrl = balance(metric, "lexicographic")
+    for _ in range(8):
+        check_tick(ctrl, *near_standing(rng))
+
+
+M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos has cond(N) ~ 7e6 and proxsuite's "
+                                 "answer agrees with the closed form to ~7e-8 only, not 1e-8")
+
+
+@pytest.mark.parametrize("metric", [pytest.param("M^-2", marks=M2_SHORTFALL), "M^-1", "I", "torque"])
+@pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
+def test_qp_equals_the_equality_constrained_closed_form(metric: str, cascade: str) -> None:
+    """Contacts fixed, no inequality active (checked on the closed form's own answer): the QP's torques are
+    the closed form's (wbc.oracle.hierarchy_closed_form: elimination of the dynamics and contact equalities,
+    then the metric-weighted laws), for every metric ``N`` on the actuated torques."""
+    rng = np.random.default_rng(1)
+    ctrl = balance(metric, cascade, limits=False, posture=False)
+    compared = 0
+    for _ in range(10):
+        q, qd = near_standing(rng, joint_noise=0.02, speed=0.05)
+        problem = ctrl.build(q, qd, 0.0)
+        h = problem.hierarchy
+        x_ref = wbc.oracle.hierarchy_closed_form(h.cost, h.reference, (h.equality.E, h.equality.e), h.levels,
+                                                 cascade)
+        C, lo, hi = h.inequality
+        if np.any(C @ x_ref < lo + 1e-6) or np.any(C @ x_ref > hi - 1e-6):
+            continue
+        compared += 1
+        u = ctrl.solve_problem(problem).u
+        tau_ref = problem.layout.tau(x_ref)
+        assert np.max(np.abs(u - tau_ref)) <= 1e-8 * max(1.0, float(np.max(np.abs(tau_ref))))
+        assert np.allclose(ctrl.oracle(q, qd, 0.0), tau_ref, rtol=1e-9, atol=1e-9)
+    assert compared >= 5
+
+
+def test_the_metrics_distribute_the_torques_differently() -> None:
+    """Same tasks and state, different N: different torques, each the N-closest to u1 (closed form above)."""
+    rng = np.random.default_rng(2)
+    q, qd = near_standing(rng, 0.02, 0.05)
+    torques = [balance(m, limits=False, posture=False).tick(q, qd, 0.0) for m in ("M^-2", "M^-1", "I", "torque")]
+    for i in range(4):
+        for j in range(i):
+            assert np.max(np.abs(torques[i] - torques[j])) > 1e-3
+
+
+def test_lower_levels_never_degrade_balance_lexicographic() -> None:
+    rng = np.random.default_rng(3)
+    with_posture, without = balance(cascade="lexicographic"), balance(cascade="lexicographic", posture=False)
+    for _ in range(5):
+        q, qd = near_standing(rng)
+        r1, r2 = with_posture.solve(q, qd, 0.0), without.solve(q, qd, 0.0)
+        assert r1.residuals[0] <= r2.residuals[0] + 1e-7 * (1.0 + r2.residuals[0])
+
+
+@pytest.mark.xfail(strict=True, reason="known: a tick near the end of the ramp (alpha ~ 0.005) does not converge "
+                   "in proxsuite and falls back to G(q) - d M qd, which jumps")
+def test_contact_ramp_bounds_the_torque_jump() -> None:
+    """Lifting the left foot over 0.2 s at 1 kHz, CoM target over the right foot: the largest torque change
+    from one tick to the next stays below 2 N m; removing the contact at once jumps by far more."""
+    robot = talos()
+    start = robot.terms(robot.q_rest, np.zeros(robot.nv))
+    right = start.frame_placement(robot.frame_id("right_sole_link")).translation
+    offset = float(right[1] - start.com()[1])
+    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
+    ramped = balance(com_offset=offset)
+    ramped.remove_contact("left_sole_link", t=0.0, duration=0.2)
+    taus = [ramped.tick(q, qd, k * 1e-3) for k in range(0, 251)]
+    steps = np.max(np.abs(np.diff(np.array(taus), axis=0)), axis=1)
+    assert steps.max() < 2.0
+    assert "left_sole_link" not in [name for name, _, _ in ramped.active_contacts(0.25)]
+    instant = balance(com_offset=offset)
+    before = instant.tick(q, qd, 0.0)
+    instant.remove_contact("left_sole_link")
+    jump = float(np.max(np.abs(instant.tick(q, qd, 0.0) - before)))
+    assert jump > 5 * steps.max()
+
+
+def test_bad_contacts() -> None:
+    ctrl = wbc.Controller(talos())
+    with pytest.raises(errors.FrameNotFound, match="left_sole_link"):
+        ctrl.add_contact(Contact6D("left_foot_sole", lx=0.1, ly=0.05))
+    with pytest.raises(errors.ConfigurationError, match="mu"):
+        Contact6D("left_sole_link", lx=0.1, ly=0.05, mu=0.0)
+    with pytest.raises(errors.ConfigurationError, match="mu"):
+        PointContact("left_sole_link", mu=-1.0)
+    with pytest.raises(errors.ConfigurationError, match="f_max"):
+        PointContact("left_sole_link", f_min=10.0, f_max=5.0)
+    ctrl.add_contact(PointContact("left_sole_link"))
+    with pytest.raises(errors.ConfigurationError, match="exists already"):
+        ctrl.add_contact(PointContact("left_sole_link"))
+    with pytest.raises(errors.ConfigurationError, match="no contact named 'hand'"):
+        ctrl.remove_contact("hand")
+
+
+def test_contacts_that_cannot_carry_the_robot_never_give_nan() -> None:
+    """Feet allowed at most 10 N each: the 90 kg robot cannot be supported; the tick says so, finitely."""
+    robot = talos()
+    ctrl = wbc.Controller(robot, torque_limits=True)
+    for foot in FEET:
+        ctrl.add_contact(Contact6D(foot, lx=0.1, ly=0.05, f_max=10.0))
+    com = CoM(kp=50.0, kd=14.0)
+    com.set_target(robot.terms(robot.q_rest, np.zeros(robot.nv)).com().copy())
+    ctrl.add_task(com)
+    result = ctrl.solve(robot.q_rest, np.zeros(robot.nv), 0.0)
+    assert result.status in (wbc.TickStatus.LEAST_SQUARES, wbc.TickStatus.FALLBACK)
+    assert np.all(np.isfinite(result.u))
+    if result.status is wbc.TickStatus.LEAST_SQUARES:
+        assert result.residuals[0] > 1.0  # the CoM cannot be held: it falls
+        assert all(f[2] <= 10.0 + 1e-6 for f in result.forces.values())

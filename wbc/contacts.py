@@ -1,0 +1,161 @@
+"""Rigid contacts of a floating-base robot: the motion constraint and the force bounds.
+
+A contact on frame ``c`` adds contact forces ``f`` to the dynamics and keeps the
+frame still:
+
+.. math:: M \\ddot q + h = S^T \\tau + J_c^T f, \\qquad J_c \\ddot q + \\dot J_c \\dot q = -K_d v_c
+
+(``K_d`` a small damping of any residual contact velocity ``v_c``, default 0).
+Forces are expressed in the contact frame (LOCAL), whose z axis is the contact
+normal. The bounds, all linear in ``f`` (a pyramid approximation of the cone):
+
+- unilateral: ``f_min <= f_z <= f_max``;
+- friction: ``|f_x| <= mu f_z``, ``|f_y| <= mu f_z``;
+- centre of pressure (6D contacts) inside the ``2 lx x 2 ly`` sole:
+  ``|tau_x| <= ly f_z``, ``|tau_y| <= lx f_z``.
+
+Units: N, N m, m. A contact can be ramped in or out over a duration (see
+:class:`Ramp`): its force bounds scale with ``alpha(t)`` in ``[0, 1]``, so that
+switching a foot off does not jump the torques.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from wbc.errors import ConfigurationError
+from wbc.robot import Robot, Terms
+
+Array = npt.NDArray[np.float64]
+
+#: a one-sided bound's open side; finite because QP backends' infeasibility checks misread ``inf``
+INF = 1e20
+
+
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
+    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise ConfigurationError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """``alpha(t)``: 1 before ``start``, falling linearly to 0 at ``start + duration`` (``rising``
+    reverses it). A contact whose ramp has fallen to 0 is no longer a contact."""
+
+    start: float
+    duration: float
+    rising: bool = False
+
+    def alpha(self, t: float) -> float:
+        s = 1.0 if self.duration <= 0 else min(max((t - self.start) / self.duration, 0.0), 1.0)
+        return s if self.rising else 1.0 - s
+
+    def finished(self, t: float) -> bool:
+        return t >= self.start + self.duration
+
+
+class Contact(ABC):
+    """A contact on a frame: its size (3 or 6 force components), friction ``mu`` and normal-force bounds."""
+
+    dim: int
+
+    def __init__(self, frame: str, mu: float, f_min: float, f_max: float, kd: float) -> None:
+        self.frame = frame
+        self.mu = _positive("mu (friction coefficient)", mu)
+        self.f_min = _positive("f_min (minimum normal force)", f_min, allow_zero=True)
+        self.f_max = _positive("f_max (maximum normal force)", f_max)
+        if self.f_max < self.f_min:
+            raise ConfigurationError(f"f_max ({f_max}) must be >= f_min ({f_min})")
+        self.kd = _positive("kd (contact velocity damping)", kd, allow_zero=True)
+        self.frame_index = -1
+
+    def bind(self, robot: Robot) -> None:
+        self.frame_index = robot.frame_id(self.frame)
+
+    @abstractmethod
+    def jacobian(self, terms: Terms) -> Array:
+        """``J_c`` in the contact frame, shape ``(dim, nv)``."""
+
+    @abstractmethod
+    def drift(self, terms: Terms) -> Array:
+        """``Jdot_c qd`` in the contact frame, shape ``(dim,)``."""
+
+    @abstractmethod
+    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+        """``(C, l, u)`` with ``l <= C f <= u`` for this contact's force ``f``, bounds scaled by ``alpha``."""
+
+    def _pyramid(self, alpha: float) -> tuple[list[Array], list[float], list[float]]:
+        """Rows on ``(f_x, f_y, f_z)``: the normal bounds and the four friction faces."""
+        mu = self.mu
+        rows = [np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, -mu]), np.array([-1.0, 0.0, -mu]),
+                np.array([0.0, 1.0, -mu]), np.array([0.0, -1.0, -mu])]
+        lo = [alpha * self.f_min, -INF, -INF, -INF, -INF]
+        hi = [alpha * self.f_max, 0.0, 0.0, 0.0, 0.0]
+        return rows, lo, hi
+
+
+class PointContact(Contact):
+    """A point contact: 3 force components in the contact frame, no moments."""
+
+    dim = 3
+
+    def __init__(self, frame: str, mu: float = 0.7, f_min: float = 0.0, f_max: float = 2000.0,
+                 kd: float = 0.0) -> None:
+        super().__init__(frame, mu, f_min, f_max, kd)
+
+    def jacobian(self, terms: Terms) -> Array:
+        robot = terms.robot
+        return np.asarray(pin.getFrameJacobian(robot.model, robot.data, self.frame_index, pin.LOCAL)[:3])
+
+    def drift(self, terms: Terms) -> Array:
+        robot = terms.robot
+        acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
+        return np.asarray(acc.linear) + self.kd * self.jacobian(terms) @ terms.qd
+
+    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+        rows, lo, hi = self._pyramid(alpha)
+        return np.array(rows), np.array(lo), np.array(hi)
+
+
+class Contact6D(Contact):
+    """A flat sole in contact: the full wrench ``(f, tau)`` in the sole frame, centre of pressure
+    inside the rectangle of half-lengths ``lx`` (along the sole's x) and ``ly`` [m]."""
+
+    dim = 6
+
+    def __init__(self, frame: str, lx: float, ly: float, mu: float = 0.7, f_min: float = 0.0,
+                 f_max: float = 2000.0, kd: float = 0.0) -> None:
+        super().__init__(frame, mu, f_min, f_max, kd)
+        self.lx = _positive("lx (half length of the sole)", lx)
+        self.ly = _positive("ly (half width of the sole)", ly)
+
+    def jacobian(self, terms: Terms) -> Array:
+        robot = terms.robot
+        return np.asarray(pin.getFrameJacobian(robot.model, robot.data, self.frame_index, pin.LOCAL))
+
+    def drift(self, terms: Terms) -> Array:
+        """The spatial acceleration at ``qdd = 0`` (a rigid 6D contact keeps the frame's twist zero)."""
+        robot = terms.robot
+        acc = pin.getFrameAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
+        return np.asarray(acc.vector) + self.kd * self.jacobian(terms) @ terms.qd
+
+    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+        rows3, lo, hi = self._pyramid(alpha)
+        rows = [np.concatenate([r, np.zeros(3)]) for r in rows3]
+        for axis, half in ((0, self.ly), (1, self.lx)):  # tau_x is bounded by ly f_z, tau_y by lx f_z
+            for sign in (1.0, -1.0):
+                row = np.zeros(6)
+                row[3 + axis] = sign
+                row[2] = -half
+                rows.append(row)
+                lo.append(-INF)
+                hi.append(0.0)
+        return np.array(rows), np.array(lo), np.array(hi)
