@@ -144,12 +144,13 @@ def test_mujoco_plant_step_is_mj_step(integrator: str) -> None:
     np.testing.assert_array_equal(qd, data.qvel)
 
 
-def test_mujoco_rejects_a_floating_base() -> None:
+def test_mujoco_floating_base_needs_its_contact_frames() -> None:
+    """A floating base without sole frames (and no contact_boxes) is refused, naming the fix."""
     model = pin.Model()
     j = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
     model.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
     robot = wbc.Robot.from_pinocchio(model)
-    with pytest.raises(ConfigurationError, match=r"floating base.*not supported by the MuJoCo plant yet"):
+    with pytest.raises(ConfigurationError, match=r"no frame 'left_sole_link'.*pass contact_boxes="):
         make_plant("mujoco", robot)
 
 

@@ -4,7 +4,7 @@
 name           plant                                        notes
 =============  ===========================================  =========================
 ``pinocchio``  :class:`PinocchioPlant`: ABA, semi-implicit   model error, friction
-``mujoco``     :class:`MujocoPlant`: MuJoCo from ``MjSpec``  fixed base only (for now)
+``mujoco``     :class:`MujocoPlant`: MuJoCo from ``MjSpec``  floor and sole boxes if floating
 =============  ===========================================  =========================
 
 :func:`make_plant` builds one by name; :func:`run_closed_loop` closes the loop
@@ -31,7 +31,8 @@ def make_plant(name: str, robot: Robot, dt: float = 1e-3, **options: Any) -> Pla
     """The plant called ``name`` (``"pinocchio"`` or ``"mujoco"``) for ``robot`` at period ``dt`` [s].
 
     ``options`` go to the plant's constructor: ``model_error``, ``friction``,
-    ``seed`` for pinocchio; ``integrator`` for MuJoCo. An unknown name raises
+    ``seed`` for pinocchio; ``integrator``, ``contact_boxes``, ``floor_friction`` and
+    ``contact_solref`` for MuJoCo. An unknown name raises
     :class:`~wbc.errors.UnknownChoiceError`, an unknown option :class:`~wbc.errors.ConfigurationError`.
     """
     cls: type[Any]
