@@ -1,6 +1,6 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment``; ``wbc COMMAND --help`` for each.
 Exit codes: 0 done, 1 the run failed (the plant diverged, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -85,6 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     tasks = sub.add_parser("tasks", help="list task, trajectory and joint-space types with their parameters, "
                            "and the shipped stacks")
     tasks.add_argument("--json", action="store_true")
+
+    from wbc.experiments import table1
+
+    experiment = sub.add_parser("experiment", help="reproduce an experiment of the paper (table1: Sect. 4)")
+    experiments = experiment.add_subparsers(dest="experiment", required=True)
+    table1.add_arguments(experiments.add_parser(
+        "table1", help="Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, imperfect model, "
+        "mink baseline; writes table1.md, table1.json and PNGs"))
     return parser
 
 
@@ -292,8 +300,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """``wbc experiment table1``: see :mod:`wbc.experiments.table1` (exit 1 if a run diverged)."""
+    from wbc.experiments import table1
+
+    return table1.main(args)
+
+
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
-            "robots": cmd_robots, "tasks": cmd_tasks}
+            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment}
 
 
 if __name__ == "__main__":
