@@ -253,7 +253,11 @@ class _Run:
         if sum(lv.e.size for lv in all_eqs) == h.n:
             A = np.vstack([lv.E for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].E
             b = np.concatenate([lv.e for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].e
-            x: Array = np.linalg.solve(A, b)
+            try:
+                x: Array = np.linalg.solve(A, b)
+            except np.linalg.LinAlgError:  # independent to the rank test's tolerance, yet singular
+                self.failure = f"{slot}: the equalities are singular"
+                return None
             inequality = h.inequality if bounded else None
             if inequality is not None:
                 C, lo, hi = inequality

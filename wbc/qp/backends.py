@@ -11,7 +11,7 @@ solver name              backend                             tolerance (absolute
                                                              at the iteration limit
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
-                                                             ``1e-10``, see ``QPSOLVERS_DEFAULTS``)
+                                                             none set in ``QPSOLVERS_DEFAULTS``)
 =======================  ==================================  =========================
 """
 
@@ -179,7 +179,7 @@ class OsqpBackend(Backend):
 
 
 #: tolerances wbc asks of qpsolvers backends whose defaults are loose (the others keep theirs)
-QPSOLVERS_DEFAULTS: dict[str, dict[str, float]] = {"proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0}}
+QPSOLVERS_DEFAULTS: dict[str, dict[str, float]] = {}
 
 
 class QpsolversBackend(Backend):

@@ -4,7 +4,7 @@
 name           plant                                        notes
 =============  ===========================================  =========================
 ``pinocchio``  :class:`PinocchioPlant`: ABA, semi-implicit   model error, friction
-``mujoco``     :class:`MujocoPlant`: MuJoCo from ``MjSpec``  floor and sole boxes if floating
+``mujoco``     :class:`MujocoPlant`: MuJoCo from ``MjSpec``  sole boxes if floating
 =============  ===========================================  =========================
 
 :func:`make_plant` builds one by name; :func:`run_closed_loop` closes the loop
