@@ -22,7 +22,7 @@ def talos() -> wbc.Robot:
 
 
 def balance(metric: str = "M^-1", cascade: str = "gauss", limits: bool = True, com_offset: float = 0.0,
-            posture: bool = True) -> wbc.Controller:
+            posture: bool = True, rest_kp: float = 5.0) -> wbc.Controller:
     """Example 2's stack: level 0 CoM + upright torso, level 1 posture; both feet in 6D contact."""
     robot = talos()
     ctrl = wbc.Controller(robot, metric=metric, cascade=cascade, torque_limits=limits)
@@ -37,7 +37,7 @@ def balance(metric: str = "M^-1", cascade: str = "gauss", limits: bool = True, c
     ctrl.add_task(torso, level=0, name="upright")
     if posture:
         ctrl.add_task(Posture(robot.q_rest[7:], kp=10.0, kd=6.0), level=1, name="posture")
-    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=5.0, kd=3.0), compensate=True)
+    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=rest_kp, kd=2.0 * rest_kp**0.5), compensate=True)
     return ctrl
 
 
