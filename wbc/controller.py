@@ -108,7 +108,8 @@ class Controller:
     Parameters
     ----------
     robot:
-        The robot (fixed base; floating-base control is not available yet).
+        The robot. On a floating base the QP is over ``(qdd, tau, f)`` with the contacts of
+        :meth:`add_contact` (see :mod:`wbc.floating`); on a fixed base over ``u``.
     metric:
         ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
         or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`).
