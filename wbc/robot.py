@@ -191,7 +191,7 @@ class Terms:
     Frame quantities are computed on first use and cached for this tick only.
     """
 
-    __slots__ = ("M", "Minv", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
+    __slots__ = ("M", "Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
 
     def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, Minv: Array, h: Array, g: Array) -> None:
         self.robot = robot
@@ -203,6 +203,7 @@ class Terms:
         self.g = g
         self._jacobians: dict[int, Array] = {}
         self._com_drift: Array | None = None
+        self._centroidal_drift: Array | None = None
 
     def frame_placement(self, frame: int) -> pin.SE3:
         """World placement of frame ``frame`` (by index)."""
@@ -242,6 +243,19 @@ class Terms:
     def com_jacobian(self) -> Array:
         """CoM Jacobian, shape ``(3, nv)``."""
         return np.asarray(self.robot.data.Jcom)
+
+    def centroidal_matrix(self) -> Array:
+        """The centroidal momentum matrix ``A_g`` (6, nv): ``A_g qd`` is the momentum about the CoM,
+        linear [kg m/s] then angular [kg m^2/s], world axes."""
+        return np.asarray(self.robot.data.Ag)
+
+    def centroidal_drift(self) -> Array:
+        """``Adot_g qd`` (6,): the momentum rate at ``qdd = 0`` [N, N m] (computed on first use)."""
+        if self._centroidal_drift is None:
+            robot = self.robot
+            pin.computeCentroidalMomentumTimeVariation(robot.model, robot.data, self.q, self.qd, robot._zero_v)
+            self._centroidal_drift = np.array(robot.data.dhg.vector)
+        return self._centroidal_drift
 
     def com_drift(self) -> Array:
         """``Jcom_dot qd`` [m/s^2], from the bias accelerations of this tick."""
