@@ -194,3 +194,55 @@ def test_contacts_that_cannot_carry_the_robot_never_give_nan() -> None:
     if result.status is wbc.TickStatus.LEAST_SQUARES:
         assert result.residuals[0] > 1.0  # the CoM cannot be held: it falls
         assert all(f[2] <= 10.0 + 1e-6 for f in result.forces.values())
+
+
+def flat_standing_start(robot: wbc.Robot) -> np.ndarray:
+    """q_rest with the ankle rolls zeroed (half-sitting rolls the soles by 1.7 mrad) and the soles at z = 0."""
+    q = robot.q_rest.copy()
+    for joint in ("leg_left_6_joint", "leg_right_6_joint"):
+        q[robot.configuration_indices([joint])] = 0.0
+    terms = robot.terms(q, np.zeros(robot.nv))
+    q[2] -= min(float(terms.frame_placement(robot.frame_id(f)).translation[2]) for f in FEET)
+    return q
+
+
+def test_standing_on_mujoco_for_5_s() -> None:
+    """Level 0: CoM and pelvis pose held; joint space: rest posture; both soles in 6D contact; torque limits;
+    metric 'torque' (the coupled M^-1 metric lets the upper body run away, see the issue note). On MuJoCo at
+    1 kHz for 5 s: the base stays within 1 cm of its start and the feet neither slip nor lift by 1 mm."""
+    from wbc.sim import make_plant
+    from wbc.tasks import FramePose
+
+    robot = wbc.load_robot("talos")
+    q0 = flat_standing_start(robot)
+    start = robot.terms(q0, np.zeros(robot.nv))
+    feet0 = [start.frame_placement(robot.frame_id(f)).translation.copy() for f in FEET]
+    ctrl = wbc.Controller(robot, metric="torque", torque_limits=True)
+    for foot in FEET:
+        ctrl.add_contact(Contact6D(foot, lx=0.1, ly=0.05, mu=0.7, f_min=5.0))
+    com = CoM(kp=50.0, kd=14.0)
+    com.set_target(start.com().copy())
+    ctrl.add_task(com, level=0)
+    pelvis = FramePose("base_link", kp=50.0, kd=14.0)
+    pelvis.set_target(start.frame_placement(robot.frame_id("base_link")))
+    ctrl.add_task(pelvis, level=0)
+    ctrl.set_joint_space(RestPosture(q0, kp=100.0, kd=20.0), compensate=True)
+    plant = make_plant("mujoco", robot, dt=1e-3)
+    q, qd = q0.copy(), np.zeros(robot.nv)
+    plant.reset(q, qd)
+    worst_base = worst_foot = 0.0
+    statuses: dict[str, int] = {}
+    for k in range(5000):
+        result = ctrl.solve(q, qd, k * 1e-3)
+        statuses[result.status.value] = statuses.get(result.status.value, 0) + 1
+        q, qd = plant.step(result.u)
+        if k % 50 == 0:
+            terms = robot.terms(q, qd)
+            worst_base = max(worst_base, float(np.linalg.norm(q[:3] - q0[:3])))
+            for f, p0 in zip(FEET, feet0, strict=True):
+                worst_foot = max(worst_foot, float(np.linalg.norm(terms.frame_placement(robot.frame_id(f)).translation
+                                                                   - p0)))
+    assert statuses.get("fallback", 0) == 0, statuses
+    assert worst_base < 0.01, worst_base
+    assert worst_foot < 0.001, worst_foot
+    assert all(force[2] > 100.0 for force in plant.contact_forces().values())  # both feet carry load
