@@ -78,7 +78,11 @@ _TICK_STATUS = {
 
 class TickResult(NamedTuple):
     """``u`` (shape ``(nu,)``, always finite), ``status``, the resulting ``qdd`` for the model,
-    the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message."""
+    the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message.
+
+    On a floating base ``qdd``, the residuals and ``forces`` come from the QP; after a fallback they
+    are not known (the contact forces that ``u`` would produce need a solve), so ``qdd`` and the
+    residuals are NaN there and ``forces`` is empty: only ``u`` is a command."""
 
     u: Array
     status: TickStatus
