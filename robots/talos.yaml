@@ -5,4 +5,6 @@ urdf: talos_data/robots/talos_reduced.urdf
 srdf: talos_data/srdf/talos.srdf
 reference: half_sitting
 base: floating
+# half-sitting rolls the soles by 1.7 mrad; flat soles stand on a flat floor
+q_rest: {leg_left_6_joint: 0.0, leg_right_6_joint: 0.0}
 end_effector: gripper_left_base_link

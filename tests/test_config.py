@@ -14,6 +14,7 @@ import yaml
 import wbc
 from wbc.cli import main
 from wbc.config import shipped_stacks, tasks_dir
+from wbc.sim import make_plant
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 from wbc.trajectories import FigureEight
 
@@ -42,6 +43,10 @@ def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np
     out = []
     for _ in range(n):
         q, qd = robot.random_state(rng, speed=0.5)
+        if robot.floating_base:  # standing on its feet, as the stack's contacts say; not tumbling in the air
+            q = robot.q_rest.copy()
+            q[7:] += rng.uniform(-0.02, 0.02, robot.nu)
+            qd = rng.normal(size=robot.nv) * 0.01
         out.append((q, qd, float(rng.uniform(0, 8))))
     return out
 
@@ -50,14 +55,14 @@ def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np
 def test_shipped_stack_validates_and_runs_a_short_closed_loop(name: str) -> None:
     ctrl = wbc.load_stack(name)
     robot = ctrl.robot
-    data = robot.model.createData()
-    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
     dt = 1.0 / ctrl.rate
+    plant = make_plant("mujoco" if robot.floating_base else "pinocchio", robot, dt=dt)  # contacts need MuJoCo
+    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
+    plant.reset(q, qd)
     for k in range(300):
         result = ctrl.solve(q, qd, k * dt)
         assert result.status is not wbc.TickStatus.FALLBACK
-        qd = qd + dt * pin.aba(robot.model, data, q, qd, result.u)
-        q = pin.integrate(robot.model, q, dt * qd)
+        q, qd = plant.step(result.u)
     top = ctrl.entries[0]
     assert np.linalg.norm(top.task.error(robot.terms(q, qd), 300 * dt)) < 0.05
 
@@ -132,7 +137,7 @@ def test_dict_source_and_relative_robot_path(tmp_path: Path) -> None:
 
 def test_stacks_are_packaged_data() -> None:
     assert (tasks_dir() / "panda_eight_M-1.yaml").is_file()
-    assert len(shipped_stacks()) >= 8
+    assert len(shipped_stacks()) >= 9
 
 
 def test_the_bad_corpus_is_large() -> None:
@@ -170,3 +175,18 @@ def test_yaml_round_trip_is_plain_yaml(tmp_path: Path) -> None:
     wbc.write_stack(wbc.load_stack("panda_eight_M-2"), path)
     data = yaml.safe_load(path.read_text())
     assert data["metric"] == "M^-2" and data["stack"][0][0]["target"]["type"] == "figure_eight"
+
+
+def test_contacts_in_yaml(tmp_path: Path) -> None:
+    ctrl = wbc.load_stack("talos_balance")
+    assert sorted(ctrl.contacts) == ["left_foot", "right_foot"]
+    assert ctrl.to_dict()["contacts"][0]["type"] == "contact_6d"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: talos\ncontacts:\n  - {type: contact_6d, frame: left_sole_link, lx: 0.1}\n"
+                   "stack:\n  - - {type: com, kp: 1, kd: 1}\n")
+    with pytest.raises(wbc.StackError, match=r"contacts\[0\]\.ly .*half sizes lx and ly"):
+        wbc.load_stack(bad)
+    bad.write_text("robot: panda\ncontacts:\n  - {type: point, frame: panda_hand}\nstack:\n  - - {type: com, kp: 1, "
+                   "kd: 1}\n")
+    with pytest.raises(wbc.StackError, match="contacts are for floating-base robots"):
+        wbc.load_stack(bad)

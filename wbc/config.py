@@ -10,6 +10,7 @@ levels (highest priority first), each a list of tasks::
     rate: 1000                   # control rate [Hz]
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
     limits: {torque: true}
+    contacts: []                 # floating base: [{type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05}]
     stack:
       - - {name: hand, type: frame_position, frame: panda_hand, kp: 400, kd: 40,
            target: {type: figure_eight, center: initial, width: 0.2, height: 0.1, plane: yz, period: 8.0}}
@@ -34,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from wbc.contacts import Contact, Contact6D, PointContact
 from wbc.controller import Controller
 from wbc.errors import (
     BackendNotInstalled,
@@ -63,7 +65,11 @@ from wbc.trajectories import (
 Array = npt.NDArray[np.float64]
 Path_ = tuple[str | int, ...]
 
-TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "stack")
+TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "stack")
+CONTACT_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "contact_6d": ("frame", "lx", "ly", "mu", "f_min", "f_max", "kd"),
+    "point": ("frame", "mu", "f_min", "f_max", "kd"),
+}
 ENTRY_KEYS = ("name", "type", "weight", "enabled")
 TASK_PARAMETERS: dict[str, tuple[str, ...]] = {
     "frame_position": ("frame", "kp", "kd", "target"),
@@ -321,6 +327,11 @@ def _build(ctx: _Context, data: object) -> Controller:
     if top.has("joint_space"):
         _joint_space(_Node(ctx, top.raw("joint_space"), ("joint_space",), ("type", *_all(JOINT_SPACE_PARAMETERS))),
                      ctrl, robot)
+    contacts = top.raw("contacts", [])
+    if not isinstance(contacts, list):
+        raise top.error("contacts", f"must be a list of contacts, got {_kind(contacts)}")
+    for i, spec in enumerate(contacts):
+        _add_contact(ctx, ("contacts", i), spec, ctrl)
     stack = top.raw("stack", required=True)
     if not isinstance(stack, list) or not stack:
         raise top.error("stack", "must be a non-empty list of levels (each a list of tasks), highest priority first")
@@ -360,6 +371,31 @@ def _joint_space(node: _Node, ctrl: Controller, robot: Robot) -> None:
     q = robot.q_rest if q_rest == "rest" else node.vector("q_rest", robot.nq)
     command = RestPosture(q, kp=node.number("kp", nonnegative=True), kd=node.number("kd", nonnegative=True))
     ctrl.set_joint_space(command, compensate=node.boolean("compensate", True))
+
+
+def _add_contact(ctx: _Context, path: Path_, spec: object, ctrl: Controller) -> None:
+    """A contact: ``{type: contact_6d | point, frame, [name], mu, f_min, f_max, kd, (lx, ly for 6D)}``."""
+    if not isinstance(spec, Mapping) or spec.get("type") not in CONTACT_PARAMETERS:
+        raise ctx.error(path, f"a contact must be a mapping with a type in {_keys(list(CONTACT_PARAMETERS))}, "
+                        f"got {_kind(spec)}")
+    kind = str(spec["type"])
+    node = _Node(ctx, spec, path, ("type", "name", *CONTACT_PARAMETERS[kind]))
+    options = {k: node.number(k, positive=k in ("mu", "f_max", "lx", "ly"), nonnegative=k in ("f_min", "kd"))
+               for k in CONTACT_PARAMETERS[kind] if k != "frame" and node.has(k)}
+    try:
+        frame = node.string("frame", required=True)
+        if kind == "contact_6d":
+            if "lx" not in options or "ly" not in options:
+                raise node.error("lx" if "lx" not in options else "ly", "a 6D contact needs the sole's half "
+                                 "sizes lx and ly [m]")
+            contact: Contact = Contact6D(frame, **options)
+        else:
+            contact = PointContact(frame, **options)
+        ctrl.add_contact(contact, name=node.string("name") if node.has("name") else None)
+    except StackError:
+        raise
+    except WbcError as exc:
+        raise node.error("frame" if isinstance(exc, FrameNotFound) else "type", str(exc)) from None
 
 
 def _add_task(ctx: _Context, path: Path_, spec: object, ctrl: Controller, robot: Robot, initial: Terms,
@@ -535,6 +571,8 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
     elif command is not None:
         raise ConfigurationError(f"joint-space command {type(command).__name__} has no stack-file form")
     out["limits"] = {"torque": ctrl.torque_limits}
+    if ctrl.contacts:
+        out["contacts"] = [_contact_dict(name, c) for name, c in ctrl.contacts.items()]
     levels: dict[int, list[dict[str, Any]]] = {}
     for entry in ctrl.entries:
         spec = {"name": entry.name, **_task_dict(entry.task), "weight": entry.weight}
@@ -543,6 +581,16 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
         levels.setdefault(entry.level, []).append(spec)
     out["stack"] = [levels[k] for k in sorted(levels)]
     return out
+
+
+def _contact_dict(name: str, contact: Contact) -> dict[str, Any]:
+    spec: dict[str, Any] = {"name": name, "frame": contact.frame}
+    if isinstance(contact, Contact6D):
+        spec.update(type="contact_6d", lx=contact.lx, ly=contact.ly)
+    else:
+        spec["type"] = "point"
+    spec.update(mu=contact.mu, f_min=contact.f_min, f_max=contact.f_max, kd=contact.kd)
+    return spec
 
 
 def _gain(values: Array) -> float | list[float]:
