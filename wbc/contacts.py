@@ -85,8 +85,18 @@ class Contact(ABC):
         """``J_c`` in the contact frame, shape ``(dim, nv)``."""
 
     @abstractmethod
+    def bias(self, terms: Terms) -> Array:
+        """``Jdot_c qd``: the contact frame's acceleration at ``qdd = 0``, shape ``(dim,)``."""
+
+    def motion(self, terms: Terms) -> tuple[Array, Array]:
+        """``(J_c, drift)`` of ``J_c qdd + drift = 0``, with ``drift = Jdot_c qd + K_d J_c qd``;
+        the Jacobian is computed once for both."""
+        J = self.jacobian(terms)
+        return J, self.bias(terms) + self.kd * (J @ terms.qd)
+
     def drift(self, terms: Terms) -> Array:
-        """``Jdot_c qd`` in the contact frame, shape ``(dim,)``."""
+        """``Jdot_c qd + K_d J_c qd``, shape ``(dim,)``."""
+        return self.motion(terms)[1]
 
     @abstractmethod
     def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
@@ -115,10 +125,10 @@ class PointContact(Contact):
         robot = terms.robot
         return np.asarray(pin.getFrameJacobian(robot.model, robot.data, self.frame_index, pin.LOCAL)[:3])
 
-    def drift(self, terms: Terms) -> Array:
+    def bias(self, terms: Terms) -> Array:
         robot = terms.robot
         acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
-        return np.asarray(acc.linear) + self.kd * self.jacobian(terms) @ terms.qd
+        return np.asarray(acc.linear)
 
     def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
         rows, lo, hi = self._pyramid(alpha)
@@ -141,11 +151,11 @@ class Contact6D(Contact):
         robot = terms.robot
         return np.asarray(pin.getFrameJacobian(robot.model, robot.data, self.frame_index, pin.LOCAL))
 
-    def drift(self, terms: Terms) -> Array:
+    def bias(self, terms: Terms) -> Array:
         """The spatial acceleration at ``qdd = 0`` (a rigid 6D contact keeps the frame's twist zero)."""
         robot = terms.robot
         acc = pin.getFrameAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
-        return np.asarray(acc.vector) + self.kd * self.jacobian(terms) @ terms.qd
+        return np.asarray(acc.vector)
 
     def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
         rows3, lo, hi = self._pyramid(alpha)

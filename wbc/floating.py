@@ -73,8 +73,9 @@ def floating_hierarchy(
     jacobians, drifts, forces = [], [], []
     start = nv + nu
     for name, contact, _ in contacts:
-        jacobians.append(contact.jacobian(terms))
-        drifts.append(contact.drift(terms))
+        J, drift_c = contact.motion(terms)
+        jacobians.append(J)
+        drifts.append(drift_c)
         forces.append((name, slice(start, start + contact.dim)))
         start += contact.dim
     layout = Layout(nv, nu, forces)
