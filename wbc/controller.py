@@ -316,7 +316,9 @@ class Controller:
         N = self.metric.matrix(terms)
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
-            hierarchy, layout, _, _ = floating_hierarchy(terms, task_levels, self.active_contacts(t), N, u1, limit)
+            hierarchy, layout, _, _ = floating_hierarchy(
+                terms, task_levels, self.active_contacts(t), N, u1, limit, self.metric.inverse(terms, N)
+            )
             return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h
         levels = []

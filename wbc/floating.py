@@ -63,10 +63,12 @@ def floating_hierarchy(
     N: Array,
     tau1: Array,
     torque_limit: Array | None,
+    N_inv: Array | None = None,
 ) -> tuple[Hierarchy, Layout, Array, Array]:
     """The hierarchy of one floating-base tick, its layout, and the contact ``(J_c, drift)`` stacked.
 
     ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds.
+    ``N_inv`` is ``N^-1`` if the caller has it (a constant metric's is computed once).
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
@@ -113,6 +115,6 @@ def floating_hierarchy(
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
     # rank checks need an SPD weight; the cost is singular in (qdd, f), so weigh those by 1
     rank_weight = np.eye(n)
-    rank_weight[nv : nv + nu, nv : nv + nu] = np.linalg.inv(N)
+    rank_weight[nv : nv + nu, nv : nv + nu] = np.linalg.inv(N) if N_inv is None else N_inv
     hierarchy = Hierarchy(levels, cost, reference, equality, inequality, rank_weight)
     return hierarchy, layout, Jc, drift
