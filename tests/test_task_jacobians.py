@@ -56,6 +56,7 @@ TASK_KINDS = (
     "frame_pose",
     "com_constant",
     "com_figure8",
+    "com_axes_faded_sinusoid",
 )
 
 
@@ -138,6 +139,24 @@ def sinusoid_ref(center: Array, amplitude: Array, frequency: float, phase: Array
     def ref(t: float) -> tuple[Array, Array, Array]:
         arg = w * t + phase
         return center + amplitude * np.sin(arg), amplitude * w * np.cos(arg), -amplitude * w**2 * np.sin(arg)
+
+    return ref
+
+
+def faded_sinusoid_ref(center: Array, amplitude: Array, frequency: float, phase: Array, fade: float,
+                       rows: list[int]) -> Callable:
+    """The sinusoid times the smoothstep ``10 s^3 - 15 s^4 + 6 s^5`` (``s = t / fade``, clipped), its
+    derivatives by central differences (an independent check of the product rule), on ``rows``."""
+
+    def position(t: float) -> Array:
+        s = min(max(t / fade, 0.0), 1.0)
+        e = 10 * s**3 - 15 * s**4 + 6 * s**5
+        return (center + e * amplitude * np.sin(2 * math.pi * frequency * t + phase))[rows]
+
+    def ref(t: float) -> tuple[Array, Array, Array]:
+        h = 1e-4
+        p0, pp, pm = position(t), position(t + h), position(t - h)
+        return p0, (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / h**2
 
     return ref
 
@@ -270,6 +289,16 @@ def make_case(
         task.set_target((Sinusoid(center, amp, 0.3, phase), Rd))
         case = Case(task, kp, kd, lin=position, lin_ref=sinusoid_ref(center, amp, 0.3, phase), rot=rotation,
                     rot_ref=Rd)
+    elif kind == "com_axes_faded_sinusoid":
+        axes = str(rng.choice(["xy", "z", "xz", "y"]))
+        rows = ["xyz".index(a) for a in axes]
+        kp, kd = gains(len(axes))
+        c = center_of_mass(model, q) + rng.normal(0, 0.05, 3)
+        amp, phase, fade = rng.uniform(0, 0.1, 3), rng.normal(0, 1, 3), 2.0
+        task = CoM(kp, kd, axes=axes)
+        task.set_target(Sinusoid(c, amp, 0.5, phase, fade_in=fade))
+        case = Case(task, kp, kd, lin=lambda qq: center_of_mass(model, qq)[rows],
+                    lin_ref=faded_sinusoid_ref(c, amp, 0.5, phase, fade, rows))
     elif kind.startswith("com"):
         kp, kd = gains(3)
         c = center_of_mass(model, q) + rng.normal(0, 0.05, 3)

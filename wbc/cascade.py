@@ -209,10 +209,12 @@ class _Run:
         """One QP: ``min 1/2 x^T H x + g^T x`` s.t. ``eqs``, the hard equality and (if ``bounded``)
         the inequalities.
 
-        The problem is normalised before the backend sees it (the cost by its largest diagonal
-        entry or gradient entry, every constraint row to unit norm), which leaves the solution
-        unchanged and makes the backend's absolute tolerances relative: ``M^-2`` on an arm spans
-        six decades, and a far reference makes ``g`` much larger than ``H``.
+        The problem is normalised before the backend sees it, which leaves the solution
+        unchanged and makes the backend's absolute tolerances relative: the variables are
+        scaled by the metric's diagonal, ``x = D y`` with ``D = diag(H0)^-1/2`` (on a floating
+        base ``qdd`` [rad/s^2] and ``f`` [N] differ by two decades), then the cost by its largest
+        diagonal or gradient entry, and every constraint row to unit norm (``M^-2`` on an arm
+        spans six decades, and a far reference makes ``g`` much larger than ``H``).
         """
         h = self.hierarchy
         all_eqs = eqs if h.equality is None else [*eqs, h.equality]

@@ -75,16 +75,18 @@ TASK_PARAMETERS: dict[str, tuple[str, ...]] = {
     "frame_position": ("frame", "kp", "kd", "target"),
     "frame_orientation": ("frame", "kp", "kd", "target"),
     "frame_pose": ("frame", "kp", "kd", "target"),
-    "com": ("kp", "kd", "target"),
+    "com": ("kp", "kd", "target", "axes"),
     "posture": ("kp", "kd", "joints", "target"),
     "joint_trajectory": ("kp", "kd", "joints", "target"),
 }
 TRAJECTORY_PARAMETERS: dict[str, tuple[str, ...]] = {
     "constant": ("value",),
-    "sinusoid": ("center", "amplitude", "frequency", "phase"),
+    "sinusoid": ("center", "amplitude", "frequency", "phase", "fade_in"),
     "minimum_jerk": ("start", "goal", "duration", "t0"),
     "figure_eight": ("center", "width", "height", "period", "plane"),
 }
+#: the ``axes`` a ``com`` task may track
+AXES_CHOICES = ("xyz", "xy", "xz", "yz", "x", "y", "z")
 JOINT_SPACE_PARAMETERS: dict[str, tuple[str, ...]] = {
     "rest_posture": ("kp", "kd", "compensate", "q_rest"),
     "gravity_compensation": (),
@@ -447,7 +449,8 @@ def _make_task(node: _Node, kind: str, robot: Robot, initial: Terms) -> Task:
                          _rotation(target, "rotation", np.array(placement.rotation)).rotation))
         return pose
     if kind == "com":
-        com = CoM(node.gain("kp", 3), node.gain("kd", 3))
+        axes = node.choice("axes", AXES_CHOICES, "xyz")
+        com = CoM(node.gain("kp", len(axes)), node.gain("kd", len(axes)), axes)
         com.set_target(_trajectory(node, "target", 3, initial.com().copy()))
         return com
     joints = node.strings("joints")
@@ -497,6 +500,7 @@ def _trajectory(
             _broadcast(sub, "amplitude", size),
             sub.number("frequency", positive=True),
             _broadcast(sub, "phase", size, 0.0),
+            sub.number("fade_in", 0.0, nonnegative=True),
         ),
         "minimum_jerk": lambda: MinimumJerk(
             _value(sub, "start", size, initial, word), _value(sub, "goal", size, initial, word),
@@ -609,6 +613,8 @@ def _task_dict(task: Task) -> dict[str, Any]:
     elif isinstance(task, (FramePosition, CoM)):
         if isinstance(task, FramePosition):
             base["frame"] = task.frame
+        else:
+            base["axes"] = task.axes
         base["target"] = _trajectory_dict(task.target)
     elif isinstance(task, JointTrajectory):
         if task.joints is not None:
@@ -630,7 +636,7 @@ def _trajectory_dict(traj: Trajectory | None) -> Any:
         return traj.value.tolist()
     if isinstance(traj, Sinusoid):
         return {"type": "sinusoid", "center": traj.center.tolist(), "amplitude": traj.amplitude.tolist(),
-                "frequency": traj.frequency, "phase": traj.phase.tolist()}
+                "frequency": traj.frequency, "phase": traj.phase.tolist(), "fade_in": traj.fade_in}
     if isinstance(traj, MinimumJerk):
         return {"type": "minimum_jerk", "start": traj.start.tolist(), "goal": traj.goal.tolist(),
                 "duration": traj.duration, "t0": traj.t0}

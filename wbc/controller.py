@@ -112,7 +112,7 @@ class Controller:
     Parameters
     ----------
     robot:
-        The robot. On a floating base the QP is over ``(qdd, tau, f)`` with the contacts of
+        The robot. On a floating base the QP is over ``(qdd, f)`` (``tau`` eliminated) with the contacts of
         :meth:`add_contact` (see :mod:`wbc.floating`); on a fixed base over ``u``.
     metric:
         ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
@@ -226,6 +226,8 @@ class Controller:
         """The joint-space command ``u1 = u0 (+ C + G if compensate)`` (Prop. 3, Sect. 2.3.2).
 
         It acts in the ``N``-orthogonal null space of the tasks. Without this call ``u1 = 0``.
+        On a floating base ``C + G`` is its actuated part minus what the contacts carry,
+        ``h_a - J_{c,a}^T f_0`` (the static share ``f_0``, see :mod:`wbc.floating`).
         """
         if command is not None:
             command.bind(self.robot)
@@ -280,7 +282,8 @@ class Controller:
 
     # -- one tick --------------------------------------------------------
     def joint_space_command(self, terms: Terms, t: float) -> Array:
-        """``u1`` at this tick, shape ``(nu,)`` (on a floating base: the actuated part of ``C + G``)."""
+        """``u1`` at this tick, shape ``(nu,)`` (on a floating base: with the actuated part of ``C + G``;
+        :func:`wbc.floating.floating_hierarchy` subtracts the contacts' static share)."""
         u1 = self._zero_u if self.joint_space is None else self.joint_space.compute(terms, t)
         if not self.compensate:
             return u1
@@ -316,8 +319,8 @@ class Controller:
         N = self.metric.matrix(terms)
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
-            hierarchy, layout, _, _ = floating_hierarchy(
-                terms, task_levels, self.active_contacts(t), N, u1, limit, self.metric.inverse(terms, N)
+            hierarchy, layout = floating_hierarchy(
+                terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate
             )
             return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h

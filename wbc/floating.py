@@ -1,23 +1,42 @@
-"""The floating-base problem: decision variables ``x = (qdd, tau, f)``.
+"""The floating-base problem: decision variables ``x = (qdd, f)``, the torques eliminated.
 
 No closed form of the paper covers an unactuated base standing on contacts, which is
-why the QP exists. Over ``x`` (``nv + nu + nf``) each tick is the :class:`~wbc.cascade.Hierarchy`
+why the QP exists. The dynamics ``M qdd + h = S^T tau + J_c^T f`` split into the
+base rows (the first ``nv - nu``, no torque in them) and the actuated rows, which
+give the torques as an affine map of ``x`` (see :class:`Layout`):
 
-- hard equalities: the dynamics ``M qdd + h = S^T tau + J_c^T f`` and every
-  contact's ``J_c qdd + Jdot_c qd = -K_d v_c``;
-- levels: each task's ``A qdd = b`` (zero columns on ``tau`` and ``f``);
-- cost: ``(tau - tau1)^T N (tau - tau1)``, the metric on the actuated torques
-  (see :mod:`wbc.metrics`: ``M^-1`` there is ``S M^-1 S^T``, the inverse inertia
-  seen by the actuated joints), plus :data:`REGULARIZATION` ``max(diag N) (||qdd||^2 + ||f||^2)``
-  so that every QP is strictly convex; ``qdd`` and ``f`` otherwise follow from
-  ``tau`` through the equalities;
+.. math:: \\tau(x) = T x + t_0, \\qquad T = [M_a \\;\\; -J_{c,a}^T], \\quad t_0 = h_a
+
+(``_a``: the actuated rows of ``M`` and ``h``, the actuated columns of ``J_c``). Over
+``x`` (``nv + nf``) each tick is the :class:`~wbc.cascade.Hierarchy`
+
+- hard equalities: the base rows ``M_b qdd - J_{c,b}^T f = -h_b`` and every contact's
+  ``J_c qdd + Jdot_c qd = -K_d v_c``;
+- levels: each task's ``A qdd = b`` (zero columns on ``f``);
+- cost: ``(tau(x) - tau1)^T N (tau(x) - tau1)``, the metric on the actuated torques
+  (see :mod:`wbc.metrics`: ``M^-1`` there is ``S M^-1 S^T``, the inverse inertia seen by
+  the actuated joints), plus :data:`REGULARIZATION` ``max(diag T^T N T) (||qdd||^2 + ||f - f_0||^2)``
+  so that every QP is strictly convex;
 - inequalities: every contact's unilateral, friction-pyramid and centre-of-pressure
-  bounds, and the torque limits.
+  bounds, and the torque limits ``|T x + t_0| <= tau_max``.
+
+Eliminating ``tau`` leaves the same minimisers as the problem over ``(qdd, tau, f)``
+with ``tau`` free and the actuated rows as equalities, in a QP of ``nu`` fewer
+variables and ``nu`` fewer equalities (on Talos 50 variables instead of 82).
+
+``f_0`` is the *static share*: the contact forces that carry the robot at ``qdd = 0``,
+the least-norm solution of the base rows ``J_{c,b}^T f = h_b`` weighted by each
+contact's ramp ``alpha`` (a contact ramping out carries less, one at ``alpha = 0``
+nothing). With gravity compensation on (:meth:`~wbc.Controller.set_joint_space`) the
+joint-space reference is ``tau1 = u0 + h_a - J_{c,a}^T f_0``: the torque that, with
+``f_0``, holds the robot still. Then a robot at rest on its targets is commanded
+``qdd = 0`` for every metric; ``u0 + h_a`` alone would leave out what the contacts
+carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerations.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -28,32 +47,49 @@ from wbc.robot import Terms
 
 Array = npt.NDArray[np.float64]
 
-#: weight of ``||qdd||^2 + ||f||^2`` in the cost, relative to the largest diagonal entry of ``N``
+#: weight of ``||qdd||^2 + ||f - f_0||^2`` in the cost, relative to the largest diagonal entry of ``T^T N T``
 REGULARIZATION = 1e-8
 
 
-class Layout(NamedTuple):
-    """Where ``qdd``, ``tau`` and each contact's force sit in ``x``."""
+@dataclass(frozen=True)
+class Layout:
+    """Where ``qdd`` and each contact's force sit in ``x``, and the torques ``tau = T x + t_0``."""
 
     nv: int
     nu: int
     forces: list[tuple[str, slice]]
+    T: Array
+    t0: Array
+    static_forces: Array
+    """``f_0``, the static share of the contact forces (see the module docstring), shape ``(nf,)``"""
 
     @property
     def n(self) -> int:
-        return self.nv + self.nu + sum(int(s.stop) - int(s.start) for _, s in self.forces)
+        return self.nv + int(self.static_forces.size)
 
     def qdd(self, x: Array) -> Array:
         return x[: self.nv]
 
     def tau(self, x: Array) -> Array:
-        return x[self.nv : self.nv + self.nu]
+        """The actuated torques of ``x`` [N m], shape ``(nu,)``."""
+        return np.asarray(self.T @ x + self.t0)
 
     def force(self, x: Array, name: str) -> Array:
         for key, s in self.forces:
             if key == name:
                 return x[s]
         raise KeyError(name)
+
+
+def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
+    """``f_0 = argmin sum_j f_j^2 / w_j`` s.t. ``J_{c,b}^T f = h_b``: ``f_0 = D^1/2 (J_{c,b}^T D^1/2)^+ h_b``,
+    ``D = diag(w)``. A support that cannot produce ``h_b`` (one point contact) gets the least-squares share."""
+    if Jc_base.shape[0] == 0:
+        return np.zeros(0)
+    root = np.sqrt(weights)
+    B = Jc_base.T * root  # (nv - nu, nf)
+    sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
+    return np.asarray(root * sol)
 
 
 def floating_hierarchy(
@@ -63,40 +99,50 @@ def floating_hierarchy(
     N: Array,
     tau1: Array,
     torque_limit: Array | None,
-    N_inv: Array | None = None,
-) -> tuple[Hierarchy, Layout, Array, Array]:
-    """The hierarchy of one floating-base tick, its layout, and the contact ``(J_c, drift)`` stacked.
+    carry_weight: bool = False,
+) -> tuple[Hierarchy, Layout]:
+    """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 
-    ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds.
-    ``N_inv`` is ``N^-1`` if the caller has it (a constant metric's is computed once).
+    ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds
+    and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
+    (gravity compensation with the contacts carrying the static share).
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
-    jacobians, drifts, forces = [], [], []
-    start = nv + nu
-    for name, contact, _ in contacts:
+    k = nv - nu
+    jacobians, drifts, forces, weights = [], [], [], []
+    start = nv
+    for name, contact, alpha in contacts:
         J, drift_c = contact.motion(terms)
         jacobians.append(J)
         drifts.append(drift_c)
         forces.append((name, slice(start, start + contact.dim)))
+        weights.append(np.full(contact.dim, max(alpha, 0.0)))
         start += contact.dim
-    layout = Layout(nv, nu, forces)
-    n, nf = layout.n, start - nv - nu
+    n, nf = start, start - nv
     Jc = np.vstack(jacobians) if jacobians else np.zeros((0, nv))
     drift = np.concatenate(drifts) if drifts else np.zeros(0)
-    # dynamics and contact motion
-    dyn = np.hstack([terms.M, -robot.S.T, -Jc.T])
-    motion = np.hstack([Jc, np.zeros((Jc.shape[0], nu + nf))])
-    equality = Level(np.vstack([dyn, motion]), np.concatenate([-terms.h, -drift]))
-    levels = [Level(np.hstack([A, np.zeros((A.shape[0], nu + nf))]), b) for A, b in task_levels]
-    cost = np.zeros((n, n))
-    cost[nv : nv + nu, nv : nv + nu] = N
-    # a vanishing weight on qdd and f makes every QP strictly convex (the closed form carries it too)
-    eps = REGULARIZATION * float(np.max(np.diag(N)))
-    cost[np.arange(nv), np.arange(nv)] = eps
-    cost[np.arange(nv + nu, n), np.arange(nv + nu, n)] = eps
-    reference = np.zeros(n)
-    reference[nv : nv + nu] = tau1
+    M, h = terms.M, terms.h
+    f0 = static_share(Jc[:, :k], h[:k], np.concatenate(weights) if weights else np.zeros(0))
+    T = np.hstack([M[k:], -Jc[:, k:].T])
+    t0 = h[k:]
+    layout = Layout(nv, nu, forces, T, t0, f0)
+    if carry_weight and nf:
+        tau1 = tau1 - Jc[:, k:].T @ f0
+    # base rows of the dynamics, then the contact motion
+    equality = Level(
+        np.vstack([np.hstack([M[:k], -Jc[:, :k].T]), np.hstack([Jc, np.zeros((nf, nf))])]),
+        np.concatenate([-h[:k], -drift]),
+    )
+    levels = [Level(np.hstack([A, np.zeros((A.shape[0], nf))]), b) for A, b in task_levels]
+    # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
+    NT = N @ T
+    cost = T.T @ NT
+    eps = REGULARIZATION * float(np.max(cost.diagonal()))
+    cost[np.arange(n), np.arange(n)] += eps
+    linear = NT.T @ (tau1 - t0)
+    linear[nv:] += eps * f0
+    reference: Array = np.asarray(np.linalg.solve(cost, linear), dtype=float)
     # inequalities: contact forces, torque limits
     rows, lows, highs = [], [], []
     for (_, contact, alpha), (_, s) in zip(contacts, forces, strict=True):
@@ -107,14 +153,10 @@ def floating_hierarchy(
         lows.append(lo)
         highs.append(hi)
     if torque_limit is not None:
-        block = np.zeros((nu, n))
-        block[:, nv : nv + nu] = np.eye(nu)
-        rows.append(block)
-        lows.append(-torque_limit)
-        highs.append(torque_limit)
+        rows.append(T)
+        lows.append(-torque_limit - t0)
+        highs.append(torque_limit - t0)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
-    # rank checks need an SPD weight; the cost is singular in (qdd, f), so weigh those by 1
-    rank_weight = np.eye(n)
-    rank_weight[nv : nv + nu, nv : nv + nu] = np.linalg.inv(N) if N_inv is None else N_inv
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, rank_weight)
-    return hierarchy, layout, Jc, drift
+    # rank checks: the rows' own geometry (the cost is nearly singular in some directions of x)
+    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, np.eye(n))
+    return hierarchy, layout

@@ -72,23 +72,45 @@ class Constant(Trajectory):
 
 
 class Sinusoid(Trajectory):
-    """``x(t) = center + amplitude * sin(2 pi f t + phase)``, per component; ``f`` in Hz."""
+    """``x(t) = center + e(t) amplitude sin(2 pi f t + phase)``, per component; ``f`` in Hz.
+
+    ``e(t)`` fades the oscillation in over ``fade_in`` seconds from ``t = 0`` (the minimum-jerk
+    profile ``10 s^3 - 15 s^4 + 6 s^5``, ``s = t / fade_in``), so that a motion starting from
+    rest is not asked for a velocity step; ``fade_in = 0`` (default) gives ``e = 1``.
+    """
 
     def __init__(
-        self, center: npt.ArrayLike, amplitude: npt.ArrayLike, frequency: float, phase: npt.ArrayLike = 0.0
+        self, center: npt.ArrayLike, amplitude: npt.ArrayLike, frequency: float, phase: npt.ArrayLike = 0.0,
+        fade_in: float = 0.0,
     ) -> None:
         self.center = _vector("center", center)
         self.dim = self.center.size
         self.amplitude = np.broadcast_to(_vector("amplitude", amplitude), (self.dim,)).copy()
         self.phase = np.broadcast_to(_vector("phase", phase), (self.dim,)).copy()
         self.frequency = _positive("frequency", frequency)
+        if not (math.isfinite(fade_in) and fade_in >= 0):
+            raise ConfigurationError(f"fade_in must be a finite number of seconds >= 0, got {fade_in!r}")
+        self.fade_in = float(fade_in)
+
+    def envelope(self, t: float) -> tuple[float, float, float]:
+        """``e(t)`` and its first two derivatives."""
+        if self.fade_in == 0.0 or t >= self.fade_in:
+            return 1.0, 0.0, 0.0
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        T = self.fade_in
+        s = t / T
+        return (10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
+                (60 * s - 180 * s**2 + 120 * s**3) / T**2)
 
     def sample(self, t: float) -> TrajectoryPoint:
         w = 2.0 * math.pi * self.frequency
         arg = w * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
         a = self.amplitude
-        return TrajectoryPoint(self.center + a * s, a * w * c, -a * w * w * s)
+        e, de, dde = self.envelope(t)
+        return TrajectoryPoint(self.center + e * a * s, a * (de * s + e * w * c),
+                               a * (dde * s + 2.0 * de * w * c - e * w * w * s))
 
 
 class MinimumJerk(Trajectory):

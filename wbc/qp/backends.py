@@ -8,7 +8,8 @@ and problem shape, built once and warm-started from the previous tick.
 solver name              backend                             tolerance (absolute)
 =======================  ==================================  =========================
 ``proxsuite``            proxsuite dense ProxQP, warm start  ``1e-12``; ``1e-9`` accepted
-                                                             at the iteration limit
+                                                             at the iteration limit; a failed
+                                                             QP is retried cold, then by daqp
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
                                                              none set in ``QPSOLVERS_DEFAULTS``)
@@ -57,13 +58,18 @@ def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) 
     return QPSolution(x, found, status, iterations)
 
 
+#: a failed warm-started proxsuite solve is retried cold with this many times the iteration cap
+RETRY_ITERATIONS = 5
+
+
 class ProxsuiteBackend(Backend):
     """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
 
     name = "proxsuite"
 
     def __init__(
-        self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50
+        self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
+        rescue: bool = True,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
@@ -71,6 +77,11 @@ class ProxsuiteBackend(Backend):
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
+        # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
+        # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
+        self.rescue: Backend | None = (
+            QpsolversBackend("daqp") if rescue and importlib.util.find_spec("daqp") is not None else None
+        )
         # outer x inner iterations bound the time of a hard (degenerate or infeasible) QP to a
         # few milliseconds; a well-posed tick takes 2-10 outer iterations
         self.max_iter = max_iter
@@ -79,31 +90,60 @@ class ProxsuiteBackend(Backend):
         self._max_iter = proxsuite.proxqp.PROXQP_MAX_ITER_REACHED
         self._qps: dict[tuple[str, int, int, int], Any] = {}
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def _new_qp(self, problem: QPProblem) -> Any:
+        """A QP object for ``problem``'s shape, initialised on it (its preconditioner computed)."""
         n, n_eq, n_in = problem.n, problem.A.shape[0], problem.C.shape[0]
-        key = (slot, n, n_eq, n_in)
+        qp = self._proxqp.dense.QP(n, n_eq, n_in)
+        qp.settings.eps_abs = self.eps_abs
+        qp.settings.eps_rel = 0.0
+        qp.settings.max_iter = self.max_iter
+        qp.settings.max_iter_in = self.max_iter_in
+        # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
+        # verdict can only be a false positive of a cost whose eigenvalues span many decades
+        qp.settings.eps_dual_inf = 1e-30
+        # proxsuite's primal-infeasibility test (default 1e-4) fires at the first iteration on
+        # feasible floating-base QPs; a genuinely infeasible QP runs into the iteration caps
+        qp.settings.eps_primal_inf = 1e-12
+        qp.settings.verbose = False
+        qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.init(problem.H, problem.g, *self._constraints(problem))
+        return qp
+
+    @staticmethod
+    def _constraints(problem: QPProblem) -> tuple[Any, ...]:
+        A, b = (problem.A, problem.b) if problem.A.shape[0] else (None, None)
+        C, lo, hi = (problem.C, problem.l, problem.u) if problem.C.shape[0] else (None, None, None)
+        return A, b, C, lo, hi
+
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        """Warm-started from the slot's previous solution with the preconditioner of its first QP;
+        should that fail, solved once more from scratch (a cold start, a fresh preconditioner and
+        :data:`RETRY_ITERATIONS` times the iterations), which then becomes the slot's QP; should
+        that fail too, by the rescue backend (daqp), and the status says so."""
+        key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         qp = self._qps.get(key)
-        A, b = (problem.A, problem.b) if n_eq else (None, None)
-        C, lo, hi = (problem.C, problem.l, problem.u) if n_in else (None, None, None)
         if qp is None:
-            qp = self._proxqp.dense.QP(n, n_eq, n_in)
-            qp.settings.eps_abs = self.eps_abs
-            qp.settings.eps_rel = 0.0
-            qp.settings.max_iter = self.max_iter
-            qp.settings.max_iter_in = self.max_iter_in
-            # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
-            # verdict can only be a false positive of a cost whose eigenvalues span many decades
-            qp.settings.eps_dual_inf = 1e-30
-            # proxsuite's primal-infeasibility test (default 1e-4) fires at the first iteration on
-            # feasible floating-base QPs; a genuinely infeasible QP runs into the iteration caps
-            qp.settings.eps_primal_inf = 1e-12
-            qp.settings.verbose = False
-            qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            qp.init(problem.H, problem.g, A, b, C, lo, hi)
-            self._qps[key] = qp
+            qp = self._qps[key] = self._new_qp(problem)
         else:
+            A, b, C, lo, hi = self._constraints(problem)
             qp.update(H=problem.H, g=problem.g, A=A, b=b, C=C, l=lo, u=hi, update_preconditioner=False)
         qp.solve()
+        solution = self._result(problem, qp)
+        if solution.found:
+            return solution
+        qp = self._qps[key] = self._new_qp(problem)
+        qp.settings.max_iter = RETRY_ITERATIONS * self.max_iter
+        qp.solve()
+        qp.settings.max_iter = self.max_iter
+        solution = self._result(problem, qp)
+        if solution.found or self.rescue is None:
+            return solution
+        rescued = self.rescue.solve(problem, slot)
+        if not rescued.found:
+            return solution
+        return rescued._replace(status=f"{solution.status}; rescued by {self.rescue.name}")
+
+    def _result(self, problem: QPProblem, qp: Any) -> QPSolution:
         info = qp.results.info
         code = info.status
         if code == self._solved:
