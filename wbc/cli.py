@@ -86,13 +86,17 @@ def build_parser() -> argparse.ArgumentParser:
                            "and the shipped stacks")
     tasks.add_argument("--json", action="store_true")
 
-    from wbc.experiments import table1
+    from wbc.experiments import push_recovery, table1
 
-    experiment = sub.add_parser("experiment", help="reproduce an experiment of the paper (table1: Sect. 4)")
+    experiment = sub.add_parser("experiment", help="reproduce an experiment of the paper (table1: Sect. 4) or run "
+                                "one on a shipped stack (push: Talos push recovery)")
     experiments = experiment.add_subparsers(dest="experiment", required=True)
     table1.add_arguments(experiments.add_parser(
         "table1", help="Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, imperfect model, "
         "mink baseline; writes table1.md, table1.json and PNGs"))
+    push_recovery.add_arguments(experiments.add_parser(
+        "push", help="push recovery on talos_balance (MuJoCo): the largest horizontal impulse on the pelvis "
+        "[N s] it survives, by bisection; writes push_<direction>.png"))
     return parser
 
 
@@ -301,9 +305,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    """``wbc experiment table1``: see :mod:`wbc.experiments.table1` (exit 1 if a run diverged)."""
-    from wbc.experiments import table1
+    """``wbc experiment table1``: see :mod:`wbc.experiments.table1` (exit 1 if a run diverged);
+    ``wbc experiment push``: see :mod:`wbc.experiments.push_recovery` (exit 1 if no push was survived)."""
+    from wbc.experiments import push_recovery, table1
 
+    if args.experiment == "push":
+        return push_recovery.main(args)
     return table1.main(args)
 
 
