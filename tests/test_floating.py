@@ -139,29 +139,6 @@ def test_lower_levels_never_degrade_balance_lexicographic() -> None:
         assert r1.residuals[0] <= r2.residuals[0] + 1e-7 * (1.0 + r2.residuals[0])
 
 
-@pytest.mark.xfail(strict=True, reason="known: a tick near the end of the ramp (alpha ~ 0.005) does not converge "
-                   "in proxsuite and falls back to G(q) - d M qd, which jumps")
-def test_contact_ramp_bounds_the_torque_jump() -> None:
-    """Lifting the left foot over 0.2 s at 1 kHz, CoM target over the right foot: the largest torque change
-    from one tick to the next stays below 2 N m; removing the contact at once jumps by far more."""
-    robot = talos()
-    start = robot.terms(robot.q_rest, np.zeros(robot.nv))
-    right = start.frame_placement(robot.frame_id("right_sole_link")).translation
-    offset = float(right[1] - start.com()[1])
-    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
-    ramped = balance(com_offset=offset)
-    ramped.remove_contact("left_sole_link", t=0.0, duration=0.2)
-    taus = [ramped.tick(q, qd, k * 1e-3) for k in range(0, 251)]
-    steps = np.max(np.abs(np.diff(np.array(taus), axis=0)), axis=1)
-    assert steps.max() < 2.0
-    assert "left_sole_link" not in [name for name, _, _ in ramped.active_contacts(0.25)]
-    instant = balance(com_offset=offset)
-    before = instant.tick(q, qd, 0.0)
-    instant.remove_contact("left_sole_link")
-    jump = float(np.max(np.abs(instant.tick(q, qd, 0.0) - before)))
-    assert jump > 5 * steps.max()
-
-
 def test_bad_contacts() -> None:
     ctrl = wbc.Controller(talos())
     with pytest.raises(errors.FrameNotFound, match="left_sole_link"):

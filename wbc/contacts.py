@@ -12,7 +12,10 @@ normal. The bounds, all linear in ``f`` (a pyramid approximation of the cone):
 - unilateral: ``f_min <= f_z <= f_max``;
 - friction: ``|f_x| <= mu f_z``, ``|f_y| <= mu f_z``;
 - centre of pressure (6D contacts) inside the ``2 lx x 2 ly`` sole:
-  ``|tau_x| <= ly f_z``, ``|tau_y| <= lx f_z``.
+  ``|tau_x| <= ly f_z``, ``|tau_y| <= lx f_z``;
+- yaw (6D contacts): ``|tau_z| <= mu min(lx, ly) f_z``, the friction moment of the sole about its
+  normal, simplified (the exact linearised wrench cone couples it with ``f_x, f_y`` and the centre
+  of pressure); without it the QP may twist a lightly loaded foot, which then slips.
 
 Units: N, N m, m. A contact can be ramped in or out over a duration (see
 :class:`Ramp`): its force bounds scale with ``alpha(t)`` in ``[0, 1]``, so that
@@ -76,6 +79,7 @@ class Contact(ABC):
             raise ConfigurationError(f"f_max ({f_max}) must be >= f_min ({f_min})")
         self.kd = _positive("kd (contact velocity damping)", kd, allow_zero=True)
         self.frame_index = -1
+        self._bounds: tuple[float, tuple[Array, Array, Array]] | None = None
 
     def bind(self, robot: Robot) -> None:
         self.frame_index = robot.frame_id(self.frame)
@@ -98,9 +102,17 @@ class Contact(ABC):
         """``Jdot_c qd + K_d J_c qd``, shape ``(dim,)``."""
         return self.motion(terms)[1]
 
-    @abstractmethod
     def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
-        """``(C, l, u)`` with ``l <= C f <= u`` for this contact's force ``f``, bounds scaled by ``alpha``."""
+        """``(C, l, u)`` with ``l <= C f <= u`` for this contact's force ``f``, bounds scaled by ``alpha``
+        (kept for the last ``alpha``: a contact's bounds change only while it is ramped)."""
+        cached = self._bounds
+        if cached is None or cached[0] != alpha:
+            cached = self._bounds = (alpha, self._force_bounds(alpha))
+        return cached[1]
+
+    @abstractmethod
+    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+        """:meth:`force_bounds`, computed."""
 
     def _pyramid(self, alpha: float) -> tuple[list[Array], list[float], list[float]]:
         """Rows on ``(f_x, f_y, f_z)``: the normal bounds and the four friction faces."""
@@ -130,7 +142,7 @@ class PointContact(Contact):
         acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
         return np.asarray(acc.linear)
 
-    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
         rows, lo, hi = self._pyramid(alpha)
         return np.array(rows), np.array(lo), np.array(hi)
 
@@ -157,10 +169,11 @@ class Contact6D(Contact):
         acc = pin.getFrameAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
         return np.asarray(acc.vector)
 
-    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
+    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
         rows3, lo, hi = self._pyramid(alpha)
         rows = [np.concatenate([r, np.zeros(3)]) for r in rows3]
-        for axis, half in ((0, self.ly), (1, self.lx)):  # tau_x is bounded by ly f_z, tau_y by lx f_z
+        # tau_x is bounded by ly f_z, tau_y by lx f_z (centre of pressure), tau_z by mu min(lx, ly) f_z (yaw)
+        for axis, half in ((0, self.ly), (1, self.lx), (2, self.mu * min(self.lx, self.ly))):
             for sign in (1.0, -1.0):
                 row = np.zeros(6)
                 row[3 + axis] = sign

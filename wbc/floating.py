@@ -88,6 +88,12 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
         return np.zeros(0)
     root = np.sqrt(weights)
     B = Jc_base.T * root  # (nv - nu, nf)
+    try:  # B^T (B B^T)^-1 h_b, when the support can produce any base wrench (checked by its residual)
+        f = B.T @ np.linalg.solve(B @ B.T, h_base)
+        if np.all(np.abs(B @ f - h_base) <= 1e-9 * (1.0 + np.abs(h_base))):
+            return np.asarray(root * f)
+    except np.linalg.LinAlgError:
+        pass
     sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
     return np.asarray(root * sol)
 

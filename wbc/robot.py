@@ -206,8 +206,9 @@ class Terms:
         self._centroidal_drift: Array | None = None
 
     def frame_placement(self, frame: int) -> pin.SE3:
-        """World placement of frame ``frame`` (by index)."""
-        return self.robot.data.oMf[frame]
+        """World placement of frame ``frame`` (by index): a copy, so that it stays this tick's placement
+        after the robot's next :meth:`Robot.terms` (pinocchio's ``data.oMf`` entries are overwritten)."""
+        return pin.SE3(self.robot.data.oMf[frame])
 
     def frame_jacobian(self, frame: int) -> Array:
         """Frame Jacobian in the LOCAL_WORLD_ALIGNED convention, shape ``(6, nv)``.

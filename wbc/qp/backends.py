@@ -59,7 +59,7 @@ def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) 
 
 
 #: a failed warm-started proxsuite solve is retried cold with this many times the iteration cap
-RETRY_ITERATIONS = 5
+RETRY_ITERATIONS = 1
 
 
 class ProxsuiteBackend(Backend):

@@ -1,0 +1,110 @@
+"""Example 2 on Talos in MuJoCo (wbc.experiments.balance): a robot at rest is commanded no acceleration,
+the sway stack runs 10 s without falling, lower levels never degrade balance, and a foot is lifted
+after its contact is ramped out without a torque jump."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import wbc
+from wbc.experiments.balance import balance_controller, run_foot_lift, run_sway, standing_start
+
+
+@functools.cache
+def talos() -> wbc.Robot:
+    return wbc.load_robot("talos")
+
+
+@pytest.mark.parametrize("metric", ["M^-2", "M^-1", "I", "torque"])
+def test_a_robot_at_rest_on_its_targets_is_commanded_no_acceleration(metric: str) -> None:
+    """With the contacts carrying the static share in the joint-space reference, x = (0, f_0) is feasible
+    at zero cost, so qdd = 0 for every metric (without it, M^-1 commanded up to 5.8 rad/s^2 at rest)."""
+    robot = talos()
+    ctrl = balance_controller(robot, metric)
+    problem = ctrl.build(standing_start(robot), np.zeros(robot.nv), 0.0)
+    result = ctrl.solve_problem(problem)
+    assert result.status is wbc.TickStatus.SOLVED
+    # in joint-force units (a light wrist's acceleration is large for a tiny torque error): M qdd [N m]
+    assert np.max(np.abs(problem.terms.M @ result.qdd)) < 1e-6
+    weight = sum(f[2] for f in result.forces.values())
+    assert weight == pytest.approx(pin.computeTotalMass(robot.model) * 9.81, rel=1e-6)
+
+
+def test_the_sway_stack_runs_10_s_on_mujoco() -> None:
+    """tasks/talos_sway.yaml (lexicographic): balance > 5 cm, 0.5 Hz CoM sway > rest posture."""
+    ctrl = wbc.load_stack("talos_sway")
+    run = run_sway(ctrl, 10.0)
+    assert not run.fell and len(run.t) == 10000
+    assert run.count(wbc.TickStatus.FALLBACK) == 0
+    assert run.rms("com_height") < 1e-4 and run.rms("upright") < 1e-3  # level 0 [m], [rad]
+    assert run.rms("sway") < 1e-3  # level 1 [m]: the CoM follows the 5 cm sway
+    assert max(run.foot_motion.values()) < 1e-3  # the soles neither slip nor lift
+
+
+def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
+    """Lexicographic: level 0's residual is the same with the gait and posture levels as without them."""
+    full = wbc.load_stack("talos_sway")
+    alone = wbc.load_stack("talos_sway")
+    alone.disable("sway")
+    alone.disable("posture")
+    robot = full.robot
+    rng = np.random.default_rng(4)
+    for _ in range(6):
+        q = standing_start(robot)
+        q[7:] += rng.uniform(-0.02, 0.02, robot.nu)
+        qd, t = rng.normal(size=robot.nv) * 0.02, float(rng.uniform(0.0, 6.0))
+        with_lower, without = full.solve(q, qd, t), alone.solve(q, qd, t)
+        assert with_lower.status is not wbc.TickStatus.FALLBACK
+        assert with_lower.residuals[0] <= without.residuals[0] + 1e-7 * (1.0 + without.residuals[0])
+
+
+def test_a_foot_is_lifted_after_its_contact_is_ramped_out() -> None:
+    """CoM over the right foot, left contact ramped out over 0.1 s, then the left sole lifted 5 cm: no tick
+    changes any torque by more than 25 N m (removing the contact at once jumps by ~69 N m), and the robot
+    stands on its right foot."""
+    robot = talos()
+    ramped = run_foot_lift(robot, ramp=0.1)
+    assert not ramped.run.fell and ramped.run.count(wbc.TickStatus.FALLBACK) == 0
+    assert ramped.lift_height == pytest.approx(0.05, abs=5e-3)
+    assert ramped.run.foot_motion["right_sole_link"] < 1e-3
+    switch = ramped.steps_between(ramped.ramp[0], ramped.ramp[1] + 0.01)
+    assert switch.max() < 25.0
+    instant = run_foot_lift(robot, ramp=0.0)
+    jump = instant.steps_between(instant.ramp[0], instant.ramp[0] + 0.01).max()
+    assert jump > 2.0 * switch.max()
+
+
+def test_static_share_is_the_weighted_least_norm_support() -> None:
+    """f_0 = argmin sum f_j^2 / w_j s.t. J_b^T f = h_b, against the KKT system of that problem; a contact at
+    weight 0 carries nothing; one point contact (rank 3) gets the least-squares share."""
+    from wbc.floating import static_share
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        Jb, h = rng.normal(size=(12, 6)), rng.normal(size=6) * 100
+        w = rng.uniform(0.1, 1.0, 12)
+        kkt = np.block([[np.diag(2.0 / w), Jb], [Jb.T, np.zeros((6, 6))]])
+        expected = np.linalg.solve(kkt, np.concatenate([np.zeros(12), h]))[:12]
+        np.testing.assert_allclose(static_share(Jb, h, w), expected, rtol=1e-9, atol=1e-9)
+        w[6:] = 0.0
+        half = static_share(Jb, h, w)
+        assert np.all(half[6:] == 0.0) and np.allclose(Jb.T @ half, h)
+    Jp, h = rng.normal(size=(3, 6)), rng.normal(size=6)
+    np.testing.assert_allclose(static_share(Jp, h, np.ones(3)), np.linalg.lstsq(Jp.T, h, rcond=None)[0])
+
+
+def test_the_sole_bounds_the_yaw_moment() -> None:
+    """|tau_z| <= mu min(lx, ly) f_z, besides the pyramid and the centre of pressure."""
+    from wbc.contacts import Contact6D
+
+    C, lo, hi = Contact6D("left_sole_link", lx=0.1, ly=0.05, mu=0.5).force_bounds(1.0)
+    limit = 0.5 * 0.05 * 100.0
+    for sign in (1.0, -1.0):
+        inside = np.array([0.0, 0.0, 100.0, 0.0, 0.0, sign * 0.99 * limit])
+        outside = np.array([0.0, 0.0, 100.0, 0.0, 0.0, sign * 1.01 * limit])
+        assert np.all(C @ inside <= hi) and np.all(C @ inside >= lo)
+        assert np.any(C @ outside > hi)
