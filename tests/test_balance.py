@@ -108,3 +108,51 @@ def test_the_sole_bounds_the_yaw_moment() -> None:
         outside = np.array([0.0, 0.0, 100.0, 0.0, 0.0, sign * 1.01 * limit])
         assert np.all(C @ inside <= hi) and np.all(C @ inside >= lo)
         assert np.any(C @ outside > hi)
+
+
+def test_contact_force_tasks_set_the_force_distribution() -> None:
+    """Lexicographic, level 1: both feet's forces set to a feasible distribution other than the static share
+    (the static share weighted 0.6 / 0.4 towards the left foot); the QP's forces are those targets, and without
+    the tasks they differ."""
+    from wbc.floating import static_share
+    from wbc.tasks import ContactForce
+
+    robot = talos()
+    q = standing_start(robot)
+    terms = robot.terms(q, np.zeros(robot.nv))
+    feet = ("left_sole_link", "right_sole_link")
+    ctrl = balance_controller(robot, "M^-1", cascade="lexicographic")
+    Jb = np.vstack([c.jacobian(terms) for c in ctrl.contacts.values()])[:, :6]
+    share = static_share(Jb, terms.h[:6], np.concatenate([np.full(6, 0.6), np.full(6, 0.4)]))
+    plain = ctrl.solve(q, np.zeros(robot.nv), 0.0)
+    for i, foot in enumerate(feet):
+        ctrl.add_task(ContactForce(foot, share[6 * i: 6 * i + 6]), level=1, name=f"force:{foot}")
+    result = ctrl.solve(q, np.zeros(robot.nv), 0.0)
+    # the forces fix the CoM's acceleration (Newton), so level 1 is dependent on level 0: least squares, met
+    assert result.status is wbc.TickStatus.LEAST_SQUARES
+    assert np.all(result.residuals < 1e-6)
+    for i, foot in enumerate(feet):
+        np.testing.assert_allclose(result.forces[foot], share[6 * i: 6 * i + 6], atol=1e-6 * share[2])
+        assert np.max(np.abs(plain.forces[foot] - share[6 * i: 6 * i + 6])) > 10.0
+    assert result.forces[feet[0]][2] > 1.3 * result.forces[feet[1]][2]  # more weight on the left foot
+
+
+def test_contact_force_tasks_reject_bad_input() -> None:
+    from wbc.tasks import ContactForce
+
+    ctrl = balance_controller(talos())
+    with pytest.raises(wbc.errors.ConfigurationError, match=r"no contact named 'hand'.*left_sole_link"):
+        ctrl.add_task(ContactForce("hand"))
+    with pytest.raises(wbc.errors.ShapeError, match=r"3 .* or 6"):
+        ContactForce("left_sole_link", [1.0, 2.0])
+    with pytest.raises(wbc.errors.TaskError, match="fixed base"):
+        wbc.Controller(wbc.load_robot("panda")).add_task(ContactForce("panda_hand"))
+
+
+def test_the_sway_stack_with_the_inverse_inertia_metric_runs_10_s() -> None:
+    """tasks/talos_sway_M-1.yaml: M^-1 with a 1e-4-weighted contact-force regularisation in the posture level."""
+    run = run_sway(wbc.load_stack("talos_sway_M-1"), 10.0)
+    assert not run.fell and len(run.t) == 10000
+    assert run.count(wbc.TickStatus.FALLBACK) == 0
+    assert run.rms("sway") < 1e-3 and run.rms("com_height") < 1e-4
+    assert max(run.foot_motion.values()) < 1e-3

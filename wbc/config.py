@@ -27,6 +27,7 @@ valid choices (:class:`StackError`).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -51,7 +52,17 @@ from wbc.errors import (
 from wbc.metrics import METRIC_NAMES
 from wbc.robot import Robot, Terms
 from wbc.robots import load_robot, robots_dir
-from wbc.tasks import CoM, FrameOrientation, FramePose, FramePosition, JointTrajectory, Posture, RestPosture, Task
+from wbc.tasks import (
+    CoM,
+    ContactForce,
+    FrameOrientation,
+    FramePose,
+    FramePosition,
+    JointTrajectory,
+    Posture,
+    RestPosture,
+    Task,
+)
 from wbc.trajectories import (
     PLANES,
     Constant,
@@ -76,6 +87,7 @@ TASK_PARAMETERS: dict[str, tuple[str, ...]] = {
     "frame_orientation": ("frame", "kp", "kd", "target"),
     "frame_pose": ("frame", "kp", "kd", "target"),
     "com": ("kp", "kd", "target", "axes"),
+    "contact_force": ("contact", "target"),
     "posture": ("kp", "kd", "joints", "target"),
     "joint_trajectory": ("kp", "kd", "joints", "target"),
 }
@@ -123,6 +135,15 @@ def _path_text(path: Path_) -> str:
 # -- reading YAML with line numbers -----------------------------------------------------------
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``1e-4`` as a number as YAML 1.2 does (YAML 1.1 wants ``1.0e-4``)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789")
+)
+
+
 def _line_map(text: str) -> dict[Path_, int]:
     """Line (1-based) of every key and list item, by key path; rejects duplicate keys."""
     lines: dict[Path_, int] = {}
@@ -142,7 +163,7 @@ def _line_map(text: str) -> dict[Path_, int]:
             for i, item in enumerate(node.value):
                 walk(item, (*path, i))
 
-    root = yaml.compose(text, Loader=yaml.SafeLoader)
+    root = yaml.compose(text, Loader=_Loader)
     if root is not None:
         walk(root, ())
     return lines
@@ -283,7 +304,7 @@ def load_stack(source: str | Path | Mapping[str, Any]) -> Controller:
     text = path.read_text()
     try:
         lines = _line_map(text)
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # a SafeLoader
     except _DuplicateKey as dup:
         raise StackError(str(path), dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
     except yaml.YAMLError as exc:
@@ -428,6 +449,14 @@ _BLAME: dict[type[Exception], str] = {
 
 
 def _make_task(node: _Node, kind: str, robot: Robot, initial: Terms) -> Task:
+    if kind == "contact_force":
+        target = node.raw("target", "static")
+        if target == "static":
+            return ContactForce(node.string("contact", required=True))
+        if not isinstance(target, list):
+            raise node.error("target", f"a contact force target is 'static' (the contact's share of the weight) "
+                             f"or a list of 3 or 6 numbers, got {_kind(target)}")
+        return ContactForce(node.string("contact", required=True), node.vector("target", len(target)))
     if kind in ("frame_position", "frame_orientation", "frame_pose"):
         frame = node.string("frame", required=True)
         frame_index = robot.frame_id(frame)
@@ -602,6 +631,9 @@ def _gain(values: Array) -> float | list[float]:
 
 
 def _task_dict(task: Task) -> dict[str, Any]:
+    if isinstance(task, ContactForce):
+        return {"type": task.type_name, "contact": task.contact,
+                "target": "static" if task.target is None else task.target.tolist()}
     base: dict[str, Any] = {"type": task.type_name, "kp": _gain(task.kp), "kd": _gain(task.kd)}
     if isinstance(task, FramePose):
         position, rotation = task.target

@@ -37,6 +37,7 @@ from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, make_backend
 from wbc.robot import Robot, Terms
 from wbc.tasks.base import JointCommand, Task, TaskRows
+from wbc.tasks.force import ContactForce
 
 Array = npt.NDArray[np.float64]
 
@@ -193,6 +194,11 @@ class Controller:
         if name in self._entries:
             raise ConfigurationError(f"a task named {name!r} is already in the stack; names: {list(self._entries)}")
         task.bind(self.robot)
+        if isinstance(task, ContactForce):
+            if task.contact not in self._contacts:
+                raise ConfigurationError(f"contact force task: no contact named {task.contact!r}; contacts: "
+                                         f"{list(self._contacts)} (add the contact first)")
+            task.dim = self._contacts[task.contact][0].dim
         self._entries[name] = StackEntry(name, task, int(level), float(weight))
         return task
 
@@ -291,16 +297,23 @@ class Controller:
         return u1 + (terms.h if k == 0 else terms.h[k:])
 
     def task_levels(self, terms: Terms, t: float) -> list[tuple[Array, Array]]:
-        """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied."""
+        """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied (a level of
+        contact-force tasks only has no rows here: see :meth:`force_levels`)."""
         by_level: dict[int, list[tuple[TaskRows, float]]] = {}
         for entry in self._entries.values():
             if entry.enabled:
-                by_level.setdefault(entry.level, []).append((entry.task.compute(terms, t), entry.weight))
+                rows = by_level.setdefault(entry.level, [])
+                if not isinstance(entry.task, ContactForce):
+                    rows.append((entry.task.compute(terms, t), entry.weight))
         levels = []
+        nv = self.robot.nv
         for key in sorted(by_level):
             rows = by_level[key]
             if len(rows) == 1 and rows[0][1] == 1.0:
                 levels.append((rows[0][0].A, rows[0][0].b))
+                continue
+            if not rows:
+                levels.append((np.zeros((0, nv)), np.zeros(0)))
                 continue
             scale = [math.sqrt(w) for _, w in rows]
             levels.append((
@@ -308,6 +321,16 @@ class Controller:
                 np.concatenate([s * r.b for (r, _), s in zip(rows, scale, strict=True)]),
             ))
         return levels
+
+    def force_levels(self) -> list[list[tuple[ContactForce, float]]]:
+        """The contact-force tasks and weights of each level of :meth:`task_levels` (same order)."""
+        by_level: dict[int, list[tuple[ContactForce, float]]] = {}
+        for entry in self._entries.values():
+            if entry.enabled:
+                forces = by_level.setdefault(entry.level, [])
+                if isinstance(entry.task, ContactForce):
+                    forces.append((entry.task, entry.weight))
+        return [by_level[key] for key in sorted(by_level)]
 
     def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickProblem:
         """Assemble the tick's problem without solving it (see :class:`TickProblem`)."""
@@ -320,7 +343,8 @@ class Controller:
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
             hierarchy, layout = floating_hierarchy(
-                terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate
+                terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
+                force_levels=self.force_levels(),
             )
             return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h

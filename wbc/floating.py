@@ -44,6 +44,7 @@ import numpy.typing as npt
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
 from wbc.robot import Terms
+from wbc.tasks.force import ContactForce
 
 Array = npt.NDArray[np.float64]
 
@@ -106,12 +107,15 @@ def floating_hierarchy(
     tau1: Array,
     torque_limit: Array | None,
     carry_weight: bool = False,
+    force_levels: list[list[tuple[ContactForce, float]]] | None = None,
 ) -> tuple[Hierarchy, Layout]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 
     ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds
     and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
-    (gravity compensation with the contacts carrying the static share).
+    (gravity compensation with the contacts carrying the static share). ``force_levels[i]`` are
+    the contact-force tasks of level ``i`` with their weights: rows ``sqrt(w) f_c = sqrt(w) f_ref``
+    stacked under the level's motion rows (none for a contact not active at this tick).
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
@@ -141,6 +145,18 @@ def floating_hierarchy(
         np.concatenate([-h[:k], -drift]),
     )
     levels = [Level(np.hstack([A, np.zeros((A.shape[0], nf))]), b) for A, b in task_levels]
+    for i, tasks in enumerate(force_levels or []):
+        rows, rhs = [levels[i].E], [levels[i].e]
+        for task, weight in tasks:
+            s = next((sl for name, sl in forces if name == task.contact), None)
+            if s is None:
+                continue
+            block = np.zeros((s.stop - s.start, n))
+            block[:, s] = np.sqrt(weight) * np.eye(s.stop - s.start)
+            rows.append(block)
+            rhs.append(np.sqrt(weight) * task.reference(f0[s.start - nv : s.stop - nv]))
+        if len(rows) > 1:
+            levels[i] = Level(np.vstack(rows), np.concatenate(rhs))
     # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
     NT = N @ T
     cost = T.T @ NT

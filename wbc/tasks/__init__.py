@@ -2,13 +2,15 @@
 
 from wbc.tasks.base import JointCommand, Task, TaskRows
 from wbc.tasks.com import CoM
+from wbc.tasks.force import ContactForce
 from wbc.tasks.frame import FrameOrientation, FramePose, FramePosition
 from wbc.tasks.joint import JointTrajectory, Posture, RestPosture
 from wbc.tasks.momentum import AngularMomentum
 
 TASK_TYPES: dict[str, type[Task]] = {
     cls.type_name: cls
-    for cls in (JointTrajectory, Posture, FramePosition, FrameOrientation, FramePose, CoM, AngularMomentum)
+    for cls in (JointTrajectory, Posture, FramePosition, FrameOrientation, FramePose, CoM, AngularMomentum,
+                ContactForce)
 }
 JOINT_COMMAND_TYPES: dict[str, type[JointCommand]] = {RestPosture.type_name: RestPosture}
 
@@ -17,6 +19,7 @@ __all__ = [
     "TASK_TYPES",
     "AngularMomentum",
     "CoM",
+    "ContactForce",
     "FrameOrientation",
     "FramePose",
     "FramePosition",
