@@ -15,6 +15,8 @@ Cases (both soles in 6D contact with friction pyramids and centre-of-pressure bo
     only (its upper body drifts away, a known problem), and a fall ends the case early.
 ``sway``
     ``tasks/talos_sway.yaml``: balance > 5 cm CoM sway > rest posture (32 rows), lexicographic.
+``sway M^-1``
+    ``tasks/talos_sway_M-1.yaml``: the same with ``M^-1`` and contact-force regularisation.
 
 Every tick reads the MuJoCo state, and ``ctrl.build`` then ``ctrl.solve_problem`` are timed
 separately with ``time.perf_counter_ns`` (their sum is the tick); the plant step is not timed.
@@ -51,6 +53,7 @@ CASES: dict[str, Callable[[], wbc.Controller]] = {
     "balance": lambda: wbc.load_stack("talos_balance"),
     "balance M^-1": _with_metric("talos_balance", "M^-1"),
     "sway": lambda: wbc.load_stack("talos_sway"),
+    "sway M^-1": lambda: wbc.load_stack("talos_sway_M-1"),
 }
 
 
