@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg.lapack
 
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
@@ -89,12 +90,12 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
         return np.zeros(0)
     root = np.sqrt(weights)
     B = Jc_base.T * root  # (nv - nu, nf)
-    try:  # B^T (B B^T)^-1 h_b, when the support can produce any base wrench (checked by its residual)
-        f = B.T @ np.linalg.solve(B @ B.T, h_base)
+    # B^T (B B^T)^-1 h_b, when the support can produce any base wrench (checked by its residual)
+    _, y, info = scipy.linalg.lapack.dposv(B @ B.T, h_base)
+    if info == 0:
+        f = B.T @ y
         if np.all(np.abs(B @ f - h_base) <= 1e-9 * (1.0 + np.abs(h_base))):
             return np.asarray(root * f)
-    except np.linalg.LinAlgError:
-        pass
     sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
     return np.asarray(root * sol)
 
@@ -164,7 +165,9 @@ def floating_hierarchy(
     cost[np.arange(n), np.arange(n)] += eps
     linear = NT.T @ (tau1 - t0)
     linear[nv:] += eps * f0
-    reference: Array = np.asarray(np.linalg.solve(cost, linear), dtype=float)
+    _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
+    if info != 0:
+        reference = np.linalg.solve(cost, linear)
     # inequalities: contact forces, torque limits
     rows, lows, highs = [], [], []
     for (_, contact, alpha), (_, s) in zip(contacts, forces, strict=True):
