@@ -11,9 +11,23 @@ A robot YAML file says which URDF to load and how::
     reference: half_sitting                   # optional, locked joints and q_rest default to it
     q_rest: {panda_joint4: -2.356}            # optional, rest posture per joint [rad]
     end_effector: panda_hand                  # optional, the frame examples use
+    frames:                                   # optional, frames added to the model (OP_FRAME)
+      left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}  # [m], rpy [rad] optional
+    contact_boxes: {left_sole_link: [0.085, 0.025, 0.005]}  # optional, MuJoCo sole boxes (hx, hy, hz) [m]
 
 Relative ``urdf``/``srdf`` paths are looked up next to the YAML file first,
 then in example-robot-data's ``share/example-robot-data/robots`` folder.
+
+Without ``srdf`` the reference configuration is ``pin.neutral`` (base at the
+origin, every joint at 0). On a floating base, ``q_rest`` may set the base
+pose under the free flyer's name (``root_joint`` from the URDF parser) as 7
+numbers ``[x, y, z, qx, qy, qz, qw]`` (a unit quaternion), pinocchio's order.
+Each entry of ``frames`` is placed at ``translation`` (and ``rpy``, roll-pitch-yaw)
+in the frame ``parent`` (any frame of the model, usually a link). The
+``contact_boxes`` are what :class:`~wbc.sim.MujocoPlant` puts under those
+frames when it is given no ``contact_boxes`` (see
+:func:`wbc.sim.mujoco_plant.resolve_contact_boxes`); they are read back from
+the robot file by :func:`declared_contact_boxes`.
 """
 
 from __future__ import annotations
@@ -27,10 +41,17 @@ import numpy.typing as npt
 import pinocchio as pin
 import yaml
 
-from wbc.errors import ConfigurationError, JointNotFound, RobotNotFound
+from wbc.errors import ConfigurationError, FrameNotFound, JointNotFound, RobotNotFound
 from wbc.robot import Robot, RobotInfo
 
-ROBOT_KEYS = ("name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector")
+ROBOT_KEYS = (
+    "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "frames",
+    "contact_boxes",
+)
+FRAME_KEYS = ("parent", "translation", "rpy")
+"""Keys of an entry of a robot file's ``frames``: ``parent`` and ``translation`` required, ``rpy`` optional."""
+
+HalfSizes = tuple[float, float, float]
 
 
 def robots_dir() -> Path:
@@ -122,6 +143,8 @@ def robot_from_yaml(path: Path) -> Robot:
             if ref_name not in refs:
                 raise ConfigurationError(f"{path}: reference {ref_name!r} not in the SRDF; it has {sorted(refs)}")
             q_ref = refs[ref_name]
+    if "frames" in spec:
+        _add_frames(full, spec["frames"], path)
     model = full
     first = 2 if base == "floating" else 1
     all_joints = [full.names[i] for i in range(first, full.njoints)]
@@ -139,12 +162,119 @@ def robot_from_yaml(path: Path) -> Robot:
         source=path,
     )
     robot = Robot(model, name=str(spec.get("name", path.stem)), q_rest=q_ref, info=info)
-    for joint, value in (spec.get("q_rest") or {}).items():
-        idx = robot.configuration_indices([joint])
-        robot.q_rest[idx] = value
+    _apply_q_rest(robot, spec.get("q_rest") or {}, path)
     if info.end_effector is not None:
         robot.frame_id(info.end_effector)
+    if "contact_boxes" in spec:
+        _contact_boxes(spec["contact_boxes"], robot, path)
     return robot
+
+
+def declared_contact_boxes(robot: Robot) -> dict[str, HalfSizes] | None:
+    """The ``contact_boxes`` of the robot file ``robot`` was loaded from, ``{frame: (hx, hy, hz)}`` [m].
+
+    ``None`` when the robot has no robot file (built in code or from a URDF)
+    or its file declares no ``contact_boxes``. The file is read again (it
+    was validated when the robot was loaded, and is validated again here).
+    """
+    source = robot.info.source
+    if source is None or source.suffix.lower() not in (".yaml", ".yml") or not source.is_file():
+        return None
+    try:
+        spec: Any = yaml.safe_load(source.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigurationError(f"{source}: not valid YAML: {exc}") from None
+    if not isinstance(spec, dict) or "contact_boxes" not in spec:
+        return None
+    return _contact_boxes(spec["contact_boxes"], robot, source)
+
+
+def _numbers(value: object, size: int) -> npt.NDArray[np.float64] | None:
+    """``value`` as ``size`` finite floats, or ``None`` when it is not that."""
+    if isinstance(value, (bool, str)) or (isinstance(value, list) and any(isinstance(v, (bool, str)) for v in value)):
+        return None
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+        return None
+    return arr
+
+
+def _add_frames(model: pin.Model, frames: object, path: Path) -> None:
+    """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring)."""
+    if not isinstance(frames, dict):
+        raise ConfigurationError(
+            f"{path}: frames must be a mapping {{name: {{parent: frame, translation: [x, y, z]}}}}, got {frames!r}"
+        )
+    for name, entry in frames.items():
+        where = f"{path}: frames[{name!r}]"
+        if not isinstance(entry, dict):
+            raise ConfigurationError(f"{where} must be a mapping with keys {', '.join(FRAME_KEYS)}, got {entry!r}")
+        unknown = sorted(set(entry) - set(FRAME_KEYS))
+        if unknown:
+            raise ConfigurationError(f"{where}: unknown key(s) {unknown}; valid keys are: {', '.join(FRAME_KEYS)}")
+        names = [str(f.name) for f in model.frames]
+        if str(name) in names:
+            raise ConfigurationError(f"{where}: the model already has a frame {name!r}; choose another name")
+        for key in ("parent", "translation"):
+            if key not in entry:
+                raise ConfigurationError(f"{where}: missing key {key!r}")
+        parent = str(entry["parent"])
+        if parent not in names:
+            raise FrameNotFound(parent, names)
+        translation = _numbers(entry["translation"], 3)
+        if translation is None:
+            raise ConfigurationError(f"{where}: translation must be 3 finite numbers [m], got {entry['translation']!r}")
+        rpy = _numbers(entry.get("rpy", [0.0, 0.0, 0.0]), 3)
+        if rpy is None:
+            raise ConfigurationError(f"{where}: rpy must be 3 finite angles [rad], got {entry['rpy']!r}")
+        parent_id = model.getFrameId(parent)
+        placement = model.frames[parent_id].placement * pin.SE3(pin.rpy.rpyToMatrix(rpy), translation)
+        model.addFrame(pin.Frame(str(name), model.frames[parent_id].parentJoint, parent_id, placement,
+                                 pin.FrameType.OP_FRAME))
+
+
+def _apply_q_rest(robot: Robot, q_rest: object, path: Path) -> None:
+    """Set ``robot.q_rest`` from the robot file's ``q_rest``: a number per 1-DOF joint [rad or m]; on a
+    floating base, the free flyer's name with ``[x, y, z, qx, qy, qz, qw]`` for the base pose."""
+    if not isinstance(q_rest, dict):
+        raise ConfigurationError(f"{path}: q_rest must be a mapping {{joint: value}}, got {q_rest!r}")
+    base = str(robot.model.names[1]) if robot.floating_base else None
+    for joint, value in q_rest.items():
+        if joint == base:
+            pose = _numbers(value, 7)
+            if pose is None or abs(float(np.linalg.norm(pose[3:])) - 1.0) > 1e-6:
+                raise ConfigurationError(
+                    f"{path}: q_rest[{joint!r}] (the floating base) must be 7 finite numbers "
+                    f"[x, y, z, qx, qy, qz, qw] with a unit quaternion, got {value!r}"
+                )
+            robot.q_rest[:7] = pose
+            continue
+        idx = robot.configuration_indices([joint])
+        number = _numbers(value, len(idx))
+        if number is None:
+            raise ConfigurationError(
+                f"{path}: q_rest[{joint!r}] must be {len(idx)} finite number(s) [rad or m], got {value!r}"
+            )
+        robot.q_rest[idx] = number
+
+
+def _contact_boxes(boxes: object, robot: Robot, path: Path) -> dict[str, HalfSizes]:
+    """The robot file's ``contact_boxes``, checked: known frames, 3 finite half sizes > 0 [m] each."""
+    if not isinstance(boxes, dict):
+        raise ConfigurationError(f"{path}: contact_boxes must be a mapping {{frame: [hx, hy, hz]}}, got {boxes!r}")
+    out: dict[str, HalfSizes] = {}
+    for name, sizes in boxes.items():
+        robot.frame_id(str(name))
+        arr = _numbers(sizes, 3)
+        if arr is None or np.any(arr <= 0):
+            raise ConfigurationError(
+                f"{path}: contact_boxes[{name!r}] must be 3 half sizes (hx, hy, hz) > 0 [m], got {sizes!r}"
+            )
+        out[str(name)] = (float(arr[0]), float(arr[1]), float(arr[2]))
+    return out
 
 
 def _restrict(full: pin.Model, reduced: pin.Model, q_full: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

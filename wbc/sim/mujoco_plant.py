@@ -26,9 +26,9 @@ with ``R`` the base orientation. The quaternion's sign is kept as given
 
 **Contacts.** Without contact boxes (the fixed-base default) there are no
 geoms at all and MuJoCo's contact stage is disabled. With contact boxes (the
-floating-base default: the frames ``left_sole_link`` and ``right_sole_link``,
-half sizes ``(0.1, 0.05, 0.005)`` m) the model gets a floor plane at
-``z = 0`` and, for each named frame, a box on the body that carries the frame,
+floating-base default: the boxes the robot file declares, else the frames
+``left_sole_link`` and ``right_sole_link``, half sizes ``(0.1, 0.05, 0.005)``
+m) the model gets a floor plane at ``z = 0`` and, for each named frame, a box on the body that carries the frame,
 placed at the frame with its bottom face on the frame's origin (centre
 ``hz`` above it along the frame's z). Only floor-box pairs collide (the
 boxes' ``contype``/``conaffinity`` bits exclude box-box and everything else
@@ -73,6 +73,7 @@ import pinocchio as pin
 
 from wbc.errors import BackendNotInstalled, ConfigurationError, InvalidState, UnknownChoiceError
 from wbc.robot import FREE_FLYER, Robot
+from wbc.robots import declared_contact_boxes
 from wbc.sim.plant import Array, as_number, check_command, check_period
 
 try:
@@ -152,7 +153,9 @@ def _body_name(model: pin.Model, joint: int) -> str:
 def resolve_contact_boxes(robot: Robot, contact_boxes: Mapping[str, npt.ArrayLike] | None) -> dict[str, HalfSizes]:
     """The contact boxes ``{frame name: (hx, hy, hz)}`` [m] the plant gets for ``contact_boxes``.
 
-    ``None`` means: none for a fixed base; for a floating base, a box of
+    ``None`` means: none for a fixed base; for a floating base, the
+    ``contact_boxes`` its robot file declares
+    (:func:`wbc.robots.declared_contact_boxes`), else a box of
     :data:`SOLE_HALF_SIZES` under each of :data:`SOLE_FRAMES` the robot has,
     and :class:`~wbc.errors.ConfigurationError` (listing the frames whose
     name contains ``sole`` or ``foot``) when it has neither. ``{}`` means no
@@ -162,6 +165,9 @@ def resolve_contact_boxes(robot: Robot, contact_boxes: Mapping[str, npt.ArrayLik
     if contact_boxes is None:
         if not robot.floating_base:
             return {}
+        declared = declared_contact_boxes(robot)
+        if declared is not None:
+            return resolve_contact_boxes(robot, declared)
         found = {name: SOLE_HALF_SIZES for name in SOLE_FRAMES if name in robot.frame_names}
         if not found:
             candidates = [f for f in robot.frame_names if "sole" in f.lower() or "foot" in f.lower()]
