@@ -4,7 +4,7 @@
    the CoM height, level 1 sways the CoM 5 cm to either side at 0.5 Hz, level 2 pulls to the
    rest posture; run with both cascades (``lexicographic``, the stack's, and ``gauss``).
 2. A contact switch: the CoM moves over the right foot, the left contact is ramped out over
-   0.1 s, and the left sole is lifted 5 cm; the same with the contact removed at once.
+   0.2 s, and the left sole is lifted 5 cm; the same with the contact removed at once.
 
 Prints a table (RMS error per level, fallbacks, whether it fell, tick median / p99) and writes a
 figure: the CoM sway for each cascade, and the largest torque change per tick around the switch.
@@ -44,7 +44,7 @@ def main() -> None:
         runs[cascade] = run_sway(ctrl, args.duration)
         print(describe(f"sway, {cascade}", runs[cascade]))
     robot = wbc.load_robot("talos")
-    lifts = {"ramp 0.1 s": run_foot_lift(robot, ramp=0.1), "at once": run_foot_lift(robot, ramp=0.0)}
+    lifts = {"ramp 0.2 s": run_foot_lift(robot, ramp=0.2), "at once": run_foot_lift(robot, ramp=0.0)}
     for name, lift in lifts.items():
         switch = lift.steps_between(lift.ramp[0], lift.ramp[1] + 0.01)
         print(describe(f"foot lift, {name}", lift.run) +
@@ -62,7 +62,7 @@ def main() -> None:
     ax1.legend()
     for name, lift in lifts.items():
         ax2.semilogy(lift.run.t[1:], np.maximum(lift.run.torque_steps(), 1e-6), label=name)
-    ax2.axvline(lifts["ramp 0.1 s"].ramp[0], color="k", lw=0.5)
+    ax2.axvline(lifts["ramp 0.2 s"].ramp[0], color="k", lw=0.5)
     ax2.set(xlabel="t [s]", ylabel="max |u(k+1) - u(k)| [N m]", xlim=(1.0, 2.5),
             title="Left contact switched off at t = 1.6 s, then the sole lifted 5 cm")
     ax2.legend()

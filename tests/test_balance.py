@@ -63,19 +63,20 @@ def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
 
 
 def test_a_foot_is_lifted_after_its_contact_is_ramped_out() -> None:
-    """CoM over the right foot, left contact ramped out over 0.1 s, then the left sole lifted 5 cm: no tick
-    changes any torque by more than 25 N m (removing the contact at once jumps by ~69 N m), and the robot
-    stands on its right foot."""
+    """CoM over the right foot, left contact ramped out over 0.2 s, then the left sole lifted 5 cm: no tick
+    changes any torque by more than 5 N m around the switch (removing the contact at once jumps by ~69 N m),
+    and the robot stands on its right foot."""
     robot = talos()
-    ramped = run_foot_lift(robot, ramp=0.1)
+    ramped = run_foot_lift(robot, ramp=0.2)
     assert not ramped.run.fell and ramped.run.count(wbc.TickStatus.FALLBACK) == 0
     assert ramped.lift_height == pytest.approx(0.05, abs=5e-3)
     assert ramped.run.foot_motion["right_sole_link"] < 1e-3
     switch = ramped.steps_between(ramped.ramp[0], ramped.ramp[1] + 0.01)
-    assert switch.max() < 25.0
+    assert switch.max() < 5.0
     instant = run_foot_lift(robot, ramp=0.0)
     jump = instant.steps_between(instant.ramp[0], instant.ramp[0] + 0.01).max()
-    assert jump > 2.0 * switch.max()
+    assert not instant.run.fell
+    assert jump > 10.0 * switch.max()
 
 
 def test_static_share_is_the_weighted_least_norm_support() -> None:

@@ -79,7 +79,7 @@ class Contact(ABC):
             raise ConfigurationError(f"f_max ({f_max}) must be >= f_min ({f_min})")
         self.kd = _positive("kd (contact velocity damping)", kd, allow_zero=True)
         self.frame_index = -1
-        self._bounds: tuple[float, tuple[Array, Array, Array]] | None = None
+        self._bounds: tuple[tuple[float, float], tuple[Array, Array, Array]] | None = None
 
     def bind(self, robot: Robot) -> None:
         self.frame_index = robot.frame_id(self.frame)
@@ -102,25 +102,30 @@ class Contact(ABC):
         """``Jdot_c qd + K_d J_c qd``, shape ``(dim,)``."""
         return self.motion(terms)[1]
 
-    def force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
-        """``(C, l, u)`` with ``l <= C f <= u`` for this contact's force ``f``, bounds scaled by ``alpha``
-        (kept for the last ``alpha``: a contact's bounds change only while it is ramped)."""
+    def force_bounds(self, alpha: float, cap: float = math.inf) -> tuple[Array, Array, Array]:
+        """``(C, l, u)`` with ``l <= C f <= u`` for this contact's force ``f``, the normal-force bounds
+        scaled by ``alpha``. While ramped (``alpha < 1``) the upper bound is ``alpha min(f_max, cap)``
+        (``cap`` the robot's weight, say), so that it binds over the whole ramp, not only where
+        ``alpha f_max`` falls below the force the foot carries. Kept for the last ``(alpha, cap)``:
+        a contact's bounds change only while it is ramped."""
+        key = (alpha, cap)
         cached = self._bounds
-        if cached is None or cached[0] != alpha:
-            cached = self._bounds = (alpha, self._force_bounds(alpha))
+        if cached is None or cached[0] != key:
+            upper = self.f_max if alpha >= 1.0 else min(self.f_max, cap)
+            cached = self._bounds = (key, self._force_bounds(alpha, upper))
         return cached[1]
 
     @abstractmethod
-    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
-        """:meth:`force_bounds`, computed."""
+    def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
+        """:meth:`force_bounds`, computed, with the normal force at most ``alpha upper``."""
 
-    def _pyramid(self, alpha: float) -> tuple[list[Array], list[float], list[float]]:
+    def _pyramid(self, alpha: float, upper: float) -> tuple[list[Array], list[float], list[float]]:
         """Rows on ``(f_x, f_y, f_z)``: the normal bounds and the four friction faces."""
         mu = self.mu
         rows = [np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, -mu]), np.array([-1.0, 0.0, -mu]),
                 np.array([0.0, 1.0, -mu]), np.array([0.0, -1.0, -mu])]
         lo = [alpha * self.f_min, -INF, -INF, -INF, -INF]
-        hi = [alpha * self.f_max, 0.0, 0.0, 0.0, 0.0]
+        hi = [alpha * upper, 0.0, 0.0, 0.0, 0.0]
         return rows, lo, hi
 
 
@@ -142,8 +147,8 @@ class PointContact(Contact):
         acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
         return np.asarray(acc.linear)
 
-    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
-        rows, lo, hi = self._pyramid(alpha)
+    def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
+        rows, lo, hi = self._pyramid(alpha, upper)
         return np.array(rows), np.array(lo), np.array(hi)
 
 
@@ -169,8 +174,8 @@ class Contact6D(Contact):
         acc = pin.getFrameAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
         return np.asarray(acc.vector)
 
-    def _force_bounds(self, alpha: float) -> tuple[Array, Array, Array]:
-        rows3, lo, hi = self._pyramid(alpha)
+    def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
+        rows3, lo, hi = self._pyramid(alpha, upper)
         rows = [np.concatenate([r, np.zeros(3)]) for r in rows3]
         # tau_x is bounded by ly f_z, tau_y by lx f_z (centre of pressure), tau_z by mu min(lx, ly) f_z (yaw)
         for axis, half in ((0, self.ly), (1, self.lx), (2, self.mu * min(self.lx, self.ly))):

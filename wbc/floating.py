@@ -171,7 +171,7 @@ def floating_hierarchy(
     # inequalities: contact forces, torque limits
     rows, lows, highs = [], [], []
     for (_, contact, alpha), (_, s) in zip(contacts, forces, strict=True):
-        C, lo, hi = contact.force_bounds(alpha)
+        C, lo, hi = contact.force_bounds(alpha, robot.weight)
         block = np.zeros((C.shape[0], n))
         block[:, s] = C
         rows.append(block)

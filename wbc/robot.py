@@ -85,6 +85,8 @@ class Robot:
         """Actuation selection matrix, shape ``(nu, nv)``: ``qd_actuated = S qd``."""
         self.effort_limit: Array = np.array(model.effortLimit[self.n_unactuated :], dtype=float)
         """Torque limits of the actuated joints [N m or N], shape ``(nu,)``."""
+        self.weight = float(pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear))
+        """The robot's weight ``m |g|`` [N]."""
         self.velocity_limit: Array = np.array(model.velocityLimit[self.n_unactuated :], dtype=float)
         self.lower_position_limit: Array = np.array(model.lowerPositionLimit, dtype=float)
         self.upper_position_limit: Array = np.array(model.upperPositionLimit, dtype=float)

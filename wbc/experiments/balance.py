@@ -5,7 +5,9 @@ and reports how well each level is met. :func:`run_foot_lift` is a contact switc
 over the right foot (minimum jerk), the left contact is ramped out
 (:meth:`~wbc.Controller.remove_contact` with a duration), and once it is gone a pose task lifts
 the left sole; it reports the largest tick-to-tick torque change in each phase, the number to
-compare with removing the contact at once.
+compare with removing the contact at once. While a contact is ramped out its normal force is
+bounded by ``alpha min(f_max, m g)`` (:meth:`wbc.contacts.Contact.force_bounds`), so the load
+leaves the foot over the whole ramp.
 
 Both start from :func:`standing_start` (``q_rest`` with the soles on the floor) at 1 kHz.
 """
@@ -59,7 +61,9 @@ class BalanceRun:
 
     @property
     def fell(self) -> bool:
-        return self.pelvis_drop > FALL_DROP or len(self.t) == 0 or not np.all(np.isfinite(self.u))
+        """The pelvis dropped by :data:`FALL_DROP`, or the simulation diverged."""
+        finite = np.all(np.isfinite(self.u)) and np.all(np.isfinite(self.q_final))
+        return self.pelvis_drop > FALL_DROP or len(self.t) == 0 or not finite
 
     def rms(self, name: str) -> float:
         err = self.errors[name]
@@ -188,6 +192,8 @@ def run_foot_lift(robot: Robot, ramp: float = 0.3, shift: float = 1.5, lift: flo
     events: dict[int, list[Callable[[], None]]] = {k_off: [ramp_out]}
     events.setdefault(k_lift, []).append(lift_foot)
     run = _run(ctrl, duration, events)
-    sole = robot.terms(run.q_final, np.zeros(robot.nv)).frame_placement(robot.frame_id("left_sole_link"))
-    height = float(sole.translation[2] - left.translation[2]) if np.all(np.isfinite(run.q_final)) else math.nan
+    height = math.nan
+    if np.all(np.isfinite(run.q_final)):
+        sole = robot.terms(run.q_final, np.zeros(robot.nv)).frame_placement(robot.frame_id("left_sole_link"))
+        height = float(sole.translation[2] - left.translation[2])
     return FootLift(run, shift, (t_off, t_off + ramp), height)
