@@ -45,6 +45,20 @@ def test_the_sway_stack_runs_10_s_on_mujoco() -> None:
     assert max(run.foot_motion.values()) < 1e-3  # the soles neither slip nor lift
 
 
+def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
+    """The same stack by Prop. 4: level 0 is met; the levels below are disturbed by it (the sway error is
+    ~1.5 cm RMS against 4e-5 m lexicographic, the posture drifts), as gauss semantics allow. A known
+    shortfall: a sole slides 3.7 mm over the 10 s (< 1 mm lexicographic), checked here to stay below 5 mm."""
+    ctrl = wbc.load_stack("talos_sway")
+    ctrl.cascade = "gauss"
+    run = run_sway(ctrl, 10.0)
+    assert not run.fell and len(run.t) == 10000
+    assert run.count(wbc.TickStatus.FALLBACK) == 0
+    assert run.rms("com_height") < 1e-3 and run.rms("upright") < 1e-3
+    assert run.rms("sway") < 0.05
+    assert max(run.foot_motion.values()) < 5e-3
+
+
 def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
     """Lexicographic: level 0's residual is the same with the gait and posture levels as without them."""
     full = wbc.load_stack("talos_sway")

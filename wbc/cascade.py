@@ -16,7 +16,8 @@ vector ``x`` (the motor command ``u`` on a fixed base),
 ``"gauss"`` -- Prop. 4 of the paper. From the lowest level to the highest,
     ``x_sum <- argmin ||x - x_sum||_H0`` s.t. level ``i`` only. A higher level
     enforces its own task and may disturb a lower one, even a compatible one.
-    Inequalities bound the command, so they enter the last step (level 0) only.
+    Inequalities bound the command, so they enter the last step (level 0) only; a
+    hierarchy with ``bound_every_level`` (the floating base) imposes them at every step.
 
 ``"lexicographic"`` -- strict hierarchical least squares. Level ``k`` minimises
     ``||E_k x - e_k||`` among the minimisers of every higher level; what freedom
@@ -82,6 +83,10 @@ class Hierarchy:
     equality: Level | None = None
     inequality: tuple[Array, Array, Array] | None = None
     rank_weight: Array | None = None
+    bound_every_level: bool = False
+    """``gauss``: impose the inequalities at every step, not at the last one only (a floating base:
+    its contact cones are physics, and sums with impossible contact forces leave the last step a
+    QP far outside its feasible set)"""
 
     @property
     def n(self) -> int:
@@ -333,7 +338,7 @@ def _gauss(run: _Run) -> Array | None:
     h = run.hierarchy
     x = h.reference
     for i in reversed(range(len(h.levels))):
-        level, slot, bounded = h.levels[i], f"gauss{i}", i == 0
+        level, slot, bounded = h.levels[i], f"gauss{i}", i == 0 or h.bound_every_level
         fits = _level_fits(h, level, [])
         x_new = run.closest(x, [level], slot, bounded) if fits else None
         if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares

@@ -17,8 +17,9 @@ give the torques as an affine map of ``x`` (see :class:`Layout`):
   (see :mod:`wbc.metrics`: ``M^-1`` there is ``S M^-1 S^T``, the inverse inertia seen by
   the actuated joints), plus :data:`REGULARIZATION` ``max(diag T^T N T) (||qdd||^2 + ||f - f_0||^2)``
   so that every QP is strictly convex;
-- inequalities: every contact's unilateral, friction-pyramid and centre-of-pressure
-  bounds, and the torque limits ``|T x + t_0| <= tau_max``.
+- inequalities: every contact's unilateral, friction-pyramid, centre-of-pressure and yaw
+  bounds, and the torque limits ``|T x + t_0| <= tau_max``; the ``gauss`` cascade imposes them
+  at every step (:attr:`~wbc.cascade.Hierarchy.bound_every_level`).
 
 Eliminating ``tau`` leaves the same minimisers as the problem over ``(qdd, tau, f)``
 with ``tau`` free and the actuated rows as equalities, in a QP of ``nu`` fewer
@@ -183,5 +184,5 @@ def floating_hierarchy(
         highs.append(torque_limit - t0)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
     # rank checks: the rows' own geometry (the cost is nearly singular in some directions of x)
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, np.eye(n))
+    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, np.eye(n), bound_every_level=True)
     return hierarchy, layout
