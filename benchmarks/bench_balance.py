@@ -6,17 +6,17 @@ Usage::
 
 Cases (both soles in 6D contact with friction pyramids and centre-of-pressure bounds, torque limits):
 
-``balance``
-    ``tasks/talos_balance.yaml``: level 0 CoM + pelvis pose, joint space rest posture with C + G,
+``stand``
+    ``tasks/talos_stand.yaml``: level 0 CoM + pelvis pose, joint space rest posture with C + G,
     metric ``torque``, cascade ``gauss``: the stack TSID's 220 µs figure is for (CoM + posture +
     two 6D contacts + actuation bounds).
-``balance M^-1``
+``stand M^-1``
     the same with the metric ``M^-1`` (``S M^-1 S^T`` on the torques); it stands for a few seconds
     only (its upper body drifts away, a known problem), and a fall ends the case early.
-``sway``
-    ``tasks/talos_sway.yaml``: balance > 5 cm CoM sway > rest posture (32 rows), lexicographic.
-``sway M^-1``
-    ``tasks/talos_sway_M-1.yaml``: the same with ``M^-1`` and contact-force regularisation.
+``example2``
+    ``tasks/talos_balance.yaml``: balance > 5 cm CoM sway > rest posture (32 rows), lexicographic.
+``example2 M^-1``
+    ``tasks/talos_balance_M-1.yaml``: the same with ``M^-1`` and contact-force regularisation.
 
 Every tick reads the MuJoCo state, and ``ctrl.build`` then ``ctrl.solve_problem`` are timed
 separately with ``time.perf_counter_ns`` (their sum is the tick); the plant step is not timed.
@@ -50,10 +50,10 @@ def _with_metric(name: str, metric: str) -> Callable[[], wbc.Controller]:
 
 
 CASES: dict[str, Callable[[], wbc.Controller]] = {
-    "balance": lambda: wbc.load_stack("talos_balance"),
-    "balance M^-1": _with_metric("talos_balance", "M^-1"),
-    "sway": lambda: wbc.load_stack("talos_sway"),
-    "sway M^-1": lambda: wbc.load_stack("talos_sway_M-1"),
+    "stand": lambda: wbc.load_stack("talos_stand"),
+    "stand M^-1": _with_metric("talos_stand", "M^-1"),
+    "example2": lambda: wbc.load_stack("talos_balance"),
+    "example2 M^-1": lambda: wbc.load_stack("talos_balance_M-1"),
 }
 
 

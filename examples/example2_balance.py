@@ -1,6 +1,6 @@
 """Example 2 of the paper on Talos in MuJoCo: balance > gait > rest posture, and a foot lift.
 
-1. ``tasks/talos_sway.yaml``: both soles in 6D contact; level 0 holds the pelvis upright and
+1. ``tasks/talos_balance.yaml``: both soles in 6D contact; level 0 holds the pelvis upright and
    the CoM height, level 1 sways the CoM 5 cm to either side at 0.5 Hz, level 2 pulls to the
    rest posture; run with both cascades (``lexicographic``, the stack's, and ``gauss``).
 2. A contact switch: the CoM moves over the right foot, the left contact is ramped out over
@@ -38,7 +38,7 @@ def main() -> None:
     args = parser.parse_args()
     runs = {}
     for cascade in ("lexicographic", "gauss"):
-        ctrl = wbc.load_stack("talos_sway")
+        ctrl = wbc.load_stack("talos_balance")
         ctrl.cascade = cascade
         print(f"sway, {cascade} ...", flush=True)
         runs[cascade] = run_sway(ctrl, args.duration)

@@ -1,4 +1,4 @@
-# The balance stack of talos_balance on the Unitree G1 (floating base, both soles in 6D contact): level 0
+# The balance stack of talos_stand on the Unitree G1 (floating base, both soles in 6D contact): level 0
 # holds the centre of mass and the pelvis pose where they start; the joint space pulls to the rest posture
 # with C + G compensation; metric 'torque' (diag of effort limits^-2), torque limits. The soles are the
 # robot file's sole frames (MuJoCo boxes 0.17 x 0.05 m); the centre of pressure keeps 1.5 cm / 0.5 cm

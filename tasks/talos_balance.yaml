@@ -1,18 +1,27 @@
-# Example 2 of the paper, its balance level, on Talos (floating base, both soles in 6D contact): level 0
-# holds the centre of mass and the pelvis pose where they start; the joint space pulls to the rest
-# posture with C + G compensation. The metric is 'torque' (diag of effort limits^-2): with the coupled
-# M^-1 metric the upper body runs away (see the floating-base issue). Stands on MuJoCo:
+# Example 2 of the paper on Talos: balance > gait > rest posture (Prop. 4 / strict priorities).
+# Both soles in 6D contact. Level 0 "balance": the pelvis upright and the CoM height held.
+# Level 1 "gait": the CoM sways 5 cm to either side at 0.5 Hz (faded in over 1 s from rest).
+# Level 2: the rest posture, at acceleration level. The joint space compensates gravity with the
+# contacts carrying the static share (see wbc/floating.py). The centre of pressure is kept inside
+# 0.08 x 0.04 m half-lengths, a margin inside the 0.1 x 0.05 m sole. Runs 10 s on MuJoCo:
 #   wbc run talos_balance --plant mujoco --duration 10
 robot: talos
-metric: torque
+metric: torque  # with M^-1 the soles' centres of pressure go to their edges: see talos_balance_M-1.yaml
 solver: proxsuite
-cascade: gauss
+cascade: lexicographic
 rate: 1000
-joint_space: {type: rest_posture, kp: 100, kd: 20, compensate: true}
+joint_space: {type: gravity_compensation}
 limits: {torque: true}
 contacts:
-  - {name: left_foot, type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05, mu: 0.7, f_min: 5.0}
-  - {name: right_foot, type: contact_6d, frame: right_sole_link, lx: 0.1, ly: 0.05, mu: 0.7, f_min: 5.0}
+  - {name: left_foot, type: contact_6d, frame: left_sole_link, lx: 0.08, ly: 0.04, mu: 0.7, f_min: 5.0}
+  - {name: right_foot, type: contact_6d, frame: right_sole_link, lx: 0.08, ly: 0.04, mu: 0.7, f_min: 5.0}
 stack:
-  - - {name: com, type: com, kp: 50, kd: 14, target: initial}
-    - {name: pelvis, type: frame_pose, frame: base_link, kp: 50, kd: 14, target: {position: initial, rotation: initial}}
+  - - {name: com_height, type: com, axes: z, kp: 50, kd: 14, target: initial}
+    - {name: upright, type: frame_orientation, frame: base_link, kp: 50, kd: 14, target: initial}
+  - - name: sway
+      type: com
+      axes: xy
+      kp: 50
+      kd: 14
+      target: {type: sinusoid, center: initial, amplitude: [0.0, 0.05, 0.0], frequency: 0.5, fade_in: 1.0}
+  - - {name: posture, type: posture, kp: 10, kd: 6.3, target: rest}

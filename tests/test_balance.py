@@ -35,8 +35,8 @@ def test_a_robot_at_rest_on_its_targets_is_commanded_no_acceleration(metric: str
 
 
 def test_the_sway_stack_runs_10_s_on_mujoco() -> None:
-    """tasks/talos_sway.yaml (lexicographic): balance > 5 cm, 0.5 Hz CoM sway > rest posture."""
-    ctrl = wbc.load_stack("talos_sway")
+    """tasks/talos_balance.yaml (lexicographic): balance > 5 cm, 0.5 Hz CoM sway > rest posture."""
+    ctrl = wbc.load_stack("talos_balance")
     run = run_sway(ctrl, 10.0)
     assert not run.fell and len(run.t) == 10000
     assert run.count(wbc.TickStatus.FALLBACK) == 0
@@ -49,7 +49,7 @@ def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
     """The same stack by Prop. 4: level 0 is met; the levels below are disturbed by it (the sway error is
     ~1.5 cm RMS against 4e-5 m lexicographic, the posture drifts), as gauss semantics allow. A known
     shortfall: a sole slides 3.7 mm over the 10 s (< 1 mm lexicographic), checked here to stay below 5 mm."""
-    ctrl = wbc.load_stack("talos_sway")
+    ctrl = wbc.load_stack("talos_balance")
     ctrl.cascade = "gauss"
     run = run_sway(ctrl, 10.0)
     assert not run.fell and len(run.t) == 10000
@@ -61,8 +61,8 @@ def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
 
 def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
     """Lexicographic: level 0's residual is the same with the gait and posture levels as without them."""
-    full = wbc.load_stack("talos_sway")
-    alone = wbc.load_stack("talos_sway")
+    full = wbc.load_stack("talos_balance")
+    alone = wbc.load_stack("talos_balance")
     alone.disable("sway")
     alone.disable("posture")
     robot = full.robot
@@ -165,8 +165,8 @@ def test_contact_force_tasks_reject_bad_input() -> None:
 
 
 def test_the_sway_stack_with_the_inverse_inertia_metric_runs_10_s() -> None:
-    """tasks/talos_sway_M-1.yaml: M^-1 with a 1e-4-weighted contact-force regularisation in the posture level."""
-    run = run_sway(wbc.load_stack("talos_sway_M-1"), 10.0)
+    """tasks/talos_balance_M-1.yaml: M^-1 with a 1e-4-weighted contact-force regularisation in the posture level."""
+    run = run_sway(wbc.load_stack("talos_balance_M-1"), 10.0)
     assert not run.fell and len(run.t) == 10000
     assert run.count(wbc.TickStatus.FALLBACK) == 0
     assert run.rms("sway") < 1e-3 and run.rms("com_height") < 1e-4

@@ -185,7 +185,7 @@ def test_yaml_round_trip_is_plain_yaml(tmp_path: Path) -> None:
 
 
 def test_contacts_in_yaml(tmp_path: Path) -> None:
-    ctrl = wbc.load_stack("talos_balance")
+    ctrl = wbc.load_stack("talos_stand")
     assert sorted(ctrl.contacts) == ["left_foot", "right_foot"]
     assert ctrl.to_dict()["contacts"][0]["type"] == "contact_6d"
     bad = tmp_path / "bad.yaml"

@@ -1,4 +1,4 @@
-"""Push recovery on talos_balance (MuJoCo): a small push is survived, a huge one is not, the bisection finds
+"""Push recovery on talos_stand (MuJoCo): a small push is survived, a huge one is not, the bisection finds
 its threshold, the CLI rejects bad input."""
 
 from __future__ import annotations

@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         "table1", help="Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, imperfect model, "
         "mink baseline; writes table1.md, table1.json and PNGs"))
     push_recovery.add_arguments(experiments.add_parser(
-        "push", help="push recovery on talos_balance (MuJoCo): the largest horizontal impulse on the pelvis "
+        "push", help="push recovery on talos_stand (MuJoCo): the largest horizontal impulse on the pelvis "
         "[N s] it survives, by bisection; writes push_<direction>.png"))
     return parser
 

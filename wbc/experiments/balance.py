@@ -1,6 +1,6 @@
 """Example 2 of the paper on Talos in MuJoCo: swaying on both feet, and lifting one foot.
 
-:func:`run_sway` runs a stack such as ``tasks/talos_sway.yaml`` (balance > gait > rest posture)
+:func:`run_sway` runs a stack such as ``tasks/talos_balance.yaml`` (balance > gait > rest posture)
 and reports how well each level is met. :func:`run_foot_lift` is a contact switch: the CoM moves
 over the right foot (minimum jerk), the left contact is ramped out
 (:meth:`~wbc.Controller.remove_contact` with a duration), and once it is gone a pose task lifts
@@ -122,7 +122,7 @@ def _run(ctrl: Controller, duration: float, events: dict[int, list[Callable[[], 
 
 
 def run_sway(ctrl: Controller, duration: float = 10.0) -> BalanceRun:
-    """Run a sway stack (e.g. ``wbc.load_stack("talos_sway")``) for ``duration`` s on MuJoCo."""
+    """Run a sway stack (e.g. ``wbc.load_stack("talos_balance")``) for ``duration`` s on MuJoCo."""
     return _run(ctrl, duration)
 
 

@@ -1,6 +1,6 @@
 """Push recovery: a horizontal impulse on the pelvis of a standing Talos; the largest push it survives.
 
-The controller is the balance stack ``talos_balance`` (both soles in 6D
+The controller is the balance stack ``talos_stand`` (both soles in 6D
 contact, CoM and pelvis pose at level 0, rest posture in the joint space,
 torque metric and limits) unless another factory is given; the plant is MuJoCo
 at 1 kHz (:class:`~wbc.sim.MujocoPlant`, sole boxes on a floor at ``z = 0``).
@@ -73,7 +73,7 @@ Array = npt.NDArray[np.float64]
 ControllerFactory = Callable[[], Controller]
 Runner = Callable[[float], "PushRun"]
 
-STACK = "talos_balance"
+STACK = "talos_stand"
 """the shipped stack :func:`default_controller` loads"""
 BASE = "base_link"
 """the frame the push acts on (Talos' pelvis)"""

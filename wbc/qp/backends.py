@@ -10,6 +10,8 @@ solver name              backend                             tolerance (absolute
 ``proxsuite``            proxsuite dense ProxQP, warm start  ``1e-12``; ``1e-9`` accepted
                                                              at the iteration limit; a failed
                                                              QP is retried cold, then by daqp
+``proxsuite-polish``     the same, then one KKT solve on     round-off (costs ~2x the solve
+                         the active set (OSQP's polishing)   on Talos)
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
                                                              none set in ``QPSOLVERS_DEFAULTS``)
@@ -69,7 +71,7 @@ class ProxsuiteBackend(Backend):
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
-        rescue: bool = True,
+        rescue: bool = True, polish: bool = False,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
@@ -77,6 +79,7 @@ class ProxsuiteBackend(Backend):
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
+        self.polish = polish
         # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
         # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
         self.rescue: Backend | None = (
@@ -147,12 +150,51 @@ class ProxsuiteBackend(Backend):
         info = qp.results.info
         code = info.status
         if code == self._solved:
-            return _finish(problem, qp.results.x, True, "PROXQP_SOLVED", info.iter)
+            return _finish(problem, self._polished(problem, qp), True, "PROXQP_SOLVED", info.iter)
         status = str(code).rsplit(".", 1)[-1]
         ok = code == self._max_iter and max(info.pri_res, info.dua_res) <= self.accept_abs
         if ok:
             status = f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
-        return _finish(problem, qp.results.x, ok, status, info.iter)
+            return _finish(problem, self._polished(problem, qp), True, status, info.iter)
+        return _finish(problem, qp.results.x, False, status, info.iter)
+
+    def _polished(self, problem: QPProblem, qp: Any) -> Any:
+        """proxsuite's ``x`` refined by one KKT solve on the equalities and the inequalities its
+        multipliers mark active (as OSQP's polishing): the exact minimiser of that active set, kept
+        when it satisfies every constraint to 1e-9 and does not raise the objective; otherwise ``x``.
+        An ill-conditioned cost (``M^-2`` on a floating base) leaves proxsuite's ``x`` ~1e-8 off,
+        where this solve is at round-off."""
+        x = np.asarray(qp.results.x, dtype=float)
+        if not self.polish:
+            return x
+        C = problem.C
+        z = np.asarray(qp.results.z, dtype=float) if C.shape[0] else np.zeros(0)
+        upper, lower = z > 0.0, z < 0.0
+        K = np.vstack([problem.A, C[upper], C[lower]])
+        k = np.concatenate([problem.b, problem.u[upper], problem.l[lower]])
+        n, m = problem.n, K.shape[0]
+        kkt = np.zeros((n + m, n + m))
+        kkt[:n, :n] = problem.H
+        kkt[:n, n:] = K.T
+        kkt[n:, :n] = K
+        try:
+            x_p = np.linalg.solve(kkt, np.concatenate([-problem.g, k]))[:n]
+        except np.linalg.LinAlgError:
+            return x
+        tol = 1e-9
+        if C.shape[0]:
+            cx = C @ x_p
+            if np.any(cx > problem.u + tol * (1.0 + np.abs(problem.u))) or np.any(
+                cx < problem.l - tol * (1.0 + np.abs(problem.l))
+            ):
+                return x
+        if m and np.max(np.abs(K @ x_p - k)) > tol * (1.0 + float(np.max(np.abs(k)))):
+            return x
+
+        def objective(v: Array) -> float:
+            return float(0.5 * v @ problem.H @ v + problem.g @ v)
+
+        return x_p if objective(x_p) <= objective(x) + 1e-12 * (1.0 + abs(objective(x))) else x
 
 
 class _DenseCsc:
@@ -258,13 +300,15 @@ class QpsolversBackend(Backend):
         return _finish(problem, sol.x, bool(sol.found), "found" if sol.found else "not found", 0)
 
 
-SOLVER_NAMES = ("oracle", "proxsuite", "osqp", "qpsolvers:<backend>")
+SOLVER_NAMES = ("oracle", "proxsuite", "proxsuite-polish", "osqp", "qpsolvers:<backend>")
 
 
 def make_backend(name: str) -> Backend:
     """The backend for a solver name (not ``"oracle"``, which needs no QP)."""
     if name == "proxsuite":
         return ProxsuiteBackend()
+    if name == "proxsuite-polish":
+        return ProxsuiteBackend(polish=True)
     if name == "osqp":
         return OsqpBackend()
     if name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"):

@@ -1,4 +1,4 @@
-# Example 2 of the paper on Talos with the metric M^-1 (S M^-1 S^T on the torques): as talos_sway, plus a
+# Example 2 of the paper on Talos with the metric M^-1 (S M^-1 S^T on the torques): as talos_balance, plus a
 # contact-force regularisation in the posture level (weight 1e-4, toward each foot's static share). Without it
 # this metric puts both feet's centres of pressure on the sole edges and the robot falls at 0.65 s.
 # Both soles in 6D contact. Level 0 "balance": the pelvis upright and the CoM height held.
@@ -6,7 +6,7 @@
 # Level 2: the rest posture, at acceleration level. The joint space compensates gravity with the
 # contacts carrying the static share (see wbc/floating.py). The centre of pressure is kept inside
 # 0.08 x 0.04 m half-lengths, a margin inside the 0.1 x 0.05 m sole. Runs 10 s on MuJoCo:
-#   wbc run talos_sway_M-1 --plant mujoco --duration 10
+#   wbc run talos_balance_M-1 --plant mujoco --duration 10
 robot: talos
 metric: M^-1
 solver: proxsuite
