@@ -79,11 +79,10 @@ def test_every_tick_is_dynamically_consistent(metric: str, cascade: str, posture
         check_tick(ctrl, *near_standing(rng))
 
 
-@pytest.mark.xfail(strict=True, reason="known: with the posture level (32 rows, in conflict with the contacts) "
-                   "the lexicographic least-squares stage under the contact inequalities does not always converge "
-                   "in proxsuite within the iteration caps, and the tick falls back")
-@pytest.mark.parametrize("metric", ["M^-1"])
+@pytest.mark.parametrize("metric", ["M^-2", "M^-1", "I", "torque"])
 def test_lexicographic_with_a_conflicting_posture_level_is_consistent(metric: str) -> None:
+    """The 32-row posture level conflicts with the contacts; where the levels kept exact turn out to be
+    incompatible with the contact bounds, every level is met in least squares instead of falling back."""
     rng = np.random.default_rng(0)
     ctrl = balance(metric, "lexicographic")
     for _ in range(8):
@@ -248,3 +247,31 @@ def test_standing_on_mujoco_for_5_s() -> None:
     assert worst_base < 0.01, worst_base
     assert worst_foot < 0.001, worst_foot
     assert all(force[2] > 100.0 for force in plant.contact_forces().values())  # both feet carry load
+
+
+def test_a_saved_tick_replays_with_its_semantics_and_its_torques(tmp_path) -> None:
+    """Hierarchy.save / load keep bound_every_level and the rank weight; a built problem is not changed by a
+    later build (the torque map's offset is a copy, not pinocchio's data.nle)."""
+    rng = np.random.default_rng(6)
+    ctrl = balance("M^-1", "gauss", posture=False)
+    q, qd = near_standing(rng, joint_noise=0.02, speed=0.05)
+    problem = ctrl.build(q, qd, 0.0)
+    result = ctrl.solve_problem(problem)
+    assert result.status is wbc.TickStatus.SOLVED  # a least-squares tick is defined to ~1e-4 only (known)
+    first = result.u
+    ctrl.build(*near_standing(rng), 0.0)  # overwrites the robot's pinocchio data
+    np.testing.assert_allclose(ctrl.solve_problem(problem).u, first, rtol=1e-9, atol=1e-9)
+    path = tmp_path / "tick.npz"
+    problem.hierarchy.save(path)
+    again = wbc.cascade.Hierarchy.load(path)
+    assert again.bound_every_level and np.array_equal(again.rank_weight, problem.hierarchy.rank_weight)
+
+
+def test_cached_contact_bounds_are_read_only_and_follow_the_parameters() -> None:
+    contact = Contact6D("left_sole_link", lx=0.1, ly=0.05, mu=0.7)
+    C, _, hi = contact.force_bounds(1.0)
+    with pytest.raises(ValueError):
+        hi[0] = -1.0
+    contact.mu = 0.1
+    C2, _, _ = contact.force_bounds(1.0)
+    assert not np.array_equal(C, C2)

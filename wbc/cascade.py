@@ -107,7 +107,10 @@ class Hierarchy:
             arrays["Aeq"], arrays["beq"] = self.equality.E, self.equality.e
         if self.inequality is not None:
             arrays["C"], arrays["l"], arrays["u"] = self.inequality
+        if self.rank_weight is not None:
+            arrays["rank_weight"] = self.rank_weight
         arrays["n_levels"] = np.array(float(len(self.levels)))
+        arrays["bound_every_level"] = np.array(float(self.bound_every_level))
         np.savez(path, **arrays)  # type: ignore[arg-type]
 
     @staticmethod
@@ -116,7 +119,9 @@ class Hierarchy:
             levels = [Level(np.array(f[f"E{i}"]), np.array(f[f"e{i}"])) for i in range(int(f["n_levels"]))]
             eq = Level(np.array(f["Aeq"]), np.array(f["beq"])) if "Aeq" in f else None
             ineq = (np.array(f["C"]), np.array(f["l"]), np.array(f["u"])) if "C" in f else None
-            return Hierarchy(levels, np.array(f["cost"]), np.array(f["reference"]), eq, ineq)
+            weight = np.array(f["rank_weight"]) if "rank_weight" in f else None
+            every = bool(f["bound_every_level"]) if "bound_every_level" in f else False
+            return Hierarchy(levels, np.array(f["cost"]), np.array(f["reference"]), eq, ineq, weight, every)
 
 
 class CascadeStatus(enum.Enum):
@@ -214,12 +219,10 @@ class _Run:
         """One QP: ``min 1/2 x^T H x + g^T x`` s.t. ``eqs``, the hard equality and (if ``bounded``)
         the inequalities.
 
-        The problem is normalised before the backend sees it, which leaves the solution
-        unchanged and makes the backend's absolute tolerances relative: the variables are
-        scaled by the metric's diagonal, ``x = D y`` with ``D = diag(H0)^-1/2`` (on a floating
-        base ``qdd`` [rad/s^2] and ``f`` [N] differ by two decades), then the cost by its largest
-        diagonal or gradient entry, and every constraint row to unit norm (``M^-2`` on an arm
-        spans six decades, and a far reference makes ``g`` much larger than ``H``).
+        The problem is normalised before the backend sees it (the cost by its largest diagonal
+        entry or gradient entry, every constraint row to unit norm), which leaves the solution
+        unchanged and makes the backend's absolute tolerances relative: ``M^-2`` on an arm spans
+        six decades, and a far reference makes ``g`` much larger than ``H``.
         """
         h = self.hierarchy
         all_eqs = eqs if h.equality is None else [*eqs, h.equality]
@@ -334,7 +337,8 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> Cas
 def _gauss(run: _Run) -> Array | None:
     """Prop. 4, lowest level first. The inequalities bound the command, so they are imposed on the
     last step (the top level) only: the intermediate sums are not commands, and bounding them
-    would make the result differ from Prop. 4 even where the final command is within bounds."""
+    would make the result differ from Prop. 4 even where the final command is within bounds.
+    A hierarchy with ``bound_every_level`` (a floating base) imposes them at every step."""
     h = run.hierarchy
     x = h.reference
     for i in reversed(range(len(h.levels))):
@@ -379,7 +383,11 @@ def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Ar
         met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
         if met is None:
             if x_kept is None and kept:  # the exact levels above still hold
-                return run.closest(h.reference, kept, "lex:kept")
+                x = run.closest(h.reference, kept, "lex:kept")
+                if x is None and first > 0 and h.inequality is not None:
+                    # the levels kept exact are incompatible with the inequalities: all in least squares
+                    return _lexicographic_least_squares(run, [], 0)
+                return x
             return x_kept
         kept, x_kept = met
     if x_kept is None:

@@ -14,8 +14,9 @@ normal. The bounds, all linear in ``f`` (a pyramid approximation of the cone):
 - centre of pressure (6D contacts) inside the ``2 lx x 2 ly`` sole:
   ``|tau_x| <= ly f_z``, ``|tau_y| <= lx f_z``;
 - yaw (6D contacts): ``|tau_z| <= mu min(lx, ly) f_z``, the friction moment of the sole about its
-  normal, simplified (the exact linearised wrench cone couples it with ``f_x, f_y`` and the centre
-  of pressure); without it the QP may twist a lightly loaded foot, which then slips.
+  normal, simplified and not conservative: the exact linearised wrench cone couples it with
+  ``f_x, f_y`` and the centre of pressure, and allows no yaw moment when the tangential force is
+  at the friction limit. Without it the QP may twist a lightly loaded foot, which then slips.
 
 Units: N, N m, m. A contact can be ramped in or out over a duration (see
 :class:`Ramp`): its force bounds scale with ``alpha(t)`` in ``[0, 1]``, so that
@@ -79,7 +80,7 @@ class Contact(ABC):
             raise ConfigurationError(f"f_max ({f_max}) must be >= f_min ({f_min})")
         self.kd = _positive("kd (contact velocity damping)", kd, allow_zero=True)
         self.frame_index = -1
-        self._bounds: tuple[tuple[float, float], tuple[Array, Array, Array]] | None = None
+        self._bounds: tuple[tuple[float, ...], tuple[Array, Array, Array]] | None = None
 
     def bind(self, robot: Robot) -> None:
         self.frame_index = robot.frame_id(self.frame)
@@ -108,12 +109,19 @@ class Contact(ABC):
         (``cap`` the robot's weight, say), so that it binds over the whole ramp, not only where
         ``alpha f_max`` falls below the force the foot carries. Kept for the last ``(alpha, cap)``:
         a contact's bounds change only while it is ramped."""
-        key = (alpha, cap)
+        upper = self.f_max if alpha >= 1.0 else min(self.f_max, cap)
+        key = (alpha, upper, *self._parameters())
         cached = self._bounds
         if cached is None or cached[0] != key:
-            upper = self.f_max if alpha >= 1.0 else min(self.f_max, cap)
-            cached = self._bounds = (key, self._force_bounds(alpha, upper))
+            bounds = self._force_bounds(alpha, upper)
+            for arr in bounds:
+                arr.setflags(write=False)  # shared by every caller until the key changes
+            cached = self._bounds = (key, bounds)
         return cached[1]
+
+    def _parameters(self) -> tuple[float, ...]:
+        """What the bounds depend on besides ``alpha``: a changed ``mu`` or sole size recomputes them."""
+        return (self.mu, self.f_min, self.f_max, getattr(self, "lx", 0.0), getattr(self, "ly", 0.0))
 
     @abstractmethod
     def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:

@@ -104,7 +104,9 @@ class TickProblem(NamedTuple):
     metric: Array
     hierarchy: Hierarchy
     layout: Layout | None = None
-    """floating base: where ``qdd``, ``tau`` and the contact forces sit in the QP's ``x``"""
+    """floating base: where ``qdd`` and the contact forces sit in the QP's ``x = (qdd, f)``, and the map
+    ``tau = T x + t0``. (``u1`` is the joint-space command before the contacts' static share is
+    subtracted; the QP's reference torque is ``u1 - J_{c,a}^T f_0``.)"""
 
 
 class Controller:
@@ -414,7 +416,7 @@ class Controller:
 
     def _closed_form(self, problem: TickProblem) -> Array:
         """Fixed base: the paper's laws in ``u``. Floating base: the equality-constrained closed form
-        of the hierarchy in ``x = (qdd, tau, f)`` (:func:`wbc.oracle.hierarchy_closed_form`)."""
+        of the hierarchy in ``x = (qdd, f)`` (:func:`wbc.oracle.hierarchy_closed_form`)."""
         terms = problem.terms
         if problem.layout is not None:
             h = problem.hierarchy

@@ -22,8 +22,8 @@ give the torques as an affine map of ``x`` (see :class:`Layout`):
   at every step (:attr:`~wbc.cascade.Hierarchy.bound_every_level`).
 
 Eliminating ``tau`` leaves the same minimisers as the problem over ``(qdd, tau, f)``
-with ``tau`` free and the actuated rows as equalities, in a QP of ``nu`` fewer
-variables and ``nu`` fewer equalities (on Talos 50 variables instead of 82).
+with ``tau`` free, the actuated rows as equalities and the same cost, in a QP of ``nu``
+fewer variables and ``nu`` fewer equalities (on Talos 50 variables instead of 82).
 
 ``f_0`` is the *static share*: the contact forces that carry the robot at ``qdd = 0``,
 the least-norm solution of the base rows ``J_{c,b}^T f = h_b`` weighted by each
@@ -137,7 +137,7 @@ def floating_hierarchy(
     M, h = terms.M, terms.h
     f0 = static_share(Jc[:, :k], h[:k], np.concatenate(weights) if weights else np.zeros(0))
     T = np.hstack([M[k:], -Jc[:, k:].T])
-    t0 = h[k:]
+    t0 = h[k:].copy()  # h is pinocchio's data.nle: the next tick overwrites it
     layout = Layout(nv, nu, forces, T, t0, f0)
     if carry_weight and nf:
         tau1 = tau1 - Jc[:, k:].T @ f0

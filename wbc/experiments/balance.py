@@ -103,7 +103,7 @@ def _run(ctrl: Controller, duration: float, events: dict[int, list[Callable[[], 
         for entry in ctrl.entries:
             if entry.enabled:
                 errors.setdefault(entry.name, np.full(n, math.nan))[k] = np.linalg.norm(entry.task.error(terms, t))
-        for contact in ctrl.contacts.values():
+        for _, contact, _ in ctrl.active_contacts(t):
             if contact.frame in soles:
                 moved = terms.frame_placement(contact.frame_index).translation - soles[contact.frame]
                 motion[contact.frame] = max(motion[contact.frame], float(np.linalg.norm(moved)))

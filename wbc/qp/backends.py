@@ -60,10 +60,6 @@ def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) 
     return QPSolution(x, found, status, iterations)
 
 
-#: a failed warm-started proxsuite solve is retried cold with this many times the iteration cap
-RETRY_ITERATIONS = 1
-
-
 class ProxsuiteBackend(Backend):
     """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
 
@@ -82,9 +78,8 @@ class ProxsuiteBackend(Backend):
         self.polish = polish
         # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
         # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
-        self.rescue: Backend | None = (
-            QpsolversBackend("daqp") if rescue and importlib.util.find_spec("daqp") is not None else None
-        )
+        available = all(importlib.util.find_spec(m) is not None for m in ("daqp", "qpsolvers"))
+        self.rescue: Backend | None = QpsolversBackend("daqp") if rescue and available else None
         # outer x inner iterations bound the time of a hard (degenerate or infeasible) QP to a
         # few milliseconds; a well-posed tick takes 2-10 outer iterations
         self.max_iter = max_iter
@@ -120,11 +115,12 @@ class ProxsuiteBackend(Backend):
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
         """Warm-started from the slot's previous solution with the preconditioner of its first QP;
-        should that fail, solved once more from scratch (a cold start, a fresh preconditioner and
-        :data:`RETRY_ITERATIONS` times the iterations), which then becomes the slot's QP; should
-        that fail too, by the rescue backend (daqp), and the status says so."""
+        should that fail, solved once more from scratch (a cold start and a fresh preconditioner),
+        which then becomes the slot's QP; should that fail too (or a fresh QP fail at once), by the
+        rescue backend (daqp), and the status says so; the slot then starts cold at the next tick."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         qp = self._qps.get(key)
+        fresh = qp is None
         if qp is None:
             qp = self._qps[key] = self._new_qp(problem)
         else:
@@ -134,13 +130,15 @@ class ProxsuiteBackend(Backend):
         solution = self._result(problem, qp)
         if solution.found:
             return solution
-        qp = self._qps[key] = self._new_qp(problem)
-        qp.settings.max_iter = RETRY_ITERATIONS * self.max_iter
-        qp.solve()
-        qp.settings.max_iter = self.max_iter
-        solution = self._result(problem, qp)
-        if solution.found or self.rescue is None:
+        if not fresh:
+            qp = self._qps[key] = self._new_qp(problem)
+            qp.solve()
+            solution = self._result(problem, qp)
+            if solution.found:
+                return solution
+        if self.rescue is None:
             return solution
+        del self._qps[key]  # a failed iterate is no warm start
         rescued = self.rescue.solve(problem, slot)
         if not rescued.found:
             return solution

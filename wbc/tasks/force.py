@@ -65,4 +65,4 @@ class ContactForce(Task):
 
     def error(self, terms: Terms, t: float) -> Array:
         """Not a function of the state (the force is the QP's): NaN; the forces are in ``TickResult.forces``."""
-        return np.full(6 if self.target is None else self.target.size, np.nan)
+        return np.full(self.dim if self.target is None else self.target.size, np.nan)
