@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
 from wbc.contacts import Contact6D
 from wbc.controller import Controller, TickStatus
@@ -37,10 +38,12 @@ FALL_DROP = 0.1
 
 
 def standing_start(robot: Robot) -> Array:
-    """``q_rest`` with the base lowered so that the lower sole touches ``z = 0``."""
+    """``q_rest`` with the base lowered (or raised) so that the lower sole's origin is at ``z = 0``
+    (computed on its own pinocchio data: the robot's is left as it is)."""
     q = robot.q_rest.copy()
-    terms = robot.terms(q, np.zeros(robot.nv))
-    q[2] -= min(float(terms.frame_placement(robot.frame_id(f)).translation[2]) for f in FEET)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= min(float(data.oMf[robot.frame_id(f)].translation[2]) for f in FEET)
     return q
 
 

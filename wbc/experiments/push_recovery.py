@@ -67,6 +67,7 @@ import pinocchio as pin
 
 from wbc.controller import Controller, TickStatus
 from wbc.errors import ConfigurationError, UnknownChoiceError, WbcError
+from wbc.experiments.balance import standing_start
 from wbc.robot import Robot
 
 Array = npt.NDArray[np.float64]
@@ -102,18 +103,6 @@ def default_controller() -> Controller:
     from wbc.config import load_stack
 
     return load_stack(STACK)
-
-
-def standing_start(robot: Robot) -> Array:
-    """``q_rest`` with the base lowered (or raised) so that the lower sole's origin is at ``z = 0``.
-
-    Talos' ``q_rest`` already has flat soles (ankle rolls 0, ``robots/talos.yaml``).
-    """
-    q = robot.q_rest.copy()
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= min(float(data.oMf[robot.frame_id(f)].translation[2]) for f in FEET)
-    return q
 
 
 def push_direction(direction: str | float | npt.ArrayLike) -> Array:
