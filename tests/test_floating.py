@@ -94,54 +94,45 @@ M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos i
                                  "proxsuite-polish solver does: see the test below)")
 
 
+def assert_qp_equals_closed_form(ctrl: wbc.Controller, cascade: str, check_oracle: bool) -> None:
+    """On 10 near-standing states where no inequality is active at the closed form's own answer
+    (wbc.oracle.hierarchy_closed_form), the QP's torques are the closed form's to 1e-8; at least 5 compared."""
+    rng = np.random.default_rng(1)
+    compared = 0
+    for _ in range(10):
+        q, qd = near_standing(rng, joint_noise=0.02, speed=0.05)
+        problem = ctrl.build(q, qd, 0.0)
+        h = problem.hierarchy
+        x_ref = wbc.oracle.hierarchy_closed_form(h.cost, h.reference, (h.equality.E, h.equality.e), h.levels,
+                                                 cascade)
+        C, lo, hi = h.inequality
+        if np.any(C @ x_ref < lo + 1e-6) or np.any(C @ x_ref > hi - 1e-6):
+            continue
+        compared += 1
+        u = ctrl.solve_problem(problem).u
+        tau_ref = problem.layout.tau(x_ref)
+        assert np.max(np.abs(u - tau_ref)) <= 1e-8 * max(1.0, float(np.max(np.abs(tau_ref))))
+        if check_oracle:
+            assert np.allclose(ctrl.oracle(q, qd, 0.0), tau_ref, rtol=1e-9, atol=1e-9)
+    assert compared >= 5
+
+
 @pytest.mark.parametrize("metric", [pytest.param("M^-2", marks=M2_SHORTFALL), "M^-1", "I", "torque"])
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
 def test_qp_equals_the_equality_constrained_closed_form(metric: str, cascade: str) -> None:
     """Contacts fixed, no inequality active (checked on the closed form's own answer): the QP's torques are
     the closed form's (wbc.oracle.hierarchy_closed_form: elimination of the dynamics and contact equalities,
     then the metric-weighted laws), for every metric ``N`` on the actuated torques."""
-    rng = np.random.default_rng(1)
-    ctrl = balance(metric, cascade, limits=False, posture=False)
-    compared = 0
-    for _ in range(10):
-        q, qd = near_standing(rng, joint_noise=0.02, speed=0.05)
-        problem = ctrl.build(q, qd, 0.0)
-        h = problem.hierarchy
-        x_ref = wbc.oracle.hierarchy_closed_form(h.cost, h.reference, (h.equality.E, h.equality.e), h.levels,
-                                                 cascade)
-        C, lo, hi = h.inequality
-        if np.any(C @ x_ref < lo + 1e-6) or np.any(C @ x_ref > hi - 1e-6):
-            continue
-        compared += 1
-        u = ctrl.solve_problem(problem).u
-        tau_ref = problem.layout.tau(x_ref)
-        assert np.max(np.abs(u - tau_ref)) <= 1e-8 * max(1.0, float(np.max(np.abs(tau_ref))))
-        assert np.allclose(ctrl.oracle(q, qd, 0.0), tau_ref, rtol=1e-9, atol=1e-9)
-    assert compared >= 5
+    assert_qp_equals_closed_form(balance(metric, cascade, limits=False, posture=False), cascade, check_oracle=True)
 
 
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
 def test_polished_proxsuite_equals_the_closed_form_for_the_squared_inverse_inertia(cascade: str) -> None:
     """N = M^-2, where plain proxsuite stops at ~1.1e-8: proxsuite-polish (one KKT solve on the active set)
     equals the equality-constrained closed form to 1e-8."""
-    rng = np.random.default_rng(1)
     ctrl = balance("M^-2", cascade, limits=False, posture=False)
     ctrl.backend = wbc.qp.make_backend("proxsuite-polish")
-    compared = 0
-    for _ in range(10):
-        q, qd = near_standing(rng, joint_noise=0.02, speed=0.05)
-        problem = ctrl.build(q, qd, 0.0)
-        h = problem.hierarchy
-        x_ref = wbc.oracle.hierarchy_closed_form(h.cost, h.reference, (h.equality.E, h.equality.e), h.levels,
-                                                 cascade)
-        C, lo, hi = h.inequality
-        if np.any(C @ x_ref < lo + 1e-6) or np.any(C @ x_ref > hi - 1e-6):
-            continue
-        compared += 1
-        tau_ref = problem.layout.tau(x_ref)
-        u = ctrl.solve_problem(problem).u
-        assert np.max(np.abs(u - tau_ref)) <= 1e-8 * max(1.0, float(np.max(np.abs(tau_ref))))
-    assert compared >= 5
+    assert_qp_equals_closed_form(ctrl, cascade, check_oracle=False)
 
 
 def test_the_metrics_distribute_the_torques_differently() -> None:
