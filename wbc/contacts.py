@@ -120,8 +120,8 @@ class Contact(ABC):
         return cached[1]
 
     def _parameters(self) -> tuple[float, ...]:
-        """What the bounds depend on besides ``alpha``: a changed ``mu`` or sole size recomputes them."""
-        return (self.mu, self.f_min, self.f_max, getattr(self, "lx", 0.0), getattr(self, "ly", 0.0))
+        """What the bounds depend on besides ``alpha``: a changed ``mu`` (or sole size) recomputes them."""
+        return (self.mu, self.f_min, self.f_max)
 
     @abstractmethod
     def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
@@ -181,6 +181,9 @@ class Contact6D(Contact):
         robot = terms.robot
         acc = pin.getFrameAcceleration(robot.model, robot.data, self.frame_index, pin.LOCAL)
         return np.asarray(acc.vector)
+
+    def _parameters(self) -> tuple[float, ...]:
+        return (*super()._parameters(), self.lx, self.ly)
 
     def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
         rows3, lo, hi = self._pyramid(alpha, upper)
