@@ -102,7 +102,11 @@ def _run(ctrl: Controller, duration: float, events: dict[int, list[Callable[[], 
         for event in (events or {}).get(k, []):
             event()
         t = k * dt
-        terms = robot.terms(q, qd)
+        begin = time.perf_counter()
+        problem = ctrl.build(q, qd, t)
+        result = ctrl.solve_problem(problem)
+        solve_us[k] = (time.perf_counter() - begin) * 1e6
+        terms = problem.terms  # the tick's pinocchio pass, still current: read the errors from it
         for entry in ctrl.entries:
             if entry.enabled:
                 errors.setdefault(entry.name, np.full(n, math.nan))[k] = np.linalg.norm(entry.task.error(terms, t))
@@ -110,9 +114,6 @@ def _run(ctrl: Controller, duration: float, events: dict[int, list[Callable[[], 
             if contact.frame in soles:
                 moved = terms.frame_placement(contact.frame_index).translation - soles[contact.frame]
                 motion[contact.frame] = max(motion[contact.frame], float(np.linalg.norm(moved)))
-        begin = time.perf_counter()
-        result = ctrl.solve(q, qd, t)
-        solve_us[k] = (time.perf_counter() - begin) * 1e6
         u[k] = result.u
         status.append(result.status.value)
         q, qd = plant.step(result.u)
