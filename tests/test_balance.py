@@ -47,8 +47,10 @@ def test_the_sway_stack_runs_10_s_on_mujoco() -> None:
 
 def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
     """The same stack by Prop. 4: level 0 is met; the levels below are disturbed by it (the sway error is
-    ~1.5 cm RMS against 4e-5 m lexicographic, the posture drifts), as gauss semantics allow. A known
-    shortfall: a sole slides 3.7 mm over the 10 s (< 1 mm lexicographic), checked here to stay below 5 mm."""
+    ~1.5 cm RMS against 4e-5 m lexicographic, the posture drifts), as gauss semantics allow. The soles creep
+    0.73-0.93 mm over the 10 s (0.16 mm lexicographic; four runs from starts 1e-9 rad apart, this run being
+    chaotic enough that machines differ): checked below 2 mm. With the former yaw bound
+    |tau_z| <= mu min(lx, ly) f_z in place of the wrench cone, a sole slid 1.3-5.0 mm."""
     ctrl = wbc.load_stack("talos_balance")
     ctrl.cascade = "gauss"
     run = run_sway(ctrl, 10.0)
@@ -56,7 +58,7 @@ def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
     assert run.count(wbc.TickStatus.FALLBACK) == 0
     assert run.rms("com_height") < 1e-3 and run.rms("upright") < 1e-3
     assert run.rms("sway") < 0.05
-    assert max(run.foot_motion.values()) < 5e-3
+    assert max(run.foot_motion.values()) < 2e-3
 
 
 def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
@@ -110,19 +112,6 @@ def test_static_share_is_the_weighted_least_norm_support() -> None:
         assert np.all(half[6:] == 0.0) and np.allclose(Jb.T @ half, h)
     Jp, h = rng.normal(size=(3, 6)), rng.normal(size=6)
     np.testing.assert_allclose(static_share(Jp, h, np.ones(3)), np.linalg.lstsq(Jp.T, h, rcond=None)[0])
-
-
-def test_the_sole_bounds_the_yaw_moment() -> None:
-    """|tau_z| <= mu min(lx, ly) f_z, besides the pyramid and the centre of pressure."""
-    from wbc.contacts import Contact6D
-
-    C, lo, hi = Contact6D("left_sole_link", lx=0.1, ly=0.05, mu=0.5).force_bounds(1.0)
-    limit = 0.5 * 0.05 * 100.0
-    for sign in (1.0, -1.0):
-        inside = np.array([0.0, 0.0, 100.0, 0.0, 0.0, sign * 0.99 * limit])
-        outside = np.array([0.0, 0.0, 100.0, 0.0, 0.0, sign * 1.01 * limit])
-        assert np.all(C @ inside <= hi) and np.all(C @ inside >= lo)
-        assert np.any(C @ outside > hi)
 
 
 def test_contact_force_tasks_set_the_force_distribution() -> None:

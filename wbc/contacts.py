@@ -13,10 +13,17 @@ normal. The bounds, all linear in ``f`` (a pyramid approximation of the cone):
 - friction: ``|f_x| <= mu f_z``, ``|f_y| <= mu f_z``;
 - centre of pressure (6D contacts) inside the ``2 lx x 2 ly`` sole:
   ``|tau_x| <= ly f_z``, ``|tau_y| <= lx f_z``;
-- yaw (6D contacts): ``|tau_z| <= mu min(lx, ly) f_z``, the friction moment of the sole about its
-  normal, simplified and not conservative: the exact linearised wrench cone couples it with
-  ``f_x, f_y`` and the centre of pressure, and allows no yaw moment when the tangential force is
-  at the friction limit. Without it the QP may twist a lightly loaded foot, which then slips.
+- yaw (6D contacts): ``tau_min <= tau_z <= tau_max`` with (X = lx, Y = ly)
+
+  .. math:: \\tau_{max} = \\mu (X + Y) f_z - |Y f_x + \\mu \\tau_x| - |X f_y + \\mu \\tau_y|, \\qquad
+            \\tau_{min} = -\\mu (X + Y) f_z + |Y f_x - \\mu \\tau_x| + |X f_y - \\mu \\tau_y|,
+
+  eight rows. With the rows above this is the exact contact wrench cone of the sole: the wrenches
+  that four corner forces, each in its friction pyramid, can make (Caron, Pham, Nakamura,
+  "Stability of surface contacts for humanoid robots", ICRA 2015). The yaw moment left to the sole
+  shrinks as its tangential force and its centre of pressure use up the corners' friction; a
+  simpler ``|tau_z| <= mu min(lx, ly) f_z`` let the QP ask a lightly loaded foot for a wrench that
+  its corners cannot carry, and the foot slid.
 
 Units: N, N m, m. A contact can be ramped in or out over a duration (see
 :class:`Ramp`): its force bounds scale with ``alpha(t)`` in ``[0, 1]``, so that
@@ -188,13 +195,18 @@ class Contact6D(Contact):
     def _force_bounds(self, alpha: float, upper: float) -> tuple[Array, Array, Array]:
         rows3, lo, hi = self._pyramid(alpha, upper)
         rows = [np.concatenate([r, np.zeros(3)]) for r in rows3]
-        # tau_x is bounded by ly f_z, tau_y by lx f_z (centre of pressure), tau_z by mu min(lx, ly) f_z (yaw)
-        for axis, half in ((0, self.ly), (1, self.lx), (2, self.mu * min(self.lx, self.ly))):
+        X, Y, mu = self.lx, self.ly, self.mu
+        # centre of pressure: |tau_x| <= Y f_z, |tau_y| <= X f_z
+        for axis, half in ((3, Y), (4, X)):
             for sign in (1.0, -1.0):
                 row = np.zeros(6)
-                row[3 + axis] = sign
-                row[2] = -half
+                row[axis], row[2] = sign, -half
                 rows.append(row)
-                lo.append(-INF)
-                hi.append(0.0)
+        # yaw: +-tau_z + s1 (Y f_x +- mu tau_x) + s2 (X f_y +- mu tau_y) <= mu (X + Y) f_z, every s1, s2
+        for side in (1.0, -1.0):
+            for s1 in (1.0, -1.0):
+                for s2 in (1.0, -1.0):
+                    rows.append(np.array([s1 * Y, s2 * X, -mu * (X + Y), side * s1 * mu, side * s2 * mu, side]))
+        lo += [-INF] * (len(rows) - len(lo))
+        hi += [0.0] * (len(rows) - len(hi))
         return np.array(rows), np.array(lo), np.array(hi)

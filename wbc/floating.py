@@ -17,8 +17,9 @@ give the torques as an affine map of ``x`` (see :class:`Layout`):
   (see :mod:`wbc.metrics`: ``M^-1`` there is ``S M^-1 S^T``, the inverse inertia seen by
   the actuated joints), plus :data:`REGULARIZATION` ``max(diag T^T N T) (||qdd||^2 + ||f - f_0||^2)``
   so that every QP is strictly convex;
-- inequalities: every contact's unilateral, friction-pyramid, centre-of-pressure and yaw
-  bounds, and the torque limits ``|T x + t_0| <= tau_max``; the ``gauss`` cascade imposes them
+- inequalities: every contact's unilateral and friction-pyramid bounds and, for a sole, its
+  contact wrench cone (centre of pressure, yaw moment; :class:`~wbc.contacts.Contact6D`), and
+  the torque limits ``|T x + t_0| <= tau_max``; the ``gauss`` cascade imposes them
   at every step (:attr:`~wbc.cascade.Hierarchy.bound_every_level`).
 
 Eliminating ``tau`` leaves the same minimisers as the problem over ``(qdd, tau, f)``
