@@ -81,9 +81,12 @@ def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> Non
     wbc.write_stack(first, path)
     second = wbc.load_stack(path)
     third = wbc.load_stack(first.to_dict())
-    for q, qd, t in states(first.robot, 10):
-        assert_same_controller(first, second, q, qd, t)
-        assert_same_controller(first, third, q, qd, t)
+    # each pair sees the same states in the same order: a solver's warm start and its previous active set
+    # are part of a controller's state
+    for again in (second, third):
+        first = wbc.load_stack(name)
+        for q, qd, t in states(first.robot, 10):
+            assert_same_controller(first, again, q, qd, t)
 
 
 def test_python_and_yaml_build_identical_controllers() -> None:

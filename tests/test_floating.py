@@ -11,6 +11,7 @@ import pytest
 import wbc
 from wbc import errors
 from wbc.contacts import Contact6D, PointContact
+from wbc.qp.backends import ProxsuiteBackend
 from wbc.tasks import CoM, FrameOrientation, Posture, RestPosture
 
 FEET = ("left_sole_link", "right_sole_link")
@@ -89,9 +90,9 @@ def test_lexicographic_with_a_conflicting_posture_level_is_consistent(metric: st
         check_tick(ctrl, *near_standing(rng))
 
 
-M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos is ill-conditioned and plain "
-                                 "proxsuite's answer agrees with the closed form to ~1.1e-8 relative, not 1e-8 (the "
-                                 "proxsuite-polish solver does: see the test below)")
+M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos is ill-conditioned and proxsuite's "
+                                 "iterations alone agree with the closed form to ~1.1e-8 relative, not 1e-8 (its "
+                                 "polishing or the active-set guess, one KKT solve, do)")
 
 
 def assert_qp_equals_closed_form(ctrl: wbc.Controller, cascade: str, check_oracle: bool) -> None:
@@ -117,21 +118,23 @@ def assert_qp_equals_closed_form(ctrl: wbc.Controller, cascade: str, check_oracl
     assert compared >= 5
 
 
-@pytest.mark.parametrize("metric", [pytest.param("M^-2", marks=M2_SHORTFALL), "M^-1", "I", "torque"])
+@pytest.mark.parametrize("metric", ["M^-2", "M^-1", "I", "torque"])
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
 def test_qp_equals_the_equality_constrained_closed_form(metric: str, cascade: str) -> None:
     """Contacts fixed, no inequality active (checked on the closed form's own answer): the QP's torques are
     the closed form's (wbc.oracle.hierarchy_closed_form: elimination of the dynamics and contact equalities,
-    then the metric-weighted laws), for every metric ``N`` on the actuated torques."""
+    then the metric-weighted laws), for every metric ``N`` on the actuated torques. The default solver: the
+    first tick by proxsuite, the next ones by the previous tick's active set where the KKT conditions allow."""
     assert_qp_equals_closed_form(balance(metric, cascade, limits=False, posture=False), cascade, check_oracle=True)
 
 
+@pytest.mark.parametrize("polish", [pytest.param(False, marks=M2_SHORTFALL), True])
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
-def test_polished_proxsuite_equals_the_closed_form_for_the_squared_inverse_inertia(cascade: str) -> None:
-    """N = M^-2, where plain proxsuite stops at ~1.1e-8: proxsuite-polish (one KKT solve on the active set)
-    equals the equality-constrained closed form to 1e-8."""
+def test_proxsuite_without_the_active_set_guess_for_the_squared_inverse_inertia(cascade: str, polish: bool) -> None:
+    """N = M^-2 with every tick solved by proxsuite's iterations: ~1.1e-8 alone, within 1e-8 of the
+    equality-constrained closed form once polished (one KKT solve on the active set)."""
     ctrl = balance("M^-2", cascade, limits=False, posture=False)
-    ctrl.backend = wbc.qp.make_backend("proxsuite-polish")
+    ctrl.backend = ProxsuiteBackend(polish=polish, guess_active_set=False)
     assert_qp_equals_closed_form(ctrl, cascade, check_oracle=False)
 
 

@@ -7,11 +7,12 @@ and problem shape, built once and warm-started from the previous tick.
 =======================  ==================================  =========================
 solver name              backend                             tolerance (absolute)
 =======================  ==================================  =========================
-``proxsuite``            proxsuite dense ProxQP, warm start  ``1e-12``; ``1e-9`` accepted
-                                                             at the iteration limit; a failed
-                                                             QP is retried cold, then by daqp
-``proxsuite-polish``     the same, then one KKT solve on     round-off (costs ~2x the solve
-                         the active set (OSQP's polishing)   on Talos)
+``proxsuite``            the previous tick's active set if   round-off on a guessed tick;
+                         the KKT conditions prove it         else ``1e-12``, ``1e-9`` accepted
+                         optimal; else proxsuite dense       at the iteration limit; a failed
+                         ProxQP, warm start                  QP is retried cold, then by daqp
+``proxsuite-polish``     the same, then one KKT solve on     round-off
+                         the active set (OSQP's polishing)
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
                                                              none set in ``QPSOLVERS_DEFAULTS``)
@@ -28,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from wbc.errors import BackendNotInstalled, UnknownChoiceError
+from wbc.qp import active_set
+from wbc.qp.active_set import ActiveSet
 from wbc.qp.problem import Array, QPProblem, QPSolution
 
 INSTALL_HINTS = {
@@ -37,6 +40,8 @@ INSTALL_HINTS = {
 }
 
 
+#: the status of a QP solved by the slot's previous active set (:mod:`wbc.qp.active_set`)
+GUESSED = "solved on the previous active set"
 def _require(module: str, install: str) -> None:
     if importlib.util.find_spec(module) is None:
         raise BackendNotInstalled(f"QP backend {module!r} is not installed; install it with: {install}")
@@ -67,7 +72,7 @@ class ProxsuiteBackend(Backend):
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
-        rescue: bool = True, polish: bool = False,
+        rescue: bool = True, polish: bool = False, guess_active_set: bool = True,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
@@ -76,6 +81,10 @@ class ProxsuiteBackend(Backend):
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
         self.polish = polish
+        # first try the slot's previous active set: one KKT solve, kept only when the KKT
+        # conditions prove it the minimiser (wbc.qp.active_set)
+        self.guess_active_set = guess_active_set
+        self._active: dict[tuple[str, int, int, int], ActiveSet] = {}
         # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
         # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
         available = all(importlib.util.find_spec(m) is not None for m in ("daqp", "qpsolvers"))
@@ -114,11 +123,28 @@ class ProxsuiteBackend(Backend):
         return A, b, C, lo, hi
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """Warm-started from the slot's previous solution with the preconditioner of its first QP;
-        should that fail, solved once more from scratch (a cold start and a fresh preconditioner),
-        which then becomes the slot's QP; should that fail too (or a fresh QP fail at once), by the
-        rescue backend (daqp), and the status says so; the slot then starts cold at the next tick."""
+        """First, when ``guess_active_set``, the KKT point of the slot's previous active set, if the
+        KKT conditions prove it the minimiser (status ``"solved on the previous active set"``).
+        Otherwise proxsuite, warm-started from the slot's previous solution with the preconditioner
+        of its first QP; should that fail, solved once more from scratch (a cold start and a fresh
+        preconditioner), which then becomes the slot's QP; should that fail too (or a fresh QP fail
+        at once), by the rescue backend (daqp), and the status says so; the slot then starts cold
+        at the next tick, with no active set to guess."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
+        guess = self._active.get(key) if self.guess_active_set else None
+        if guess is not None:
+            point = active_set.solve_if_optimal(problem, guess)
+            if point is not None:
+                return _finish(problem, point.x, True, GUESSED, 0)
+        solution = self._solve_proxsuite(problem, key)
+        qp = self._qps.get(key)  # gone after a rescue
+        if solution.found and qp is not None:
+            self._active[key] = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
+        else:
+            self._active.pop(key, None)
+        return solution
+
+    def _solve_proxsuite(self, problem: QPProblem, key: tuple[str, int, int, int]) -> QPSolution:
         qp = self._qps.get(key)
         fresh = qp is None
         if qp is None:
@@ -139,7 +165,7 @@ class ProxsuiteBackend(Backend):
         if self.rescue is None:
             return solution
         del self._qps[key]  # a failed iterate is no warm start
-        rescued = self.rescue.solve(problem, slot)
+        rescued = self.rescue.solve(problem, key[0])
         if not rescued.found:
             return solution
         return rescued._replace(status=f"{solution.status}; rescued by {self.rescue.name}")
@@ -165,34 +191,12 @@ class ProxsuiteBackend(Backend):
         x = np.asarray(qp.results.x, dtype=float)
         if not self.polish:
             return x
-        C = problem.C
-        z = np.asarray(qp.results.z, dtype=float) if C.shape[0] else np.zeros(0)
-        upper, lower = z > 0.0, z < 0.0
-        K = np.vstack([problem.A, C[upper], C[lower]])
-        k = np.concatenate([problem.b, problem.u[upper], problem.l[lower]])
-        n, m = problem.n, K.shape[0]
-        kkt = np.zeros((n + m, n + m))
-        kkt[:n, :n] = problem.H
-        kkt[:n, n:] = K.T
-        kkt[n:, :n] = K
-        try:
-            x_p = np.linalg.solve(kkt, np.concatenate([-problem.g, k]))[:n]
-        except np.linalg.LinAlgError:
+        z = np.asarray(qp.results.z, dtype=float) if problem.C.shape[0] else np.zeros(0)
+        point = active_set.solve_on(problem, ActiveSet.of_solution(problem, x, z))
+        if point is None or not active_set.feasible(problem, point.x):
             return x
-        tol = 1e-9
-        if C.shape[0]:
-            cx = C @ x_p
-            if np.any(cx > problem.u + tol * (1.0 + np.abs(problem.u))) or np.any(
-                cx < problem.l - tol * (1.0 + np.abs(problem.l))
-            ):
-                return x
-        if m and np.max(np.abs(K @ x_p - k)) > tol * (1.0 + float(np.max(np.abs(k)))):
-            return x
-
-        def objective(v: Array) -> float:
-            return float(0.5 * v @ problem.H @ v + problem.g @ v)
-
-        return x_p if objective(x_p) <= objective(x) + 1e-12 * (1.0 + abs(objective(x))) else x
+        before = problem.objective(x)
+        return point.x if problem.objective(point.x) <= before + 1e-12 * (1.0 + abs(before)) else x
 
 
 class _DenseCsc:

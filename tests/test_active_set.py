@@ -1,0 +1,94 @@
+"""The active-set guess (wbc.qp.active_set): a KKT point is accepted exactly when it is the QP's minimiser.
+Reference: daqp (an exact active-set solver, via qpsolvers) on random strictly convex QPs."""
+
+from __future__ import annotations
+
+import numpy as np
+import qpsolvers
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from wbc.qp import active_set
+from wbc.qp.active_set import ActiveSet
+from wbc.qp.backends import GUESSED, ProxsuiteBackend
+from wbc.qp.problem import QPProblem
+
+
+def random_qp(seed: int, n: int = 12, n_eq: int = 3, n_in: int = 16) -> QPProblem:
+    """A strictly convex QP whose unconstrained minimiser lies outside the box, so that bounds bind."""
+    rng = np.random.default_rng(seed)
+    R = rng.normal(size=(n, n))
+    H = R @ R.T / n + 0.1 * np.eye(n)
+    g = rng.normal(size=n) * 5.0
+    A, b = rng.normal(size=(n_eq, n)), rng.normal(size=n_eq)
+    C = rng.normal(size=(n_in, n))
+    x_feasible = np.linalg.lstsq(A, b, rcond=None)[0]
+    centre = C @ x_feasible
+    lo, hi = centre - rng.uniform(0.1, 1.0, n_in), centre + rng.uniform(0.1, 1.0, n_in)
+    return QPProblem(H, g, A, b, C, lo, hi)
+
+
+def reference(problem: QPProblem) -> np.ndarray:
+    G = np.vstack([problem.C, -problem.C])
+    h = np.concatenate([problem.u, -problem.l])
+    x = qpsolvers.solve_qp(problem.H, problem.g, G, h, problem.A, problem.b, solver="daqp")
+    assert x is not None
+    return np.asarray(x)
+
+
+def active_at(problem: QPProblem, x: np.ndarray) -> ActiveSet:
+    cx = problem.C @ x
+    return ActiveSet(np.abs(cx - problem.u) < 1e-9, np.abs(cx - problem.l) < 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_the_true_active_set_gives_the_minimiser_and_others_are_refused(seed: int) -> None:
+    problem = random_qp(seed)
+    x_star = reference(problem)
+    true = active_at(problem, x_star)
+    point = active_set.solve_if_optimal(problem, true)
+    assert point is not None
+    np.testing.assert_allclose(point.x, x_star, atol=1e-7 * (1.0 + np.max(np.abs(x_star))))
+    n_active = int(true.upper.sum() + true.lower.sum())
+    if n_active:  # leaving the bounds out: the KKT point violates one of them
+        none = ActiveSet(np.zeros_like(true.upper), np.zeros_like(true.lower))
+        assert active_set.solve_if_optimal(problem, none) is None
+    inactive = np.flatnonzero(~(true.upper | true.lower))
+    if inactive.size:  # one row held at a bound it does not touch: its multiplier has the wrong sign
+        wrong = ActiveSet(true.upper.copy(), true.lower.copy())
+        wrong.upper[inactive[0]] = True
+        point = active_set.solve_if_optimal(problem, wrong)
+        assert point is None or np.allclose(point.x, x_star, atol=1e-7)
+
+
+def test_dependent_active_rows_are_refused_not_solved_wrongly() -> None:
+    """The same row twice in the active set: a singular KKT matrix, no answer from the guess."""
+    problem = random_qp(3)
+    C = np.vstack([problem.C, problem.C[:1]])
+    doubled = problem._replace(C=C, l=np.append(problem.l, problem.l[0]), u=np.append(problem.u, problem.u[0]))
+    guess = np.zeros(C.shape[0], dtype=bool)
+    guess[[0, -1]] = True
+    assert active_set.solve_on(doubled, ActiveSet(guess, np.zeros_like(guess))) is None
+
+
+def test_proxsuite_reuses_the_previous_active_set_only_while_it_is_optimal() -> None:
+    """The same QP twice: the second is the KKT point of the first's active set (no iteration), equal to the
+    reference. A QP whose bounds moved so that the set changes: proxsuite again, still the reference."""
+    backend = ProxsuiteBackend()
+    problem = random_qp(7)
+    x_star = reference(problem)
+    first = backend.solve(problem, "slot")
+    again = backend.solve(problem, "slot")
+    assert first.status != GUESSED and again.status == GUESSED and again.iterations == 0
+    np.testing.assert_allclose(again.x, x_star, atol=1e-8)
+    moved = problem._replace(g=-problem.g)
+    x_moved = reference(moved)
+    before, after = active_at(problem, x_star), active_at(moved, x_moved)
+    assert not (np.array_equal(before.upper, after.upper) and np.array_equal(before.lower, after.lower))
+    solved = backend.solve(moved, "slot")
+    assert solved.found and solved.status != GUESSED
+    np.testing.assert_allclose(solved.x, x_moved, atol=1e-7)
+    off = ProxsuiteBackend(guess_active_set=False)
+    off.solve(problem, "slot")
+    assert off.solve(problem, "slot").status != GUESSED
