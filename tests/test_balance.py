@@ -153,6 +153,32 @@ def test_contact_force_tasks_reject_bad_input() -> None:
         wbc.Controller(wbc.load_robot("panda")).add_task(ContactForce("panda_hand"))
 
 
+def test_a_contact_gone_leaves_its_force_tasks_out_with_a_warning() -> None:
+    """A contact ramped out is gone once its ramp ends (a contact of that name can be added again); the
+    contact-force task on it is left out of the solve with a ContactGoneWarning, and acts again when the
+    contact is back."""
+    from wbc.contacts import Contact6D
+    from wbc.tasks import ContactForce
+
+    robot = talos()
+    q, qd = standing_start(robot), np.zeros(robot.nv)
+    ctrl = balance_controller(robot, "M^-1", cascade="lexicographic")
+    ctrl.add_task(ContactForce("left_sole_link"), level=1, weight=1e-4, name="left_force")
+    with_task = ctrl.build(q, qd, 0.0).hierarchy.levels[1].E.shape[0]
+    ctrl.remove_contact("left_sole_link", t=0.0, duration=0.1)
+    assert "left_sole_link" in ctrl.contacts
+    ctrl.solve(q, qd, 0.05)  # ramping: still a contact
+    with pytest.warns(wbc.errors.ContactGoneWarning, match=r"'left_sole_link' ramped out.*\['left_force'\]"):
+        problem = ctrl.build(q, qd, 0.1)
+    assert "left_sole_link" not in ctrl.contacts and problem.layout is not None
+    assert [name for name, _ in problem.layout.forces] == ["right_sole_link"]
+    assert problem.hierarchy.levels[1].E.shape[0] == with_task - 6  # the force task's 6 rows are gone
+    ctrl.add_contact(Contact6D("left_sole_link", lx=0.08, ly=0.04, mu=0.7, f_min=5.0), name="left_sole_link")
+    assert ctrl.build(q, qd, 0.2).hierarchy.levels[1].E.shape[0] == with_task
+    with pytest.warns(wbc.errors.ContactGoneWarning, match="removed"):
+        ctrl.remove_contact("left_sole_link")
+
+
 def test_the_sway_stack_with_the_inverse_inertia_metric_runs_10_s() -> None:
     """tasks/talos_balance_M-1.yaml: M^-1 with a 1e-4-weighted contact-force regularisation in the posture level."""
     run = run_sway(wbc.load_stack("talos_balance_M-1"), 10.0)

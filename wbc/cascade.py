@@ -329,7 +329,8 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> Cas
             np.full(hierarchy.n, np.nan), CascadeStatus.FAILED, np.full(len(hierarchy.levels), np.nan),
             run.qp_count, run.failure or "non-finite solution",
         )
-    residuals = np.array([math.sqrt(r @ r) for r in (lv.E @ x - lv.e for lv in hierarchy.levels)])
+    with np.errstate(over="ignore"):  # a diverged state's residual is inf, and says so
+        residuals = np.array([math.sqrt(r @ r) for r in (lv.E @ x - lv.e for lv in hierarchy.levels)])
     status = CascadeStatus.LEAST_SQUARES if run.relaxed else CascadeStatus.SOLVED
     return CascadeResult(x, status, residuals, run.qp_count, "")
 

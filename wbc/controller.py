@@ -31,7 +31,7 @@ import numpy.typing as npt
 from wbc import oracle as closed_form
 from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
-from wbc.errors import ConfigurationError, FallbackWarning, TaskError, UnknownChoiceError
+from wbc.errors import ConfigurationError, ContactGoneWarning, FallbackWarning, TaskError, UnknownChoiceError
 from wbc.floating import Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, make_backend
@@ -270,10 +270,28 @@ class Controller:
         if name not in self._contacts:
             raise ConfigurationError(f"no contact named {name!r}; contacts: {list(self._contacts)}")
         if t is None:
-            del self._contacts[name]
+            self._forget_contact(name, "removed")
             return
         contact, _ = self._contacts[name]
         self._contacts[name] = (contact, Ramp(float(t), _duration(duration), rising=False))
+
+    def _forget_contact(self, name: str, why: str) -> None:
+        """Drop contact ``name``; warn (:class:`~wbc.errors.ContactGoneWarning`) about the enabled
+        contact-force tasks on it, which are then left out of the solve."""
+        del self._contacts[name]
+        orphans = [e.name for e in self._entries.values()
+                   if e.enabled and isinstance(e.task, ContactForce) and e.task.contact == name]
+        if orphans:
+            warnings.warn(f"wbc: contact {name!r} {why}; the contact force task(s) {orphans} on it are left out of "
+                          f"the solve until a contact named {name!r} is added again (or remove/disable them)",
+                          ContactGoneWarning, stacklevel=3)
+
+    def _drop_finished_contacts(self, t: float) -> None:
+        """Contacts whose ramp-out has finished at ``t`` are gone (a contact of that name can be added again)."""
+        done = [name for name, (_, ramp) in self._contacts.items()
+                if ramp is not None and not ramp.rising and ramp.finished(t)]
+        for name in done:
+            self._forget_contact(name, f"ramped out (at t = {t:g} s)")
 
     @property
     def contacts(self) -> dict[str, Contact]:
@@ -340,6 +358,8 @@ class Controller:
         if not math.isfinite(t):
             raise ConfigurationError(f"t must be finite, got {t}")
         terms = self.robot.terms(q, qd)
+        if self._contacts:
+            self._drop_finished_contacts(t)
         task_levels = self.task_levels(terms, t)
         u1 = self.joint_space_command(terms, t)
         N = self.metric.matrix(terms)

@@ -87,6 +87,11 @@ class FallbackWarning(UserWarning):
     """A tick could not be solved and the documented fallback command was returned."""
 
 
+class ContactGoneWarning(UserWarning):
+    """A contact left the controller while contact-force tasks act on it: they are left out of the
+    solve (kept in the stack) until a contact of that name is added again."""
+
+
 def check_vector(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
     """Return ``value`` as a finite float vector of length ``size`` or raise :class:`ShapeError`."""
     arr = np.asarray(value, dtype=float)

@@ -22,7 +22,6 @@ solver name              backend                             tolerance (absolute
 from __future__ import annotations
 
 import importlib.util
-import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -61,7 +60,7 @@ class Backend(ABC):
 
 def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
     x = np.array(x, dtype=float) if x is not None else np.full(problem.n, np.nan)
-    found = bool(ok and x.shape == (problem.n,) and math.isfinite(x @ x))
+    found = bool(ok and x.shape == (problem.n,) and np.all(np.isfinite(x)))
     return QPSolution(x, found, status, iterations)
 
 
