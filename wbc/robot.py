@@ -12,7 +12,6 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +69,7 @@ class Robot:
         self.model = model
         self.info = info if info is not None else RobotInfo()
         self.data = model.createData()
+        self._minv_data = model.createData()
         self.name = name
         self.floating_base = is_floating_base(model)
         self.nq = model.nq
@@ -159,27 +159,31 @@ class Robot:
         """Run the one pinocchio pass of a tick and return its :class:`Terms`.
 
         ``computeAllTerms`` gives ``M``, ``h = C + G``, ``G``, the joint
-        Jacobians, the CoM and its Jacobian; ``computeMinverse`` gives
-        ``M^-1`` by the recursive ABA-like algorithm (no dense inversion);
-        ``forwardKinematics`` with ``qdd = 0`` gives the bias accelerations
-        from which every drift ``Jdot qd`` is read. The result refers to this
-        robot's data and is valid until the next call.
+        Jacobians, the CoM and its Jacobian; ``forwardKinematics`` with
+        ``qdd = 0`` gives the bias accelerations from which every drift
+        ``Jdot qd`` is read. ``M^-1`` is computed on first use
+        (:attr:`Terms.Minv`). The result refers to this robot's data and is
+        valid until the next call.
         """
         q = self.check_q(q)
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
-        minv = pin.computeMinverse(model, data, q)
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=data.M, Minv=minv, h=data.nle, g=data.g)
+        return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g)
+
+    def inverse_inertia(self, q: Array) -> Array:
+        """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
+        its own (the tick's data is left as it is); a fresh array."""
+        return np.array(pin.computeMinverse(self.model, self._minv_data, q))
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not math.isfinite(arr @ arr):  # one reduction; NaN, inf (or |x| > 1e154) end here
+    if not np.isfinite(arr).all():
         bad = np.flatnonzero(~np.isfinite(arr)).tolist()
         raise InvalidState(f"{name} must be finite; entries {bad} are NaN or inf")
     return arr
@@ -190,22 +194,30 @@ class Terms:
 
     ``M`` [kg m^2] is the joint-space inertia, ``Minv`` its inverse, ``h`` the
     nonlinear effects ``C qd + G`` [N m] and ``g`` the gravity torque ``G``.
-    Frame quantities are computed on first use and cached for this tick only.
+    ``Minv`` and the frame quantities are computed on first use and cached for this tick only
+    (a floating base with a diagonal metric never needs ``Minv``).
     """
 
-    __slots__ = ("M", "Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
+    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
 
-    def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, Minv: Array, h: Array, g: Array) -> None:
+    def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array) -> None:
         self.robot = robot
         self.q = q
         self.qd = qd
         self.M = M
-        self.Minv = Minv
+        self._Minv: Array | None = None
         self.h = h
         self.g = g
         self._jacobians: dict[int, Array] = {}
         self._com_drift: Array | None = None
         self._centroidal_drift: Array | None = None
+
+    @property
+    def Minv(self) -> Array:
+        """``M^-1`` [1/(kg m^2)], shape ``(nv, nv)`` (see :meth:`Robot.inverse_inertia`)."""
+        if self._Minv is None:
+            self._Minv = self.robot.inverse_inertia(self.q)
+        return self._Minv
 
     def frame_placement(self, frame: int) -> pin.SE3:
         """World placement of frame ``frame`` (by index): a copy, so that it stays this tick's placement
