@@ -38,6 +38,7 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,14 @@ class Layout:
         raise KeyError(name)
 
 
+@functools.cache
+def _identity(n: int) -> Array:
+    """``I_n``, shared and read-only (the rank checks' weight)."""
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
 def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     """``f_0 = argmin sum_j f_j^2 / w_j`` s.t. ``J_{c,b}^T f = h_b``: ``f_0 = D^1/2 (J_{c,b}^T D^1/2)^+ h_b``,
     ``D = diag(w)``. A support that cannot produce ``h_b`` (one point contact) gets the least-squares share."""
@@ -96,7 +105,8 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     _, y, info = scipy.linalg.lapack.dposv(B @ B.T, h_base)
     if info == 0:
         f = B.T @ y
-        if np.all(np.abs(B @ f - h_base) <= 1e-9 * (1.0 + np.abs(h_base))):
+        r = B @ f - h_base
+        if r @ r <= 1e-18 * (1.0 + h_base @ h_base):
             return np.asarray(root * f)
     sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
     return np.asarray(root * sol)
@@ -137,17 +147,24 @@ def floating_hierarchy(
     drift = np.concatenate(drifts) if drifts else np.zeros(0)
     M, h = terms.M, terms.h
     f0 = static_share(Jc[:, :k], h[:k], np.concatenate(weights) if weights else np.zeros(0))
-    T = np.hstack([M[k:], -Jc[:, k:].T])
+    T = np.empty((nu, n))
+    T[:, :nv] = M[k:]
+    T[:, nv:] = -Jc[:, k:].T
     t0 = h[k:].copy()  # h is pinocchio's data.nle: the next tick overwrites it
     layout = Layout(nv, nu, forces, T, t0, f0)
     if carry_weight and nf:
-        tau1 = tau1 - Jc[:, k:].T @ f0
+        tau1 = tau1 + T[:, nv:] @ f0
     # base rows of the dynamics, then the contact motion
-    equality = Level(
-        np.vstack([np.hstack([M[:k], -Jc[:, :k].T]), np.hstack([Jc, np.zeros((nf, nf))])]),
-        np.concatenate([-h[:k], -drift]),
-    )
-    levels = [Level(np.hstack([A, np.zeros((A.shape[0], nf))]), b) for A, b in task_levels]
+    E = np.zeros((k + nf, n))
+    E[:k, :nv] = M[:k]
+    E[:k, nv:] = -Jc[:, :k].T
+    E[k:, :nv] = Jc
+    equality = Level(E, np.concatenate([-h[:k], -drift]))
+    levels = []
+    for A, b in task_levels:
+        padded = np.zeros((A.shape[0], n))  # no columns on f
+        padded[:, :nv] = A
+        levels.append(Level(padded, b))
     for i, tasks in enumerate(force_levels or []):
         rows, rhs = [levels[i].E], [levels[i].e]
         for task, weight in tasks:
@@ -163,8 +180,8 @@ def floating_hierarchy(
     # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
     NT = N @ T
     cost = T.T @ NT
-    eps = REGULARIZATION * float(np.max(cost.diagonal()))
-    cost[np.arange(n), np.arange(n)] += eps
+    eps = REGULARIZATION * float(cost.diagonal().max())
+    cost.flat[:: n + 1] += eps
     linear = NT.T @ (tau1 - t0)
     linear[nv:] += eps * f0
     _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
@@ -185,5 +202,5 @@ def floating_hierarchy(
         highs.append(torque_limit - t0)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
     # rank checks: the rows' own geometry (the cost is nearly singular in some directions of x)
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, np.eye(n), bound_every_level=True)
+    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, _identity(n), bound_every_level=True)
     return hierarchy, layout

@@ -158,6 +158,19 @@ class FramePose(FrameTask):
         return np.concatenate([self._position.error(terms, t), self._orientation.error(terms, t)])
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
-        lin = self._position.compute(terms, t)
-        ang = self._orientation.compute(terms, t)
-        return TaskRows(np.vstack([lin.A, ang.A]), np.concatenate([lin.b, ang.b]))
+        """``A = J`` (6 rows), ``b`` the position and the orientation attractors stacked (one Jacobian,
+        one drift and one placement read for both)."""
+        self._bound(terms)
+        position, rotation = self.target
+        if position is None or rotation is None:
+            raise self._no_target()
+        p, r = position.sample(t), rotation.sample(t)
+        frame = self.frame_index
+        placement = terms.frame_placement(frame)
+        J = terms.frame_jacobian(frame)
+        error = np.concatenate([p.position - placement.translation, pin.log3(r.rotation @ placement.rotation.T)])
+        b = self.attractor(
+            np.concatenate([p.acceleration, r.angular_acceleration]), np.concatenate([p.velocity, r.angular_velocity]),
+            J @ terms.qd, error, terms.frame_drift(frame),
+        )
+        return TaskRows(J, b)
