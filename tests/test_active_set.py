@@ -14,12 +14,13 @@ from wbc.qp.backends import GUESSED, ProxsuiteBackend
 from wbc.qp.problem import QPProblem
 
 
-def random_qp(seed: int, n: int = 12, n_eq: int = 3, n_in: int = 16) -> QPProblem:
-    """A strictly convex QP whose unconstrained minimiser lies outside the box, so that bounds bind."""
+def random_qp(seed: int, n: int = 12, n_eq: int = 3, n_in: int = 16, pull: float = 5.0) -> QPProblem:
+    """A strictly convex QP whose unconstrained minimiser lies outside the box, so that bounds bind (about
+    half of them with the default ``pull``, the gradient's scale; 1-4 with ``pull = 1``)."""
     rng = np.random.default_rng(seed)
     R = rng.normal(size=(n, n))
     H = R @ R.T / n + 0.1 * np.eye(n)
-    g = rng.normal(size=n) * 5.0
+    g = rng.normal(size=n) * pull
     A, b = rng.normal(size=(n_eq, n)), rng.normal(size=n_eq)
     C = rng.normal(size=(n_in, n))
     x_feasible = np.linalg.lstsq(A, b, rcond=None)[0]
@@ -92,3 +93,32 @@ def test_proxsuite_reuses_the_previous_active_set_only_while_it_is_optimal() -> 
     off = ProxsuiteBackend(guess_active_set=False)
     off.solve(problem, "slot")
     assert off.solve(problem, "slot").status != GUESSED
+
+
+def test_a_guess_a_row_away_is_corrected_and_never_answered_wrongly() -> None:
+    """From the true active set with one row dropped, or one inactive row added, ``solve_from`` returns the
+    minimiser (checked against daqp) or None, never another point; over 40 QPs with a few bounds active it
+    recovers most of them (a row away from a vertex, where most rows are active, it may not)."""
+    recovered = tried = 0
+    for seed in range(40):
+        problem = random_qp(seed, pull=1.0)
+        x_star = reference(problem)
+        true = active_at(problem, x_star)
+        rows = np.flatnonzero(true.upper | true.lower)
+        free = np.flatnonzero(~(true.upper | true.lower))
+        guesses = []
+        if rows.size:
+            dropped = ActiveSet(true.upper.copy(), true.lower.copy())
+            dropped.upper[rows[0]] = dropped.lower[rows[0]] = False
+            guesses.append(dropped)
+        if free.size:
+            added = ActiveSet(true.upper.copy(), true.lower.copy())
+            added.upper[free[0]] = True
+            guesses.append(added)
+        for guess in guesses:
+            tried += 1
+            found = active_set.solve_from(problem, guess)
+            if found is not None:
+                recovered += 1
+                np.testing.assert_allclose(found[0].x, x_star, atol=1e-7 * (1.0 + np.max(np.abs(x_star))))
+    assert tried >= 60 and recovered >= 0.75 * tried, (recovered, tried)  # measured: 65 of 80

@@ -282,7 +282,7 @@ class _Run:
         return None if sol is None else sol.x
 
     def least_squares(
-        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True
+        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True, retarget: bool = True
     ) -> tuple[list[Level], Array] | None:
         """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2``.
 
@@ -293,7 +293,8 @@ class _Run:
 
         Returns ``eqs + [level]`` re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``):
         consistent by construction, so its linearly dependent rows can be dropped without
-        changing the solution set; and ``x*``.
+        changing the solution set; and ``x*``. Without ``retarget`` (no later QP needs those
+        levels) the list is empty, and its pivoted QR is saved.
         """
         self.relaxed = True
         E, e = level
@@ -305,6 +306,8 @@ class _Run:
         sol = self.solve(H, g, eqs, slot + ":ls", bounded)
         if sol is None:
             return None
+        if not retarget:
+            return [], sol.x
         return independent_rows([Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]]), sol.x
 
 
@@ -329,10 +332,18 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> Cas
             np.full(hierarchy.n, np.nan), CascadeStatus.FAILED, np.full(len(hierarchy.levels), np.nan),
             run.qp_count, run.failure or "non-finite solution",
         )
-    with np.errstate(over="ignore"):  # a diverged state's residual is inf, and says so
-        residuals = np.array([math.sqrt(r @ r) for r in (lv.E @ x - lv.e for lv in hierarchy.levels)])
+    residuals = _residual_norms(hierarchy.levels, x)
     status = CascadeStatus.LEAST_SQUARES if run.relaxed else CascadeStatus.SOLVED
     return CascadeResult(x, status, residuals, run.qp_count, "")
+
+
+def _residual_norms(levels: list[Level], x: Array) -> Array:
+    """``||E_i x - e_i||`` of every level (inf, without an overflow warning, for a diverged ``x``)."""
+    residuals = [lv.E @ x - lv.e for lv in levels]
+    if all(float(np.abs(r).max(initial=0.0)) < 1e150 for r in residuals):
+        return np.array([math.sqrt(r @ r) for r in residuals])
+    with np.errstate(over="ignore"):
+        return np.array([math.sqrt(r @ r) for r in residuals])
 
 
 def _gauss(run: _Run) -> Array | None:
@@ -347,7 +358,8 @@ def _gauss(run: _Run) -> Array | None:
         fits = _level_fits(h, level, [])
         x_new = run.closest(x, [level], slot, bounded) if fits else None
         if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
-            met = run.least_squares(level, [], slot, x, bounded)
+            # under inequalities x* is the answer (see _closest_or_unique): no re-targeted levels needed
+            met = run.least_squares(level, [], slot, x, bounded, retarget=not run.bounded(bounded))
             x_new = None if met is None else _closest_or_unique(run, x, *met, slot, bounded)
         if x_new is None:
             return None
@@ -380,8 +392,10 @@ def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Ar
     hierarchy is kept, the lower levels are given up (the status says least squares)."""
     h = run.hierarchy
     x_kept: Array | None = None
+    last = len(h.levels) - 1
     for i in range(first, len(h.levels)):
-        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
+        retarget = i < last or not run.bounded(True)  # the last level's x* is the answer under inequalities
+        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference, retarget=retarget)
         if met is None:
             if x_kept is None and kept:  # the exact levels above still hold
                 x = run.closest(h.reference, kept, "lex:kept")

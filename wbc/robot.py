@@ -213,7 +213,7 @@ class Terms:
         self._centroidal_drift: Array | None = None
 
     @property
-    def Minv(self) -> Array:
+    def Minv(self) -> Array:  # noqa: N802 (the maths name, as M and h)
         """``M^-1`` [1/(kg m^2)], shape ``(nv, nv)`` (see :meth:`Robot.inverse_inertia`)."""
         if self._Minv is None:
             self._Minv = self.robot.inverse_inertia(self.q)

@@ -20,8 +20,9 @@ Complementarity then holds by construction, and ``x`` is a minimiser of the QP e
 which are the KKT conditions, sufficient for a convex QP. Each is checked to :data:`TOLERANCE`,
 absolute on a problem normalised as the cascade hands it over (unit constraint rows, the cost's
 largest entry 1; see :meth:`wbc.cascade._Run.solve`). A control loop's active set seldom changes
-from one tick to the next, so that the previous tick's set is usually still the answer: a solve
-of the ``(n + m) x (n + m)`` KKT matrix, at round-off, in place of an iterative QP solve.
+from one tick to the next, so that the previous tick's set, or one a row or two away from it
+(:func:`solve_from`), is usually the answer: a solve or two of the ``(n + m) x (n + m)`` KKT
+matrix, at round-off, in place of an iterative QP solve.
 """
 
 from __future__ import annotations
@@ -78,10 +79,10 @@ def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     kkt[n:, :n] = K
     rhs = np.concatenate([-problem.g, d])
     *_, solution, info = scipy.linalg.lapack.dgesv(kkt, rhs)
-    if info != 0 or not np.all(np.isfinite(solution)):
+    if info != 0 or not np.isfinite(solution).all():
         return None
-    residual = kkt @ solution - rhs
-    if np.max(np.abs(residual), initial=0.0) > TOLERANCE * (1.0 + float(np.max(np.abs(rhs), initial=0.0))):
+    residual = kkt @ solution - rhs  # (n + m,), never empty
+    if float(np.abs(residual).max()) > TOLERANCE * (1.0 + float(np.abs(rhs).max())):
         return None
     x = solution[:n]
     z = np.zeros(C.shape[0])
@@ -98,17 +99,57 @@ def feasible(problem: QPProblem, x: Array) -> bool:
     cx = problem.C @ x
     over = cx - problem.u > TOLERANCE * (1.0 + np.abs(problem.u))
     under = problem.l - cx > TOLERANCE * (1.0 + np.abs(problem.l))
-    return not bool(np.any(over) or np.any(under))
+    return not bool((over | under).any())
 
 
 def optimal(problem: QPProblem, point: KktPoint, active: ActiveSet) -> bool:
     """The KKT conditions at a point of :func:`solve_on`: primal and dual feasibility."""
     z = point.z
-    signs_ok = not (np.any(z[active.upper] < -TOLERANCE) or np.any(z[active.lower] > TOLERANCE))
-    return signs_ok and feasible(problem, point.x)
+    wrong_sign = (active.upper & (z < -TOLERANCE)) | (active.lower & (z > TOLERANCE))
+    return not bool(wrong_sign.any()) and feasible(problem, point.x)
 
 
 def solve_if_optimal(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     """The QP's minimiser when ``active`` is its active set (proved by the KKT conditions), else None."""
     point = solve_on(problem, active)
     return point if point is not None and optimal(problem, point, active) else None
+
+
+def solve_from(problem: QPProblem, guess: ActiveSet, solves: int = 3) -> tuple[KktPoint, ActiveSet] | None:
+    """The QP's minimiser and active set, searched from ``guess`` by single-row changes, breadth
+    first, in at most ``solves`` KKT solves: a set whose KKT point violates a bound is followed by
+    the set with the most violated row added; one with a multiplier of the wrong sign, by the set
+    with the worst such row removed (both, when both happen). With the default 3, every set one
+    row away from ``guess`` whose two checks point at that row is found. None when no set met is
+    proved optimal; every point returned satisfies the KKT conditions."""
+    queue = [ActiveSet(guess.upper.copy(), guess.lower.copy())]
+    for _ in range(solves):
+        if not queue:
+            return None
+        active = queue.pop(0)
+        point = solve_on(problem, active)
+        if point is None:
+            continue
+        if not problem.C.shape[0]:
+            return point, active
+        cx = problem.C @ point.x
+        over = (cx - problem.u) / (1.0 + np.abs(problem.u))
+        under = (problem.l - cx) / (1.0 + np.abs(problem.l))
+        z = point.z
+        wrong = np.where(active.upper, -z, 0.0) + np.where(active.lower, z, 0.0)
+        i, j, k = int(np.argmax(over)), int(np.argmax(under)), int(np.argmax(wrong))
+        infeasible, misdirected = max(over[i], under[j]) > TOLERANCE, wrong[k] > TOLERANCE
+        if not (infeasible or misdirected):
+            return point, active
+        if infeasible:  # the most violated row joins
+            joined = ActiveSet(active.upper.copy(), active.lower.copy())
+            if over[i] >= under[j]:
+                joined.upper[i] = True
+            else:
+                joined.lower[j] = True
+            queue.append(joined)
+        if misdirected:  # the row of the worst multiplier leaves
+            left = ActiveSet(active.upper.copy(), active.lower.copy())
+            left.upper[k] = left.lower[k] = False
+            queue.append(left)
+    return None

@@ -7,10 +7,10 @@ and problem shape, built once and warm-started from the previous tick.
 =======================  ==================================  =========================
 solver name              backend                             tolerance (absolute)
 =======================  ==================================  =========================
-``proxsuite``            the previous tick's active set if   round-off on a guessed tick;
-                         the KKT conditions prove it         else ``1e-12``, ``1e-9`` accepted
-                         optimal; else proxsuite dense       at the iteration limit; a failed
-                         ProxQP, warm start                  QP is retried cold, then by daqp
+``proxsuite``            the previous tick's active set      round-off on a guessed tick;
+                         (or one a row away) if the KKT      else ``1e-12``, ``1e-9`` accepted
+                         conditions prove it optimal; else   at the iteration limit; a failed
+                         proxsuite dense ProxQP, warm start  QP is retried cold, then by daqp
 ``proxsuite-polish``     the same, then one KKT solve on     round-off
                          the active set (OSQP's polishing)
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
@@ -83,6 +83,8 @@ class ProxsuiteBackend(Backend):
         # first try the slot's previous active set: one KKT solve, kept only when the KKT
         # conditions prove it the minimiser (wbc.qp.active_set)
         self.guess_active_set = guess_active_set
+        #: KKT solves spent searching from the guessed set before proxsuite (wbc.qp.active_set.solve_from)
+        self.active_set_solves = 3
         self._active: dict[tuple[str, int, int, int], ActiveSet] = {}
         # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
         # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
@@ -122,8 +124,9 @@ class ProxsuiteBackend(Backend):
         return A, b, C, lo, hi
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """First, when ``guess_active_set``, the KKT point of the slot's previous active set, if the
-        KKT conditions prove it the minimiser (status ``"solved on the previous active set"``).
+        """First, when ``guess_active_set``, the KKT point of the slot's previous active set, changed
+        by single rows in up to :attr:`active_set_solves` KKT solves (:func:`wbc.qp.active_set.solve_from`), if the KKT
+        conditions prove it the minimiser (status ``"solved on the previous active set"``).
         Otherwise proxsuite, warm-started from the slot's previous solution with the preconditioner
         of its first QP; should that fail, solved once more from scratch (a cold start and a fresh
         preconditioner), which then becomes the slot's QP; should that fail too (or a fresh QP fail
@@ -132,8 +135,9 @@ class ProxsuiteBackend(Backend):
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         guess = self._active.get(key) if self.guess_active_set else None
         if guess is not None:
-            point = active_set.solve_if_optimal(problem, guess)
-            if point is not None:
+            found = active_set.solve_from(problem, guess, self.active_set_solves)
+            if found is not None:
+                point, self._active[key] = found
                 return _finish(problem, point.x, True, GUESSED, 0)
         solution = self._solve_proxsuite(problem, key)
         qp = self._qps.get(key)  # gone after a rescue
