@@ -3,7 +3,9 @@
 # with C + G compensation; metric 'torque' (diag of effort limits^-2), torque limits. The soles are the
 # robot file's sole frames (MuJoCo boxes 0.17 x 0.05 m); the centre of pressure keeps 1.5 cm / 0.5 cm
 # inside them. Solver daqp (active set): on G1 (light wrists, 5 N m wrist limits, no armature in the URDF)
-# proxsuite stalls at a dual residual ~1e-9 and runs into its iteration cap on most ticks (~35 ms a tick).
+# proxsuite's iterations stall at a dual residual ~1e-9 and run into their cap (~35 ms a tick). Standing,
+# 'proxsuite' now solves nearly every tick on the previous tick's active set (3 s: 415 / 800 us median / p99,
+# against 453 / 662 with daqp), but a tick whose active set moves falls back on those iterations.
 # Stands on MuJoCo:
 #   wbc run g1_balance --plant mujoco --duration 5
 robot: g1

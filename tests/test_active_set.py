@@ -63,14 +63,22 @@ def test_the_true_active_set_gives_the_minimiser_and_others_are_refused(seed: in
         assert point is None or np.allclose(point.x, x_star, atol=1e-7)
 
 
-def test_dependent_active_rows_are_refused_not_solved_wrongly() -> None:
-    """The same row twice in the active set: a singular KKT matrix, no answer from the guess."""
+def test_dependent_active_rows_are_solved_when_consistent_and_refused_when_not() -> None:
+    """An active row twice in the active set (a singular KKT matrix without its -delta I block): the
+    minimiser, to round-off. The copy moved to another bound, both held: no point meets both, no answer."""
     problem = random_qp(3)
-    C = np.vstack([problem.C, problem.C[:1]])
-    doubled = problem._replace(C=C, l=np.append(problem.l, problem.l[0]), u=np.append(problem.u, problem.u[0]))
-    guess = np.zeros(C.shape[0], dtype=bool)
-    guess[[0, -1]] = True
-    assert active_set.solve_on(doubled, ActiveSet(guess, np.zeros_like(guess))) is None
+    x_star = reference(problem)
+    true = active_at(problem, x_star)
+    r = int(np.flatnonzero(true.upper | true.lower)[0])
+    C = np.vstack([problem.C, problem.C[r : r + 1]])
+    doubled = problem._replace(C=C, l=np.append(problem.l, problem.l[r]), u=np.append(problem.u, problem.u[r]))
+    both = ActiveSet(np.append(true.upper, true.upper[r]), np.append(true.lower, true.lower[r]))
+    point = active_set.solve_if_optimal(doubled, both)
+    assert point is not None
+    np.testing.assert_allclose(point.x, x_star, atol=1e-8 * (1.0 + np.max(np.abs(x_star))))
+    shift = 0.1 if true.upper[r] else -0.1
+    moved = doubled._replace(l=np.append(problem.l, problem.l[r] + shift), u=np.append(problem.u, problem.u[r] + shift))
+    assert active_set.solve_on(moved, both) is None
 
 
 def test_proxsuite_reuses_the_previous_active_set_only_while_it_is_optimal() -> None:

@@ -92,7 +92,7 @@ def test_lexicographic_with_a_conflicting_posture_level_is_consistent(metric: st
 
 M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos is ill-conditioned and proxsuite's "
                                  "iterations alone agree with the closed form to ~1.1e-8 relative, not 1e-8 (its "
-                                 "polishing or the active-set guess, one KKT solve, do)")
+                                 "refinement or the active-set guess, KKT solves on the active set, do)")
 
 
 def assert_qp_equals_closed_form(ctrl: wbc.Controller, cascade: str, check_oracle: bool) -> None:
@@ -128,13 +128,13 @@ def test_qp_equals_the_equality_constrained_closed_form(metric: str, cascade: st
     assert_qp_equals_closed_form(balance(metric, cascade, limits=False, posture=False), cascade, check_oracle=True)
 
 
-@pytest.mark.parametrize("polish", [pytest.param(False, marks=M2_SHORTFALL), True])
+@pytest.mark.parametrize("refine", [pytest.param(False, marks=M2_SHORTFALL), True])
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
-def test_proxsuite_without_the_active_set_guess_for_the_squared_inverse_inertia(cascade: str, polish: bool) -> None:
+def test_proxsuite_without_the_active_set_guess_for_the_squared_inverse_inertia(cascade: str, refine: bool) -> None:
     """N = M^-2 with every tick solved by proxsuite's iterations: ~1.1e-8 alone, within 1e-8 of the
-    equality-constrained closed form once polished (one KKT solve on the active set)."""
+    equality-constrained closed form once refined (the KKT point of its active set)."""
     ctrl = balance("M^-2", cascade, limits=False, posture=False)
-    ctrl.backend = ProxsuiteBackend(polish=polish, guess_active_set=False)
+    ctrl.backend = ProxsuiteBackend(refine=refine, guess_active_set=False)
     assert_qp_equals_closed_form(ctrl, cascade, check_oracle=False)
 
 

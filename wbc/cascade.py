@@ -28,10 +28,12 @@ A level that cannot be met exactly (conflict, singularity, an active
 inequality) is met in the least-squares sense: a first QP finds a minimiser
 ``x*`` of its residual under the constraints kept so far, the level is then
 imposed as ``E x = E x*`` and a second QP picks the ``H0``-closest point of
-that set (skipped where the set is one point, or where inequalities are
-imposed: there the first QP carries a vanishing ``H0`` term that makes ``x*``
-that point already, because the second QP would be degenerate on an active
-bound). When a level is full row rank and compatible with the ones kept
+that set (skipped where the set is one point). Where inequalities are imposed
+the first QP carries a vanishing ``H0`` term (:data:`STRICT_CONVEXITY`) that
+keeps it strictly convex; the second QP still makes the choice, because the
+solvers' tolerances cannot resolve that term (without it the torques of the
+same least-squares tick differed by up to 280 % between two runs of Example 2,
+with the same level residuals). When a level is full row rank and compatible with the ones kept
 before it, the first QP is skipped (checked by a Cholesky factorisation of the
 stacked rows' Gram matrix).
 """
@@ -282,19 +284,19 @@ class _Run:
         return None if sol is None else sol.x
 
     def least_squares(
-        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True, retarget: bool = True
+        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True
     ) -> tuple[list[Level], Array] | None:
         """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2``.
 
         Where inequalities are imposed, or the backend needs a strictly convex QP, the cost
-        gains ``eps ||x - x_ref||_H0^2`` with ``eps`` :data:`STRICT_CONVEXITY` relative: then
-        ``x*`` is (to that relative bias) the ``H0``-closest minimiser itself, and no second QP
-        is needed, which matters because with an active bound that second QP is degenerate.
+        gains ``eps ||x - x_ref||_H0^2`` with ``eps`` :data:`STRICT_CONVEXITY` relative, which
+        makes ``x*`` unique and, in exact arithmetic, the ``H0``-closest minimiser; at a relative
+        weight of 1e-12 the solvers' tolerances do not resolve that choice, which is why
+        :func:`_closest_or_unique` makes it by a QP of its own.
 
-        Returns ``eqs + [level]`` re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``):
-        consistent by construction, so its linearly dependent rows can be dropped without
-        changing the solution set; and ``x*``. Without ``retarget`` (no later QP needs those
-        levels) the list is empty, and its pivoted QR is saved.
+        Returns ``eqs + [level]`` re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``),
+        stacked as they are: consistent by construction, so that :func:`independent_rows` may
+        drop their dependent rows where a QP needs them independent; and ``x*``.
         """
         self.relaxed = True
         E, e = level
@@ -306,9 +308,7 @@ class _Run:
         sol = self.solve(H, g, eqs, slot + ":ls", bounded)
         if sol is None:
             return None
-        if not retarget:
-            return [], sol.x
-        return independent_rows([Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]]), sol.x
+        return [Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]], sol.x
 
 
 def _level_fits(hierarchy: Hierarchy, level: Level, kept: list[Level]) -> bool:
@@ -358,8 +358,7 @@ def _gauss(run: _Run) -> Array | None:
         fits = _level_fits(h, level, [])
         x_new = run.closest(x, [level], slot, bounded) if fits else None
         if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
-            # under inequalities x* is the answer (see _closest_or_unique): no re-targeted levels needed
-            met = run.least_squares(level, [], slot, x, bounded, retarget=not run.bounded(bounded))
+            met = run.least_squares(level, [], slot, x, bounded)
             x_new = None if met is None else _closest_or_unique(run, x, *met, slot, bounded)
         if x_new is None:
             return None
@@ -370,16 +369,24 @@ def _gauss(run: _Run) -> Array | None:
 
 
 def _closest_or_unique(
-    run: _Run, x_ref: Array, kept: list[Level], x_kept: Array, slot: str, bounded: bool = True
+    run: _Run, x_ref: Array, met: list[Level], x_kept: Array, slot: str, bounded: bool = True
 ) -> Array | None:
-    """``argmin ||x - x_ref||_H0`` on ``kept``, the levels re-targeted at ``x_kept``.
+    """``argmin ||x - x_ref||_H0`` on ``met``, the levels re-targeted at ``x_kept`` (stacked, see
+    :meth:`_Run.least_squares`): the tie-break among the least-squares minimisers.
 
-    No QP is needed when ``kept`` has ``n`` independent rows (``x_kept`` is its only point) or
-    when inequalities are imposed (``x_kept`` is already the regularised closest point, see
-    :meth:`_Run.least_squares`). Should that QP fail, ``x_kept`` is still an answer that meets
-    every level as well as possible; only the ``H0`` tie-break among its minimisers is lost.
+    Without inequalities the rows are reduced to independent ones first, and no QP is needed when
+    ``n`` remain (``x_kept`` is the only point). With inequalities the QP keeps the stacked rows
+    (the backends take consistent dependent rows: the active-set guess by its regularised KKT
+    matrix, proxsuite by its proximal steps) and starts from the previous tick's active set.
+    Should that QP fail, ``x_kept`` is still an answer that meets every level as well as
+    possible; only the ``H0`` tie-break among its minimisers is lost.
     """
-    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n or run.bounded(bounded):
+    if run.bounded(bounded):
+        h = run.hierarchy
+        sol = run.solve(h.cost, h.cost @ -x_ref, met, slot + ":tie", bounded)
+        return x_kept if sol is None else sol.x
+    kept = independent_rows(met)
+    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:
         return x_kept
     x = run.closest(x_ref, kept, slot, bounded)
     return x_kept if x is None else x
@@ -392,10 +399,11 @@ def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Ar
     hierarchy is kept, the lower levels are given up (the status says least squares)."""
     h = run.hierarchy
     x_kept: Array | None = None
-    last = len(h.levels) - 1
+    stacked: list[Level] = []
     for i in range(first, len(h.levels)):
-        retarget = i < last or not run.bounded(True)  # the last level's x* is the answer under inequalities
-        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference, retarget=retarget)
+        if stacked:  # the next level's QP keeps the ones above exactly, on independent rows
+            kept = independent_rows(stacked)
+        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
         if met is None:
             if x_kept is None and kept:  # the exact levels above still hold
                 x = run.closest(h.reference, kept, "lex:kept")
@@ -404,10 +412,10 @@ def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Ar
                     return _lexicographic_least_squares(run, [], 0)
                 return x
             return x_kept
-        kept, x_kept = met
+        stacked, x_kept = met
     if x_kept is None:
         return run.closest(h.reference, kept, "lex")
-    return _closest_or_unique(run, h.reference, kept, x_kept, "lex")
+    return _closest_or_unique(run, h.reference, stacked, x_kept, "lex")
 
 
 def _lexicographic(run: _Run) -> Array | None:

@@ -121,9 +121,9 @@ class Controller:
         ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
         or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`).
     solver:
-        ``"oracle"`` (the closed form), ``"proxsuite"`` (default), ``"proxsuite-polish"`` (proxsuite
-        refined on its active set: slower, exact to round-off on ill-conditioned costs), ``"osqp"``, or
-        ``"qpsolvers:<backend>"``.
+        ``"oracle"`` (the closed form), ``"proxsuite"`` (default: proxsuite with the KKT steps of
+        the active set, see :mod:`wbc.qp.backends`), ``"proxsuite-raw"`` (its iterations alone),
+        ``"osqp"``, or ``"qpsolvers:<backend>"``.
     cascade:
         ``"gauss"`` (Prop. 4) or ``"lexicographic"`` (see :mod:`wbc.cascade`).
     torque_limits:

@@ -40,6 +40,13 @@ Mask = npt.NDArray[np.bool_]
 #: tolerance of the stationarity, feasibility and multiplier-sign checks (normalised problem)
 TOLERANCE = 1e-9
 
+#: ``delta`` of the factorised KKT matrix's ``-delta I`` block: dependent but consistent constraint
+#: rows (the levels a least-squares stage re-targets, an active bound that repeats them) leave it
+#: regular. Its bias, ``delta |z|`` on the constraints, is taken out by :data:`REFINEMENT_STEPS`
+#: steps of iterative refinement on the system without it, whose residual is then checked
+DUAL_REGULARIZATION = 1e-12
+REFINEMENT_STEPS = 2
+
 
 class ActiveSet(NamedTuple):
     """Masks over the rows of ``C``: those held at ``u`` (``upper``) and at ``l`` (``lower``)."""
@@ -78,10 +85,19 @@ def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     kkt[:n, n:] = K.T
     kkt[n:, :n] = K
     rhs = np.concatenate([-problem.g, d])
-    *_, solution, info = scipy.linalg.lapack.dgesv(kkt, rhs)
+    regularized = kkt.copy()
+    regularized.flat[n * (n + m) + n :: n + m + 1] = -DUAL_REGULARIZATION  # the (2, 2) block: -delta I
+    lu, piv, info = scipy.linalg.lapack.dgetrf(regularized)
+    if info != 0:
+        return None
+    solution = np.zeros(n + m)
+    residual = rhs
+    for _ in range(1 + REFINEMENT_STEPS):  # iterative refinement towards the system without delta
+        step, info = scipy.linalg.lapack.dgetrs(lu, piv, residual)
+        solution = solution + step
+        residual = rhs - kkt @ solution
     if info != 0 or not np.isfinite(solution).all():
         return None
-    residual = kkt @ solution - rhs  # (n + m,), never empty
     if float(np.abs(residual).max()) > TOLERANCE * (1.0 + float(np.abs(rhs).max())):
         return None
     x = solution[:n]

@@ -7,12 +7,12 @@ and problem shape, built once and warm-started from the previous tick.
 =======================  ==================================  =========================
 solver name              backend                             tolerance (absolute)
 =======================  ==================================  =========================
-``proxsuite``            the previous tick's active set      round-off on a guessed tick;
-                         (or one a row away) if the KKT      else ``1e-12``, ``1e-9`` accepted
-                         conditions prove it optimal; else   at the iteration limit; a failed
-                         proxsuite dense ProxQP, warm start  QP is retried cold, then by daqp
-``proxsuite-polish``     the same, then one KKT solve on     round-off
-                         the active set (OSQP's polishing)
+``proxsuite``            the previous tick's active set      round-off where the KKT
+                         (or one a row away) if the KKT      conditions prove an active set;
+                         conditions prove it optimal; else   else ``1e-12``, ``1e-9`` accepted
+                         proxsuite dense ProxQP (warm        at the iteration limit; a failed
+                         start), refined on its active set   QP is retried cold, then by daqp
+``proxsuite-raw``        proxsuite's iterations alone        as above, without the KKT steps
 ``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
                                                              none set in ``QPSOLVERS_DEFAULTS``)
@@ -71,7 +71,7 @@ class ProxsuiteBackend(Backend):
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
-        rescue: bool = True, polish: bool = False, guess_active_set: bool = True,
+        rescue: bool = True, guess_active_set: bool = True, refine: bool = True,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
@@ -79,11 +79,11 @@ class ProxsuiteBackend(Backend):
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
-        self.polish = polish
-        # first try the slot's previous active set: one KKT solve, kept only when the KKT
-        # conditions prove it the minimiser (wbc.qp.active_set)
+        # before proxsuite, the slot's previous active set; after it, proxsuite's own: each
+        # searched by wbc.qp.active_set.solve_from, kept only when the KKT conditions prove it
         self.guess_active_set = guess_active_set
-        #: KKT solves spent searching from the guessed set before proxsuite (wbc.qp.active_set.solve_from)
+        self.refine = refine
+        #: KKT solves spent on each such search
         self.active_set_solves = 3
         self._active: dict[tuple[str, int, int, int], ActiveSet] = {}
         # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
@@ -124,14 +124,17 @@ class ProxsuiteBackend(Backend):
         return A, b, C, lo, hi
 
     def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """First, when ``guess_active_set``, the KKT point of the slot's previous active set, changed
-        by single rows in up to :attr:`active_set_solves` KKT solves (:func:`wbc.qp.active_set.solve_from`), if the KKT
-        conditions prove it the minimiser (status ``"solved on the previous active set"``).
-        Otherwise proxsuite, warm-started from the slot's previous solution with the preconditioner
-        of its first QP; should that fail, solved once more from scratch (a cold start and a fresh
-        preconditioner), which then becomes the slot's QP; should that fail too (or a fresh QP fail
-        at once), by the rescue backend (daqp), and the status says so; the slot then starts cold
-        at the next tick, with no active set to guess."""
+        """1. When ``guess_active_set``: the slot's previous active set, searched a row either way
+        (:func:`wbc.qp.active_set.solve_from`); a set the KKT conditions prove optimal is the
+        answer, at round-off (status ``"solved on the previous active set"``).
+        2. Otherwise proxsuite, warm-started from the slot's previous solution with the
+        preconditioner of its first QP; should that fail, once more from scratch (a cold start and
+        a fresh preconditioner), which then becomes the slot's QP; should that fail too (or a fresh
+        QP fail at once), the rescue backend (daqp), and the status says so.
+        3. When ``refine``: proxsuite's answer (good to its tolerances, ~1e-10 on a normalised
+        problem, which a least-squares stage's residual shows at ~1e-6 relative) is replaced by the
+        KKT point of its active set, searched as in 1, where that is proved optimal (status
+        ``"...; refined"``). The slot keeps the active set for the next tick."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         guess = self._active.get(key) if self.guess_active_set else None
         if guess is not None:
@@ -141,10 +144,16 @@ class ProxsuiteBackend(Backend):
                 return _finish(problem, point.x, True, GUESSED, 0)
         solution = self._solve_proxsuite(problem, key)
         qp = self._qps.get(key)  # gone after a rescue
-        if solution.found and qp is not None:
-            self._active[key] = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
-        else:
+        if not (solution.found and qp is not None):
             self._active.pop(key, None)
+            return solution
+        active = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
+        self._active[key] = active
+        if self.refine:
+            found = active_set.solve_from(problem, active, self.active_set_solves)
+            if found is not None:
+                point, self._active[key] = found
+                return _finish(problem, point.x, True, f"{solution.status}; refined", solution.iterations)
         return solution
 
     def _solve_proxsuite(self, problem: QPProblem, key: tuple[str, int, int, int]) -> QPSolution:
@@ -177,29 +186,12 @@ class ProxsuiteBackend(Backend):
         info = qp.results.info
         code = info.status
         if code == self._solved:
-            return _finish(problem, self._polished(problem, qp), True, "PROXQP_SOLVED", info.iter)
+            return _finish(problem, qp.results.x, True, "PROXQP_SOLVED", info.iter)
         status = str(code).rsplit(".", 1)[-1]
         ok = code == self._max_iter and max(info.pri_res, info.dua_res) <= self.accept_abs
         if ok:
             status = f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
-            return _finish(problem, self._polished(problem, qp), True, status, info.iter)
-        return _finish(problem, qp.results.x, False, status, info.iter)
-
-    def _polished(self, problem: QPProblem, qp: Any) -> Any:
-        """proxsuite's ``x`` refined by one KKT solve on the equalities and the inequalities its
-        multipliers mark active (as OSQP's polishing): the exact minimiser of that active set, kept
-        when it satisfies every constraint to 1e-9 and does not raise the objective; otherwise ``x``.
-        An ill-conditioned cost (``M^-2`` on a floating base) leaves proxsuite's ``x`` ~1e-8 off,
-        where this solve is at round-off."""
-        x = np.asarray(qp.results.x, dtype=float)
-        if not self.polish:
-            return x
-        z = np.asarray(qp.results.z, dtype=float) if problem.C.shape[0] else np.zeros(0)
-        point = active_set.solve_on(problem, ActiveSet.of_solution(problem, x, z))
-        if point is None or not active_set.feasible(problem, point.x):
-            return x
-        before = problem.objective(x)
-        return point.x if problem.objective(point.x) <= before + 1e-12 * (1.0 + abs(before)) else x
+        return _finish(problem, qp.results.x, ok, status, info.iter)
 
 
 class _DenseCsc:
@@ -305,15 +297,15 @@ class QpsolversBackend(Backend):
         return _finish(problem, sol.x, bool(sol.found), "found" if sol.found else "not found", 0)
 
 
-SOLVER_NAMES = ("oracle", "proxsuite", "proxsuite-polish", "osqp", "qpsolvers:<backend>")
+SOLVER_NAMES = ("oracle", "proxsuite", "proxsuite-raw", "osqp", "qpsolvers:<backend>")
 
 
 def make_backend(name: str) -> Backend:
     """The backend for a solver name (not ``"oracle"``, which needs no QP)."""
     if name == "proxsuite":
         return ProxsuiteBackend()
-    if name == "proxsuite-polish":
-        return ProxsuiteBackend(polish=True)
+    if name == "proxsuite-raw":
+        return ProxsuiteBackend(guess_active_set=False, refine=False)
     if name == "osqp":
         return OsqpBackend()
     if name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"):
