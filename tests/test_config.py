@@ -23,12 +23,10 @@ BAD = sorted((Path(__file__).parent / "data" / "bad_stacks").glob("*.yaml"))
 
 def assert_same_controller(a: wbc.Controller, b: wbc.Controller, q: np.ndarray, qd: np.ndarray, t: float) -> None:
     """Identical controllers build identical problems (to 1e-12) and give the same torques: to 1e-12 where
-    every level is met exactly. Where a level is met in least squares the answer is defined by its level
-    residuals (equal to 1e-8); the command among the minimisers is picked by a 1e-12-weighted metric term
-    under inequalities (cascade.STRICT_CONVEXITY), so it is defined to the solver's tolerance only. The same
-    problem solved twice, warm-started from different points, differs by up to ~2e-10 relative on an arm
-    (checked to 1e-8); on a floating base with a 32-row posture level in least squares under the contact and
-    torque limits, by up to ~5e-5 relative (known, see the floating-base issue): there only the residuals."""
+    every level is met exactly; to 1e-8 where a level is met in least squares (its residuals too), the
+    command among the minimisers being picked by the cascade's tie-break QP (before it, on a floating base
+    with a 32-row posture level in least squares under the contact and torque limits, the torques of two
+    such controllers differed by up to ~5e-5 relative on these states, up to 280 % along a run)."""
     pa, pb = a.build(q, qd, t), b.build(q, qd, t)
     assert len(pa.task_levels) == len(pb.task_levels)
     for (A1, b1), (A2, b2) in zip(pa.task_levels, pb.task_levels, strict=True):
@@ -41,8 +39,7 @@ def assert_same_controller(a: wbc.Controller, b: wbc.Controller, q: np.ndarray, 
         assert np.max(np.abs(ra.u - rb.u)) <= 1e-12 * max(1.0, float(np.max(np.abs(ra.u))))
         return
     assert np.allclose(ra.residuals, rb.residuals, rtol=1e-8, atol=1e-8)
-    if not a.robot.floating_base:
-        assert np.max(np.abs(ra.u - rb.u)) <= 1e-8 * max(1.0, float(np.max(np.abs(ra.u))))
+    assert np.max(np.abs(ra.u - rb.u)) <= 1e-8 * max(1.0, float(np.max(np.abs(ra.u))))
 
 
 def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, float]]:
