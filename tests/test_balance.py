@@ -48,9 +48,9 @@ def test_the_sway_stack_runs_10_s_on_mujoco() -> None:
 def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
     """The same stack by Prop. 4: level 0 is met; the levels below are disturbed by it (the sway error is
     ~1.5 cm RMS against 4e-5 m lexicographic, the posture drifts), as gauss semantics allow. The soles creep
-    0.73-0.93 mm over the 10 s (0.16 mm lexicographic; four runs from starts 1e-9 rad apart, this run being
-    chaotic enough that machines differ): checked below 2 mm. With the former yaw bound
-    |tau_z| <= mu min(lx, ly) f_z in place of the wrench cone, a sole slid 1.3-5.0 mm."""
+    0.12-0.15 mm over the 10 s (0.14-0.15 mm lexicographic; four runs from starts 1e-9 rad apart): checked
+    below 1 mm. Before the sole's exact wrench cone and the cascade's tie-break QP (which fixes the internal
+    force between the feet), a sole slid 1.3-5.0 mm here, and machines differed."""
     ctrl = wbc.load_stack("talos_balance")
     ctrl.cascade = "gauss"
     run = run_sway(ctrl, 10.0)
@@ -58,7 +58,7 @@ def test_the_sway_stack_under_gauss_keeps_its_balance_for_10_s() -> None:
     assert run.count(wbc.TickStatus.FALLBACK) == 0
     assert run.rms("com_height") < 1e-3 and run.rms("upright") < 1e-3
     assert run.rms("sway") < 0.05
-    assert max(run.foot_motion.values()) < 2e-3
+    assert max(run.foot_motion.values()) < 1e-3
 
 
 def test_lower_levels_never_degrade_balance_in_the_sway_stack() -> None:
