@@ -6,7 +6,7 @@
 # 0.08 x 0.04 m half-lengths, a margin inside the 0.1 x 0.05 m sole. Runs 10 s on MuJoCo:
 #   wbc run talos_balance --plant mujoco --duration 10
 robot: talos
-metric: torque  # with M^-1 the soles' centres of pressure go to their edges: see talos_balance_M-1.yaml
+metric: torque  # with M^-1 the soles creep more: see talos_balance_M-1.yaml
 solver: proxsuite
 cascade: lexicographic
 rate: 1000

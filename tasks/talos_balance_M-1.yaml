@@ -1,6 +1,6 @@
 # Example 2 of the paper on Talos with the metric M^-1 (S M^-1 S^T on the torques): as talos_balance, plus a
 # contact-force regularisation in the posture level (weight 1e-4, toward each foot's static share). Without it
-# this metric puts both feet's centres of pressure on the sole edges and the robot falls at 0.65 s.
+# the soles creep 1.1-1.2 mm over the 10 s (0.14 mm with it); before the cascade's tie-break QP it fell at 0.65 s.
 # Both soles in 6D contact. Level 0 "balance": the pelvis upright and the CoM height held.
 # Level 1 "gait": the CoM sways 5 cm to either side at 0.5 Hz (faded in over 1 s from rest).
 # Level 2: the rest posture, at acceleration level. The joint space compensates gravity with the

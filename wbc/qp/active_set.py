@@ -12,8 +12,11 @@ solve gives the point and multipliers of that active set ``W``:
 with the multipliers' sign convention ``H x + g + A^T y + C^T z = 0`` (``z = 0`` off ``W``).
 Complementarity then holds by construction, and ``x`` is a minimiser of the QP exactly when
 
-- stationarity and the equalities hold to round-off (the solve was accurate: the matrix is
-  singular when ``W`` holds dependent rows, or ``H`` is singular on the constraints' null space);
+- stationarity and the equalities hold to round-off (the solve was accurate). The matrix is
+  factorised with a tiny ``-delta I`` in its lower right block (:data:`DUAL_REGULARIZATION`),
+  so that dependent but consistent rows in ``A, C_W`` are solved, not refused, and refined
+  iteratively on the system without it; inconsistent rows, or ``H`` singular on the
+  constraints' null space, fail this check;
 - every row of ``C`` is within its bounds (primal feasibility);
 - ``z >= 0`` on the upper bounds and ``z <= 0`` on the lower ones (dual feasibility),
 
