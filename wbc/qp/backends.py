@@ -41,6 +41,8 @@ INSTALL_HINTS = {
 
 #: the status of a QP solved by the slot's previous active set (:mod:`wbc.qp.active_set`)
 GUESSED = "solved on the previous active set"
+
+
 def _require(module: str, install: str) -> None:
     if importlib.util.find_spec(module) is None:
         raise BackendNotInstalled(f"QP backend {module!r} is not installed; install it with: {install}")
@@ -132,8 +134,8 @@ class ProxsuiteBackend(Backend):
         a fresh preconditioner), which then becomes the slot's QP; should that fail too (or a fresh
         QP fail at once), the rescue backend (daqp), and the status says so.
         3. When ``refine``: proxsuite's answer (good to its tolerances, ~1e-10 on a normalised
-        problem, which a least-squares stage's residual shows at ~1e-6 relative) is replaced by the
-        KKT point of its active set, searched as in 1, where that is proved optimal (status
+        problem) is replaced by the KKT point of its active set, searched as in 1, where that is
+        proved optimal (status
         ``"...; refined"``). The slot keeps the active set for the next tick."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         guess = self._active.get(key) if self.guess_active_set else None
