@@ -48,7 +48,7 @@ TOLERANCE = 1e-9
 #: regular. Its bias, ``delta |z|`` on the constraints, is taken out by :data:`REFINEMENT_STEPS`
 #: steps of iterative refinement on the system without it, whose residual is then checked
 DUAL_REGULARIZATION = 1e-12
-REFINEMENT_STEPS = 2
+REFINEMENT_STEPS = 1
 
 
 class ActiveSet(NamedTuple):
@@ -80,35 +80,41 @@ def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     accurate (a singular or nearly singular matrix) or not finite."""
     H, A, C = problem.H, problem.A, problem.C
     up, lo = active.upper, active.lower
-    K = np.vstack([A, C[up], C[lo]])
-    d = np.concatenate([problem.b, problem.u[up], problem.l[lo]])
+    n_up, n_lo = int(np.count_nonzero(up)), int(np.count_nonzero(lo))
+    if n_up or n_lo:
+        K = np.vstack([A, C[up], C[lo]])
+        d = np.concatenate([problem.b, problem.u[up], problem.l[lo]])
+    else:
+        K, d = A, problem.b
     n, m = problem.n, K.shape[0]
-    kkt = np.zeros((n + m, n + m))
+    kkt = np.empty((n + m, n + m))
     kkt[:n, :n] = H
     kkt[:n, n:] = K.T
     kkt[n:, :n] = K
+    kkt[n:, n:] = 0.0
+    kkt.flat[n * (n + m) + n :: n + m + 1] = -DUAL_REGULARIZATION  # the (2, 2) block: -delta I
     rhs = np.concatenate([-problem.g, d])
-    regularized = kkt.copy()
-    regularized.flat[n * (n + m) + n :: n + m + 1] = -DUAL_REGULARIZATION  # the (2, 2) block: -delta I
-    lu, piv, info = scipy.linalg.lapack.dgetrf(regularized)
+    lu, piv, info = scipy.linalg.lapack.dgetrf(kkt)
     if info != 0:
         return None
-    solution = np.zeros(n + m)
-    residual = rhs
-    for _ in range(1 + REFINEMENT_STEPS):  # iterative refinement towards the system without delta
-        step, info = scipy.linalg.lapack.dgetrs(lu, piv, residual)
-        solution = solution + step
+    solution, info = scipy.linalg.lapack.dgetrs(lu, piv, rhs)
+    for _ in range(REFINEMENT_STEPS):  # iterative refinement towards the system without delta
         residual = rhs - kkt @ solution
+        residual[n:] -= DUAL_REGULARIZATION * solution[n:]
+        step, info = scipy.linalg.lapack.dgetrs(lu, piv, residual)
+        solution += step
+    residual = kkt @ solution - rhs
+    residual[n:] += DUAL_REGULARIZATION * solution[n:]  # that of the system without delta
     if info != 0 or not np.isfinite(solution).all():
         return None
     if float(np.abs(residual).max()) > TOLERANCE * (1.0 + float(np.abs(rhs).max())):
         return None
-    x = solution[:n]
     z = np.zeros(C.shape[0])
-    n_eq, n_up = A.shape[0], int(np.count_nonzero(up))
-    z[up] = solution[n + n_eq : n + n_eq + n_up]
-    z[lo] = solution[n + n_eq + n_up :]
-    return KktPoint(x, z)
+    if n_up or n_lo:
+        start = n + A.shape[0]
+        z[up] = solution[start : start + n_up]
+        z[lo] = solution[start + n_up :]
+    return KktPoint(solution[:n], z)
 
 
 def feasible(problem: QPProblem, x: Array) -> bool:
