@@ -217,9 +217,11 @@ class _Run:
     relaxed: bool = False
     failure: str = ""
 
-    def solve(self, H: Array, g: Array, eqs: list[Level], slot: str, bounded: bool = True) -> QPSolution | None:
+    def solve(
+        self, H: Array, g: Array, eqs: list[Level], slot: str, bounded: bool = True, start: Array | None = None
+    ) -> QPSolution | None:
         """One QP: ``min 1/2 x^T H x + g^T x`` s.t. ``eqs``, the hard equality and (if ``bounded``)
-        the inequalities.
+        the inequalities; ``start`` a feasible point near the answer, for the backend.
 
         The problem is normalised before the backend sees it (the cost by its largest diagonal
         entry or gradient entry, every constraint row to unit norm), which leaves the solution
@@ -242,7 +244,7 @@ class _Run:
             C, lo, hi = (*_empty_rows(h.n), _EMPTY)
         # one scalar for the objective: its largest curvature or slope becomes 1 (never <= 0: H is PSD)
         scale = 1.0 / max(float(H.diagonal().max()), float(np.abs(g).max()), 1e-300)
-        sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot)
+        sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot, start)
         self.qp_count += 1
         if not sol.found:
             self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
@@ -377,13 +379,14 @@ def _closest_or_unique(
     Without inequalities the rows are reduced to independent ones first, and no QP is needed when
     ``n`` remain (``x_kept`` is the only point). With inequalities the QP keeps the stacked rows
     (the backends take consistent dependent rows: the active-set guess by its regularised KKT
-    matrix, proxsuite by its proximal steps) and starts from the previous tick's active set.
+    matrix, proxsuite by its proximal steps) and starts from the previous tick's active set, or
+    from the bounds active at ``x_kept``, a feasible point of it.
     Should that QP fail, ``x_kept`` is still an answer that meets every level as well as
     possible; only the ``H0`` tie-break among its minimisers is lost.
     """
     if run.bounded(bounded):
         h = run.hierarchy
-        sol = run.solve(h.cost, h.cost @ -x_ref, met, slot + ":tie", bounded)
+        sol = run.solve(h.cost, h.cost @ -x_ref, met, slot + ":tie", bounded, start=x_kept)
         return x_kept if sol is None else sol.x
     kept = independent_rows(met)
     if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:

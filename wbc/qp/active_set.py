@@ -43,6 +43,10 @@ Mask = npt.NDArray[np.bool_]
 #: tolerance of the stationarity, feasibility and multiplier-sign checks (normalised problem)
 TOLERANCE = 1e-9
 
+#: tolerance of the KKT point's equalities (and active bounds), relative to the largest right-hand
+#: side: tighter than :data:`TOLERANCE`, since a later QP may hold a least-squares level at this point
+CONSTRAINT_TOLERANCE = 1e-12
+
 #: ``delta`` of the factorised KKT matrix's ``-delta I`` block: dependent but consistent constraint
 #: rows (the levels a least-squares stage re-targets, an active bound that repeats them) leave it
 #: regular. Its bias, ``delta |z|`` on the constraints, is taken out by :data:`REFINEMENT_STEPS`
@@ -56,6 +60,14 @@ class ActiveSet(NamedTuple):
 
     upper: Mask
     lower: Mask
+
+    @staticmethod
+    def at_point(problem: QPProblem, x: Array) -> ActiveSet:
+        """The rows at a bound at ``x`` (to :data:`TOLERANCE`, relative to the bound's size)."""
+        cx = problem.C @ x
+        at_upper = problem.u - cx <= TOLERANCE * (1.0 + np.abs(problem.u))
+        at_lower = cx - problem.l <= TOLERANCE * (1.0 + np.abs(problem.l))
+        return ActiveSet(at_upper, at_lower & ~at_upper)
 
     @staticmethod
     def of_solution(problem: QPProblem, x: Array, z: Array) -> ActiveSet:
@@ -107,7 +119,10 @@ def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     residual[n:] += DUAL_REGULARIZATION * solution[n:]  # that of the system without delta
     if info != 0 or not np.isfinite(solution).all():
         return None
-    if float(np.abs(residual).max()) > TOLERANCE * (1.0 + float(np.abs(rhs).max())):
+    # stationarity to TOLERANCE of the gradient's size, the constraints to CONSTRAINT_TOLERANCE of theirs
+    if float(np.abs(residual[:n]).max()) > TOLERANCE * (1.0 + float(np.abs(problem.g).max(initial=0.0))):
+        return None
+    if m and float(np.abs(residual[n:]).max()) > CONSTRAINT_TOLERANCE * (1.0 + float(np.abs(d).max())):
         return None
     z = np.zeros(C.shape[0])
     if n_up or n_lo:

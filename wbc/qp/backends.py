@@ -56,8 +56,9 @@ class Backend(ABC):
     needs_strictly_convex: bool = False
 
     @abstractmethod
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """Solve ``problem``; never raises on a failed solve (``found`` is False instead)."""
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+        """Solve ``problem``; never raises on a failed solve (``found`` is False instead). ``start``,
+        when given, is a point known to be feasible and near the answer, which a backend may use."""
 
 
 def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
@@ -125,10 +126,11 @@ class ProxsuiteBackend(Backend):
         C, lo, hi = (problem.C, problem.l, problem.u) if problem.C.shape[0] else (None, None, None)
         return A, b, C, lo, hi
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """1. When ``guess_active_set``: the slot's previous active set, searched a row either way
-        (:func:`wbc.qp.active_set.solve_from`); a set the KKT conditions prove optimal is the
-        answer, at round-off (status ``"solved on the previous active set"``).
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+        """1. When ``guess_active_set``: the slot's previous active set, then the rows at a bound at
+        ``start`` (if given), each searched a row either way (:func:`wbc.qp.active_set.solve_from`);
+        a set the KKT conditions prove optimal is the answer, at round-off (status
+        ``"solved on the previous active set"``).
         2. Otherwise proxsuite, warm-started from the slot's previous solution with the
         preconditioner of its first QP; should that fail, once more from scratch (a cold start and
         a fresh preconditioner), which then becomes the slot's QP; should that fail too (or a fresh
@@ -138,8 +140,13 @@ class ProxsuiteBackend(Backend):
         proved optimal (status
         ``"...; refined"``). The slot keeps the active set for the next tick."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
-        guess = self._active.get(key) if self.guess_active_set else None
-        if guess is not None:
+        guesses = []
+        if self.guess_active_set:
+            previous = self._active.get(key)
+            guesses = [previous] if previous is not None else []
+            if start is not None:
+                guesses.append(ActiveSet.at_point(problem, start))
+        for guess in guesses:
             found = active_set.solve_from(problem, guess, self.active_set_solves)
             if found is not None:
                 point, self._active[key] = found
@@ -239,7 +246,7 @@ class OsqpBackend(Backend):
         )
         self._solvers: dict[tuple[str, int, int], tuple[Any, _DenseCsc, _DenseCsc]] = {}
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
         K = np.vstack([problem.A, problem.C])
         lo = np.concatenate([problem.b, problem.l])
         hi = np.concatenate([problem.b, problem.u])
@@ -283,7 +290,7 @@ class QpsolversBackend(Backend):
         self.needs_strictly_convex = solver not in ("proxqp", "osqp", "clarabel", "piqp", "scs")
         self.options = options
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
         finite_hi, finite_lo = np.isfinite(problem.u), np.isfinite(problem.l)
         G = np.vstack([problem.C[finite_hi], -problem.C[finite_lo]])
         h = np.concatenate([problem.u[finite_hi], -problem.l[finite_lo]])
