@@ -84,7 +84,7 @@ def test_dependent_active_rows_are_solved_when_consistent_and_refused_when_not()
 def test_proxsuite_reuses_the_previous_active_set_only_while_it_is_optimal() -> None:
     """The same QP twice: the second is the KKT point of the first's active set (no iteration), equal to the
     reference. A QP whose bounds moved so that the set changes: proxsuite again, still the reference."""
-    backend = ProxsuiteBackend()
+    backend = ProxsuiteBackend(kkt_min_variables=0)
     problem = random_qp(7)
     x_star = reference(problem)
     first = backend.solve(problem, "slot")
@@ -98,7 +98,7 @@ def test_proxsuite_reuses_the_previous_active_set_only_while_it_is_optimal() -> 
     solved = backend.solve(moved, "slot")
     assert solved.found and solved.status != GUESSED
     np.testing.assert_allclose(solved.x, x_moved, atol=1e-7)
-    off = ProxsuiteBackend(guess_active_set=False)
+    off = ProxsuiteBackend(guess_active_set=False, kkt_min_variables=0)
     off.solve(problem, "slot")
     assert off.solve(problem, "slot").status != GUESSED
 

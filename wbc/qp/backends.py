@@ -74,7 +74,7 @@ class ProxsuiteBackend(Backend):
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
-        rescue: bool = True, guess_active_set: bool = True, refine: bool = True,
+        rescue: bool = True, guess_active_set: bool = True, refine: bool = True, kkt_min_variables: int = 16,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
@@ -86,6 +86,10 @@ class ProxsuiteBackend(Backend):
         # searched by wbc.qp.active_set.solve_from, kept only when the KKT conditions prove it
         self.guess_active_set = guess_active_set
         self.refine = refine
+        # ... on QPs of at least this many variables: below it proxsuite's warm solve is the cheaper
+        # (the 7-DOF arm: ~20 us against ~30 us for the KKT steps; Talos, 50 variables: ~150-400 us
+        # against ~110 us), and its 1e-12 tolerance is met on such small problems anyway
+        self.kkt_min_variables = kkt_min_variables
         #: KKT solves spent on each such search
         self.active_set_solves = 3
         self._active: dict[tuple[str, int, int, int], ActiveSet] = {}
@@ -137,11 +141,13 @@ class ProxsuiteBackend(Backend):
         QP fail at once), the rescue backend (daqp), and the status says so.
         3. When ``refine``: proxsuite's answer (good to its tolerances, ~1e-10 on a normalised
         problem) is replaced by the KKT point of its active set, searched as in 1, where that is
-        proved optimal (status
-        ``"...; refined"``). The slot keeps the active set for the next tick."""
+        proved optimal (status ``"...; refined"``). The slot keeps the active set for the next tick.
+
+        Steps 1 and 3 are taken on QPs of at least ``kkt_min_variables`` variables only."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
+        kkt = problem.n >= self.kkt_min_variables
         guesses = []
-        if self.guess_active_set:
+        if self.guess_active_set and kkt:
             previous = self._active.get(key)
             guesses = [previous] if previous is not None else []
             if start is not None:
@@ -153,12 +159,12 @@ class ProxsuiteBackend(Backend):
                 return _finish(problem, point.x, True, GUESSED, 0)
         solution = self._solve_proxsuite(problem, key)
         qp = self._qps.get(key)  # gone after a rescue
-        if not (solution.found and qp is not None):
+        if not (solution.found and qp is not None and kkt):
             self._active.pop(key, None)
             return solution
         active = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
         self._active[key] = active
-        if self.refine:
+        if self.refine and kkt:
             found = active_set.solve_from(problem, active, self.active_set_solves)
             if found is not None:
                 point, self._active[key] = found
