@@ -164,9 +164,9 @@ class TimedBackend(Backend):
         self.needs_strictly_convex = inner.needs_strictly_convex
         self.elapsed_ns = 0
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "", start: np.ndarray | None = None) -> QPSolution:
         t0 = time.perf_counter_ns()
-        solution = self.inner.solve(problem, slot)
+        solution = self.inner.solve(problem, slot, start)
         self.elapsed_ns += time.perf_counter_ns() - t0
         return solution
 
