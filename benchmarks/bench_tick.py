@@ -162,11 +162,13 @@ class TimedBackend(Backend):
         self.inner = inner
         self.name = inner.name
         self.needs_strictly_convex = inner.needs_strictly_convex
+        self.accepts_start = inner.accepts_start
         self.elapsed_ns = 0
 
     def solve(self, problem: QPProblem, slot: str = "", start: np.ndarray | None = None) -> QPSolution:
         t0 = time.perf_counter_ns()
-        solution = self.inner.solve(problem, slot, start)
+        solution = self.inner.solve(problem, slot) if start is None else self.inner.solve(  # type: ignore[call-arg]
+            problem, slot, start=start)
         self.elapsed_ns += time.perf_counter_ns() - t0
         return solution
 

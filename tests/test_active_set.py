@@ -130,3 +130,26 @@ def test_a_guess_a_row_away_is_corrected_and_never_answered_wrongly() -> None:
                 recovered += 1
                 np.testing.assert_allclose(found[0].x, x_star, atol=1e-7 * (1.0 + np.max(np.abs(x_star))))
     assert tried >= 60 and recovered >= 0.75 * tried, (recovered, tried)  # measured: 65 of 80
+
+
+def test_infinite_bounds_are_never_active_and_never_hide_a_violation() -> None:
+    """One-sided rows (the other side +-inf, as QPProblem.make leaves them): the masks never hold an infinite
+    side, and a point returned from any guess is the minimiser (daqp on the finite sides)."""
+    for seed in range(30):
+        base = random_qp(seed, pull=1.0)
+        rng = np.random.default_rng(seed)
+        upper_open = rng.random(base.C.shape[0]) < 0.4
+        problem = base._replace(u=np.where(upper_open, np.inf, base.u), l=np.where(~upper_open, -np.inf, base.l))
+        finite_up, finite_lo = np.isfinite(problem.u), np.isfinite(problem.l)
+        G = np.vstack([problem.C[finite_up], -problem.C[finite_lo]])
+        h = np.concatenate([problem.u[finite_up], -problem.l[finite_lo]])
+        x_star = qpsolvers.solve_qp(problem.H, problem.g, G, h, problem.A, problem.b, solver="daqp")
+        at = ActiveSet.at_point(problem, x_star)
+        assert not np.any(at.upper & upper_open) and not np.any(at.lower & ~upper_open)
+        empty = ActiveSet(np.zeros_like(upper_open), np.zeros_like(upper_open))
+        for guess in (empty, at):
+            found = active_set.solve_from(problem, guess, solves=5)
+            if found is not None:
+                assert active_set.feasible(problem, found[0].x)
+                np.testing.assert_allclose(found[0].x, x_star, atol=1e-7 * (1.0 + np.max(np.abs(x_star))))
+        assert active_set.solve_from(problem, at) is not None

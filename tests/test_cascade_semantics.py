@@ -79,3 +79,48 @@ def test_hierarchy_saves_and_replays(tmp_path: object, arm: wbc.Robot) -> None:
     problem.hierarchy.save(path)
     replay = solve_cascade(Hierarchy.load(path), "gauss", ProxsuiteBackend())
     assert np.allclose(replay.x, ctrl.solve(q, qd, 0.0).u, rtol=1e-9, atol=1e-9)
+
+
+class _SpoiledTieBreak(ProxsuiteBackend):
+    """proxsuite whose tie-break answers are moved 1e-6 off the least-squares minimisers."""
+
+    def solve(self, problem, slot="", start=None):  # type: ignore[no-untyped-def]
+        solution = super().solve(problem, slot, start)
+        if slot.endswith(":tie"):
+            return solution._replace(x=solution.x + 1e-6)
+        return solution
+
+
+class _OldSignature(wbc.qp.backends.Backend):
+    """A user backend written before ``start`` existed: ``solve(problem, slot)`` only."""
+
+    name = "old"
+
+    def __init__(self) -> None:
+        self.inner = ProxsuiteBackend()
+
+    def solve(self, problem, slot=""):  # type: ignore[no-untyped-def]
+        return self.inner.solve(problem, slot)
+
+
+def test_a_tie_break_that_leaves_the_minimisers_is_not_taken(arm: wbc.Robot) -> None:
+    """Lexicographic with torque limits, levels in conflict: the tie-break QP's answer is kept only when it
+    meets the re-targeted levels; moved off them, the least-squares minimiser is the answer (same residuals
+    as an unspoilt solve, to 1e-8). A backend without the ``start`` argument still runs these ticks."""
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(10):
+        seed = int(rng.integers(0, 2**31))
+        ctrl = build_stack(arm, 3, np.random.default_rng(seed), cascade="lexicographic", torque_limits=True)
+        q, qd = arm.random_state(rng)
+        plain = ctrl.solve(q, qd, 0.0)
+        if plain.status is not wbc.TickStatus.LEAST_SQUARES:
+            continue
+        checked += 1
+        for backend in (_SpoiledTieBreak(), _OldSignature()):
+            ctrl.backend = backend
+            other = ctrl.solve(q, qd, 0.0)
+            assert other.status is wbc.TickStatus.LEAST_SQUARES
+            np.testing.assert_allclose(other.residuals, plain.residuals, rtol=1e-8, atol=1e-8)
+        ctrl.backend = ProxsuiteBackend()
+    assert checked >= 3

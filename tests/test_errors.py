@@ -169,7 +169,7 @@ def test_singular_level_gives_a_finite_least_squares_command(panda: wbc.Robot) -
 class FailingBackend(Backend):
     name = "failing"
 
-    def solve(self, problem: QPProblem, slot: str = "", start: np.ndarray | None = None) -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
         return QPSolution(np.full(problem.n, np.nan), False, "made to fail", 0)
 
 

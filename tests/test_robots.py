@@ -44,6 +44,17 @@ def test_from_pinocchio() -> None:
     assert "effector_body" in robot.frame_names
 
 
+def test_terms_keep_their_own_configuration() -> None:
+    """M^-1 is computed on first use: from the configuration the tick was built at, not from the caller's
+    array changed in place afterwards."""
+    robot = wbc.load_robot("panda")
+    q = robot.q_rest.copy()
+    terms = robot.terms(q, np.zeros(robot.nv))
+    M = terms.M.copy()
+    q += 0.5
+    np.testing.assert_allclose(terms.Minv @ M, np.eye(robot.nv), atol=1e-9)
+
+
 @pytest.mark.parametrize("bad, what", [
     ("pandas", "unknown robot 'pandas'; shipped robots are: .*panda.*talos_arm"),
     ("nowhere.urdf", "does not exist"),

@@ -28,7 +28,7 @@ A level that cannot be met exactly (conflict, singularity, an active
 inequality) is met in the least-squares sense: a first QP finds a minimiser
 ``x*`` of its residual under the constraints kept so far, the level is then
 imposed as ``E x = E x*`` and a second QP picks the ``H0``-closest point of
-that set (skipped where the set is one point). Where inequalities are imposed
+that set (skipped, without inequalities, where the set is one point). Where inequalities are imposed
 the first QP carries a vanishing ``H0`` term (:data:`STRICT_CONVEXITY`) that
 keeps it strictly convex; the second QP still makes the choice, because the
 solvers' tolerances cannot resolve that term (without it the torques of the
@@ -244,7 +244,11 @@ class _Run:
             C, lo, hi = (*_empty_rows(h.n), _EMPTY)
         # one scalar for the objective: its largest curvature or slope becomes 1 (never <= 0: H is PSD)
         scale = 1.0 / max(float(H.diagonal().max()), float(np.abs(g).max()), 1e-300)
-        sol = self.backend.solve(QPProblem(scale * H, scale * g, A, b, C, lo, hi), slot, start)
+        qp = QPProblem(scale * H, scale * g, A, b, C, lo, hi)
+        if start is not None and self.backend.accepts_start:
+            sol = self.backend.solve(qp, slot, start=start)  # type: ignore[call-arg]
+        else:
+            sol = self.backend.solve(qp, slot)
         self.qp_count += 1
         if not sol.found:
             self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
@@ -378,21 +382,48 @@ def _closest_or_unique(
 
     Without inequalities the rows are reduced to independent ones first, and no QP is needed when
     ``n`` remain (``x_kept`` is the only point). With inequalities the QP keeps the stacked rows
-    (the backends take consistent dependent rows: the active-set guess by its regularised KKT
-    matrix, proxsuite by its proximal steps) and starts from the previous tick's active set, or
-    from the bounds active at ``x_kept``, a feasible point of it.
-    Should that QP fail, ``x_kept`` is still an answer that meets every level as well as
-    possible; only the ``H0`` tie-break among its minimisers is lost.
+    (the active-set guess takes consistent dependent rows by its regularised KKT matrix) and starts
+    from the previous tick's active set, or from the bounds active at ``x_kept``, a feasible point
+    of it. Its answer is kept only if it meets the re-targeted levels, the hard equality and the
+    inequalities as well as ``x_kept`` does (:func:`_keeps`). Should that QP fail (proxsuite calls
+    some of these degenerate QPs infeasible: ~5 % of the gauss Example 2 ticks, after ~3 ms), or its
+    answer not be kept, ``x_kept`` is still an answer that meets every level as well as possible;
+    only the ``H0`` tie-break among its minimisers is lost.
     """
     if run.bounded(bounded):
         h = run.hierarchy
         sol = run.solve(h.cost, h.cost @ -x_ref, met, slot + ":tie", bounded, start=x_kept)
-        return x_kept if sol is None else sol.x
+        return sol.x if sol is not None and _keeps(run, met, x_kept, sol.x) else x_kept
     kept = independent_rows(met)
     if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:
         return x_kept
     x = run.closest(x_ref, kept, slot, bounded)
     return x_kept if x is None else x
+
+
+def _keeps(run: _Run, met: list[Level], x_kept: Array, x: Array) -> bool:
+    """``x`` meets the re-targeted levels ``met`` to 1e-9 of their size, and the hard equality and
+    the inequalities no worse than ``x_kept`` (plus 1e-9 of their size): the tie-break QP moved
+    along the minimisers, not off them (a rescue's answer may break them by ~4e-9)."""
+    h = run.hierarchy
+
+    def off(E: Array, e: Array, y: Array) -> float:
+        return float(np.max(np.abs(E @ y - e), initial=0.0))
+
+    for lv in met:
+        if off(lv.E, lv.e, x) > 1e-9 * (1.0 + float(np.max(np.abs(lv.e), initial=0.0))):
+            return False
+    if h.equality is not None:
+        E, e = h.equality
+        if off(E, e, x) > off(E, e, x_kept) + 1e-9 * (1.0 + float(np.max(np.abs(e), initial=0.0))):
+            return False
+    if h.inequality is not None:
+        C, lo, hi = h.inequality
+        cx = C @ x
+        tol = 1e-9 * (1.0 + np.abs(cx))
+        if np.any(cx < lo - tol) or np.any(cx > hi + tol):
+            return False
+    return True
 
 
 def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Array | None:

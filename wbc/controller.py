@@ -266,7 +266,9 @@ class Controller:
 
     def remove_contact(self, name: str, t: float | None = None, duration: float = 0.0) -> None:
         """Remove a contact now, or ramp its force bounds down to zero over ``[t, t + duration]`` [s],
-        after which it is gone; the ramp keeps the torques from jumping."""
+        after which it is gone; the ramp keeps the torques from jumping. It is dropped at the first
+        :meth:`build` at or after the ramp's end (a replay from an earlier ``t`` does not bring it
+        back: add it again)."""
         if name not in self._contacts:
             raise ConfigurationError(f"no contact named {name!r}; contacts: {list(self._contacts)}")
         if t is None:

@@ -165,7 +165,7 @@ class Robot:
         (:attr:`Terms.Minv`). The result refers to this robot's data and is
         valid until the next call.
         """
-        q = self.check_q(q)
+        q = self.check_q(q).copy()  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)

@@ -20,9 +20,12 @@ Complementarity then holds by construction, and ``x`` is a minimiser of the QP e
 - every row of ``C`` is within its bounds (primal feasibility);
 - ``z >= 0`` on the upper bounds and ``z <= 0`` on the lower ones (dual feasibility),
 
-which are the KKT conditions, sufficient for a convex QP. Each is checked to :data:`TOLERANCE`,
-absolute on a problem normalised as the cascade hands it over (unit constraint rows, the cost's
-largest entry 1; see :meth:`wbc.cascade._Run.solve`). A control loop's active set seldom changes
+which are the KKT conditions, sufficient for a convex QP. On a problem normalised as the cascade
+hands it over (unit constraint rows, the cost's largest entry 1; see :meth:`wbc.cascade._Run.solve`)
+stationarity and the multiplier signs are checked to :data:`TOLERANCE` (absolute), the bounds to
+:data:`TOLERANCE` relative to each bound's size, the equalities and active bounds of the KKT system
+to :data:`CONSTRAINT_TOLERANCE` relative to the largest right-hand side. An infinite bound is never
+active. A control loop's active set seldom changes
 from one tick to the next, so that the previous tick's set, or one a row or two away from it
 (:func:`solve_from`), is usually the answer: a solve or two of the ``(n + m) x (n + m)`` KKT
 matrix, at round-off, in place of an iterative QP solve.
@@ -65,8 +68,7 @@ class ActiveSet(NamedTuple):
     def at_point(problem: QPProblem, x: Array) -> ActiveSet:
         """The rows at a bound at ``x`` (to :data:`TOLERANCE`, relative to the bound's size)."""
         cx = problem.C @ x
-        at_upper = problem.u - cx <= TOLERANCE * (1.0 + np.abs(problem.u))
-        at_lower = cx - problem.l <= TOLERANCE * (1.0 + np.abs(problem.l))
+        at_upper, at_lower = _at_bounds(problem, cx)
         return ActiveSet(at_upper, at_lower & ~at_upper)
 
     @staticmethod
@@ -75,9 +77,17 @@ class ActiveSet(NamedTuple):
         size) whose multiplier ``z`` pushes against it: ``z > 0`` upper, ``z < 0`` lower. The sign
         alone is not enough: an iterative solver leaves multipliers of ~1e-77 on inactive rows."""
         cx = problem.C @ x
-        at_upper = problem.u - cx <= TOLERANCE * (1.0 + np.abs(problem.u))
-        at_lower = cx - problem.l <= TOLERANCE * (1.0 + np.abs(problem.l))
+        at_upper, at_lower = _at_bounds(problem, cx)
         return ActiveSet(at_upper & (z > 0.0), at_lower & (z < 0.0))
+
+
+def _at_bounds(problem: QPProblem, cx: Array) -> tuple[Mask, Mask]:
+    """The rows of ``C x`` (given) at their finite upper and lower bounds, to :data:`TOLERANCE`
+    relative to the bound's size (an infinite side is never active)."""
+    with np.errstate(invalid="ignore"):  # inf - inf on an infinite side, masked below
+        at_upper = (problem.u - cx <= TOLERANCE * (1.0 + np.abs(problem.u))) & np.isfinite(problem.u)
+        at_lower = (cx - problem.l <= TOLERANCE * (1.0 + np.abs(problem.l))) & np.isfinite(problem.l)
+    return at_upper, at_lower
 
 
 class KktPoint(NamedTuple):
@@ -173,13 +183,14 @@ def solve_from(problem: QPProblem, guess: ActiveSet, solves: int = 3) -> tuple[K
         if not problem.C.shape[0]:
             return point, active
         cx = problem.C @ point.x
-        over = (cx - problem.u) / (1.0 + np.abs(problem.u))
-        under = (problem.l - cx) / (1.0 + np.abs(problem.l))
+        with np.errstate(invalid="ignore"):  # inf / inf on an infinite side: never violated
+            over = np.where(np.isfinite(problem.u), (cx - problem.u) / (1.0 + np.abs(problem.u)), -np.inf)
+            under = np.where(np.isfinite(problem.l), (problem.l - cx) / (1.0 + np.abs(problem.l)), -np.inf)
         z = point.z
         wrong = np.where(active.upper, -z, 0.0) + np.where(active.lower, z, 0.0)
         i, j, k = int(np.argmax(over)), int(np.argmax(under)), int(np.argmax(wrong))
         infeasible, misdirected = max(over[i], under[j]) > TOLERANCE, wrong[k] > TOLERANCE
-        if not (infeasible or misdirected):
+        if not (infeasible or misdirected) and optimal(problem, point, active):
             return point, active
         if infeasible:  # the most violated row joins
             joined = ActiveSet(active.upper.copy(), active.lower.copy())

@@ -17,11 +17,17 @@ solver name              backend                             tolerance (absolute
 ``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
                                                              none set in ``QPSOLVERS_DEFAULTS``)
 =======================  ==================================  =========================
+
+The KKT steps of ``proxsuite`` (:mod:`wbc.qp.active_set`) run on QPs of 16 variables or more;
+the first also tries the bounds active at a ``start`` point the caller passes (the cascade does
+for its tie-break QPs). ``proxsuite-polish``, the former name of the refinement, is accepted
+with a warning.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import warnings
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -55,10 +61,12 @@ class Backend(ABC):
     #: True when the backend cannot take a positive semi-definite (singular) Hessian
     needs_strictly_convex: bool = False
 
+    #: True when :meth:`solve` takes ``start=``: a point known to be feasible and near the answer
+    accepts_start: bool = False
+
     @abstractmethod
-    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
-        """Solve ``problem``; never raises on a failed solve (``found`` is False instead). ``start``,
-        when given, is a point known to be feasible and near the answer, which a backend may use."""
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+        """Solve ``problem``; never raises on a failed solve (``found`` is False instead)."""
 
 
 def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
@@ -71,6 +79,7 @@ class ProxsuiteBackend(Backend):
     """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
 
     name = "proxsuite"
+    accepts_start = True
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
@@ -164,7 +173,7 @@ class ProxsuiteBackend(Backend):
             return solution
         active = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
         self._active[key] = active
-        if self.refine and kkt:
+        if self.refine:
             found = active_set.solve_from(problem, active, self.active_set_solves)
             if found is not None:
                 point, self._active[key] = found
@@ -252,7 +261,7 @@ class OsqpBackend(Backend):
         )
         self._solvers: dict[tuple[str, int, int], tuple[Any, _DenseCsc, _DenseCsc]] = {}
 
-    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
         K = np.vstack([problem.A, problem.C])
         lo = np.concatenate([problem.b, problem.l])
         hi = np.concatenate([problem.b, problem.u])
@@ -296,7 +305,7 @@ class QpsolversBackend(Backend):
         self.needs_strictly_convex = solver not in ("proxqp", "osqp", "clarabel", "piqp", "scs")
         self.options = options
 
-    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
         finite_hi, finite_lo = np.isfinite(problem.u), np.isfinite(problem.l)
         G = np.vstack([problem.C[finite_hi], -problem.C[finite_lo]])
         h = np.concatenate([problem.u[finite_hi], -problem.l[finite_lo]])
@@ -321,6 +330,10 @@ def make_backend(name: str) -> Backend:
         return ProxsuiteBackend()
     if name == "proxsuite-raw":
         return ProxsuiteBackend(guess_active_set=False, refine=False)
+    if name == "proxsuite-polish":  # its KKT step on the active set is now part of "proxsuite"
+        warnings.warn("solver 'proxsuite-polish' is now 'proxsuite' (which refines on the active set)",
+                      DeprecationWarning, stacklevel=2)
+        return ProxsuiteBackend()
     if name == "osqp":
         return OsqpBackend()
     if name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"):
