@@ -197,3 +197,14 @@ def test_infeasible_top_level_under_limits_is_least_squares_not_nan(panda: wbc.R
         result = ctrl.solve(panda.q_rest, np.zeros(7), 0.0)
     assert result.status is wbc.TickStatus.LEAST_SQUARES
     assert np.all(np.isfinite(result.u)) and np.all(np.abs(result.u) <= panda.effort_limit * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf"), "fast", None])
+def test_a_number_that_must_be_positive_is_checked_with_its_name(value: object) -> None:
+    """wbc.errors.check_number, behind contact, trajectory and experiment parameters."""
+    with pytest.raises(errors.ConfigurationError, match=r"frequency must be a finite number > 0, got"):
+        wbc.trajectories.Sinusoid(np.zeros(3), np.ones(3), value)  # type: ignore[arg-type]
+    if value != 0.0:
+        with pytest.raises(errors.ConfigurationError, match=r"fade_in \(seconds\) must be a finite number >= 0"):
+            wbc.trajectories.Sinusoid(np.zeros(3), np.ones(3), 1.0, fade_in=value)  # type: ignore[arg-type]
+    assert wbc.errors.check_number("f_min", 0.0, allow_zero=True) == 0.0

@@ -40,20 +40,13 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import ConfigurationError
+from wbc.errors import ConfigurationError, check_number
 from wbc.robot import Robot, Terms
 
 Array = npt.NDArray[np.float64]
 
 #: a one-sided bound's open side; finite because QP backends' infeasibility checks misread ``inf``
 INF = 1e20
-
-
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        raise ConfigurationError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -80,12 +73,12 @@ class Contact(ABC):
 
     def __init__(self, frame: str, mu: float, f_min: float, f_max: float, kd: float) -> None:
         self.frame = frame
-        self.mu = _positive("mu (friction coefficient)", mu)
-        self.f_min = _positive("f_min (minimum normal force)", f_min, allow_zero=True)
-        self.f_max = _positive("f_max (maximum normal force)", f_max)
+        self.mu = check_number("mu (friction coefficient)", mu)
+        self.f_min = check_number("f_min (minimum normal force)", f_min, allow_zero=True)
+        self.f_max = check_number("f_max (maximum normal force)", f_max)
         if self.f_max < self.f_min:
             raise ConfigurationError(f"f_max ({f_max}) must be >= f_min ({f_min})")
-        self.kd = _positive("kd (contact velocity damping)", kd, allow_zero=True)
+        self.kd = check_number("kd (contact velocity damping)", kd, allow_zero=True)
         self.frame_index = -1
         self._bounds: tuple[tuple[float, ...], tuple[Array, Array, Array]] | None = None
 
@@ -176,8 +169,8 @@ class Contact6D(Contact):
     def __init__(self, frame: str, lx: float, ly: float, mu: float = 0.7, f_min: float = 0.0,
                  f_max: float = 2000.0, kd: float = 0.0) -> None:
         super().__init__(frame, mu, f_min, f_max, kd)
-        self.lx = _positive("lx (half length of the sole)", lx)
-        self.ly = _positive("ly (half width of the sole)", ly)
+        self.lx = check_number("lx (half length of the sole)", lx)
+        self.ly = check_number("ly (half width of the sole)", ly)
 
     def jacobian(self, terms: Terms) -> Array:
         robot = terms.robot

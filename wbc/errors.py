@@ -7,6 +7,7 @@ derives from the closest built-in exception (``ValueError``, ``KeyError``,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -90,6 +91,18 @@ class FallbackWarning(UserWarning):
 class ContactGoneWarning(UserWarning):
     """A contact left the controller while contact-force tasks act on it: they are left out of the
     solve (kept in the stack) until a contact of that name is added again."""
+
+
+def check_number(name: str, value: object, allow_zero: bool = False) -> float:
+    """Return ``value`` as a finite float ``> 0`` (``>= 0`` with ``allow_zero``) or raise
+    :class:`ConfigurationError` naming ``name`` and what is valid."""
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and (number >= 0 if allow_zero else number > 0)):
+        raise ConfigurationError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {value!r}")
+    return number
 
 
 def check_vector(name: str, value: object, size: int) -> npt.NDArray[np.float64]:

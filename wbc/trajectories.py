@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ConfigurationError, ShapeError, UnknownChoiceError
+from wbc.errors import ShapeError, UnknownChoiceError, check_number
 
 Array = npt.NDArray[np.float64]
 
@@ -41,12 +41,6 @@ def _vector(name: str, value: npt.ArrayLike) -> Array:
     if arr.ndim != 1 or not np.all(np.isfinite(arr)):
         raise ShapeError(f"{name} must be a finite vector, got {value!r}")
     return arr
-
-
-def _positive(name: str, value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigurationError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 class Trajectory(ABC):
@@ -87,10 +81,8 @@ class Sinusoid(Trajectory):
         self.dim = self.center.size
         self.amplitude = np.broadcast_to(_vector("amplitude", amplitude), (self.dim,)).copy()
         self.phase = np.broadcast_to(_vector("phase", phase), (self.dim,)).copy()
-        self.frequency = _positive("frequency", frequency)
-        if not (math.isfinite(fade_in) and fade_in >= 0):
-            raise ConfigurationError(f"fade_in must be a finite number of seconds >= 0, got {fade_in!r}")
-        self.fade_in = float(fade_in)
+        self.frequency = check_number("frequency", frequency)
+        self.fade_in = check_number("fade_in (seconds)", fade_in, allow_zero=True)
 
     def envelope(self, t: float) -> tuple[float, float, float]:
         """``e(t)`` and its first two derivatives."""
@@ -125,7 +117,7 @@ class MinimumJerk(Trajectory):
         if self.goal.shape != self.start.shape:
             raise ShapeError(f"start and goal must have the same shape, got {self.start.shape} and {self.goal.shape}")
         self.dim = self.start.size
-        self.duration = _positive("duration", duration)
+        self.duration = check_number("duration", duration)
         self.t0 = float(t0)
 
     def sample(self, t: float) -> TrajectoryPoint:
@@ -162,9 +154,9 @@ class FigureEight(Trajectory):
         if plane not in PLANES:
             raise UnknownChoiceError("plane", plane, PLANES)
         self.dim = 3
-        self.width = _positive("width", width)
-        self.height = _positive("height", height)
-        self.period = _positive("period", period)
+        self.width = check_number("width", width)
+        self.height = check_number("height", height)
+        self.period = check_number("period", period)
         self.plane = plane
 
     def sample(self, t: float) -> TrajectoryPoint:

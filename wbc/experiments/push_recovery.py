@@ -66,7 +66,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from wbc.controller import Controller, TickStatus
-from wbc.errors import ConfigurationError, UnknownChoiceError, WbcError
+from wbc.errors import ConfigurationError, UnknownChoiceError, WbcError, check_number
 from wbc.experiments.balance import standing_start
 from wbc.robot import Robot
 
@@ -124,13 +124,6 @@ def push_direction(direction: str | float | npt.ArrayLike) -> Array:
         raise ConfigurationError(f"a push direction must be 'x', 'y', an angle [rad] or a horizontal vector "
                                  f"(x, y[, 0]) that is not zero, got {direction!r}")
     return arr / norm
-
-
-def _check(name: str, value: float, positive: bool) -> float:
-    number = float(value)
-    if not math.isfinite(number) or number < 0 or (positive and number == 0):
-        raise ConfigurationError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
-    return number
 
 
 @dataclass
@@ -229,9 +222,9 @@ def run_push(
     """
     from wbc.sim.mujoco_plant import MujocoPlant
 
-    impulse = _check("impulse", impulse, positive=False)
-    settle, after = _check("settle", settle, positive=False), _check("after", after, positive=True)
-    dt, push_time = _check("dt", dt, positive=True), _check("push_time", push_time, positive=True)
+    impulse = check_number("impulse", impulse, allow_zero=True)
+    settle, after = check_number("settle", settle, allow_zero=True), check_number("after", after)
+    dt, push_time = check_number("dt", dt), check_number("push_time", push_time)
     unit = push_direction(direction)
     ctrl = (ctrl_factory or default_controller)()
     robot = ctrl.robot
@@ -354,10 +347,10 @@ def largest_survived_push(
     ``run_options``: ``settle``, ``after``, ``dt``, ``push_time``). One line per
     run on stderr unless ``progress`` is false.
     """
-    lo = _check("lo", lo, positive=False)
-    tolerance = _check("tolerance", tolerance, positive=True)
-    first, max_impulse = _check("first", first, positive=True), _check("max_impulse", max_impulse, positive=True)
-    if hi is not None and not _check("hi", hi, positive=True) > lo:
+    lo = check_number("lo", lo, allow_zero=True)
+    tolerance = check_number("tolerance", tolerance)
+    first, max_impulse = check_number("first", first), check_number("max_impulse", max_impulse)
+    if hi is not None and not check_number("hi", hi) > lo:
         raise ConfigurationError(f"hi must be > lo, got lo = {lo:g}, hi = {hi!r}")
     label = direction if isinstance(direction, str) else "(" + ", ".join(
         f"{v:.3g}" for v in push_direction(direction)) + ")"
@@ -467,10 +460,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Run ``wbc experiment push``: 0 done, 1 not even the smallest push was survived (the stack does not
     stand); bad options raise :class:`~wbc.errors.ConfigurationError` (exit 2)."""
-    after = _check("--duration", args.duration, positive=True)
-    tolerance = _check("--tolerance", args.tolerance, positive=True)
-    settle = _check("--settle", args.settle, positive=False)
-    push_time = _check("--push-time", args.push_time, positive=True)
+    after = check_number("--duration", args.duration)
+    tolerance = check_number("--tolerance", args.tolerance)
+    settle = check_number("--settle", args.settle, allow_zero=True)
+    push_time = check_number("--push-time", args.push_time)
     if args.quick:
         after, tolerance = QUICK["after"], QUICK["tolerance"]
     directions = ("x", "y") if args.direction == "both" else (args.direction,)
