@@ -142,21 +142,33 @@ def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
     return KktPoint(solution[:n], z)
 
 
+def _bound_violations(problem: QPProblem, x: Array) -> tuple[Array, Array]:
+    """How far ``C x`` is over ``u`` and under ``l``, relative to each bound's size (``-inf`` on an
+    infinite side: it is never violated)."""
+    cx = problem.C @ x
+    with np.errstate(invalid="ignore"):  # inf / inf on an infinite side, replaced below
+        over = np.where(np.isfinite(problem.u), (cx - problem.u) / (1.0 + np.abs(problem.u)), -np.inf)
+        under = np.where(np.isfinite(problem.l), (problem.l - cx) / (1.0 + np.abs(problem.l)), -np.inf)
+    return over, under
+
+
+def _wrong_signs(point: KktPoint, active: ActiveSet) -> Array:
+    """How far each active row's multiplier has the wrong sign (``-z`` at ``u``, ``z`` at ``l``; 0 off ``W``)."""
+    return np.where(active.upper, -point.z, 0.0) + np.where(active.lower, point.z, 0.0)
+
+
 def feasible(problem: QPProblem, x: Array) -> bool:
     """Every inequality holds at ``x`` to :data:`TOLERANCE` (relative to the bound's size)."""
     if not problem.C.shape[0]:
         return True
-    cx = problem.C @ x
-    over = cx - problem.u > TOLERANCE * (1.0 + np.abs(problem.u))
-    under = problem.l - cx > TOLERANCE * (1.0 + np.abs(problem.l))
-    return not bool((over | under).any())
+    over, under = _bound_violations(problem, x)
+    return max(float(over.max()), float(under.max())) <= TOLERANCE
 
 
 def optimal(problem: QPProblem, point: KktPoint, active: ActiveSet) -> bool:
     """The KKT conditions at a point of :func:`solve_on`: primal and dual feasibility."""
-    z = point.z
-    wrong_sign = (active.upper & (z < -TOLERANCE)) | (active.lower & (z > TOLERANCE))
-    return not bool(wrong_sign.any()) and feasible(problem, point.x)
+    wrong = _wrong_signs(point, active)
+    return (not wrong.size or float(wrong.max()) <= TOLERANCE) and feasible(problem, point.x)
 
 
 def solve_if_optimal(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
@@ -182,15 +194,11 @@ def solve_from(problem: QPProblem, guess: ActiveSet, solves: int = 3) -> tuple[K
             continue
         if not problem.C.shape[0]:
             return point, active
-        cx = problem.C @ point.x
-        with np.errstate(invalid="ignore"):  # inf / inf on an infinite side: never violated
-            over = np.where(np.isfinite(problem.u), (cx - problem.u) / (1.0 + np.abs(problem.u)), -np.inf)
-            under = np.where(np.isfinite(problem.l), (problem.l - cx) / (1.0 + np.abs(problem.l)), -np.inf)
-        z = point.z
-        wrong = np.where(active.upper, -z, 0.0) + np.where(active.lower, z, 0.0)
+        over, under = _bound_violations(problem, point.x)
+        wrong = _wrong_signs(point, active)
         i, j, k = int(np.argmax(over)), int(np.argmax(under)), int(np.argmax(wrong))
         infeasible, misdirected = max(over[i], under[j]) > TOLERANCE, wrong[k] > TOLERANCE
-        if not (infeasible or misdirected) and optimal(problem, point, active):
+        if not (infeasible or misdirected):  # the KKT conditions of optimal(), from the same numbers
             return point, active
         if infeasible:  # the most violated row joins
             joined = ActiveSet(active.upper.copy(), active.lower.copy())

@@ -29,6 +29,7 @@ from __future__ import annotations
 import importlib.util
 import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -155,17 +156,12 @@ class ProxsuiteBackend(Backend):
         Steps 1 and 3 are taken on QPs of at least ``kkt_min_variables`` variables only."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
         kkt = problem.n >= self.kkt_min_variables
-        guesses = []
         if self.guess_active_set and kkt:
-            previous = self._active.get(key)
-            guesses = [previous] if previous is not None else []
-            if start is not None:
-                guesses.append(ActiveSet.at_point(problem, start))
-        for guess in guesses:
-            found = active_set.solve_from(problem, guess, self.active_set_solves)
-            if found is not None:
-                point, self._active[key] = found
-                return _finish(problem, point.x, True, GUESSED, 0)
+            for guess in self._guesses(problem, key, start):
+                found = active_set.solve_from(problem, guess, self.active_set_solves)
+                if found is not None:
+                    point, self._active[key] = found
+                    return _finish(problem, point.x, True, GUESSED, 0)
         solution = self._solve_proxsuite(problem, key)
         qp = self._qps.get(key)  # gone after a rescue
         if not (solution.found and qp is not None and kkt):
@@ -179,6 +175,15 @@ class ProxsuiteBackend(Backend):
                 point, self._active[key] = found
                 return _finish(problem, point.x, True, f"{solution.status}; refined", solution.iterations)
         return solution
+
+    def _guesses(self, problem: QPProblem, key: tuple[str, int, int, int], start: Array | None) -> Iterator[ActiveSet]:
+        """The slot's previous active set, then the bounds active at ``start``, each made only when
+        the one before it failed."""
+        previous = self._active.get(key)
+        if previous is not None:
+            yield previous
+        if start is not None:
+            yield ActiveSet.at_point(problem, start)
 
     def _solve_proxsuite(self, problem: QPProblem, key: tuple[str, int, int, int]) -> QPSolution:
         qp = self._qps.get(key)
