@@ -276,14 +276,9 @@ class _Run:
             except np.linalg.LinAlgError:  # independent to the rank test's tolerance, yet singular
                 self.failure = f"{slot}: the equalities are singular"
                 return None
-            inequality = h.inequality if bounded else None
-            if inequality is not None:
-                C, lo, hi = inequality
-                cx = C @ x
-                tol = 1e-9 * (1.0 + np.abs(cx))
-                if np.any(cx < lo - tol) or np.any(cx > hi + tol):
-                    self.failure = f"{slot}: the only point of the equalities violates the inequalities"
-                    return None
+            if bounded and not _within(h.inequality, x):
+                self.failure = f"{slot}: the only point of the equalities violates the inequalities"
+                return None
             return x
         H0 = h.cost
         sol = self.solve(H0, H0 @ -x_ref, eqs, slot, bounded)
@@ -417,13 +412,17 @@ def _keeps(run: _Run, met: list[Level], x_kept: Array, x: Array) -> bool:
         E, e = h.equality
         if off(E, e, x) > off(E, e, x_kept) + 1e-9 * (1.0 + float(np.max(np.abs(e), initial=0.0))):
             return False
-    if h.inequality is not None:
-        C, lo, hi = h.inequality
-        cx = C @ x
-        tol = 1e-9 * (1.0 + np.abs(cx))
-        if np.any(cx < lo - tol) or np.any(cx > hi + tol):
-            return False
-    return True
+    return _within(h.inequality, x)
+
+
+def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
+    """``l <= C x <= u`` to 1e-9 of ``|C x|`` (True without inequalities)."""
+    if inequality is None:
+        return True
+    C, lo, hi = inequality
+    cx = C @ x
+    tol = 1e-9 * (1.0 + np.abs(cx))
+    return not bool(np.any(cx < lo - tol) or np.any(cx > hi + tol))
 
 
 def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Array | None:

@@ -165,10 +165,11 @@ def floating_hierarchy(
         padded = np.zeros((A.shape[0], n))  # no columns on f
         padded[:, :nv] = A
         levels.append(Level(padded, b))
+    slices = dict(forces)
     for i, tasks in enumerate(force_levels or []):
         rows, rhs = [levels[i].E], [levels[i].e]
         for task, weight in tasks:
-            s = next((sl for name, sl in forces if name == task.contact), None)
+            s = slices.get(task.contact)
             if s is None:
                 continue
             block = np.zeros((s.stop - s.start, n))

@@ -19,6 +19,11 @@ def _as_trajectory(target: Trajectory | npt.ArrayLike, dim: int) -> Trajectory:
     return traj
 
 
+def rotation_error(R_d: Array, R: Array) -> Array:
+    """``log3(R_d R^T)``: the world-axes rotation vector taking ``R`` to ``R_d`` [rad]."""
+    return np.asarray(pin.log3(R_d @ R.T))
+
+
 class FrameTask(Task):
     """Common part of the frame tasks: the frame name, resolved at :meth:`bind`."""
 
@@ -100,8 +105,7 @@ class FrameOrientation(FrameTask):
         return self.rotation_error(terms, self.target.sample(t))
 
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
-        R = terms.frame_placement(self.frame_index).rotation
-        return np.asarray(pin.log3(ref.rotation @ R.T))
+        return rotation_error(ref.rotation, terms.frame_placement(self.frame_index).rotation)
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
@@ -168,7 +172,7 @@ class FramePose(FrameTask):
         frame = self.frame_index
         placement = terms.frame_placement(frame)
         J = terms.frame_jacobian(frame)
-        error = np.concatenate([p.position - placement.translation, pin.log3(r.rotation @ placement.rotation.T)])
+        error = np.concatenate([p.position - placement.translation, rotation_error(r.rotation, placement.rotation)])
         b = self.attractor(
             np.concatenate([p.acceleration, r.angular_acceleration]), np.concatenate([p.velocity, r.angular_velocity]),
             J @ terms.qd, error, terms.frame_drift(frame),
