@@ -18,11 +18,11 @@ Cases (both soles in 6D contact with friction pyramids and centre-of-pressure bo
 ``example2 M^-1``
     ``tasks/talos_balance_M-1.yaml``: the same with ``M^-1`` and contact-force regularisation.
 
-Every tick reads the MuJoCo state, and ``ctrl.build`` then ``ctrl.solve_problem`` are timed
-separately with ``time.perf_counter_ns`` (their sum is the tick); the plant step is not timed.
-The first ``--warmup`` ticks are run, not recorded. Columns: median and p99 of the tick, of the
-build (pinocchio pass, tasks, the QP's matrices) and of the solve (the cascade of QPs) [µs], and
-the tick statuses.
+Every case runs through ``wbc.sim.run_closed_loop`` from standing (``Robot.standing_start``), which
+times ``ctrl.build`` and ``ctrl.solve_problem`` of each tick separately (their sum is the tick); the
+plant step is not timed. The first ``--warmup`` ticks are run, not counted; a fall ends a case early.
+Columns: median, p99 and max of the tick, median and p99 of the build (pinocchio pass, tasks, the QP's
+matrices) and of the solve (the cascade of QPs) [µs], and the tick statuses.
 """
 
 from __future__ import annotations
@@ -30,14 +30,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 import wbc
-from wbc.experiments.balance import standing_start
-from wbc.sim import make_plant
+from wbc.sim import RunFailure, make_plant, run_closed_loop
+from wbc.sim.progress import Progress
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import describe_environment, environment, print_table, stats
 
 
 def _with_metric(name: str, metric: str) -> Callable[[], wbc.Controller]:
@@ -58,39 +61,24 @@ CASES: dict[str, Callable[[], wbc.Controller]] = {
 
 
 def bench(make: Callable[[], wbc.Controller], ticks: int, warmup: int) -> dict[str, object]:
+    """One case: ``warmup + ticks`` ticks on MuJoCo from standing (a fall ends it early, and says so)."""
     ctrl = make()
     robot = ctrl.robot
     plant = make_plant("mujoco", robot, dt=1.0 / ctrl.rate)
-    q, qd = standing_start(robot), np.zeros(robot.nv)
-    plant.reset(q, qd)
-    build: list[float] = []
-    solve: list[float] = []
-    statuses: dict[str, int] = {}
-    for k in range(warmup + ticks):
-        if not np.all(np.isfinite(q)) or q[2] < 0.5:  # fell (the pelvis starts at ~1.0 m) or diverged
-            statuses[f"fell at tick {k}"] = 1
-            break
-        t = k / ctrl.rate
-        t0 = time.perf_counter_ns()
-        problem = ctrl.build(q, qd, t)
-        t1 = time.perf_counter_ns()
-        result = ctrl.solve_problem(problem)
-        t2 = time.perf_counter_ns()
-        q, qd = plant.step(result.u)
-        if k >= warmup:
-            build.append((t1 - t0) / 1e3)
-            solve.append((t2 - t1) / 1e3)
-            statuses[result.status.value] = statuses.get(result.status.value, 0) + 1
-        if k % 1000 == 0:
-            print(f"  tick {k}/{warmup + ticks}", file=sys.stderr)
-    b, s = np.array(build), np.array(solve)
-    tick = b + s
-    return {
-        "tick_median_us": float(np.median(tick)), "tick_p99_us": float(np.percentile(tick, 99)),
-        "build_median_us": float(np.median(b)), "build_p99_us": float(np.percentile(b, 99)),
-        "solve_median_us": float(np.median(s)), "solve_p99_us": float(np.percentile(s, 99)),
-        "statuses": statuses,
-    }
+    ended = ""
+    try:
+        record = run_closed_loop(ctrl, plant, (warmup + ticks) / ctrl.rate, robot.standing_start())
+    except RunFailure as exc:
+        record, ended = exc.record, f"{exc.reason.value} at tick {exc.tick}"
+    timed = slice(warmup, None)
+    statuses = dict(zip(*np.unique(record.status[timed], return_counts=True), strict=True))
+    if ended:
+        statuses[ended] = 1
+    tick, build, solve = stats(record.tick_us[timed]), stats(record.build_us[timed]), stats(record.solve_us[timed])
+    return {"tick_median_us": tick["median_us"], "tick_p99_us": tick["p99_us"], "tick_max_us": tick["max_us"],
+            "build_median_us": build["median_us"], "build_p99_us": build["p99_us"],
+            "solve_median_us": solve["median_us"], "solve_p99_us": solve["p99_us"],
+            "statuses": {str(k): int(v) for k, v in statuses.items()}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,17 +89,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=str, default=None)
     args = parser.parse_args(argv)
     ticks, warmup = (300, 50) if args.quick else (args.ticks, args.warmup)
+    env = environment()
+    print(describe_environment(env))
+    progress = Progress(True, len(CASES), "bench_balance", "cases")
     results = {}
-    print(f"{'case':<14} {'tick med':>9} {'tick p99':>9} {'build med':>10} {'build p99':>10} "
-          f"{'solve med':>10} {'solve p99':>10}  statuses")
     for name, make in CASES.items():
-        print(f"{name}:", file=sys.stderr)
-        r = results[name] = bench(make, ticks, warmup)
-        print(f"{name:<14} {r['tick_median_us']:9.0f} {r['tick_p99_us']:9.0f} {r['build_median_us']:10.0f} "
-              f"{r['build_p99_us']:10.0f} {r['solve_median_us']:10.0f} {r['solve_p99_us']:10.0f}  {r['statuses']}")
+        results[name] = bench(make, ticks, warmup)
+        progress.advance()
+    progress.close()
+    print_table(f"Talos on MuJoCo, {ticks} ticks after {warmup} of warm-up [µs]",
+                ("case", "tick med", "tick p99", "tick max", "build med", "build p99", "solve med", "solve p99",
+                 "statuses"),
+                [(name, r["tick_median_us"], r["tick_p99_us"], r["tick_max_us"], r["build_median_us"],
+                  r["build_p99_us"], r["solve_median_us"], r["solve_p99_us"],
+                  " ".join(f"{k}={v}" for k, v in r["statuses"].items()))  # type: ignore[union-attr]
+                 for name, r in results.items()])
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"ticks": ticks, "warmup": warmup, "results": results}, f, indent=2)
+            json.dump({"ticks": ticks, "warmup": warmup, "environment": env, "results": results}, f, indent=2)
     return 0
 
 

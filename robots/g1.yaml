@@ -11,6 +11,7 @@ base: floating
 frames:
   left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}
   right_sole_link: {parent: right_ankle_roll_link, translation: [0.035, 0.0, -0.035]}
+feet: [left_sole_link, right_sole_link]
 # MuJoCo's foot boxes (hx, hy, hz) [m]: the rectangle of the sphere centres, the heel's width
 contact_boxes:
   left_sole_link: [0.085, 0.025, 0.005]

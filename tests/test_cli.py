@@ -29,7 +29,9 @@ def test_robots_and_tasks() -> None:
     assert names["panda"]["nv"] == 7 and names["talos"]["base"] == "floating"
     tasks = wbc("tasks")
     assert tasks.returncode == 0
-    assert "frame_position     frame, kp, kd, target" in tasks.stdout and "figure_eight" in tasks.stdout
+    for words in ("frame_position", "kp (gain, 1 or 3 numbers, 1/s^2, required)", "figure_eight", "contact_6d",
+                  "lx (number > 0, m, required)", "rest_posture", "top-level keys", "rate (number > 0, Hz, default"):
+        assert words in tasks.stdout, words
 
 
 def test_validate_good_and_bad() -> None:

@@ -77,7 +77,7 @@ def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> Non
     path = tmp_path / "again.yaml"
     wbc.write_stack(first, path)
     second = wbc.load_stack(path)
-    third = wbc.load_stack(first.to_dict())
+    third = wbc.load_stack(wbc.dump_stack(first))
     # each pair sees the same states in the same order: a solver's warm start and its previous active set
     # are part of a controller's state
     for again in (second, third):
@@ -129,7 +129,7 @@ def test_live_retarget_and_switches_by_name() -> None:
     assert not np.allclose(ctrl.tick(q, qd, 0.0), before)
     ctrl.disable("point_down")
     assert len(ctrl.build(q, qd, 0.0).task_levels) == 2
-    assert ctrl.to_dict()["stack"][1][0]["enabled"] is False
+    assert wbc.dump_stack(ctrl)["stack"][1][0]["enabled"] is False
 
 
 def test_dict_source_and_relative_robot_path(tmp_path: Path) -> None:
@@ -171,10 +171,10 @@ def test_malformed_stack_raises_stack_error_from_python(path: Path) -> None:
 def test_dump_refuses_what_it_cannot_write() -> None:
     ctrl = wbc.Controller(wbc.Robot.from_pinocchio(pin.buildSampleModelManipulator()))
     with pytest.raises(wbc.errors.ConfigurationError, match="built in code"):
-        ctrl.to_dict()
+        wbc.dump_stack(ctrl)
     robot = wbc.load_robot("panda")
     with pytest.raises(wbc.errors.ConfigurationError, match="callable metric"):
-        wbc.Controller(robot, metric=lambda terms: terms.Minv).to_dict()
+        wbc.dump_stack(wbc.Controller(robot, metric=lambda terms: terms.Minv))
 
 
 def test_yaml_round_trip_is_plain_yaml(tmp_path: Path) -> None:
@@ -187,7 +187,7 @@ def test_yaml_round_trip_is_plain_yaml(tmp_path: Path) -> None:
 def test_contacts_in_yaml(tmp_path: Path) -> None:
     ctrl = wbc.load_stack("talos_stand")
     assert sorted(ctrl.contacts) == ["left_foot", "right_foot"]
-    assert ctrl.to_dict()["contacts"][0]["type"] == "contact_6d"
+    assert wbc.dump_stack(ctrl)["contacts"][0]["type"] == "contact_6d"
     bad = tmp_path / "bad.yaml"
     bad.write_text("robot: talos\ncontacts:\n  - {type: contact_6d, frame: left_sole_link, lx: 0.1}\n"
                    "stack:\n  - - {type: com, kp: 1, kd: 1}\n")

@@ -12,7 +12,6 @@ import pytest
 import wbc
 from wbc.errors import ConfigurationError, FrameNotFound, InvalidState
 from wbc.sim import MujocoPlant, PinocchioPlant, make_plant
-from wbc.sim.mujoco_plant import SOLE_FRAMES
 
 SOLES = ("left_sole_link", "right_sole_link")
 
@@ -35,7 +34,7 @@ def test_talos_plant_has_a_free_joint_floor_two_boxes_and_32_motors() -> None:
     assert (m.nq, m.nv, m.nu) == (39, 38, 32) == (robot.nq, robot.nv, robot.nu)
     assert m.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and m.joint(0).name == "root_joint"
     assert sorted(m.actuator(i).name for i in range(m.nu)) == sorted(robot.joint_names)
-    assert m.ngeom == 3 and plant.contact_boxes == dict.fromkeys(SOLE_FRAMES, (0.1, 0.05, 0.005))
+    assert m.ngeom == 3 and plant.contact_boxes == dict.fromkeys(robot.info.feet, (0.1, 0.05, 0.005))
     np.testing.assert_allclose(m.body_mass.sum(), pin.computeTotalMass(robot.model), rtol=1e-12)
     # only floor-box pairs can collide
     floor, left, right = (m.geom(n).id for n in ("floor", *SOLES))

@@ -66,9 +66,9 @@ def test_unknown_robot(bad: str, what: str) -> None:
 
 
 @pytest.mark.parametrize("text, what", [
-    ("urdf: x.urdf\ncolour: red\n", r"unknown key\(s\) \['colour'\]; valid keys are"),
+    ("urdf: x.urdf\ncolour: red\n", r"colour \(line 2\): unknown key 'colour'; valid keys are"),
     ("name: nothing\n", "missing key 'urdf'"),
-    ("urdf: panda_description/urdf/panda.urdf\nbase: flying\n", "base must be 'fixed' or 'floating'"),
+    ("urdf: panda_description/urdf/panda.urdf\nbase: flying\n", "base .*'flying'; valid choices are 'fixed'"),
     ("urdf: panda_description/urdf/panda.urdf\njoints: [elbow]\n", "joint 'elbow' not found"),
     ("urdf: [unclosed\n", "not valid YAML"),
     ("- a\n- b\n", "must be a mapping"),

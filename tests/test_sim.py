@@ -150,7 +150,7 @@ def test_mujoco_floating_base_needs_its_contact_frames() -> None:
     j = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
     model.appendBodyToJoint(j, pin.Inertia.Random(), pin.SE3.Identity())
     robot = wbc.Robot.from_pinocchio(model)
-    with pytest.raises(ConfigurationError, match=r"no frame 'left_sole_link'.*pass contact_boxes="):
+    with pytest.raises(ConfigurationError, match=r"names no feet .*pass contact_boxes="):
         make_plant("mujoco", robot)
 
 
@@ -236,10 +236,21 @@ def test_record_save_load_round_trip(tmp_path: Path, suffix: str) -> None:
     assert list(back.errors) == ["hand"]
     np.testing.assert_array_equal(back.errors["hand"], rec.errors["hand"])
     np.testing.assert_array_equal(back.status, rec.status)
-    if suffix == ".csv":
-        header = path.read_text().splitlines()[0].split(",")
-        assert header == ["t", *(f"q{i}" for i in range(7)), *(f"qd{i}" for i in range(7)),
-                          *(f"u{i}" for i in range(7)), "err:hand", "solve_us", "status"]
+    np.testing.assert_array_equal(back.build_us, rec.build_us)
+    assert back.joint_names == robot.joint_names
+    if suffix == ".npz":
+        assert back.meta == rec.meta and back.units == {"hand": "m"}
+    for kind in range(2):  # the hand's position and its target on the figure eight
+        np.testing.assert_array_equal(back.traces["hand"][kind], rec.traces["hand"][kind])
+    target = ctrl.task("hand").target  # type: ignore[attr-defined]
+    np.testing.assert_allclose(rec.traces["hand"][1], [target.sample(t).position for t in rec.t], atol=1e-15)
+    if suffix == ".csv":  # the joints by name, the task values and targets, the three times
+        lines = path.read_text().splitlines()
+        joints = [f"panda_joint{i}" for i in range(1, 8)]
+        assert lines[0].split(",") == ["t", *(f"q:{j}" for j in joints), *(f"qd:{j}" for j in joints),
+                                       *(f"u:{j}" for j in joints), "err:hand", *(f"value:hand:{i}" for i in range(3)),
+                                       *(f"target:hand:{i}" for i in range(3)), "build_us", "solve_us", "tick_us",
+                                       "status"]
     with pytest.raises(ConfigurationError, match=r"\.csv or \.npz"):
         rec.save(tmp_path / "run.txt")
     with pytest.raises(ConfigurationError, match="recorded tasks are: 'hand'"):
@@ -289,8 +300,8 @@ def test_progress_reports(capsys: pytest.CaptureFixture[str]) -> None:
     assert calls[-1] == (200, 200) and all(n == 200 for _, n in calls) and len(calls) >= 10
     assert [k for k, _ in calls] == sorted(k for k, _ in calls)
     run_closed_loop(ctrl, make_plant("pinocchio", robot), 0.2, progress=True)
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert 9 <= len(lines) <= 11 and "100%" in lines[-1]
+    lines = capsys.readouterr().err.strip().splitlines()  # not a terminal: the bar's final state, once
+    assert len(lines) == 1 and "200/200 ticks" in lines[0]
 
 
 def huge_after(ctrl: wbc.Controller, ticks: int, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -71,7 +71,8 @@ def test_cli_quick_writes_the_table_and_the_figures(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "wbc.cli", "experiment", "table1", "--quick", "--out", str(out)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "wbc experiment table1: [" in proc.stderr  # progress on stderr
+    assert "wbc experiment table1" in proc.stderr and "18/18 runs" in proc.stderr  # progress on stderr
+    assert "mink IK plan, 8 s per cycle: kinematic RMS" in proc.stderr  # and a line per run
     assert "| N = M^-2 (eq. 29) |" in proc.stdout
     assert (out / "table1.md").read_text().startswith("# Table 1")
     data = json.loads((out / "table1.json").read_text())

@@ -51,21 +51,14 @@ import numpy.typing as npt
 import scipy.linalg
 import scipy.linalg.lapack
 
-from wbc.errors import UnknownChoiceError
+from wbc.errors import check_choice
 from wbc.qp.backends import Backend
 from wbc.qp.problem import QPProblem, QPSolution
+from wbc.tolerances import DIVERGED, FEASIBILITY, RANK_TOLERANCE, STRICT_CONVEXITY
 
 Array = npt.NDArray[np.float64]
 
 CASCADE_NAMES = ("gauss", "lexicographic")
-
-#: a stack of rows counts as full row rank when its Gram matrix's Cholesky
-#: pivots stay above this fraction of the largest diagonal entry
-RANK_TOLERANCE = 1e-12
-
-#: relative weight of the metric term added to a least-squares stage under inequalities, or for
-#: backends that need a strictly convex QP (it biases that stage's residual by about this fraction)
-STRICT_CONVEXITY = 1e-12
 
 
 class Level(NamedTuple):
@@ -245,10 +238,7 @@ class _Run:
         # one scalar for the objective: its largest curvature or slope becomes 1 (never <= 0: H is PSD)
         scale = 1.0 / max(float(H.diagonal().max()), float(np.abs(g).max()), 1e-300)
         qp = QPProblem(scale * H, scale * g, A, b, C, lo, hi)
-        if start is not None and self.backend.accepts_start:
-            sol = self.backend.solve(qp, slot, start=start)  # type: ignore[call-arg]
-        else:
-            sol = self.backend.solve(qp, slot)
+        sol = self.backend.solve(qp, slot, start)
         self.qp_count += 1
         if not sol.found:
             self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
@@ -324,8 +314,7 @@ def _level_fits(hierarchy: Hierarchy, level: Level, kept: list[Level]) -> bool:
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> CascadeResult:
     """Solve ``hierarchy`` by the cascade ``semantics`` (``"gauss"`` or ``"lexicographic"``)."""
-    if semantics not in CASCADE_NAMES:
-        raise UnknownChoiceError("cascade", semantics, CASCADE_NAMES)
+    check_choice("cascade", semantics, CASCADE_NAMES)
     run = _Run(hierarchy, backend)
     x = _gauss(run) if semantics == "gauss" else _lexicographic(run)
     if x is None or not np.all(np.isfinite(x)):
@@ -341,7 +330,7 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> Cas
 def _residual_norms(levels: list[Level], x: Array) -> Array:
     """``||E_i x - e_i||`` of every level (inf, without an overflow warning, for a diverged ``x``)."""
     residuals = [lv.E @ x - lv.e for lv in levels]
-    if all(float(np.abs(r).max(initial=0.0)) < 1e150 for r in residuals):
+    if all(float(np.abs(r).max(initial=0.0)) < DIVERGED for r in residuals):
         return np.array([math.sqrt(r @ r) for r in residuals])
     with np.errstate(over="ignore"):
         return np.array([math.sqrt(r @ r) for r in residuals])
@@ -406,11 +395,11 @@ def _keeps(run: _Run, met: list[Level], x_kept: Array, x: Array) -> bool:
         return float(np.max(np.abs(E @ y - e), initial=0.0))
 
     for lv in met:
-        if off(lv.E, lv.e, x) > 1e-9 * (1.0 + float(np.max(np.abs(lv.e), initial=0.0))):
+        if off(lv.E, lv.e, x) > FEASIBILITY * (1.0 + float(np.max(np.abs(lv.e), initial=0.0))):
             return False
     if h.equality is not None:
         E, e = h.equality
-        if off(E, e, x) > off(E, e, x_kept) + 1e-9 * (1.0 + float(np.max(np.abs(e), initial=0.0))):
+        if off(E, e, x) > off(E, e, x_kept) + FEASIBILITY * (1.0 + float(np.max(np.abs(e), initial=0.0))):
             return False
     return _within(h.inequality, x)
 
@@ -421,7 +410,7 @@ def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
         return True
     C, lo, hi = inequality
     cx = C @ x
-    tol = 1e-9 * (1.0 + np.abs(cx))
+    tol = FEASIBILITY * (1.0 + np.abs(cx))
     return not bool(np.any(cx < lo - tol) or np.any(cx > hi + tol))
 
 

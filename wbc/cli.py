@@ -1,16 +1,17 @@
 """The ``wbc`` command line.
 
 ``wbc run | validate | compare | bench | robots | tasks | experiment``; ``wbc COMMAND --help`` for each.
-Exit codes: 0 done, 1 the run failed (the plant diverged, a tick fell back), 2 bad input.
+Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import math
 import sys
-import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,15 +20,27 @@ from typing import Any
 import numpy as np
 
 from wbc import config
+from wbc.cascade import CASCADE_NAMES
 from wbc.controller import Controller, TickStatus
-from wbc.errors import FallbackWarning, WbcError
+from wbc.errors import FallbackWarning, UnknownChoiceError, WbcError
+from wbc.metrics import METRIC_NAMES
+from wbc.qp.backends import SOLVER_NAMES, check_solver
+from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, TRAJECTORIES, Param, Registry
 from wbc.robots import load_robot, shipped_robots
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
-#: units of each task type's error norm
-UNITS = {"frame_position": "m", "com": "m", "frame_orientation": "rad", "frame_pose": "(m, rad)",
-         "posture": "rad", "joint_trajectory": "rad"}
+EXPERIMENTS = {
+    "table1": ("wbc.experiments.table1", "Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, "
+               "imperfect model, mink baseline; writes table1.md, table1.json and PNGs"),
+    "push": ("wbc.experiments.push_recovery", "push recovery on talos_stand (MuJoCo): the largest horizontal "
+             "impulse on the pelvis [N s] it survives, by bisection; writes push_<direction>.png"),
+}
+"""``wbc experiment NAME``: the module (imported only when it runs) and what it does"""
+
+LEAST_SQUARES_NOTE = ("least_squares: a level could not be met exactly (levels in conflict, a level of weighted "
+                      "tasks such as a posture beside others, a singularity, or an active limit); its residual was "
+                      "minimised under the levels above it. Expected where a stack has such a level.")
 
 
 class RunFailed(Exception):
@@ -39,7 +52,7 @@ def _positive(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not value > 0:
+    if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
 
@@ -54,6 +67,27 @@ def _count(text: str) -> int:
     return value
 
 
+def _solver(text: str) -> str:
+    try:
+        return check_solver(text)
+    except UnknownChoiceError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _stack_options(parser: argparse.ArgumentParser) -> None:
+    """The options that override a stack file's settings."""
+    parser.add_argument("--metric", choices=METRIC_NAMES, help="override the stack's metric")
+    parser.add_argument("--cascade", choices=CASCADE_NAMES, help="override the stack's cascade")
+    parser.add_argument("--solver", type=_solver, help=f"override the stack's solver ({', '.join(SOLVER_NAMES)})")
+    parser.add_argument("--rate", type=_positive, help="override the stack's control rate [Hz]")
+
+
+def _plant_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plant", choices=("pinocchio", "mujoco"),
+                        help="the simulator: default mujoco for a floating base (it has a floor and contacts), "
+                        "pinocchio (ABA, no floor) for a fixed base")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wbc", description="Whole-body control by Gauss' principle, as a QP. "
                                      "Exit codes: 0 done, 1 the run failed, 2 bad input.")
@@ -61,42 +95,42 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a stack in closed loop on a simulator and print a summary")
     run.add_argument("stack", help="a stack YAML file, or the name of a shipped stack (see 'wbc tasks')")
-    run.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio", help="the simulator")
+    _plant_option(run)
     run.add_argument("--duration", type=_positive, default=4.0, help="simulated time [s] (default 4)")
-    run.add_argument("--plot", type=Path, help="write a PNG of the task errors and torques")
+    run.add_argument("--plot", type=Path, help="write a PNG of the task errors, paths, forces and torques")
     run.add_argument("--log", type=Path, help="write every tick to this CSV (or .npz) file")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _stack_options(run)
 
     validate = sub.add_parser("validate", help="check a stack file and say what it builds")
     validate.add_argument("stack")
 
     compare = sub.add_parser("compare", help="run QP and closed-form oracle side by side, print the largest gap")
     compare.add_argument("stack")
+    _plant_option(compare)
     compare.add_argument("--duration", type=_positive, default=2.0, help="simulated time [s] (default 2)")
     compare.add_argument("--json", action="store_true")
+    _stack_options(compare)
 
-    bench = sub.add_parser("bench", help="print tick times (median and p99) of a stack")
+    bench = sub.add_parser("bench", help="print tick times (median and p99, over rounds) of a stack in closed loop")
     bench.add_argument("stack", nargs="?", default="panda_eight_M-1")
-    bench.add_argument("--ticks", type=_count, default=2000, help="timed ticks after 200 of warm-up")
+    _plant_option(bench)
+    bench.add_argument("--ticks", type=_count, default=2000, help="timed ticks per round after 200 of warm-up")
+    bench.add_argument("--rounds", type=_count, default=3, help="rounds, each with a fresh controller (default 3)")
     bench.add_argument("--json", action="store_true")
+    _stack_options(bench)
 
     robots = sub.add_parser("robots", help="list the shipped robots")
     robots.add_argument("--json", action="store_true")
-    tasks = sub.add_parser("tasks", help="list task, trajectory and joint-space types with their parameters, "
-                           "and the shipped stacks")
+    tasks = sub.add_parser("tasks", help="list the stack file's keys and types (tasks, trajectories, contacts, "
+                           "joint spaces) with their parameters, units and defaults, and the shipped stacks")
     tasks.add_argument("--json", action="store_true")
 
-    from wbc.experiments import push_recovery, table1
-
-    experiment = sub.add_parser("experiment", help="reproduce an experiment of the paper (table1: Sect. 4) or run "
-                                "one on a shipped stack (push: Talos push recovery)")
-    experiments = experiment.add_subparsers(dest="experiment", required=True)
-    table1.add_arguments(experiments.add_parser(
-        "table1", help="Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, imperfect model, "
-        "mink baseline; writes table1.md, table1.json and PNGs"))
-    push_recovery.add_arguments(experiments.add_parser(
-        "push", help="push recovery on talos_stand (MuJoCo): the largest horizontal impulse on the pelvis "
-        "[N s] it survives, by bisection; writes push_<direction>.png"))
+    experiment = sub.add_parser("experiment", help="reproduce an experiment of the paper or run one on a shipped "
+                                "stack: " + "; ".join(f"{k}: {v[1]}" for k, v in EXPERIMENTS.items()),
+                                add_help=False)
+    experiment.add_argument("name", choices=EXPERIMENTS, help="the experiment ('wbc experiment NAME --help')")
+    experiment.add_argument("args", nargs=argparse.REMAINDER, help="its options")
     return parser
 
 
@@ -120,14 +154,42 @@ def _emit(args: argparse.Namespace, data: dict[str, Any], text: list[str]) -> No
         print("\n".join(text))
 
 
+def _load(args: argparse.Namespace) -> Controller:
+    """The stack of ``args.stack`` with the command line's overrides."""
+    overrides = {key: getattr(args, key) for key in ("metric", "cascade", "solver", "rate")
+                 if getattr(args, key, None) is not None}
+    return config.load_stack(args.stack, overrides=overrides)
+
+
+def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
+    """``--plant``, or the default for the robot; a floating base on pinocchio is refused (it has no floor)."""
+    name: str | None = getattr(args, "plant", None)
+    if ctrl.robot.floating_base:
+        if name == "pinocchio":
+            raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
+                                     f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
+        return "mujoco"
+    return name or "pinocchio"
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     ctrl = config.load_stack(args.stack)
     levels = sorted({e.level for e in ctrl.entries})
-    print(f"ok: {args.stack}: robot {ctrl.robot.name} ({ctrl.robot.nv} DOF), metric {ctrl.metric.name}, "
-          f"solver {ctrl.solver}, cascade {ctrl.cascade}, {len(levels)} level(s), {len(ctrl.entries)} task(s)")
+    robot = ctrl.robot
+    print(f"ok: {args.stack}: robot {robot.name} ({robot.nv} DOF, {'floating' if robot.floating_base else 'fixed'} "
+          f"base), metric {ctrl.metric.name}, solver {ctrl.solver}, cascade {ctrl.cascade}, {ctrl.rate:g} Hz, "
+          f"torque limits {'on' if ctrl.torque_limits else 'off'}, {len(levels)} level(s), {len(ctrl.entries)} task(s)")
+    command = ctrl.joint_space
+    space = "none (u1 = 0)" if command is None else command.type_name
+    print(f"  joint space: {space}{', with C + G compensation' if ctrl.compensate else ''}")
+    for name, contact in ctrl.contacts.items():
+        print(f"  contact {name}: {contact.type_name} on {contact.frame}, mu {contact.mu:g}, "
+              f"f_z in [{contact.f_min:g}, {contact.f_max:g}] N")
     for entry in ctrl.entries:
         state = "" if entry.enabled else " (disabled)"
-        print(f"  level {levels.index(entry.level)}: {entry.name} ({entry.task.type_name}, {entry.task.dim} rows, "
+        rows = getattr(entry.task, "dim", None)
+        size = f"{rows} rows, " if rows is not None else ""
+        print(f"  level {levels.index(entry.level)}: {entry.name} ({entry.task.type_name}, {size}"
               f"weight {entry.weight:g}){state}")
     return EXIT_OK
 
@@ -146,172 +208,165 @@ def cmd_robots(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _parameters_text(parameters: Sequence[Param]) -> str:
+    return ", ".join(p.describe() for p in parameters) or "-"
+
+
 def cmd_tasks(args: argparse.Namespace) -> int:
-    data = {
-        "entry keys": list(config.ENTRY_KEYS),
-        "tasks": {k: list(v) for k, v in config.TASK_PARAMETERS.items()},
-        "trajectories": {k: list(v) for k, v in config.TRAJECTORY_PARAMETERS.items()},
-        "joint_space": {k: list(v) for k, v in config.JOINT_SPACE_PARAMETERS.items()},
-        "stacks": config.shipped_stacks(),
-    }
-    text = ["task types (every task also takes: " + ", ".join(config.ENTRY_KEYS) + "):"]
-    text += [f"  {k:<18} {', '.join(v)}" for k, v in config.TASK_PARAMETERS.items()]
-    text += ["trajectory types (a target may also be a plain vector, or 'initial' / 'rest'):"]
-    text += [f"  {k:<18} {', '.join(v)}" for k, v in config.TRAJECTORY_PARAMETERS.items()]
-    text += ["joint_space types:"]
-    text += [f"  {k:<18} {', '.join(v) or '-'}" for k, v in config.JOINT_SPACE_PARAMETERS.items()]
+    registries: list[tuple[str, Registry, str]] = [
+        ("tasks", TASKS, "task types (each also takes: " + ", ".join(config.ENTRY_KEYS) + ")"),
+        ("trajectories", TRAJECTORIES, "trajectory types (a target may also be a plain vector, or 'initial' / 'rest')"),
+        ("contacts", CONTACTS, "contact types (each also takes: name)"),
+        ("joint_space", JOINT_SPACES, "joint_space types (each also takes: compensate, default true)"),
+    ]
+    data: dict[str, Any] = {"top-level keys": [{"name": p.name, "kind": p.kind, "unit": p.unit,
+                                                "default": None if p.required else p.default}
+                                               for p in config.TOP_PARAMETERS],
+                            "entry keys": list(config.ENTRY_KEYS)}
+    text = ["top-level keys of a stack file:"]
+    text += [f"  {p.describe()}" for p in config.TOP_PARAMETERS]
+    for key, registry, title in registries:
+        data[key] = registry.describe()
+        text.append(title + ":")
+        for name, cls in registry.items():
+            unit = getattr(cls, "unit", "")
+            text.append(f"  {name:<20} {cls.summary}" + (f" (error in {unit})" if unit else ""))
+            text.append(f"  {'':<20}   {_parameters_text(cls.parameters)}")
+    data["stacks"] = config.shipped_stacks()
     text += ["shipped stacks (wbc run NAME):", "  " + ", ".join(config.shipped_stacks())]
     _emit(args, data, text)
     return EXIT_OK
 
 
-def _tick_times(ctrl: Controller, ticks: int) -> np.ndarray:
-    """Tick times [µs] along a closed loop on pinocchio's ABA (the robot's own model), after warm-up."""
-    import pinocchio as pin
+def _run(ctrl: Controller, plant_name: str, duration: float, log: Path | None, progress: bool,
+         **options: Any) -> tuple[Any, str | None]:
+    """A closed loop of ``ctrl`` on a fresh plant: the record and, for a run that ended early,
+    why (its record is then the ticks done). It starts at ``q_rest``, a floating base on its feet."""
+    from wbc.sim import RunFailure, make_plant, run_closed_loop
 
-    robot = ctrl.robot
-    data = robot.model.createData()
-    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
-    dt = 1.0 / ctrl.rate
-    out = np.empty(ticks)
-    for k in range(200 + ticks):
-        t0 = time.perf_counter_ns()
-        u = ctrl.tick(q, qd, k * dt)
-        if k >= 200:
-            out[k - 200] = (time.perf_counter_ns() - t0) * 1e-3
-        qd = qd + dt * pin.aba(robot.model, data, q, qd, u)
-        q = pin.integrate(robot.model, q, dt * qd)
-    return out
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    ctrl = config.load_stack(args.stack)
+    plant = make_plant(plant_name, ctrl.robot, dt=1.0 / ctrl.rate)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FallbackWarning)
-        us = _tick_times(ctrl, args.ticks)
-    data = {"stack": args.stack, "solver": ctrl.solver, "ticks": args.ticks,
-            "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99))}
-    _emit(args, data, [f"{args.stack}: {ctrl.solver}, {args.ticks} ticks after 200 of warm-up: "
-                       f"median {data['median_us']:.1f} µs, p99 {data['p99_us']:.1f} µs"])
-    return EXIT_OK
+        try:
+            return run_closed_loop(ctrl, plant, duration, ctrl.robot.standing_start(), progress=progress, log_path=log,
+                                   **options), None
+        except RunFailure as exc:
+            return exc.record, str(exc)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from wbc.sim import PlantDiverged, make_plant, run_closed_loop
-
-    ctrl = config.load_stack(args.stack)
-    plant = make_plant(args.plant, ctrl.robot, dt=1.0 / ctrl.rate)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FallbackWarning)
-            record = run_closed_loop(ctrl, plant, args.duration, progress=not args.json, log_path=args.log)
-    except PlantDiverged as exc:
-        raise RunFailed(str(exc) + ("" if args.log else " (use --log to save them)")) from None
+    ctrl = _load(args)
+    plant = _plant_name(args, ctrl)
+    meta = {"stack": str(args.stack)}
+    record, failure = _run(ctrl, plant, args.duration, args.log, not args.json, meta=meta)
     summary = _summary(ctrl, record)
-    if args.plot:
-        _plot(record, args.plot, args.stack, ctrl.robot.joint_names)
-    text = [f"{args.stack} on {args.plant}: {summary['ticks']} ticks, {args.duration:g} s"]
-    units = {e.name: UNITS.get(e.task.type_name, "") for e in ctrl.entries}
-    text += [f"  {name:<24} RMS error {rms:.4g} {units.get(name, '')}" for name, rms in summary["rms_error"].items()]
-    text += [f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {summary['torque_peak_joint']})",
-             f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
-             "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
-    if args.plot:
+    summary["plant"], summary["failure"] = plant, failure
+    if args.plot and len(record):
+        from wbc.plots import plot_record
+
+        plot_record(record, args.plot, ctrl.robot)
+    text = [f"{args.stack} on {plant}: {summary['ticks']} ticks, {summary['ticks'] / ctrl.rate:g} s of "
+            f"{args.duration:g} s (metric {ctrl.metric.name}, cascade {ctrl.cascade}, solver {ctrl.solver})"]
+    for name, rms in summary["rms_error"].items():
+        unit = record.units.get(name, "")
+        text.append(f"  {name:<24} RMS error " + ("n/a (never measured: disabled, or its contact was never in force)"
+                                                  if rms is None else f"{rms:.4g} {unit}"))
+    if summary["ticks"]:
+        text += [f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {summary['torque_peak_joint']})",
+                 f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
+                 "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
+    if summary["status"].get(TickStatus.LEAST_SQUARES.value):
+        text.append("  " + LEAST_SQUARES_NOTE)
+    if args.plot and len(record):
         text.append(f"  plot: {args.plot}")
     if args.log:
         text.append(f"  log: {args.log}")
     _emit(args, summary, text)
+    if failure:
+        raise RunFailed(failure)
     if summary["status"].get(TickStatus.FALLBACK.value):
         raise RunFailed(f"{summary['status'][TickStatus.FALLBACK.value]} tick(s) fell back to the safety command")
     return EXIT_OK
 
 
 def _summary(ctrl: Controller, record: Any) -> dict[str, Any]:
-    u = np.asarray(record.u)
-    peak = np.abs(u).max(axis=0)
-    statuses: dict[str, int] = {}
-    for s in record.status:
-        key = s.value if isinstance(s, TickStatus) else str(s)
-        statuses[key] = statuses.get(key, 0) + 1
-    solve_us = np.asarray(record.solve_us)
-    return {
-        "ticks": len(record.t),
-        "rms_error": {name: float(record.rms_error(name)) for name in record.errors},
-        "torque_peak": float(peak.max()),
-        "torque_peak_joint": ctrl.robot.joint_names[int(np.argmax(peak))],
-        "tick_median_us": float(np.median(solve_us)),
-        "tick_p99_us": float(np.percentile(solve_us, 99)),
-        "status": statuses,
-    }
+    """The summary figures of a run (NaN written as None)."""
+    out: dict[str, Any] = {"ticks": len(record), "rms_error": {}, "status": record.status_counts()}
+    for name in record.errors:
+        rms = record.rms_error(name)
+        out["rms_error"][name] = rms if math.isfinite(rms) else None
+    if not len(record):
+        return out
+    peak = np.abs(np.asarray(record.u)).max(axis=0)
+    tick = record.tick_us
+    out.update(torque_peak=float(peak.max()), torque_peak_joint=ctrl.robot.joint_names[int(np.argmax(peak))],
+               tick_median_us=float(np.median(tick)), tick_p99_us=float(np.percentile(tick, 99)))
+    return out
 
 
-def _plot(record: Any, path: Path, title: str, joints: Sequence[str]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax_err, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for name, err in record.errors.items():
-        ax_err.plot(record.t, err, label=name)
-    ax_err.set_ylabel("task error norm")
-    ax_err.legend(loc="upper right")
-    ax_err.set_title(title)
-    for j, name in enumerate(joints):
-        ax_u.plot(record.t, record.u[:, j], label=name)
-    ax_u.legend(loc="upper right", fontsize="x-small", ncol=2)
-    ax_u.set_ylabel("u [N m]")
-    ax_u.set_xlabel("t [s]")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``rounds`` closed loops of ``200 + ticks`` ticks, each with a fresh controller; the tick times after the
+    warm-up, per round, and their spread."""
+    rounds = []
+    for _ in range(args.rounds):
+        ctrl = _load(args)
+        record, failure = _run(ctrl, _plant_name(args, ctrl), (200 + args.ticks) / ctrl.rate, None, False)
+        if failure:
+            raise RunFailed(f"the benchmark's closed loop ended early: {failure}")
+        us = record.tick_us[200:]
+        rounds.append({"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+                       "max_us": float(np.max(us)), "status": record.status_counts()})
+    medians, p99s = [r["median_us"] for r in rounds], [r["p99_us"] for r in rounds]
+    data = {"stack": args.stack, "solver": ctrl.solver, "ticks": args.ticks, "rounds": rounds,
+            "median_us": float(np.median(medians)), "p99_us": float(np.median(p99s))}
+    text = [f"{args.stack}: {ctrl.solver}, {args.rounds} round(s) of {args.ticks} ticks after 200 of warm-up "
+            f"(closed loop; this machine's speed can drift between runs)"]
+    text += [f"  round {i + 1}: median {r['median_us']:.1f} µs, p99 {r['p99_us']:.1f} µs, max {r['max_us']:.0f} µs"
+             for i, r in enumerate(rounds)]
+    text.append(f"  median {data['median_us']:.1f} µs (rounds {min(medians):.1f}-{max(medians):.1f}), "
+                f"p99 {data['p99_us']:.1f} µs (rounds {min(p99s):.1f}-{max(p99s):.1f})")
+    _emit(args, data, text)
+    return EXIT_OK
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Closed loop on the QP; at every tick also the oracle, on the same state."""
-    import pinocchio as pin
+    from wbc.sim import Tick
 
-    ctrl = config.load_stack(args.stack)
+    ctrl = _load(args)
     if ctrl.solver == "oracle":
         raise RunFailed("the stack's solver is already 'oracle'; set a QP solver to compare")
     robot = ctrl.robot
-    data = robot.model.createData()
-    dt = 1.0 / ctrl.rate
-    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
-    steps = round(args.duration / dt)
-    worst, worst_t, limited = 0.0, 0.0, 0
-    for k in range(steps):
-        t = k * dt
-        u = ctrl.tick(q, qd, t)
-        u_ref = ctrl.oracle(q, qd, t)
+    worst = {"gap": 0.0, "t": 0.0, "limited": 0}
+
+    def against_oracle(tick: Tick) -> None:
+        u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t)
+        if tick.result.status is TickStatus.FALLBACK:
+            return
         if ctrl.torque_limits and np.any(np.abs(u_ref) > robot.effort_limit):
-            limited += 1  # the oracle cannot honour the limits: not a like-for-like tick
-        else:
-            gap = float(np.max(np.abs(u - u_ref)) / max(1.0, float(np.max(np.abs(u_ref)))))
-            if gap > worst:
-                worst, worst_t = gap, t
-        qd = qd + dt * pin.aba(robot.model, data, q, qd, u)
-        q = pin.integrate(robot.model, q, dt * qd)
-        if not np.all(np.isfinite(q)):
-            raise RunFailed(f"the plant diverged at t = {t:.3f} s")
-    data_out = {"stack": args.stack, "ticks": steps, "max_relative_gap": worst, "at_t": worst_t,
+            worst["limited"] += 1  # the oracle cannot honour the limits: not a like-for-like tick
+            return
+        gap = float(np.max(np.abs(u - u_ref)) / max(1.0, float(np.max(np.abs(u_ref)))))
+        if gap > worst["gap"]:
+            worst["gap"], worst["t"] = gap, tick.t
+
+    record, failure = _run(ctrl, _plant_name(args, ctrl), args.duration, None, False, observers=[against_oracle])
+    if failure:
+        raise RunFailed(failure)
+    steps, limited = len(record), int(worst["limited"])
+    data_out = {"stack": args.stack, "ticks": steps, "max_relative_gap": worst["gap"], "at_t": worst["t"],
                 "ticks_with_active_limits": limited}
     _emit(args, data_out, [
         f"{args.stack}: {ctrl.solver} vs oracle over {steps} ticks: largest |u_qp - u_oracle| / max(1, |u_oracle|) = "
-        f"{worst:.3e} at t = {worst_t:.3f} s" + (f" ({limited} ticks with active torque limits left out)"
-                                                 if limited else "")])
+        f"{worst['gap']:.3e} at t = {worst['t']:.3f} s" + (f" ({limited} ticks with active torque limits left out)"
+                                                            if limited else "")])
     return EXIT_OK
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    """``wbc experiment table1``: see :mod:`wbc.experiments.table1` (exit 1 if a run diverged);
-    ``wbc experiment push``: see :mod:`wbc.experiments.push_recovery` (exit 1 if no push was survived)."""
-    from wbc.experiments import push_recovery, table1
-
-    if args.experiment == "push":
-        return push_recovery.main(args)
-    return table1.main(args)
+    """``wbc experiment NAME ARGS``: the experiment's module (imported now, not before) parses its own options."""
+    module = importlib.import_module(EXPERIMENTS[args.name][0])
+    return int(module.main(list(args.args)))
 
 
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,

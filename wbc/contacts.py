@@ -40,8 +40,10 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import ConfigurationError, check_number
+from wbc.errors import ConfigurationError, check_number, check_real
+from wbc.registry import CONTACTS, BuildContext, Param
 from wbc.robot import Robot, Terms
+from wbc.spec import Node
 
 Array = npt.NDArray[np.float64]
 
@@ -58,6 +60,10 @@ class Ramp:
     duration: float
     rising: bool = False
 
+    def __post_init__(self) -> None:
+        check_real("the ramp's start time t", self.start, "s")
+        check_number("a ramp duration (seconds)", self.duration, allow_zero=True)
+
     def alpha(self, t: float) -> float:
         s = 1.0 if self.duration <= 0 else min(max((t - self.start) / self.duration, 0.0), 1.0)
         return s if self.rising else 1.0 - s
@@ -66,10 +72,17 @@ class Ramp:
         return t >= self.start + self.duration
 
 
+COMMON = (Param("frame", "frame name"), Param("mu", "number > 0", "", 0.7), Param("f_min", "number >= 0", "N", 0.0),
+          Param("f_max", "number > 0", "N", 2000.0), Param("kd", "number >= 0", "1/s", 0.0))
+
+
 class Contact(ABC):
     """A contact on a frame: its size (3 or 6 force components), friction ``mu`` and normal-force bounds."""
 
     dim: int
+    type_name: str = ""
+    summary: str = ""
+    parameters: tuple[Param, ...] = ()
 
     def __init__(self, frame: str, mu: float, f_min: float, f_max: float, kd: float) -> None:
         self.frame = frame
@@ -84,6 +97,18 @@ class Contact(ABC):
 
     def bind(self, robot: Robot) -> None:
         self.frame_index = robot.frame_id(self.frame)
+
+    @staticmethod
+    def _options(node: Node) -> dict[str, float]:
+        """The numbers of a contact's YAML form that are given (each checked for its sign)."""
+        positive, nonnegative = ("mu", "f_max", "lx", "ly"), ("f_min", "kd")
+        return {k: node.number(k, positive=k in positive, nonnegative=k in nonnegative)
+                for k in (*positive, *nonnegative) if node.has(k)}
+
+    def to_spec(self) -> dict[str, object]:
+        """The YAML form (``type``, ``frame`` and the numbers)."""
+        return {"type": self.type_name, "frame": self.frame, "mu": self.mu, "f_min": self.f_min,
+                "f_max": self.f_max, "kd": self.kd}
 
     @abstractmethod
     def jacobian(self, terms: Terms) -> Array:
@@ -137,10 +162,18 @@ class Contact(ABC):
         return rows, lo, hi
 
 
+@CONTACTS.register
 class PointContact(Contact):
     """A point contact: 3 force components in the contact frame, no moments."""
 
     dim = 3
+    type_name = "point"
+    summary = "a point contact: 3 force components in the contact frame, friction pyramid"
+    parameters = COMMON
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> PointContact:
+        return cls(node.string("frame", required=True), **cls._options(node))
 
     def __init__(self, frame: str, mu: float = 0.7, f_min: float = 0.0, f_max: float = 2000.0,
                  kd: float = 0.0) -> None:
@@ -160,11 +193,29 @@ class PointContact(Contact):
         return np.array(rows), np.array(lo), np.array(hi)
 
 
+@CONTACTS.register
 class Contact6D(Contact):
     """A flat sole in contact: the full wrench ``(f, tau)`` in the sole frame, centre of pressure
     inside the rectangle of half-lengths ``lx`` (along the sole's x) and ``ly`` [m]."""
 
     dim = 6
+    type_name = "contact_6d"
+    summary = "a flat sole: the wrench in the sole frame, in its exact contact wrench cone"
+    parameters = (COMMON[0], Param("lx", "number > 0", "m", doc="half length of the sole"),
+                  Param("ly", "number > 0", "m", doc="half width of the sole"), *COMMON[1:])
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> Contact6D:
+        options = cls._options(node)
+        frame = node.string("frame", required=True)
+        for key in ("lx", "ly"):
+            if key not in options:
+                raise node.error(key, "a 6D contact needs the sole's half sizes lx and ly [m]")
+        return cls(frame, **options)
+
+    def to_spec(self) -> dict[str, object]:
+        spec = super().to_spec()
+        return {"type": spec.pop("type"), "frame": spec.pop("frame"), "lx": self.lx, "ly": self.ly, **spec}
 
     def __init__(self, frame: str, lx: float, ly: float, mu: float = 0.7, f_min: float = 0.0,
                  f_max: float = 2000.0, kd: float = 0.0) -> None:

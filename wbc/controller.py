@@ -31,13 +31,21 @@ import numpy.typing as npt
 from wbc import oracle as closed_form
 from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
-from wbc.errors import ConfigurationError, ContactGoneWarning, FallbackWarning, TaskError, UnknownChoiceError
-from wbc.floating import Layout, floating_hierarchy
+from wbc.errors import (
+    ConfigurationError,
+    ContactGoneWarning,
+    FallbackWarning,
+    TaskError,
+    check_choice,
+    check_integer,
+    check_number,
+    check_real,
+)
+from wbc.floating import ForceRows, Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
-from wbc.qp.backends import Backend, make_backend
+from wbc.qp.backends import Backend, adapt_backend, check_solver, make_backend
 from wbc.robot import Robot, Terms
-from wbc.tasks.base import JointCommand, Task, TaskRows
-from wbc.tasks.force import ContactForce
+from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 
 Array = npt.NDArray[np.float64]
 
@@ -47,10 +55,27 @@ class StackEntry:
     """A task's place in a stack: its name, priority level, weight within the level, and switch."""
 
     name: str
-    task: Task
+    task: StackTask
     level: int
     weight: float
     enabled: bool = True
+
+
+class _LevelRows:
+    """One level's rows at a tick, as its tasks hand them over (:meth:`Task.contribute`): the motion rows
+    ``A qdd = b`` with their weights, and the force tasks with theirs."""
+
+    __slots__ = ("forces", "motion")
+
+    def __init__(self) -> None:
+        self.motion: list[tuple[TaskRows, float]] = []
+        self.forces: list[tuple[ForceTask, float]] = []
+
+    def add_motion(self, rows: TaskRows, weight: float) -> None:
+        self.motion.append((rows, weight))
+
+    def add_force(self, task: ForceTask, weight: float) -> None:
+        self.forces.append((task, weight))
 
 
 class TickStatus(enum.Enum):
@@ -62,12 +87,6 @@ class TickStatus(enum.Enum):
     """some level met only in the least-squares sense (conflict, singularity, active limit)"""
     FALLBACK = "fallback"
     """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
-
-
-def _duration(value: float) -> float:
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigurationError(f"a ramp duration must be a finite number of seconds >= 0, got {value!r}")
-    return float(value)
 
 
 _TICK_STATUS = {
@@ -147,8 +166,8 @@ class Controller:
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
     ) -> None:
-        if cascade not in CASCADE_NAMES:
-            raise UnknownChoiceError("cascade", cascade, CASCADE_NAMES)
+        check_choice("cascade", cascade, CASCADE_NAMES)
+        check_solver(solver)
         if solver == "oracle" and torque_limits:
             raise ConfigurationError(
                 "solver 'oracle' (the closed form) cannot express torque limits; "
@@ -157,10 +176,8 @@ class Controller:
         if torque_limits and not np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)):
             raise ConfigurationError(f"torque_limits needs finite positive effort limits; {robot.name} has "
                                      f"{robot.effort_limit}")
-        if not (math.isfinite(fallback_damping) and fallback_damping >= 0):
-            raise ConfigurationError(f"fallback_damping must be finite and >= 0, got {fallback_damping}")
-        if not (math.isfinite(rate) and rate > 0):
-            raise ConfigurationError(f"rate must be a finite number of Hz > 0, got {rate}")
+        fallback_damping = check_number("fallback_damping", fallback_damping, allow_zero=True)
+        rate = check_number("rate (Hz)", rate)
         self.robot = robot
         self.metric = Metric(metric, robot)
         self.solver = solver
@@ -168,7 +185,7 @@ class Controller:
         self.torque_limits = torque_limits
         self.fallback_damping = float(fallback_damping)
         self.rate = float(rate)
-        self.backend: Backend | None = None if solver == "oracle" else make_backend(solver)
+        self._backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
         self._contacts: dict[str, tuple[Contact, Ramp | None]] = {}
         self.joint_space: JointCommand | None = None
@@ -177,17 +194,26 @@ class Controller:
         self._zero_u = np.zeros(nu)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
 
+    @property
+    def backend(self) -> Backend | None:
+        """The QP backend (None for the closed form); a backend set here whose ``solve`` predates ``start``
+        is adapted (:func:`wbc.qp.backends.adapt_backend`)."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, backend: Backend | None) -> None:
+        self._backend = None if backend is None else adapt_backend(backend)
+
     # -- the stack -------------------------------------------------------
-    def add_task(self, task: Task, level: int = 0, weight: float = 1.0, name: str | None = None) -> Task:
-        """Add ``task`` at priority ``level`` (0 highest) with ``weight`` (> 0) inside its level.
+    def add_task(self, task: StackTask, level: int = 0, weight: float = 1.0, name: str | None = None) -> StackTask:
+        """Add ``task`` at priority ``level`` (0 highest) with ``weight`` (> 0) inside its level: a motion
+        task (``A qdd = b``) or a force task (on a contact's force, floating base).
 
         ``name`` defaults to the task type and frame (``"frame_position:panda_hand"``);
         names are unique in a stack. Returns the task, bound to the robot.
         """
-        if not isinstance(level, (int, np.integer)) or isinstance(level, bool) or level < 0:
-            raise ConfigurationError(f"level must be an integer >= 0 (0 is the highest priority), got {level!r}")
-        if not (math.isfinite(weight) and weight > 0):
-            raise ConfigurationError(f"weight must be a finite number > 0, got {weight!r}")
+        level = check_integer("level", level, hint="0 is the highest priority")
+        weight = check_number("weight", weight)
         if name is None:
             frame = getattr(task, "frame", None)
             name = task.type_name + (f":{frame}" if frame else "")
@@ -197,19 +223,15 @@ class Controller:
         if name in self._entries:
             raise ConfigurationError(f"a task named {name!r} is already in the stack; names: {list(self._entries)}")
         task.bind(self.robot)
-        if isinstance(task, ContactForce):
-            if task.contact not in self._contacts:
-                raise ConfigurationError(f"contact force task: no contact named {task.contact!r}; contacts: "
-                                         f"{list(self._contacts)} (add the contact first)")
-            task.dim = self._contacts[task.contact][0].dim
-        self._entries[name] = StackEntry(name, task, int(level), float(weight))
+        task.attach(self)
+        self._entries[name] = StackEntry(name, task, level, weight)
         return task
 
-    def remove_task(self, name: str) -> Task:
+    def remove_task(self, name: str) -> StackTask:
         """Take the task called ``name`` out of the stack and return it."""
         return self._entries.pop(self._entry(name).name).task
 
-    def task(self, name: str) -> Task:
+    def task(self, name: str) -> StackTask:
         """The task called ``name`` (to retarget it live with ``set_target``)."""
         return self._entry(name).task
 
@@ -243,12 +265,6 @@ class Controller:
         self.joint_space = command
         self.compensate = bool(compensate)
 
-    def to_dict(self) -> dict[str, object]:
-        """The stack in the YAML format of :mod:`wbc.config` (``wbc.load_stack`` of it rebuilds it)."""
-        from wbc.config import dump_stack
-
-        return dump_stack(self)
-
     # -- contacts (floating base) ----------------------------------------
     def add_contact(self, contact: Contact, name: str | None = None, t: float | None = None,
                     duration: float = 0.0) -> Contact:
@@ -259,8 +275,8 @@ class Controller:
         name = contact.frame if name is None else name
         if name in self._contacts:
             raise ConfigurationError(f"a contact named {name!r} exists already; contacts: {list(self._contacts)}")
+        ramp = None if t is None else Ramp(t, duration, rising=True)
         contact.bind(self.robot)
-        ramp = None if t is None else Ramp(float(t), _duration(duration), rising=True)
         self._contacts[name] = (contact, ramp)
         return contact
 
@@ -274,15 +290,15 @@ class Controller:
         if t is None:
             self._forget_contact(name, "removed")
             return
+        ramp = Ramp(t, duration, rising=False)
         contact, _ = self._contacts[name]
-        self._contacts[name] = (contact, Ramp(float(t), _duration(duration), rising=False))
+        self._contacts[name] = (contact, ramp)
 
     def _forget_contact(self, name: str, why: str) -> None:
         """Drop contact ``name``; warn (:class:`~wbc.errors.ContactGoneWarning`) about the enabled
         contact-force tasks on it, which are then left out of the solve."""
         del self._contacts[name]
-        orphans = [e.name for e in self._entries.values()
-                   if e.enabled and isinstance(e.task, ContactForce) and e.task.contact == name]
+        orphans = [e.name for e in self._entries.values() if e.enabled and e.task.acts_on_contact(name)]
         if orphans:
             warnings.warn(f"wbc: contact {name!r} {why}; the contact force task(s) {orphans} on it are left out of "
                           f"the solve until a contact named {name!r} is added again (or remove/disable them)",
@@ -319,57 +335,39 @@ class Controller:
         k = self.robot.n_unactuated
         return u1 + (terms.h if k == 0 else terms.h[k:])
 
+    def level_rows(self, terms: Terms, t: float) -> list[_LevelRows]:
+        """The rows of every non-empty level at this tick, highest priority first (see :meth:`Task.contribute`)."""
+        by_level: dict[int, _LevelRows] = {}
+        for entry in self._entries.values():
+            if entry.enabled:
+                rows = by_level.get(entry.level)
+                if rows is None:
+                    rows = by_level[entry.level] = _LevelRows()
+                entry.task.contribute(rows, terms, t, entry.weight)
+        return [by_level[key] for key in sorted(by_level)]
+
     def task_levels(self, terms: Terms, t: float) -> list[tuple[Array, Array]]:
         """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied (a level of
-        contact-force tasks only has no rows here: see :meth:`force_levels`)."""
-        by_level: dict[int, list[tuple[TaskRows, float]]] = {}
-        for entry in self._entries.values():
-            if entry.enabled:
-                rows = by_level.setdefault(entry.level, [])
-                if not isinstance(entry.task, ContactForce):
-                    rows.append((entry.task.compute(terms, t), entry.weight))
-        levels = []
-        nv = self.robot.nv
-        for key in sorted(by_level):
-            rows = by_level[key]
-            if len(rows) == 1 and rows[0][1] == 1.0:
-                levels.append((rows[0][0].A, rows[0][0].b))
-                continue
-            if not rows:
-                levels.append((np.zeros((0, nv)), np.zeros(0)))
-                continue
-            scale = [math.sqrt(w) for _, w in rows]
-            levels.append((
-                np.vstack([s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
-                np.concatenate([s * r.b for (r, _), s in zip(rows, scale, strict=True)]),
-            ))
-        return levels
-
-    def force_levels(self) -> list[list[tuple[ContactForce, float]]]:
-        """The contact-force tasks and weights of each level of :meth:`task_levels` (same order)."""
-        by_level: dict[int, list[tuple[ContactForce, float]]] = {}
-        for entry in self._entries.values():
-            if entry.enabled:
-                forces = by_level.setdefault(entry.level, [])
-                if isinstance(entry.task, ContactForce):
-                    forces.append((entry.task, entry.weight))
-        return [by_level[key] for key in sorted(by_level)]
+        contact-force tasks only has no rows here: they act on the forces, see :mod:`wbc.floating`)."""
+        return [_stacked(level.motion, self.robot.nv) for level in self.level_rows(terms, t)]
 
     def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickProblem:
         """Assemble the tick's problem without solving it (see :class:`TickProblem`)."""
-        if not math.isfinite(t):
-            raise ConfigurationError(f"t must be finite, got {t}")
+        t = check_real("t", t, "s")
         terms = self.robot.terms(q, qd)
         if self._contacts:
             self._drop_finished_contacts(t)
-        task_levels = self.task_levels(terms, t)
+        rows = self.level_rows(terms, t)
+        nv = self.robot.nv
+        task_levels = [_stacked(level.motion, nv) for level in rows]
         u1 = self.joint_space_command(terms, t)
         N = self.metric.matrix(terms)
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
+            force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             hierarchy, layout = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
-                force_levels=self.force_levels(),
+                force_levels=force_rows,
             )
             return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h
@@ -447,6 +445,23 @@ class Controller:
         law = closed_form.gauss_cascade if self.cascade == "gauss" else closed_form.lexicographic_cascade
         return law(terms.M, -terms.h, problem.task_levels, problem.metric, problem.u1)
 
+    def task_errors(self, problem: TickProblem, result: TickResult, t: float) -> dict[str, float]:
+        """The error norm of every enabled entry at a solved tick (:meth:`StackTask.error_at`): a motion
+        task's ``|x_d(t) - x|``, a force task's ``|f_ref - f|``; NaN where it is not known (a force task whose
+        contact is not in force, or a tick that fell back). ``problem`` and ``result`` are the tick's."""
+        readings: ForceReadings = {}
+        layout = problem.layout
+        if layout is not None and result.forces:
+            nv = layout.nv
+            readings = {name: (result.forces[name], layout.static_forces[s.start - nv : s.stop - nv])
+                        for name, s in layout.forces if name in result.forces}
+        out: dict[str, float] = {}
+        for entry in self._entries.values():
+            if entry.enabled:
+                error = entry.task.error_at(problem.terms, t, readings)
+                out[entry.name] = math.nan if error is None else math.sqrt(float(error @ error))
+        return out
+
     def fallback_command(self, terms: Terms) -> Array:
         """``G(q) - d M qd``: gravity compensation and inertia-scaled damping, within the torque limits
         (on a floating base, its actuated part)."""
@@ -455,3 +470,15 @@ class Controller:
         if self.torque_limits:
             u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
         return u
+
+
+def _stacked(rows: list[tuple[TaskRows, float]], nv: int) -> tuple[Array, Array]:
+    """One level's ``(A, b)``: its tasks' rows stacked, each scaled by ``sqrt(weight)`` (one task of weight 1
+    as it is; no rows: shape ``(0, nv)``)."""
+    if len(rows) == 1 and rows[0][1] == 1.0:
+        return rows[0][0].A, rows[0][0].b
+    if not rows:
+        return np.zeros((0, nv)), np.zeros(0)
+    scale = [math.sqrt(w) for _, w in rows]
+    return (np.vstack([s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
+            np.concatenate([s * r.b for (r, _), s in zip(rows, scale, strict=True)]))

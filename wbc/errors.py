@@ -64,8 +64,8 @@ class RobotNotFound(WbcError, FileNotFoundError):
     """A robot name or path could not be resolved; the message lists the known robots."""
 
 
-class ShapeError(WbcError, ValueError):
-    """An array has the wrong shape; the message gives the expected one."""
+class ShapeError(ConfigurationError):
+    """An array has the wrong shape (or holds NaN); the message gives the expected one."""
 
 
 class InvalidState(WbcError, ValueError):
@@ -93,33 +93,93 @@ class ContactGoneWarning(UserWarning):
     solve (kept in the stack) until a contact of that name is added again."""
 
 
+def _as_float(value: object) -> float:
+    """``value`` as a float, or NaN when it is not a real number (a bool, a string, an array, an integer
+    too large for a float, ...)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value.item()
+    if isinstance(value, (bool, str, bytes)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
+
+
 def check_number(name: str, value: object, allow_zero: bool = False) -> float:
     """Return ``value`` as a finite float ``> 0`` (``>= 0`` with ``allow_zero``) or raise
     :class:`ConfigurationError` naming ``name`` and what is valid."""
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        number = math.nan
+    number = _as_float(value)
     if not (math.isfinite(number) and (number >= 0 if allow_zero else number > 0)):
         raise ConfigurationError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {value!r}")
     return number
 
 
-def check_vector(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
-    """Return ``value`` as a finite float vector of length ``size`` or raise :class:`ShapeError`."""
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0 and size == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (size,):
-        raise ShapeError(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ShapeError(f"{name} must be finite, got {arr}")
+def check_real(name: str, value: object, unit: str = "") -> float:
+    """Return ``value`` as a finite float (any sign) or raise :class:`ConfigurationError` naming ``name``."""
+    number = _as_float(value)
+    if not math.isfinite(number):
+        raise ConfigurationError(f"{name} must be finite (a real number{f' of {unit}' if unit else ''}), got {value!r}")
+    return number
+
+
+def check_range(name: str, value: object, low: float, high: float, high_included: bool = True) -> float:
+    """Return ``value`` as a float in ``[low, high]`` (``[low, high)`` without ``high_included``) or raise
+    :class:`ConfigurationError`."""
+    number = _as_float(value)
+    inside = low <= number <= high if high_included else low <= number < high
+    if not (math.isfinite(number) and inside):
+        bracket = "]" if high_included else ")"
+        raise ConfigurationError(f"{name} must be a number in [{low:g}, {high:g}{bracket}, got {value!r}")
+    return number
+
+
+def check_integer(name: str, value: object, minimum: int = 0, hint: str = "") -> int:
+    """Return ``value`` as an int ``>= minimum`` (not a bool) or raise :class:`ConfigurationError` (``hint``
+    added to the message)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigurationError(f"{name} must be an integer >= {minimum}{f' ({hint})' if hint else ''}, "
+                                 f"got {value!r}")
+    return int(value)
+
+
+def check_choice(what: str, value: object, valid: Iterable[str]) -> str:
+    """Return ``value`` when it is one of ``valid``, else raise :class:`UnknownChoiceError` listing them."""
+    choices = tuple(valid)
+    if not isinstance(value, str) or value not in choices:
+        raise UnknownChoiceError(what, value, choices)
+    return value
+
+
+def _as_array(name: str, value: object, error: type[WbcError]) -> npt.NDArray[np.float64]:
+    """``value`` as a float array, or ``error`` naming ``name`` when it is not numbers (strings, ragged lists,
+    mappings, objects)."""
+    if isinstance(value, (str, bytes, dict)):
+        raise error(f"{name} must be numbers, got {value!r:.80}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"{name} must be numbers, got {value!r:.80}") from None
     return arr
 
 
+def check_vector(name: str, value: object, size: int, unit: str = "") -> npt.NDArray[np.float64]:
+    """Return ``value`` as a finite float vector of length ``size`` (a copy) or raise :class:`ShapeError`."""
+    arr = _as_array(name, value, ShapeError)
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    what = f"{size} finite number{'s' if size != 1 else ''}{f' [{unit}]' if unit else ''}"
+    if arr.shape != (size,):
+        raise ShapeError(f"{name} must be {what}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ShapeError(f"{name} must be {what}, got {arr}")
+    return np.array(arr)
+
+
 def check_gain(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
-    """Return a non-negative gain broadcast to length ``size`` (a scalar or a vector)."""
-    arr = np.asarray(value, dtype=float)
+    """Return a non-negative gain broadcast to length ``size`` (a scalar or a vector), or raise
+    :class:`ConfigurationError`."""
+    arr = _as_array(f"gain {name}", value, ConfigurationError)
     if arr.ndim == 0:
         arr = np.full(size, float(arr))
     if arr.shape != (size,):

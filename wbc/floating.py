@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -48,12 +49,22 @@ import scipy.linalg.lapack
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
 from wbc.robot import Terms
-from wbc.tasks.force import ContactForce
+from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
-#: weight of ``||qdd||^2 + ||f - f_0||^2`` in the cost, relative to the largest diagonal entry of ``T^T N T``
-REGULARIZATION = 1e-8
+
+class ForceTarget(Protocol):
+    """What the assembly reads of a force task (:class:`wbc.tasks.ForceTask`): its contact's name and its
+    reference force given the contact's static share."""
+
+    contact: str
+
+    def reference(self, static: Array) -> Array: ...
+
+
+ForceRows = tuple[ForceTarget, float]
+"""a force task of a level and its weight"""
 
 
 @dataclass(frozen=True)
@@ -106,7 +117,7 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     if info == 0:
         f = B.T @ y
         r = B @ f - h_base
-        if r @ r <= 1e-18 * (1.0 + h_base @ h_base):
+        if r @ r <= STATIC_SHARE_RESIDUAL * (1.0 + h_base @ h_base):
             return np.asarray(root * f)
     sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
     return np.asarray(root * sol)
@@ -120,7 +131,7 @@ def floating_hierarchy(
     tau1: Array,
     torque_limit: Array | None,
     carry_weight: bool = False,
-    force_levels: list[list[tuple[ContactForce, float]]] | None = None,
+    force_levels: list[list[ForceRows]] | None = None,
 ) -> tuple[Hierarchy, Layout]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 

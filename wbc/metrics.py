@@ -26,6 +26,7 @@ import numpy.typing as npt
 
 from wbc.errors import MetricError, UnknownChoiceError
 from wbc.robot import Robot, Terms
+from wbc.tolerances import SYMMETRY
 
 Array = npt.NDArray[np.float64]
 MetricSpec = str | npt.ArrayLike | Callable[[Terms], npt.ArrayLike]
@@ -41,7 +42,7 @@ def check_spd(matrix: npt.ArrayLike, size: int, what: str = "metric") -> Array:
     if not np.all(np.isfinite(arr)):
         raise MetricError(f"{what} must be finite")
     scale = max(1.0, float(np.max(np.abs(arr))))
-    if np.max(np.abs(arr - arr.T)) > 1e-10 * scale:
+    if np.max(np.abs(arr - arr.T)) > SYMMETRY * scale:
         raise MetricError(f"{what} must be symmetric (a symmetric positive-definite matrix)")
     try:
         np.linalg.cholesky(arr)
@@ -83,11 +84,6 @@ class Metric:
 
         if self._constant is not None:
             self._constant_inverse = np.asarray(np.linalg.inv(self._constant), dtype=float)
-
-    @property
-    def is_constant(self) -> bool:
-        """True when ``N`` does not depend on the state."""
-        return self._constant is not None
 
     def matrix(self, terms: Terms) -> Array:
         """``N`` at this tick, shape ``(nu, nu)``."""

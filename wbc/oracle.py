@@ -23,12 +23,9 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-Array = npt.NDArray[np.float64]
+from wbc.tolerances import PINV_RCOND
 
-#: singular values below ``PINV_RCOND * sigma_max`` count as zero in every pseudo-inverse here;
-#: without it the projected matrices ``D P`` of the recursion, whose null directions carry
-#: round-off of order 1e-15, would be inverted along those directions
-PINV_RCOND = 1e-10
+Array = npt.NDArray[np.float64]
 
 
 def pinv(D: npt.ArrayLike, scale: float | None = None) -> Array:

@@ -25,6 +25,9 @@ Array = npt.NDArray[np.float64]
 
 FREE_FLYER = "JointModelFreeFlyer"
 
+HalfSizes = tuple[float, float, float]
+"""half sizes ``(hx, hy, hz)`` of a box [m]"""
+
 
 def is_floating_base(model: pin.Model) -> bool:
     """True when the first joint of ``model`` is a free flyer (a 6-DOF unactuated base).
@@ -36,11 +39,15 @@ def is_floating_base(model: pin.Model) -> bool:
 
 @dataclass(frozen=True)
 class RobotInfo:
-    """What a robot file says beyond the model: a description and the usual end-effector frame."""
+    """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
+    a floating base stands on (``feet``), and the simulator's contact boxes under frames (None: not
+    declared)."""
 
     description: str = ""
     end_effector: str | None = None
     source: Path | None = None
+    feet: tuple[str, ...] = ()
+    contact_boxes: dict[str, HalfSizes] | None = None
 
 
 class Robot:
@@ -137,6 +144,18 @@ class Robot:
 
     def check_v(self, v: npt.ArrayLike, name: str = "qd") -> Array:
         return _check_state_vector(name, v, self.nv)
+
+    def standing_start(self) -> Array:
+        """``q_rest`` with a floating base moved up or down so that the lowest of its ``feet`` (the robot file's
+        sole frames) is at ``z = 0``, on the floor; ``q_rest`` itself otherwise (computed on a pinocchio data of
+        its own)."""
+        q = self.q_rest.copy()
+        if not (self.floating_base and self.info.feet):
+            return q
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, q)
+        q[2] -= min(float(data.oMf[self.frame_id(f)].translation[2]) for f in self.info.feet)
+        return q
 
     def random_state(self, rng: np.random.Generator, speed: float = 1.0) -> tuple[Array, Array]:
         """A random configuration within the joint limits and a random velocity [rad/s]."""
@@ -236,10 +255,6 @@ class Terms:
             jac = pin.getFrameJacobian(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
             self._jacobians[frame] = jac
         return jac
-
-    def frame_velocity(self, frame: int) -> Array:
-        """``J qd`` of the frame: linear [m/s] then angular [rad/s] velocity, world axes."""
-        return self.frame_jacobian(frame) @ self.qd
 
     def frame_drift(self, frame: int) -> Array:
         """``Jdot qd`` of the frame (classical acceleration at ``qdd = 0``), shape ``(6,)``.

@@ -11,6 +11,7 @@ A robot YAML file says which URDF to load and how::
     reference: half_sitting                   # optional, locked joints and q_rest default to it
     q_rest: {panda_joint4: -2.356}            # optional, rest posture per joint [rad]
     end_effector: panda_hand                  # optional, the frame examples use
+    feet: [left_sole_link, right_sole_link]   # optional (floating base), the sole frames experiments stand on
     frames:                                   # optional, frames added to the model (OP_FRAME)
       left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}  # [m], rpy [rad] optional
     contact_boxes: {left_sole_link: [0.085, 0.025, 0.005]}  # optional, MuJoCo sole boxes (hx, hy, hz) [m]
@@ -26,32 +27,32 @@ Each entry of ``frames`` is placed at ``translation`` (and ``rpy``, roll-pitch-y
 in the frame ``parent`` (any frame of the model, usually a link). The
 ``contact_boxes`` are what :class:`~wbc.sim.MujocoPlant` puts under those
 frames when it is given no ``contact_boxes`` (see
-:func:`wbc.sim.mujoco_plant.resolve_contact_boxes`); they are read back from
-the robot file by :func:`declared_contact_boxes`.
+:func:`wbc.sim.mujoco_plant.resolve_contact_boxes`); without them it puts a default box under each
+of the ``feet``. Both are kept in :attr:`Robot.info <wbc.robot.RobotInfo>`. Errors name the file,
+the key and its line (the reader of :mod:`wbc.spec`).
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
-import yaml
 
-from wbc.errors import ConfigurationError, FrameNotFound, JointNotFound, RobotNotFound
-from wbc.robot import Robot, RobotInfo
+from wbc.errors import FrameNotFound, JointNotFound, RobotNotFound
+from wbc.robot import HalfSizes, Robot, RobotInfo
+from wbc.spec import Node, is_number, kind_text, read_file
+from wbc.tolerances import UNIT_QUATERNION
 
 ROBOT_KEYS = (
-    "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "frames",
-    "contact_boxes",
+    "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "feet",
+    "frames", "contact_boxes",
 )
 FRAME_KEYS = ("parent", "translation", "rpy")
 """Keys of an entry of a robot file's ``frames``: ``parent`` and ``translation`` required, ``rpy`` optional."""
 
-HalfSizes = tuple[float, float, float]
 
 
 def robots_dir() -> Path:
@@ -103,177 +104,145 @@ def load_robot(name_or_path: str | Path) -> Robot:
     )
 
 
-def _resolve(rel: str, yaml_file: Path) -> Path:
-    local = (yaml_file.parent / rel).resolve()
+def _resolve(node: Node, key: str) -> Path:
+    """The file named by ``key``: next to the robot file first, then in example-robot-data's robots folder."""
+    rel = node.string(key)
+    local = (node.source.base / rel).resolve()
     if local.is_file():
         return local
     erd = example_robot_data_dir() / rel
     if erd.is_file():
         return erd
-    raise RobotNotFound(f"{yaml_file}: file {rel!r} found neither next to it nor in {example_robot_data_dir()}")
+    raise node.error(key, f"file {rel!r} found neither next to the robot file nor in {example_robot_data_dir()}")
 
 
 def robot_from_yaml(path: Path) -> Robot:
-    """Build a :class:`Robot` from a robot YAML file (format in the module docstring)."""
+    """Build a :class:`Robot` from a robot YAML file (format in the module docstring); every error is a
+    :class:`~wbc.spec.SpecError` naming the file, the key and its line."""
+    source, data = read_file(path)
+    spec = source.root(data, ROBOT_KEYS)
+    spec.raw("urdf", required=True)
+    base = spec.choice("base", ("fixed", "floating"), "fixed")
+    urdf = _resolve(spec, "urdf")
     try:
-        spec: Any = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigurationError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(spec, dict):
-        raise ConfigurationError(f"{path}: a robot file must be a mapping with keys {', '.join(ROBOT_KEYS)}")
-    unknown = sorted(set(spec) - set(ROBOT_KEYS))
-    if unknown:
-        raise ConfigurationError(f"{path}: unknown key(s) {unknown}; valid keys are: {', '.join(ROBOT_KEYS)}")
-    if "urdf" not in spec:
-        raise ConfigurationError(f"{path}: missing key 'urdf'")
-    base = spec.get("base", "fixed")
-    if base not in ("fixed", "floating"):
-        raise ConfigurationError(f"{path}: base must be 'fixed' or 'floating', got {base!r}")
-    urdf = _resolve(str(spec["urdf"]), path)
-    if base == "floating":
-        full = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-    else:
-        full = pin.buildModelFromUrdf(str(urdf))
+        if base == "floating":
+            full = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        else:
+            full = pin.buildModelFromUrdf(str(urdf))
+    except (RuntimeError, ValueError) as exc:
+        raise spec.error("urdf", f"pinocchio cannot read {urdf}: {exc}") from None
     q_ref = pin.neutral(full)
-    if "srdf" in spec:
-        pin.loadReferenceConfigurations(full, str(_resolve(str(spec["srdf"]), path)), False)
-        ref_name = spec.get("reference")
-        if ref_name is not None:
+    if spec.has("srdf"):
+        pin.loadReferenceConfigurations(full, str(_resolve(spec, "srdf")), False)
+        if spec.has("reference"):
             refs = {e.key(): np.array(e.data()) for e in full.referenceConfigurations}
-            if ref_name not in refs:
-                raise ConfigurationError(f"{path}: reference {ref_name!r} not in the SRDF; it has {sorted(refs)}")
-            q_ref = refs[ref_name]
-    if "frames" in spec:
-        _add_frames(full, spec["frames"], path)
+            q_ref = refs[spec.choice("reference", sorted(refs), what="SRDF reference configuration")]
+    if spec.has("frames"):
+        _add_frames(full, spec)
     model = full
     first = 2 if base == "floating" else 1
-    all_joints = [full.names[i] for i in range(first, full.njoints)]
-    if "joints" in spec:
-        keep = list(spec["joints"])
+    all_joints = [str(full.names[i]) for i in range(first, full.njoints)]
+    keep = spec.strings("joints")
+    if keep is not None:
         for joint in keep:
             if joint not in all_joints:
-                raise JointNotFound(joint, all_joints)
+                raise spec.error("joints", str(JointNotFound(joint, all_joints)))
         lock = [full.getJointId(j) for j in all_joints if j not in keep]
         model = pin.buildReducedModel(full, lock, q_ref)
         q_ref = _restrict(full, model, q_ref)
+    robot = Robot(model, name=spec.string("name", path.stem), q_rest=q_ref)
+    _apply_q_rest(robot, spec)
     info = RobotInfo(
-        description=str(spec.get("description", "")),
-        end_effector=spec.get("end_effector"),
+        description=spec.string("description", ""),
+        end_effector=_frame(spec, "end_effector", robot) if spec.has("end_effector") else None,
         source=path,
+        feet=tuple(_frame(spec, "feet", robot, name) for name in spec.strings("feet") or ()),
+        contact_boxes=_contact_boxes(spec, robot) if spec.has("contact_boxes") else None,
     )
-    robot = Robot(model, name=str(spec.get("name", path.stem)), q_rest=q_ref, info=info)
-    _apply_q_rest(robot, spec.get("q_rest") or {}, path)
-    if info.end_effector is not None:
-        robot.frame_id(info.end_effector)
-    if "contact_boxes" in spec:
-        _contact_boxes(spec["contact_boxes"], robot, path)
+    robot.info = info
     return robot
 
 
 def declared_contact_boxes(robot: Robot) -> dict[str, HalfSizes] | None:
-    """The ``contact_boxes`` of the robot file ``robot`` was loaded from, ``{frame: (hx, hy, hz)}`` [m].
-
-    ``None`` when the robot has no robot file (built in code or from a URDF)
-    or its file declares no ``contact_boxes``. The file is read again (it
-    was validated when the robot was loaded, and is validated again here).
-    """
-    source = robot.info.source
-    if source is None or source.suffix.lower() not in (".yaml", ".yml") or not source.is_file():
-        return None
-    try:
-        spec: Any = yaml.safe_load(source.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigurationError(f"{source}: not valid YAML: {exc}") from None
-    if not isinstance(spec, dict) or "contact_boxes" not in spec:
-        return None
-    return _contact_boxes(spec["contact_boxes"], robot, source)
+    """The ``contact_boxes`` of the robot's file, ``{frame: (hx, hy, hz)}`` [m]; ``None`` when the robot has
+    no robot file (built in code or from a URDF) or its file declares none."""
+    return None if robot.info.contact_boxes is None else dict(robot.info.contact_boxes)
 
 
-def _numbers(value: object, size: int) -> npt.NDArray[np.float64] | None:
-    """``value`` as ``size`` finite floats, or ``None`` when it is not that."""
-    if isinstance(value, (bool, str)) or (isinstance(value, list) and any(isinstance(v, (bool, str)) for v in value)):
-        return None
-    try:
-        arr = np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        return None
-    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
-        return None
-    return arr
+def _frame(node: Node, key: str, robot: Robot, name: str | None = None) -> str:
+    """``name`` (default: the key's string) when it is a frame of ``robot``; else an error at ``key``."""
+    frame = node.string(key) if name is None else name
+    if frame not in robot.frame_names:
+        raise node.error(key, str(FrameNotFound(frame, robot.frame_names)))
+    return frame
 
 
-def _add_frames(model: pin.Model, frames: object, path: Path) -> None:
+def _numbers(node: Node, key: str, value: object, size: int, what: str) -> npt.NDArray[np.float64]:
+    """``value`` as ``size`` finite numbers, or an error at ``key`` saying it must be ``what``."""
+    if not (isinstance(value, list) and len(value) == size and all(is_number(v) for v in value)) and not (
+            size == 1 and is_number(value)):
+        raise node.error(key, f"must be {what}, got {kind_text(value)}")
+    return np.atleast_1d(np.asarray(value, dtype=float))
+
+
+def _add_frames(model: pin.Model, spec: Node) -> None:
     """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring)."""
+    frames = spec.raw("frames")
     if not isinstance(frames, dict):
-        raise ConfigurationError(
-            f"{path}: frames must be a mapping {{name: {{parent: frame, translation: [x, y, z]}}}}, got {frames!r}"
-        )
-    for name, entry in frames.items():
-        where = f"{path}: frames[{name!r}]"
-        if not isinstance(entry, dict):
-            raise ConfigurationError(f"{where} must be a mapping with keys {', '.join(FRAME_KEYS)}, got {entry!r}")
-        unknown = sorted(set(entry) - set(FRAME_KEYS))
-        if unknown:
-            raise ConfigurationError(f"{where}: unknown key(s) {unknown}; valid keys are: {', '.join(FRAME_KEYS)}")
+        raise spec.error("frames", f"must be a mapping {{name: {{parent: frame, translation: [x, y, z]}}}}, got "
+                         f"{kind_text(frames)}")
+    for name in frames:
+        entry = Node(spec.source, frames[name], ("frames", str(name)), FRAME_KEYS)
         names = [str(f.name) for f in model.frames]
         if str(name) in names:
-            raise ConfigurationError(f"{where}: the model already has a frame {name!r}; choose another name")
-        for key in ("parent", "translation"):
-            if key not in entry:
-                raise ConfigurationError(f"{where}: missing key {key!r}")
-        parent = str(entry["parent"])
+            raise entry.source.error(entry.path, f"the model already has a frame {name!r}; choose another name")
+        parent = entry.string("parent", required=True)
+        entry.raw("translation", required=True)
         if parent not in names:
-            raise FrameNotFound(parent, names)
-        translation = _numbers(entry["translation"], 3)
-        if translation is None:
-            raise ConfigurationError(f"{where}: translation must be 3 finite numbers [m], got {entry['translation']!r}")
-        rpy = _numbers(entry.get("rpy", [0.0, 0.0, 0.0]), 3)
-        if rpy is None:
-            raise ConfigurationError(f"{where}: rpy must be 3 finite angles [rad], got {entry['rpy']!r}")
+            raise entry.error("parent", str(FrameNotFound(parent, names)))
+        translation = _numbers(entry, "translation", entry.raw("translation"), 3, "3 finite numbers [m]")
+        rpy = _numbers(entry, "rpy", entry.raw("rpy", [0.0, 0.0, 0.0]), 3, "3 finite angles [rad]")
         parent_id = model.getFrameId(parent)
         placement = model.frames[parent_id].placement * pin.SE3(pin.rpy.rpyToMatrix(rpy), translation)
         model.addFrame(pin.Frame(str(name), model.frames[parent_id].parentJoint, parent_id, placement,
                                  pin.FrameType.OP_FRAME))
 
 
-def _apply_q_rest(robot: Robot, q_rest: object, path: Path) -> None:
+def _apply_q_rest(robot: Robot, spec: Node) -> None:
     """Set ``robot.q_rest`` from the robot file's ``q_rest``: a number per 1-DOF joint [rad or m]; on a
     floating base, the free flyer's name with ``[x, y, z, qx, qy, qz, qw]`` for the base pose."""
+    q_rest = spec.raw("q_rest", {}) or {}
     if not isinstance(q_rest, dict):
-        raise ConfigurationError(f"{path}: q_rest must be a mapping {{joint: value}}, got {q_rest!r}")
+        raise spec.error("q_rest", f"must be a mapping {{joint: value}}, got {kind_text(q_rest)}")
+    node = Node(spec.source, q_rest, ("q_rest",), tuple(str(k) for k in q_rest))
     base = str(robot.model.names[1]) if robot.floating_base else None
     for joint, value in q_rest.items():
         if joint == base:
-            pose = _numbers(value, 7)
-            if pose is None or abs(float(np.linalg.norm(pose[3:])) - 1.0) > 1e-6:
-                raise ConfigurationError(
-                    f"{path}: q_rest[{joint!r}] (the floating base) must be 7 finite numbers "
-                    f"[x, y, z, qx, qy, qz, qw] with a unit quaternion, got {value!r}"
-                )
+            what = "7 finite numbers [x, y, z, qx, qy, qz, qw] with a unit quaternion (the floating base)"
+            pose = _numbers(node, joint, value, 7, what)
+            if abs(float(np.linalg.norm(pose[3:])) - 1.0) > UNIT_QUATERNION:
+                raise node.error(joint, f"must be {what}, got {kind_text(value)}")
             robot.q_rest[:7] = pose
             continue
+        if joint not in robot.joint_names:
+            raise node.error(joint, str(JointNotFound(str(joint), robot.joint_names)))
         idx = robot.configuration_indices([joint])
-        number = _numbers(value, len(idx))
-        if number is None:
-            raise ConfigurationError(
-                f"{path}: q_rest[{joint!r}] must be {len(idx)} finite number(s) [rad or m], got {value!r}"
-            )
-        robot.q_rest[idx] = number
+        robot.q_rest[idx] = _numbers(node, joint, value, len(idx), f"{len(idx)} finite number(s) [rad or m]")
 
 
-def _contact_boxes(boxes: object, robot: Robot, path: Path) -> dict[str, HalfSizes]:
+def _contact_boxes(spec: Node, robot: Robot) -> dict[str, HalfSizes]:
     """The robot file's ``contact_boxes``, checked: known frames, 3 finite half sizes > 0 [m] each."""
+    boxes = spec.raw("contact_boxes")
     if not isinstance(boxes, dict):
-        raise ConfigurationError(f"{path}: contact_boxes must be a mapping {{frame: [hx, hy, hz]}}, got {boxes!r}")
+        raise spec.error("contact_boxes", f"must be a mapping {{frame: [hx, hy, hz]}}, got {kind_text(boxes)}")
+    node = Node(spec.source, boxes, ("contact_boxes",), tuple(str(k) for k in boxes))
     out: dict[str, HalfSizes] = {}
     for name, sizes in boxes.items():
-        robot.frame_id(str(name))
-        arr = _numbers(sizes, 3)
-        if arr is None or np.any(arr <= 0):
-            raise ConfigurationError(
-                f"{path}: contact_boxes[{name!r}] must be 3 half sizes (hx, hy, hz) > 0 [m], got {sizes!r}"
-            )
-        out[str(name)] = (float(arr[0]), float(arr[1]), float(arr[2]))
+        frame = _frame(node, str(name), robot, str(name))
+        arr = _numbers(node, frame, sizes, 3, "3 half sizes (hx, hy, hz) > 0 [m]")
+        if np.any(arr <= 0):
+            raise node.error(frame, f"must be 3 half sizes (hx, hy, hz) > 0 [m], got {kind_text(sizes)}")
+        out[frame] = (float(arr[0]), float(arr[1]), float(arr[2]))
     return out
 
 

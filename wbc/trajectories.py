@@ -4,18 +4,27 @@ Vector trajectories (:class:`Constant`, :class:`Sinusoid`, :class:`MinimumJerk`,
 :class:`FigureEight`) return a :class:`TrajectoryPoint`; rotation targets
 (:class:`ConstantRotation`) return a :class:`RotationPoint`. A trajectory is a
 pure function of ``t``: it keeps no per-tick state.
+
+Each vector trajectory is registered in :data:`wbc.registry.TRAJECTORIES` with its YAML form;
+:func:`read_target` reads a task's ``target`` (the word for its initial value, a plain vector, or a
+mapping with a ``type``) and :func:`target_spec` writes one back; :func:`read_rotation` and
+:func:`rotation_spec` do the same for rotations.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ShapeError, UnknownChoiceError, check_number
+from wbc import tolerances
+from wbc.errors import ConfigurationError, ShapeError, UnknownChoiceError, WbcError, check_number, check_real
+from wbc.registry import TRAJECTORIES, Param, TargetContext
+from wbc.spec import Node, SpecError, keys_text, kind_text
 
 Array = npt.NDArray[np.float64]
 
@@ -47,14 +56,42 @@ class Trajectory(ABC):
     """A vector-valued reference ``x_d(t)`` with its first two derivatives."""
 
     dim: int
+    type_name: str = ""
+    summary: str = ""
+    parameters: tuple[Param, ...] = ()
 
     @abstractmethod
     def sample(self, t: float) -> TrajectoryPoint:
         """Position, velocity and acceleration at time ``t`` [s]."""
 
+    def to_spec(self) -> dict[str, object]:
+        """The YAML form (``type`` and parameters); :func:`read_target` reads it back."""
+        raise ConfigurationError(f"trajectory {type(self).__name__} has no stack-file form")
 
+
+def _value(node: Node, key: str, context: TargetContext) -> Array:
+    """A vector parameter that may also be the context's word (its initial value)."""
+    raw = node.raw(key, required=True)
+    if raw == context.word:
+        return context.initial.copy()
+    return node.vector(key, context.size)
+
+
+def _broadcast(node: Node, key: str, size: int, default: float | None = None) -> Array:
+    """One number for every component, or a list of ``size``."""
+    raw = node.raw(key, default, required=default is None)
+    if isinstance(raw, list):
+        return node.vector(key, size)
+    return np.full(size, node.number(key, default))
+
+
+@TRAJECTORIES.register
 class Constant(Trajectory):
     """A fixed target: zero velocity and acceleration."""
+
+    type_name = "constant"
+    summary = "a fixed value (a plain list of numbers means the same)"
+    parameters = (Param("value", "vector or the initial word", "task units"),)
 
     def __init__(self, value: npt.ArrayLike) -> None:
         self.value = _vector("value", value)
@@ -64,7 +101,15 @@ class Constant(Trajectory):
     def sample(self, t: float) -> TrajectoryPoint:
         return TrajectoryPoint(self.value, self._zero, self._zero)
 
+    @classmethod
+    def from_spec(cls, node: Node, context: TargetContext) -> Constant:
+        return cls(_value(node, "value", context))
 
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "value": self.value.tolist()}
+
+
+@TRAJECTORIES.register
 class Sinusoid(Trajectory):
     """``x(t) = center + e(t) amplitude sin(2 pi f t + phase)``, per component; ``f`` in Hz.
 
@@ -72,6 +117,16 @@ class Sinusoid(Trajectory):
     profile ``10 s^3 - 15 s^4 + 6 s^5``, ``s = t / fade_in``), so that a motion starting from
     rest is not asked for a velocity step; ``fade_in = 0`` (default) gives ``e = 1``.
     """
+
+    type_name = "sinusoid"
+    summary = "center + amplitude sin(2 pi frequency t + phase), faded in over fade_in seconds"
+    parameters = (
+        Param("center", "vector or the initial word", "task units"),
+        Param("amplitude", "number or vector", "task units"),
+        Param("frequency", "number > 0", "Hz"),
+        Param("phase", "number or vector", "rad", 0.0),
+        Param("fade_in", "number >= 0", "s", 0.0),
+    )
 
     def __init__(
         self, center: npt.ArrayLike, amplitude: npt.ArrayLike, frequency: float, phase: npt.ArrayLike = 0.0,
@@ -104,12 +159,33 @@ class Sinusoid(Trajectory):
         return TrajectoryPoint(self.center + e * a * s, a * (de * s + e * w * c),
                                a * (dde * s + 2.0 * de * w * c - e * w * w * s))
 
+    @classmethod
+    def from_spec(cls, node: Node, context: TargetContext) -> Sinusoid:
+        size = context.size
+        return cls(_value(node, "center", context), _broadcast(node, "amplitude", size),
+                   node.number("frequency", positive=True), _broadcast(node, "phase", size, 0.0),
+                   node.number("fade_in", 0.0, nonnegative=True))
 
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "center": self.center.tolist(), "amplitude": self.amplitude.tolist(),
+                "frequency": self.frequency, "phase": self.phase.tolist(), "fade_in": self.fade_in}
+
+
+@TRAJECTORIES.register
 class MinimumJerk(Trajectory):
     """Fifth-order minimum-jerk move from ``start`` to ``goal`` in ``duration`` s, starting at ``t0``.
 
     ``x = x0 + (x1 - x0) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = (t - t0) / T`` clipped to ``[0, 1]``.
     """
+
+    type_name = "minimum_jerk"
+    summary = "a fifth-order minimum-jerk move from start to goal in duration seconds, from t0"
+    parameters = (
+        Param("start", "vector or the initial word", "task units"),
+        Param("goal", "vector or the initial word", "task units"),
+        Param("duration", "number > 0", "s"),
+        Param("t0", "number", "s", 0.0),
+    )
 
     def __init__(self, start: npt.ArrayLike, goal: npt.ArrayLike, duration: float, t0: float = 0.0) -> None:
         self.start = _vector("start", start)
@@ -118,7 +194,7 @@ class MinimumJerk(Trajectory):
             raise ShapeError(f"start and goal must have the same shape, got {self.start.shape} and {self.goal.shape}")
         self.dim = self.start.size
         self.duration = check_number("duration", duration)
-        self.t0 = float(t0)
+        self.t0 = check_real("t0", t0, "s")
 
     def sample(self, t: float) -> TrajectoryPoint:
         T = self.duration
@@ -130,10 +206,20 @@ class MinimumJerk(Trajectory):
         ddp = (60 * s - 180 * s**2 + 120 * s**3) / T**2 if inside else 0.0
         return TrajectoryPoint(self.start + d * p, d * dp, d * ddp)
 
+    @classmethod
+    def from_spec(cls, node: Node, context: TargetContext) -> MinimumJerk:
+        return cls(_value(node, "start", context), _value(node, "goal", context),
+                   node.number("duration", positive=True), node.number("t0", 0.0))
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "start": self.start.tolist(), "goal": self.goal.tolist(),
+                "duration": self.duration, "t0": self.t0}
+
 
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2), "yx": (1, 0), "zx": (2, 0), "zy": (2, 1)}
 
 
+@TRAJECTORIES.register
 class FigureEight(Trajectory):
     """A planar "8" (paper Sect. 4): two stacked loops crossing at ``center``.
 
@@ -144,6 +230,16 @@ class FigureEight(Trajectory):
 
     ``width`` and ``height`` in m, ``period`` in s (one full "8").
     """
+
+    type_name = "figure_eight"
+    summary = "a planar figure eight through center (a 3D position target)"
+    parameters = (
+        Param("center", "3-vector or the initial word", "m"),
+        Param("width", "number > 0", "m"),
+        Param("height", "number > 0", "m"),
+        Param("period", "number > 0", "s"),
+        Param("plane", "one of " + ", ".join(PLANES), "", "yz"),
+    )
 
     def __init__(
         self, center: npt.ArrayLike, width: float, height: float, period: float, plane: str = "yz"
@@ -174,6 +270,18 @@ class FigureEight(Trajectory):
         acc[i], acc[j] = -4 * w * w * a * s2, -w * w * b * s1
         return TrajectoryPoint(pos, vel, acc)
 
+    @classmethod
+    def from_spec(cls, node: Node, context: TargetContext) -> FigureEight:
+        if context.size != 3:
+            raise node.source.error(node.path, f"a figure_eight is a 3D path; this target has {context.size} values")
+        return cls(_value(node, "center", context), node.number("width", positive=True),
+                   node.number("height", positive=True), node.number("period", positive=True),
+                   node.choice("plane", tuple(PLANES), "yz"))
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "center": self.center.tolist(), "width": self.width, "height": self.height,
+                "period": self.period, "plane": self.plane}
+
 
 class ConstantRotation:
     """A fixed orientation target (3x3 rotation matrix in world axes)."""
@@ -182,10 +290,73 @@ class ConstantRotation:
         R = np.asarray(rotation, dtype=float)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise ShapeError(f"rotation must be a finite 3x3 matrix, got shape {R.shape}")
-        if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+        if np.max(np.abs(R.T @ R - np.eye(3))) > tolerances.ORTHONORMALITY or np.linalg.det(R) < 0:
             raise ShapeError("rotation must be orthonormal with determinant +1")
         self.rotation = R
         self._zero = np.zeros(3)
 
     def sample(self, t: float) -> RotationPoint:
         return RotationPoint(self.rotation, self._zero, self._zero)
+
+
+def read_target(node: Node, key: str, context: TargetContext, required: bool = False) -> Trajectory:
+    """A task's target under ``key``: the context's word (its initial value, also when the key is absent
+    and not ``required``), a plain vector (a :class:`Constant`), or a mapping with a registered ``type``."""
+    raw = node.raw(key, None, required)
+    if raw is None or raw in ("initial", "rest"):
+        if raw is not None and raw != context.word:
+            raise node.error(key, f"the word for this target is {context.word!r}, not {raw!r}")
+        return Constant(context.initial)
+    if isinstance(raw, list):
+        return Constant(node.vector(key, context.size))
+    kind = raw.get("type") if isinstance(raw, Mapping) else None
+    if kind not in TRAJECTORIES:
+        raise node.error(key, f"a target must be {context.word!r}, a list of {context.size} numbers, or a mapping "
+                         f"with a type in {keys_text(TRAJECTORIES.names())}; got {kind_text(raw)}")
+    cls = TRAJECTORIES.get(kind)
+    sub = Node(node.source, raw, (*node.path, key), ("type", *(p.name for p in cls.parameters)))
+    try:
+        trajectory: Trajectory = cls.from_spec(sub, context)
+    except SpecError:
+        raise
+    except WbcError as exc:
+        raise node.error(key, str(exc)) from None
+    if trajectory.dim != context.size:
+        raise node.error(key, f"the target has {trajectory.dim} values; this task needs {context.size}")
+    return trajectory
+
+
+def target_spec(trajectory: Trajectory | None) -> object:
+    """The YAML form of a target: a plain list for a :class:`Constant`, else the trajectory's mapping."""
+    if trajectory is None:
+        raise ConfigurationError("a task without a target cannot be written to a stack file")
+    if isinstance(trajectory, Constant):
+        return trajectory.value.tolist()
+    return trajectory.to_spec()
+
+
+def read_rotation(node: Node, key: str, initial: Array) -> ConstantRotation:
+    """A rotation target: ``initial``, ``{rpy: [roll, pitch, yaw]}`` [rad] or a 3x3 matrix (3 rows)."""
+    raw = node.raw(key, "initial")
+    if raw == "initial":
+        return ConstantRotation(initial)
+    if isinstance(raw, Mapping) and set(raw) == {"rpy"}:
+        import pinocchio as pin
+
+        rpy = Node(node.source, raw, (*node.path, key), ("rpy",)).vector("rpy", 3)
+        return ConstantRotation(pin.rpy.rpyToMatrix(*rpy))
+    if isinstance(raw, list) and len(raw) == 3:
+        rows = [node.vector(key, 3, row) for row in raw]
+        try:
+            return ConstantRotation(np.array(rows))
+        except WbcError as exc:
+            raise node.error(key, str(exc)) from None
+    raise node.error(key, f"a rotation must be 'initial', {{rpy: [roll, pitch, yaw]}} [rad] or a 3x3 matrix "
+                     f"(a list of 3 rows); got {kind_text(raw)}")
+
+
+def rotation_spec(target: ConstantRotation | None) -> object:
+    """The YAML form of a rotation target (a 3x3 matrix as 3 rows)."""
+    if target is None:
+        raise ConfigurationError("a task without a target cannot be written to a stack file")
+    return target.rotation.tolist()

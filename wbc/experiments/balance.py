@@ -15,41 +15,40 @@ Both start from :func:`standing_start` (``q_rest`` with the soles on the floor) 
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
 from wbc.contacts import Contact6D
 from wbc.controller import Controller, TickStatus
+from wbc.errors import ConfigurationError
 from wbc.robot import Robot
-from wbc.sim import make_plant
+from wbc.sim import Event, RobotFell, Tick, make_plant, run_closed_loop
+from wbc.sim.failure import FALL_DROP
 from wbc.tasks import CoM, FrameOrientation, FramePose, RestPosture
 from wbc.trajectories import MinimumJerk
 
 Array = npt.NDArray[np.float64]
 
-FEET = ("left_sole_link", "right_sole_link")
-#: a run counts as fallen when the pelvis drops this far below its start [m]
-FALL_DROP = 0.1
+
+def feet(robot: Robot) -> tuple[str, str]:
+    """The robot's two sole frames (its robot file's ``feet``: left, then right)."""
+    if len(robot.info.feet) != 2:
+        raise ConfigurationError(f"{robot.name}: these experiments stand on two feet; its robot file names "
+                                 f"{list(robot.info.feet) or 'none'} (add 'feet: [left_sole, right_sole]')")
+    return robot.info.feet[0], robot.info.feet[1]
 
 
 def standing_start(robot: Robot) -> Array:
-    """``q_rest`` with the base lowered (or raised) so that the lower sole's origin is at ``z = 0``
-    (computed on its own pinocchio data: the robot's is left as it is)."""
-    q = robot.q_rest.copy()
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= min(float(data.oMf[robot.frame_id(f)].translation[2]) for f in FEET)
-    return q
+    """``q_rest`` with the soles on the floor (:meth:`wbc.Robot.standing_start`; the robot needs two feet)."""
+    feet(robot)
+    return robot.standing_start()
 
 
 @dataclass
 class BalanceRun:
-    """A closed-loop run: ``t (n,)``, ``u (n, nu)``, per-entry task error norms, statuses, solve times [µs]."""
+    """A closed-loop run: ``t (n,)``, ``u (n, nu)``, per-entry task error norms, statuses, tick times [µs]."""
 
     t: Array
     u: Array
@@ -64,7 +63,7 @@ class BalanceRun:
 
     @property
     def fell(self) -> bool:
-        """The pelvis dropped by :data:`FALL_DROP`, or the simulation diverged."""
+        """The pelvis dropped by :data:`~wbc.sim.failure.FALL_DROP`, or the simulation diverged."""
         finite = np.all(np.isfinite(self.u)) and np.all(np.isfinite(self.q_final))
         return self.pelvis_drop > FALL_DROP or len(self.t) == 0 or not finite
 
@@ -81,48 +80,40 @@ class BalanceRun:
         return np.asarray(np.max(np.abs(np.diff(self.u, axis=0)), axis=1))
 
 
-def _run(ctrl: Controller, duration: float, events: dict[int, list[Callable[[], None]]] | None = None) -> BalanceRun:
-    """Run ``ctrl`` on MuJoCo from :func:`standing_start`; ``events[k]`` are callables run before tick ``k``."""
+class _SoleWatch:
+    """The largest displacement of each sole from its start while it is a contact, the pelvis drop, and the
+    last state."""
+
+    def __init__(self, robot: Robot, q0: Array) -> None:
+        start = robot.terms(q0, np.zeros(robot.nv))
+        self.soles = {f: start.frame_placement(robot.frame_id(f)).translation.copy() for f in feet(robot)}
+        self.motion = dict.fromkeys(self.soles, 0.0)
+        self.base0 = float(q0[2])
+        self.drop = 0.0
+        self.q = q0
+
+    def __call__(self, tick: Tick) -> None:
+        terms = tick.problem.terms
+        for _, contact, _ in tick.controller.active_contacts(tick.t):
+            if contact.frame in self.soles:
+                moved = terms.frame_placement(contact.frame_index).translation - self.soles[contact.frame]
+                self.motion[contact.frame] = max(self.motion[contact.frame], float(np.linalg.norm(moved)))
+        self.drop = max(self.drop, self.base0 - float(tick.q_next[2]))
+        self.q = tick.q_next
+
+
+def _run(ctrl: Controller, duration: float, events: tuple[Event, ...] = ()) -> BalanceRun:
+    """Run ``ctrl`` on MuJoCo from :func:`standing_start` (``events`` on the way); a fall ends it early."""
     robot = ctrl.robot
-    dt = 1.0 / ctrl.rate
     q0 = standing_start(robot)
-    plant = make_plant("mujoco", robot, dt=dt)
-    q, qd = q0.copy(), np.zeros(robot.nv)
-    plant.reset(q, qd)
-    start = robot.terms(q, qd)
-    soles = {f: start.frame_placement(robot.frame_id(f)).translation.copy() for f in FEET}
-    n = round(duration / dt)
-    names = [e.name for e in ctrl.entries]
-    u = np.full((n, robot.nu), math.nan)
-    errors = {name: np.full(n, math.nan) for name in names}
-    status: list[str] = []
-    solve_us = np.full(n, math.nan)
-    drop, motion = 0.0, dict.fromkeys(FEET, 0.0)
-    for k in range(n):
-        for event in (events or {}).get(k, []):
-            event()
-        t = k * dt
-        begin = time.perf_counter()
-        problem = ctrl.build(q, qd, t)
-        result = ctrl.solve_problem(problem)
-        solve_us[k] = (time.perf_counter() - begin) * 1e6
-        terms = problem.terms  # the tick's pinocchio pass, still current: read the errors from it
-        for entry in ctrl.entries:
-            if entry.enabled:
-                errors.setdefault(entry.name, np.full(n, math.nan))[k] = np.linalg.norm(entry.task.error(terms, t))
-        for _, contact, _ in ctrl.active_contacts(t):
-            if contact.frame in soles:
-                moved = terms.frame_placement(contact.frame_index).translation - soles[contact.frame]
-                motion[contact.frame] = max(motion[contact.frame], float(np.linalg.norm(moved)))
-        u[k] = result.u
-        status.append(result.status.value)
-        q, qd = plant.step(result.u)
-        drop = max(drop, float(q0[2] - q[2]))
-        if drop > FALL_DROP or not np.all(np.isfinite(q)):
-            u, solve_us = u[: k + 1], solve_us[: k + 1]
-            errors = {name: err[: k + 1] for name, err in errors.items()}
-            break
-    return BalanceRun(np.arange(len(u), dtype=float) * dt, u, errors, status, solve_us, drop, q, motion)
+    plant = make_plant("mujoco", robot, dt=1.0 / ctrl.rate)
+    watch = _SoleWatch(robot, q0)
+    try:
+        record = run_closed_loop(ctrl, plant, duration, q0, events=events, observers=[watch])
+    except RobotFell as exc:  # the tick that fell is not observed: its drop is past the limit
+        record, watch.drop = exc.record, max(watch.drop, FALL_DROP + 1e-9)
+    return BalanceRun(np.asarray(record.t), np.asarray(record.u), dict(record.errors), [str(s) for s in record.status],
+                      record.tick_us, watch.drop, watch.q, watch.motion)
 
 
 def run_sway(ctrl: Controller, duration: float = 10.0) -> BalanceRun:
@@ -149,7 +140,7 @@ def balance_controller(robot: Robot, metric: str = "torque", cascade: str = "gau
     """Level 0 holds the CoM and the pelvis upright; the joint space pulls to the rest posture with C + G
     (the contacts carrying the static share); both soles in 6D contact; torque limits."""
     ctrl = Controller(robot, metric=metric, cascade=cascade, torque_limits=True)
-    for foot in FEET:
+    for foot in feet(robot):
         ctrl.add_contact(Contact6D(foot, lx=0.08, ly=0.04, mu=0.7, f_min=5.0), name=foot)
     q0 = standing_start(robot)
     start = robot.terms(q0, np.zeros(robot.nv))
@@ -168,36 +159,35 @@ def run_foot_lift(robot: Robot, ramp: float = 0.3, shift: float = 1.5, lift: flo
     """Shift the CoM over the right foot in ``shift`` s, ramp the left contact out over ``ramp`` s
     (``ramp = 0``: removed at once), then lift the left sole by ``lift`` m in 0.5 s (minimum jerk)."""
     ctrl = balance_controller(robot, metric)
-    dt = 1.0 / ctrl.rate
+    left_sole, right_sole = feet(robot)
     q0 = standing_start(robot)
     start = robot.terms(q0, np.zeros(robot.nv))
     com = start.com().copy()
-    right = start.frame_placement(robot.frame_id("right_sole_link")).translation
+    right = start.frame_placement(robot.frame_id(right_sole)).translation
     over_right = np.array([com[0], right[1], com[2]])
     com_task = ctrl.task("com")
-    assert isinstance(com_task, CoM)
+    if not isinstance(com_task, CoM):
+        raise ConfigurationError("the balance controller's 'com' entry must be a CoM task")
     com_task.set_target(MinimumJerk(com, over_right, shift))
     t_off = shift + 0.1
-    left = start.frame_placement(robot.frame_id("left_sole_link"))  # a copy: it stays the start placement
+    left = start.frame_placement(robot.frame_id(left_sole))  # a copy: it stays the start placement
 
-    def ramp_out() -> None:
+    def ramp_out(controller: Controller, _: object) -> None:
         if ramp > 0:
-            ctrl.remove_contact("left_sole_link", t=t_off, duration=ramp)
+            controller.remove_contact(left_sole, t=t_off, duration=ramp)
         else:
-            ctrl.remove_contact("left_sole_link")
+            controller.remove_contact(left_sole)
 
-    def lift_foot() -> None:
-        foot = FramePose("left_sole_link", kp=100.0, kd=20.0)
+    def lift_foot(controller: Controller, _: object) -> None:
+        foot = FramePose(left_sole, kp=100.0, kd=20.0)
         goal = left.translation + np.array([0.0, 0.0, lift])
         foot.set_target((MinimumJerk(left.translation.copy(), goal, 0.5, t0=t_off + ramp), left.rotation.copy()))
-        ctrl.add_task(foot, level=0, name="left_foot")
+        controller.add_task(foot, level=0, name="left_foot")
 
-    k_off, k_lift = round(t_off / dt), round((t_off + ramp) / dt)
-    events: dict[int, list[Callable[[], None]]] = {k_off: [ramp_out]}
-    events.setdefault(k_lift, []).append(lift_foot)
-    run = _run(ctrl, duration, events)
+    run = _run(ctrl, duration, (Event(t_off, ramp_out, "ramp the left contact out"),
+                                Event(t_off + ramp, lift_foot, "lift the left sole")))
     height = math.nan
     if np.all(np.isfinite(run.q_final)):
-        sole = robot.terms(run.q_final, np.zeros(robot.nv)).frame_placement(robot.frame_id("left_sole_link"))
+        sole = robot.terms(run.q_final, np.zeros(robot.nv)).frame_placement(robot.frame_id(left_sole))
         height = float(sole.translation[2] - left.translation[2])
     return FootLift(run, shift, (t_off, t_off + ramp), height)

@@ -23,7 +23,7 @@ about 11 mm/s.
 2. the pelvis (origin of ``base_link``) is never more than 10 cm below its
    start height (a fall drops it by far more; a deep crouch that does not
    fall is also counted as not standing any more);
-3. neither sole (origin of ``left_sole_link`` / ``right_sole_link``, the
+3. neither sole (the origin of each of the robot file's ``feet``, the
    centre of the sole) ever rises more than 5 mm above its start height
    (a lifted foot, or a foot tipped by 3 degrees about its toe or heel edge),
    nor moves more than 5 mm horizontally from its start (a slide); MuJoCo's
@@ -67,8 +67,9 @@ import pinocchio as pin
 
 from wbc.controller import Controller, TickStatus
 from wbc.errors import ConfigurationError, UnknownChoiceError, WbcError, check_number
-from wbc.experiments.balance import standing_start
+from wbc.experiments.balance import feet, standing_start
 from wbc.robot import Robot
+from wbc.sim import Event, Reason, RunFailure, Tick, run_closed_loop
 
 Array = npt.NDArray[np.float64]
 ControllerFactory = Callable[[], Controller]
@@ -78,8 +79,6 @@ STACK = "talos_stand"
 """the shipped stack :func:`default_controller` loads"""
 BASE = "base_link"
 """the frame the push acts on (Talos' pelvis)"""
-FEET = ("left_sole_link", "right_sole_link")
-"""the sole frames whose lift and slip are checked"""
 
 PELVIS_DROP = 0.10
 """[m] largest drop of the pelvis below its start height that still counts as standing"""
@@ -186,20 +185,52 @@ class PushRun:
 
 
 class _Watch:
-    """The run's measurements on its own pinocchio data (the controller's is left alone)."""
+    """The run's measurements after every step, on its own pinocchio data (the controller's is left alone), and
+    the first violated criterion (its reason and time)."""
 
-    def __init__(self, robot: Robot, q0: Array) -> None:
+    def __init__(self, robot: Robot, q0: Array, n: int, dt: float) -> None:
         self.model = robot.model
         self.data = robot.model.createData()
         self.base = robot.frame_id(BASE)
-        self.feet = [robot.frame_id(f) for f in FEET]
+        self.feet = [robot.frame_id(f) for f in feet(robot)]
         self.com0, self.base0, self.feet0 = self.measure(q0)
+        self.dt = dt
+        self.t, self.com_xy, self.pelvis_xy = np.full(n, math.nan), np.full((n, 2), math.nan), np.full((n, 2), math.nan)
+        self.peaks = np.zeros(5)  # com, pelvis, drop, lift, slip
+        self.com_prev = self.com0
+        self.com_speed = math.nan
+        self.reason, self.t_fail = "", math.nan
 
     def measure(self, q: Array) -> tuple[Array, Array, list[Array]]:
         pin.framesForwardKinematics(self.model, self.data, q)
         com = np.array(pin.centerOfMass(self.model, self.data, q, False))
         return com, self.data.oMf[self.base].translation.copy(), [self.data.oMf[f].translation.copy()
                                                                    for f in self.feet]
+
+    def __call__(self, tick: Tick) -> None:
+        k = tick.k
+        com, base, feet_now = self.measure(tick.q_next)
+        self.t[k], self.com_xy[k], self.pelvis_xy[k] = tick.t + self.dt, (com - self.com0)[:2], (base - self.base0)[:2]
+        self.com_speed = float(np.linalg.norm((com - self.com_prev)[:2])) / self.dt
+        self.com_prev = com
+        drop = float(self.base0[2] - base[2])
+        lift = max(float(f[2] - f0[2]) for f, f0 in zip(feet_now, self.feet0, strict=True))
+        slip = max(float(np.linalg.norm((f - f0)[:2])) for f, f0 in zip(feet_now, self.feet0, strict=True))
+        self.peaks = np.maximum(self.peaks, np.array([np.linalg.norm(self.com_xy[k]), np.linalg.norm(self.pelvis_xy[k]),
+                                                      drop, lift, slip]))
+        if not self.reason:
+            if drop > PELVIS_DROP:
+                self.reason = f"the pelvis dropped {100 * drop:.1f} cm"
+            elif lift > FOOT_LIFT:
+                self.reason = f"a sole lifted {1e3 * lift:.1f} mm"
+            elif slip > FOOT_SLIP:
+                self.reason = f"a sole slid {1e3 * slip:.1f} mm"
+            if self.reason:
+                self.t_fail = tick.t + self.dt
+
+    def failed(self, tick: Tick) -> str | None:
+        """The stop predicate: the first violated criterion."""
+        return self.reason or None
 
 
 def run_push(
@@ -229,70 +260,41 @@ def run_push(
     ctrl = (ctrl_factory or default_controller)()
     robot = ctrl.robot
     q = standing_start(robot)
-    qd = np.zeros(robot.nv)
     plant = MujocoPlant(robot, dt=dt)
-    plant.reset(q, qd)
-    watch = _Watch(robot, q)
     push_tick = round(settle / dt)
     n = push_tick + max(1, round(after / dt))
+    watch = _Watch(robot, q, n, dt)
     run = PushRun(impulse, False, unit, push_t=push_tick * dt)
-    t, com_xy, pelvis_xy = np.full(n, math.nan), np.full((n, 2), math.nan), np.full((n, 2), math.nan)
-    solve_us = np.full(n, math.nan)
-    peaks = np.zeros(5)  # com, pelvis, drop, lift, slip
-    com_prev = watch.com0
-    com_speed = math.nan
+    events = [Event(push_tick * dt, lambda *_: plant.apply_impulse(BASE, impulse * unit, push_time), "push")] \
+        if impulse > 0 else []
     start = time.perf_counter()
-    k = 0
+    record = None
     with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(n):
-            tk = k * dt
-            if k == push_tick and impulse > 0:
-                plant.apply_impulse(BASE, impulse * unit, push_time)
-            try:
-                t0 = time.perf_counter_ns()
-                result = ctrl.solve(q, qd, tk)
-                solve_us[k] = (time.perf_counter_ns() - t0) * 1e-3
-                run.status[result.status.value] = run.status.get(result.status.value, 0) + 1
-                q, qd = plant.step(result.u)
-            except WbcError as exc:
-                run.reason, run.t_fail = f"{type(exc).__name__}: {exc}", tk
-                break
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-                run.reason, run.t_fail = "the plant diverged (non-finite state)", tk
-                break
-            com, base, feet = watch.measure(q)
-            t[k], com_xy[k], pelvis_xy[k] = tk + dt, (com - watch.com0)[:2], (base - watch.base0)[:2]
-            com_speed = float(np.linalg.norm((com - com_prev)[:2])) / dt
-            com_prev = com
-            drop = float(watch.base0[2] - base[2])
-            lift = max(float(f[2] - f0[2]) for f, f0 in zip(feet, watch.feet0, strict=True))
-            slip = max(float(np.linalg.norm((f - f0)[:2])) for f, f0 in zip(feet, watch.feet0, strict=True))
-            peaks = np.maximum(peaks, np.array([np.linalg.norm(com_xy[k]), np.linalg.norm(pelvis_xy[k]), drop, lift,
-                                                slip]))
-            if not run.reason:
-                if drop > PELVIS_DROP:
-                    run.reason = f"the pelvis dropped {100 * drop:.1f} cm"
-                elif lift > FOOT_LIFT:
-                    run.reason = f"a sole lifted {1e3 * lift:.1f} mm"
-                elif slip > FOOT_SLIP:
-                    run.reason = f"a sole slid {1e3 * slip:.1f} mm"
-                if run.reason:
-                    run.t_fail = tk + dt
-                    if stop_early:
-                        break
+        try:
+            record = run_closed_loop(ctrl, plant, n * dt, q, events=events, observers=[watch],
+                                     stop=[watch.failed] if stop_early else [], fall_drop=None)
+        except RunFailure as exc:
+            record = exc.record
+            if not watch.reason:
+                watch.reason, watch.t_fail = ("the plant diverged (non-finite state)" if exc.reason is Reason.DIVERGED
+                                              else str(exc)), exc.t
+        except WbcError as exc:  # the controller or the plant refused to go on
+            watch.reason, watch.t_fail = f"{type(exc).__name__}: {exc}", math.nan
     run.wall_s = time.perf_counter() - start
-    done = k + 1
-    run.ticks = int(np.count_nonzero(np.isfinite(solve_us[:done])))
-    if not run.reason and com_speed > REST_SPEED:
-        run.reason, run.t_fail = f"the CoM still moves at {100 * com_speed:.1f} cm/s at the end", n * dt
+    run.reason, run.t_fail = watch.reason, watch.t_fail
+    if record is not None:
+        run.ticks = len(record)
+        run.status = record.status_counts()
+        measured = record.tick_us[np.isfinite(record.tick_us)]
+        if measured.size:
+            run.solve_median_us, run.solve_p99_us = float(np.median(measured)), float(np.percentile(measured, 99))
+    if not run.reason and watch.com_speed > REST_SPEED:
+        run.reason, run.t_fail = f"the CoM still moves at {100 * watch.com_speed:.1f} cm/s at the end", n * dt
     run.survived = not run.reason
-    run.peak_com, run.peak_pelvis, run.pelvis_drop, run.foot_lift, run.foot_slip = (float(p) for p in peaks)
-    run.final_com_speed = com_speed
-    measured = solve_us[:done][np.isfinite(solve_us[:done])]
-    if measured.size:
-        run.solve_median_us, run.solve_p99_us = float(np.median(measured)), float(np.percentile(measured, 99))
-    kept = np.isfinite(t)
-    run.t, run.com_xy, run.pelvis_xy = t[kept], com_xy[kept], pelvis_xy[kept]
+    run.peak_com, run.peak_pelvis, run.pelvis_drop, run.foot_lift, run.foot_slip = (float(p) for p in watch.peaks)
+    run.final_com_speed = watch.com_speed
+    kept = np.isfinite(watch.t)
+    run.t, run.com_xy, run.pelvis_xy = watch.t[kept], watch.com_xy[kept], watch.pelvis_xy[kept]
     return run
 
 
@@ -457,9 +459,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
-def main(args: argparse.Namespace) -> int:
-    """Run ``wbc experiment push``: 0 done, 1 not even the smallest push was survived (the stack does not
-    stand); bad options raise :class:`~wbc.errors.ConfigurationError` (exit 2)."""
+def main(argv: list[str]) -> int:
+    """Run ``wbc experiment push ARGS``: 0 done, 1 not even the smallest push was survived (the stack does not
+    stand); bad options exit 2 (argparse) or raise :class:`~wbc.errors.ConfigurationError` (exit 2)."""
+    parser = argparse.ArgumentParser(prog="wbc experiment push", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
     after = check_number("--duration", args.duration)
     tolerance = check_number("--tolerance", args.tolerance)
     settle = check_number("--settle", args.settle, allow_zero=True)

@@ -40,21 +40,12 @@ import numpy.typing as npt
 import scipy.linalg.lapack
 
 from wbc.qp.problem import Array, QPProblem
+from wbc.tolerances import CONSTRAINT_TOLERANCE, DUAL_REGULARIZATION
+from wbc.tolerances import KKT_TOLERANCE as TOLERANCE
 
 Mask = npt.NDArray[np.bool_]
 
-#: tolerance of the stationarity, feasibility and multiplier-sign checks (normalised problem)
-TOLERANCE = 1e-9
-
-#: tolerance of the KKT point's equalities (and active bounds), relative to the largest right-hand
-#: side: tighter than :data:`TOLERANCE`, since a later QP may hold a least-squares level at this point
-CONSTRAINT_TOLERANCE = 1e-12
-
-#: ``delta`` of the factorised KKT matrix's ``-delta I`` block: dependent but consistent constraint
-#: rows (the levels a least-squares stage re-targets, an active bound that repeats them) leave it
-#: regular. Its bias, ``delta |z|`` on the constraints, is taken out by :data:`REFINEMENT_STEPS`
-#: steps of iterative refinement on the system without it, whose residual is then checked
-DUAL_REGULARIZATION = 1e-12
+#: steps of iterative refinement of a KKT solve, on the system without its ``-delta I`` block
 REFINEMENT_STEPS = 1
 
 

@@ -27,6 +27,7 @@ with a warning.
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
@@ -62,12 +63,35 @@ class Backend(ABC):
     #: True when the backend cannot take a positive semi-definite (singular) Hessian
     needs_strictly_convex: bool = False
 
-    #: True when :meth:`solve` takes ``start=``: a point known to be feasible and near the answer
-    accepts_start: bool = False
-
     @abstractmethod
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
-        """Solve ``problem``; never raises on a failed solve (``found`` is False instead)."""
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+        """Solve ``problem``; never raises on a failed solve (``found`` is False instead).
+
+        ``slot`` names the QP's place in the tick (a backend may keep state per slot); ``start`` is a point
+        known to be feasible and near the answer, which a backend may use or ignore."""
+
+
+class _WithoutStart(Backend):
+    """A backend written before ``start`` existed (``solve(problem, slot)``), adapted: ``start`` is dropped."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__)
+        self.needs_strictly_convex = bool(getattr(inner, "needs_strictly_convex", False))
+
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+        solution: QPSolution = self.inner.solve(problem, slot)
+        return solution
+
+
+def adapt_backend(backend: Backend) -> Backend:
+    """``backend`` itself when its ``solve`` takes ``start``, else an adapter that drops it."""
+    try:
+        parameters = inspect.signature(backend.solve).parameters
+    except (TypeError, ValueError):
+        return backend
+    takes_start = "start" in parameters or any(p.kind is p.VAR_KEYWORD for p in parameters.values())
+    return backend if takes_start else _WithoutStart(backend)
 
 
 def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
@@ -80,7 +104,6 @@ class ProxsuiteBackend(Backend):
     """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
 
     name = "proxsuite"
-    accepts_start = True
 
     def __init__(
         self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
@@ -266,7 +289,7 @@ class OsqpBackend(Backend):
         )
         self._solvers: dict[tuple[str, int, int], tuple[Any, _DenseCsc, _DenseCsc]] = {}
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
         K = np.vstack([problem.A, problem.C])
         lo = np.concatenate([problem.b, problem.l])
         hi = np.concatenate([problem.b, problem.u])
@@ -310,7 +333,7 @@ class QpsolversBackend(Backend):
         self.needs_strictly_convex = solver not in ("proxqp", "osqp", "clarabel", "piqp", "scs")
         self.options = options
 
-    def solve(self, problem: QPProblem, slot: str = "") -> QPSolution:
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
         finite_hi, finite_lo = np.isfinite(problem.u), np.isfinite(problem.l)
         G = np.vstack([problem.C[finite_hi], -problem.C[finite_lo]])
         h = np.concatenate([problem.u[finite_hi], -problem.l[finite_lo]])
@@ -327,6 +350,17 @@ class QpsolversBackend(Backend):
 
 
 SOLVER_NAMES = ("oracle", "proxsuite", "proxsuite-raw", "osqp", "qpsolvers:<backend>")
+"""the solver names a stack or a :class:`~wbc.Controller` takes (``<backend>``: any qpsolvers backend)"""
+
+
+def check_solver(name: object) -> str:
+    """``name`` when it is a solver name of :data:`SOLVER_NAMES` (``qpsolvers:`` followed by a backend name
+    counts); raises :class:`~wbc.errors.UnknownChoiceError` listing them otherwise. Whether the backend is
+    installed is checked when it is made (:func:`make_backend`)."""
+    if isinstance(name, str) and (name in SOLVER_NAMES[:-1] or name == "proxsuite-polish"
+                                  or (name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"))):
+        return name
+    raise UnknownChoiceError("solver", name, SOLVER_NAMES)
 
 
 def make_backend(name: str) -> Backend:

@@ -8,7 +8,8 @@ name           plant                                        notes
 =============  ===========================================  =========================
 
 :func:`make_plant` builds one by name; :func:`run_closed_loop` closes the loop
-and returns a :class:`Record`. MuJoCo is imported only when a MuJoCo plant is made.
+and returns a :class:`Record` (:mod:`wbc.sim.failure` says when a run fails).
+MuJoCo is imported only when a MuJoCo plant is made.
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ from typing import TYPE_CHECKING, Any
 
 from wbc.errors import ConfigurationError, UnknownChoiceError
 from wbc.robot import Robot
+from wbc.sim.failure import PlantDiverged, Reason, RobotFell, RunFailure, RunInterrupted, RunStopped
 from wbc.sim.plant import PinocchioPlant, Plant, perturbed_model
-from wbc.sim.runner import PlantDiverged, Record, run_closed_loop
+from wbc.sim.record import Record
+from wbc.sim.runner import Event, Tick, run_closed_loop
 
 if TYPE_CHECKING:
     from wbc.sim.mujoco_plant import MujocoPlant
@@ -64,11 +67,18 @@ def __getattr__(attr: str) -> Any:
 
 __all__ = [
     "PLANT_NAMES",
+    "Event",
     "MujocoPlant",
     "PinocchioPlant",
     "Plant",
     "PlantDiverged",
+    "Reason",
     "Record",
+    "RobotFell",
+    "RunFailure",
+    "RunInterrupted",
+    "RunStopped",
+    "Tick",
     "make_plant",
     "perturbed_model",
     "run_closed_loop",

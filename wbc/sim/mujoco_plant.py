@@ -26,9 +26,9 @@ with ``R`` the base orientation. The quaternion's sign is kept as given
 
 **Contacts.** Without contact boxes (the fixed-base default) there are no
 geoms at all and MuJoCo's contact stage is disabled. With contact boxes (the
-floating-base default: the boxes the robot file declares, else the frames
-``left_sole_link`` and ``right_sole_link``, half sizes ``(0.1, 0.05, 0.005)``
-m) the model gets a floor plane at ``z = 0`` and, for each named frame, a box on the body that carries the frame,
+floating-base default: the boxes the robot file declares, else one under each of the
+robot file's ``feet``, half sizes ``(0.1, 0.05, 0.005)`` m) the model gets a floor plane at ``z = 0``
+and, for each named frame, a box on the body that carries the frame,
 placed at the frame with its bottom face on the frame's origin (centre
 ``hz`` above it along the frame's z). Only floor-box pairs collide (the
 boxes' ``contype``/``conaffinity`` bits exclude box-box and everything else
@@ -71,10 +71,16 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import BackendNotInstalled, ConfigurationError, InvalidState, UnknownChoiceError
+from wbc.errors import (
+    BackendNotInstalled,
+    ConfigurationError,
+    InvalidState,
+    UnknownChoiceError,
+    check_number,
+    check_vector,
+)
 from wbc.robot import FREE_FLYER, Robot
-from wbc.robots import declared_contact_boxes
-from wbc.sim.plant import Array, as_number, check_command, check_period
+from wbc.sim.plant import Array, check_command
 
 try:
     import mujoco
@@ -106,8 +112,6 @@ _JOINT_TYPES: dict[str, tuple[str, tuple[float, float, float] | None, int]] = {
 
 _MAXVAL = 1e10  # MuJoCo's mjMAXVAL: larger positions, velocities, accelerations or controls are "bad"
 
-SOLE_FRAMES = ("left_sole_link", "right_sole_link")
-"""Frames the floating-base default puts a contact box under (when the robot has them)."""
 SOLE_HALF_SIZES = (0.1, 0.05, 0.005)
 """Default half sizes ``(hx, hy, hz)`` [m] of a foot contact box, in the sole frame's axes."""
 CONTACT_SOLREF = (0.005, 1.0)
@@ -154,31 +158,28 @@ def resolve_contact_boxes(robot: Robot, contact_boxes: Mapping[str, npt.ArrayLik
     """The contact boxes ``{frame name: (hx, hy, hz)}`` [m] the plant gets for ``contact_boxes``.
 
     ``None`` means: none for a fixed base; for a floating base, the
-    ``contact_boxes`` its robot file declares
-    (:func:`wbc.robots.declared_contact_boxes`), else a box of
-    :data:`SOLE_HALF_SIZES` under each of :data:`SOLE_FRAMES` the robot has,
-    and :class:`~wbc.errors.ConfigurationError` (listing the frames whose
-    name contains ``sole`` or ``foot``) when it has neither. ``{}`` means no
+    ``contact_boxes`` its robot file declares, else a box of
+    :data:`SOLE_HALF_SIZES` under each of its ``feet`` (both in
+    :class:`~wbc.robot.RobotInfo`), and :class:`~wbc.errors.ConfigurationError`
+    (listing the frames whose name contains ``sole`` or ``foot``) when it has neither. ``{}`` means no
     contacts at all (e.g. a free-floating robot). Unknown frames raise
     :class:`~wbc.errors.FrameNotFound`; half sizes must be 3 finite numbers > 0.
     """
     if contact_boxes is None:
         if not robot.floating_base:
             return {}
-        declared = declared_contact_boxes(robot)
-        if declared is not None:
-            return resolve_contact_boxes(robot, declared)
-        found = {name: SOLE_HALF_SIZES for name in SOLE_FRAMES if name in robot.frame_names}
-        if not found:
+        if robot.info.contact_boxes is not None:
+            return resolve_contact_boxes(robot, robot.info.contact_boxes)
+        if not robot.info.feet:
             candidates = [f for f in robot.frame_names if "sole" in f.lower() or "foot" in f.lower()]
             listed = ", ".join(repr(f) for f in candidates) if candidates else "none"
             raise ConfigurationError(
-                f"MujocoPlant: {robot.name} has a floating base but no frame {SOLE_FRAMES[0]!r} or "
-                f"{SOLE_FRAMES[1]!r} for the foot contact boxes (a floating base without them is not supported "
-                f"by the MuJoCo plant yet unless contact_boxes is given); frames with 'sole' or 'foot' in their "
-                f"name: {listed}; pass contact_boxes={{frame_name: (hx, hy, hz)}}, or {{}} for no contacts"
+                f"MujocoPlant: {robot.name} has a floating base but its robot file names no feet (sole frames) "
+                f"for the foot contact boxes; frames with 'sole' or 'foot' in their name: {listed}; add "
+                f"'feet: [left, right]' to the robot file, or pass contact_boxes={{frame_name: (hx, hy, hz)}}, or "
+                f"{{}} for no contacts"
             )
-        return found
+        return dict.fromkeys(robot.info.feet, SOLE_HALF_SIZES)
     if not isinstance(contact_boxes, Mapping):
         raise ConfigurationError(
             f"contact_boxes must be a mapping {{frame_name: (hx, hy, hz)}} or None, got {contact_boxes!r}"
@@ -366,13 +367,11 @@ class MujocoPlant:
         contact_solref: tuple[float, float] = CONTACT_SOLREF,
     ) -> None:
         self.robot = robot
-        self.dt = check_period(dt)
+        self.dt = check_number("dt (seconds)", dt)
         self.integrator = integrator
         self.contact_boxes: dict[str, HalfSizes] = resolve_contact_boxes(robot, contact_boxes)
         """the collision boxes ``{frame name: (hx, hy, hz)}`` [m]; empty: no contacts"""
-        self.floor_friction = as_number("floor_friction", floor_friction, "a finite number >= 0")
-        if self.floor_friction < 0:
-            raise ConfigurationError(f"floor_friction must be a finite number >= 0, got {floor_friction!r}")
+        self.floor_friction = check_number("floor_friction", floor_friction, allow_zero=True)
         self.contact_solref = _check_solref(contact_solref)
         self.spec = build_spec(robot, self.dt, integrator, self.contact_boxes, self.floor_friction,
                                self.contact_solref)
@@ -427,8 +426,9 @@ class MujocoPlant:
 
     @property
     def t(self) -> float:
-        """MuJoCo's ``data.time`` [s], 0 after :meth:`reset`."""
-        return float(self.mj_data.time)
+        """Time since :meth:`reset` [s], ``k * dt`` after ``k`` steps (no accumulated rounding, as
+        :class:`~wbc.sim.PinocchioPlant`; MuJoCo's own ``data.time`` sums ``dt`` step by step)."""
+        return self._k * self.dt
 
     # -- state conversion ------------------------------------------------
     def _set_state(self, data: mujoco.MjData, q: Array, qd: Array) -> None:
@@ -485,6 +485,7 @@ class MujocoPlant:
         mujoco.mj_forward(self.mj_model, self.mj_data)
         self._pushes = []
         self._diverged = False
+        self._k = 0
 
     def acceleration(self, q: npt.ArrayLike, qd: npt.ArrayLike, u: npt.ArrayLike) -> Array:
         """MuJoCo's ``qacc`` in pinocchio's order and convention for state ``(q, qd)`` and command ``u``.
@@ -529,6 +530,7 @@ class MujocoPlant:
                 self._diverged = True
         else:
             self._diverged = True
+        self._k += 1
         if self._diverged:
             return np.full(self.robot.nq, math.nan), np.full(self.robot.nv, math.nan)
         return self._q(data), self._qd(data)
@@ -572,29 +574,19 @@ class MujocoPlant:
         joint = int(self.robot.model.frames[frame_id].parentJoint)
         if joint == 0:
             raise ConfigurationError(f"push: frame {frame!r} is fixed to the world; push a frame of a moving body")
-        force_ = np.asarray(force, dtype=float)
-        if force_.shape != (3,) or not np.all(np.isfinite(force_)):
-            raise ConfigurationError(f"push: force must be 3 finite numbers [N] in world axes, got {force!r}")
-        seconds = as_number("duration", duration, "a finite number of seconds > 0")
-        if seconds <= 0:
-            raise ConfigurationError(f"push: duration must be a finite number of seconds > 0, got {duration!r}")
+        force_ = check_vector("push: force (world axes)", force, 3, "N")
+        seconds = check_number("push: duration (seconds)", duration)
         steps = max(1, round(seconds / self.dt))
         point = np.array(self.robot.model.frames[frame_id].placement.translation, dtype=float)
-        self._pushes.append(_Push(self._body_of_joint[joint], point, force_.copy(), steps))
+        self._pushes.append(_Push(self._body_of_joint[joint], point, force_, steps))
         return steps
 
     def apply_impulse(self, frame: str, impulse: npt.ArrayLike, duration: float = 0.01) -> int:
         """Apply the world-frame ``impulse`` [N s] at the origin of ``frame``, spread as a constant
         force ``impulse / (n dt)`` over the next ``n = max(1, round(duration / dt))`` steps
         (so the impulse given is exactly ``impulse``); returns ``n``. See :meth:`push`."""
-        impulse_ = np.asarray(impulse, dtype=float)
-        if impulse_.shape != (3,) or not np.all(np.isfinite(impulse_)):
-            raise ConfigurationError(f"apply_impulse: impulse must be 3 finite numbers [N s], got {impulse!r}")
-        seconds = as_number("duration", duration, "a finite number of seconds > 0")
-        if seconds <= 0:
-            raise ConfigurationError(
-                f"apply_impulse: duration must be a finite number of seconds > 0, got {duration!r}"
-            )
+        impulse_ = check_vector("apply_impulse: impulse (world axes)", impulse, 3, "N s")
+        seconds = check_number("apply_impulse: duration (seconds)", duration)
         steps = max(1, round(seconds / self.dt))
         return self.push(frame, impulse_ / (steps * self.dt), steps * self.dt)
 

@@ -18,14 +18,13 @@ wrong on purpose (``model_error``) and the joints have viscous friction
 
 from __future__ import annotations
 
-import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import ConfigurationError, InvalidState, ShapeError
+from wbc.errors import InvalidState, ShapeError, check_number, check_range
 from wbc.robot import Robot
 
 Array = npt.NDArray[np.float64]
@@ -57,25 +56,6 @@ class Plant(Protocol):
         ...
 
 
-def as_number(name: str, value: object, what: str) -> float:
-    """``value`` as a finite float, or :class:`ConfigurationError` saying ``name`` must be ``what``."""
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        number = math.nan
-    if isinstance(value, bool) or not math.isfinite(number):
-        raise ConfigurationError(f"{name} must be {what}, got {value!r}")
-    return number
-
-
-def check_period(dt: object) -> float:
-    """``dt`` as a float, or :class:`ConfigurationError` unless it is finite and > 0."""
-    period = as_number("dt", dt, "a finite number of seconds > 0")
-    if period <= 0:
-        raise ConfigurationError(f"dt must be a finite number of seconds > 0, got {dt!r}")
-    return period
-
-
 def check_command(u: npt.ArrayLike, nu: int) -> Array:
     """``u`` as a float vector of shape ``(nu,)``, or :class:`ShapeError`. Non-finite values pass:
     the plant then diverges and reports it through its state."""
@@ -91,9 +71,7 @@ def perturbed_model(model: pin.Model, model_error: float, seed: int) -> pin.Mode
 
     The centre of mass stays where it is. ``model`` itself is not modified.
     """
-    error = as_number("model_error", model_error, "a fraction in [0, 1)")
-    if not 0 <= error < 1:
-        raise ConfigurationError(f"model_error must be a fraction in [0, 1), got {model_error!r}")
+    error = check_range("model_error (a fraction)", model_error, 0.0, 1.0, high_included=False)
     copy = pin.Model(model)
     if error == 0:
         return copy
@@ -129,10 +107,8 @@ class PinocchioPlant:
         self, robot: Robot, dt: float = 1e-3, model_error: float = 0.0, friction: float = 0.0, seed: int = 0
     ) -> None:
         self.robot = robot
-        self.dt = check_period(dt)
-        self.friction = as_number("friction", friction, "a finite number >= 0")
-        if self.friction < 0:
-            raise ConfigurationError(f"friction must be a finite number >= 0, got {friction!r}")
+        self.dt = check_number("dt (seconds)", dt)
+        self.friction = check_number("friction", friction, allow_zero=True)
         self.seed = int(seed)
         self.model: pin.Model = perturbed_model(robot.model, model_error, self.seed)
         """the plant's own pinocchio model (a copy, perturbed when ``model_error > 0``)"""

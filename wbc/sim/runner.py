@@ -1,223 +1,69 @@
-"""Closing the loop: controller -> plant -> controller, recorded tick by tick.
+"""The one closed loop of wbc: controller -> plant -> controller, recorded tick by tick.
 
-:func:`run_closed_loop` runs ``n = round(duration / dt)`` ticks. At tick ``k``
-(time ``t_k``, the plant's clock) it reads the plant state ``(q_k, qd_k)``,
-solves ``u_k`` by ``controller.build`` then ``controller.solve_problem`` (timed with
-``perf_counter``), records ``t_k, q_k, qd_k, u_k``, the norm of the error
-``task.error(terms, t_k)`` of every enabled stack entry (NaN for a disabled
-one), the solve time and the tick status, then steps the plant with ``u_k``.
+:func:`run_closed_loop` runs ``n = round(duration / dt)`` ticks. At tick ``k`` (time ``t_k``, the plant's
+clock) it
 
-A :class:`Record` holds the arrays; :meth:`Record.save` writes CSV (one row
-per tick) or NPZ by suffix and :meth:`Record.load` reads either back.
+1. applies the :class:`Event`\\ s due at ``t_k`` (a push, a contact switch, a retarget);
+2. reads the plant state ``(q_k, qd_k)`` and times ``controller.build`` and ``controller.solve_problem``;
+3. records ``t_k, q_k, qd_k, u_k``, the error norm of every enabled stack entry, the traces (value and
+   target) of the tasks that have them, the contact forces, the two times and the tick status
+   (:class:`~wbc.sim.record.Record`);
+4. steps the plant with ``u_k`` and calls the observers, then the stop predicates, with a :class:`Tick`.
+
+A run ends early with a :class:`~wbc.sim.failure.RunFailure` that carries the record so far (saved to
+``log_path`` as well) for one of the reasons of :mod:`wbc.sim.failure`: the plant diverged, the controller
+rejected its state, a floating base fell, a stop predicate said so, or Ctrl-C.
 """
 
 from __future__ import annotations
 
-import csv
 import math
-import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
-from wbc.controller import Controller
-from wbc.errors import ConfigurationError, InvalidState, WbcError
+from wbc.controller import Controller, TickProblem, TickResult
+from wbc.errors import ConfigurationError, InvalidState, check_number
+from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged, fell
 from wbc.sim.plant import Array, Plant
-
-ProgressCallback = Callable[[int, int], object]
-
-ERROR_PREFIX = "err:"
-SAVE_FORMATS = (".csv", ".npz")
-DIVERGED = 1e150
-"""a state entry this large (or NaN, inf) means the plant diverged (its square would overflow)"""
+from wbc.sim.progress import Progress, ProgressCallback
+from wbc.sim.record import SAVE_FORMATS, Record
 
 
-class PlantDiverged(WbcError, RuntimeError):
-    """The closed loop blew up: the plant's state became non-finite (or the controller rejected it).
+@dataclass(frozen=True)
+class Event:
+    """``action(controller, plant)`` run once, before the first tick at plant time ``t`` [s] or later
+    (within half a period); ``label`` names it in messages."""
 
-    ``record`` holds every tick recorded before the divergence; ``tick`` is the
-    index of the tick at which the loop stopped.
-    """
-
-    def __init__(self, message: str, record: Record, tick: int) -> None:
-        super().__init__(message)
-        self.record = record
-        self.tick = tick
+    t: float
+    action: Callable[[Controller, Plant], object]
+    label: str = ""
 
 
-@dataclass
-class Record:
-    """A closed-loop run, one row per tick.
+@dataclass(frozen=True)
+class Tick:
+    """One tick as observers and stop predicates see it, after the plant step: index ``k``, time ``t`` [s], the
+    state ``(q, qd)`` the command was computed for, the state ``(q_next, qd_next)`` after the step, the
+    tick's ``problem`` (its terms are still current) and ``result``, the controller and the plant."""
 
-    Shapes, with ``n`` ticks: ``t (n,)`` [s], ``q (n, nq)``, ``qd (n, nv)``,
-    ``u (n, nu)`` [N m], ``errors[name] (n,)`` the error norm of the stack
-    entry ``name`` [task units: m, rad], ``solve_us (n,)`` the time of
-    ``controller.solve`` [µs], ``status (n,)`` the :class:`~wbc.TickStatus` values as strings.
-    """
-
-    t: Array
+    k: int
+    t: float
     q: Array
     qd: Array
-    u: Array
-    errors: dict[str, Array] = field(default_factory=dict)
-    solve_us: Array = field(default_factory=lambda: np.zeros(0))
-    status: npt.NDArray[np.str_] = field(default_factory=lambda: np.zeros(0, dtype="<U16"))
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
-
-    @classmethod
-    def empty(cls, n: int, nq: int, nv: int, nu: int, names: list[str]) -> Record:
-        """A record of ``n`` preallocated rows (NaN), for a run to fill."""
-        nan = math.nan
-        return cls(
-            t=np.full(n, nan), q=np.full((n, nq), nan), qd=np.full((n, nv), nan), u=np.full((n, nu), nan),
-            errors={name: np.full(n, nan) for name in names}, solve_us=np.full(n, nan),
-            status=np.full(n, "", dtype="<U16"),
-        )
-
-    def head(self, k: int) -> Record:
-        """The first ``k`` rows (copies)."""
-        return Record(
-            t=self.t[:k].copy(), q=self.q[:k].copy(), qd=self.qd[:k].copy(), u=self.u[:k].copy(),
-            errors={name: err[:k].copy() for name, err in self.errors.items()},
-            solve_us=self.solve_us[:k].copy(), status=self.status[:k].copy(),
-        )
-
-    # -- helpers ---------------------------------------------------------
-    def error(self, name: str) -> Array:
-        """The error-norm series of stack entry ``name`` (``"err:"`` prefix optional)."""
-        key = name[len(ERROR_PREFIX):] if name.startswith(ERROR_PREFIX) and name not in self.errors else name
-        try:
-            return self.errors[key]
-        except KeyError:
-            raise ConfigurationError(f"no task {name!r} in this record; recorded tasks are: "
-                                     f"{', '.join(repr(n) for n in self.errors) or 'none'}") from None
-
-    def rms_error(self, name: str) -> float:
-        """Root mean square of the error norm of ``name`` over the ticks where it was enabled."""
-        err = self.error(name)
-        err = err[np.isfinite(err)]
-        return float(np.sqrt(np.mean(np.square(err)))) if err.size else math.nan
-
-    def max_error(self, name: str) -> float:
-        """Largest error norm of ``name`` (NaN if never enabled)."""
-        err = self.error(name)
-        err = err[np.isfinite(err)]
-        return float(np.max(err)) if err.size else math.nan
-
-    def status_counts(self) -> dict[str, int]:
-        """How many ticks ended with each status."""
-        values, counts = np.unique(self.status, return_counts=True)
-        return {str(v): int(c) for v, c in zip(values, counts, strict=True)}
-
-    def summary(self) -> str:
-        """A few human-readable lines: duration, per-task RMS / max error, solve time, statuses."""
-        n = len(self)
-        if n == 0:
-            return "empty record (0 ticks)"
-        dt = float(self.t[1] - self.t[0]) if n > 1 else math.nan
-        lines = [f"{n} ticks, t = {self.t[0]:.4g} .. {self.t[-1]:.4g} s (dt = {dt:.3g} s)"]
-        for name in self.errors:
-            lines.append(f"  {name}: RMS error {self.rms_error(name):.4g}, max {self.max_error(name):.4g}")
-        solve = self.solve_us[np.isfinite(self.solve_us)]
-        if solve.size:
-            lines.append(f"  solve time: median {np.median(solve):.1f} us, p99 {np.percentile(solve, 99):.1f} us")
-        lines.append("  status: " + ", ".join(f"{k} {v}" for k, v in self.status_counts().items()))
-        return "\n".join(lines)
-
-    # -- files -----------------------------------------------------------
-    def columns(self) -> list[str]:
-        """The CSV header: ``t, q0.., qd0.., u0.., err:<name>.., solve_us, status``."""
-        return [
-            "t", *(f"q{i}" for i in range(self.q.shape[1])), *(f"qd{i}" for i in range(self.qd.shape[1])),
-            *(f"u{i}" for i in range(self.u.shape[1])), *(ERROR_PREFIX + name for name in self.errors),
-            "solve_us", "status",
-        ]
-
-    def save(self, path: str | Path) -> Path:
-        """Write the record to ``path``: ``.csv`` (one row per tick, header :meth:`columns`) or ``.npz``."""
-        path = Path(path)
-        suffix = path.suffix.lower()
-        if suffix not in SAVE_FORMATS:
-            raise ConfigurationError(f"cannot save a record as {path.name!r}; use a file ending in "
-                                     f"{' or '.join(SAVE_FORMATS)}")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if suffix == ".npz":
-            names = list(self.errors)
-            err = np.column_stack([self.errors[k] for k in names]) if names else np.zeros((len(self), 0))
-            np.savez(path, t=self.t, q=self.q, qd=self.qd, u=self.u, error_names=np.array(names, dtype=str),
-                     errors=err, solve_us=self.solve_us, status=self.status.astype(str))
-            return path
-        numbers = np.column_stack([
-            self.t, self.q, self.qd, self.u, *(self.errors[k] for k in self.errors), self.solve_us,
-        ]) if len(self) else np.zeros((0, len(self.columns()) - 1))
-        with path.open("w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(self.columns())
-            for row, status in zip(numbers, self.status, strict=True):
-                writer.writerow([repr(float(x)) for x in row] + [str(status)])
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> Record:
-        """Read a record written by :meth:`save` (CSV or NPZ)."""
-        path = Path(path)
-        suffix = path.suffix.lower()
-        if suffix == ".npz":
-            with np.load(path, allow_pickle=False) as f:
-                names = [str(n) for n in f["error_names"]]
-                return cls(t=f["t"], q=f["q"], qd=f["qd"], u=f["u"],
-                           errors={n: f["errors"][:, i].copy() for i, n in enumerate(names)},
-                           solve_us=f["solve_us"], status=f["status"].astype("<U16"))
-        if suffix != ".csv":
-            raise ConfigurationError(f"cannot load a record from {path.name!r}; use a .csv or .npz file")
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-        if not rows or rows[0][:1] != ["t"] or rows[0][-2:] != ["solve_us", "status"]:
-            raise ConfigurationError(f"{path}: not a wbc record (header must start with 't' and end with "
-                                     "'solve_us', 'status')")
-        header = rows[0]
-        data = np.array([[float(x) for x in r[:-1]] for r in rows[1:]], dtype=float).reshape(-1, len(header) - 1)
-
-        def block(prefix: str) -> Array:
-            idx = [i for i, h in enumerate(header[:-1]) if h.startswith(prefix) and h[len(prefix):].isdigit()]
-            return data[:, idx]
-
-        errors = {h[len(ERROR_PREFIX):]: data[:, i] for i, h in enumerate(header[:-1]) if h.startswith(ERROR_PREFIX)}
-        return cls(t=data[:, 0], q=block("q"), qd=block("qd"), u=block("u"), errors=errors,
-                   solve_us=data[:, header.index("solve_us")], status=np.array([r[-1] for r in rows[1:]], dtype="<U16"))
+    q_next: Array
+    qd_next: Array
+    problem: TickProblem
+    result: TickResult
+    controller: Controller
+    plant: Plant
 
 
-class _Progress:
-    """Reports progress every ~10 % (``True``: a line on stderr) or ~1 % (a callable ``(k, n)``)."""
-
-    def __init__(self, progress: bool | ProgressCallback | None, n: int) -> None:
-        self.n = n
-        self.callback: ProgressCallback | None = None
-        self.every = n + 1
-        self.start = time.perf_counter()
-        if callable(progress):
-            self.callback, self.every = progress, max(1, n // 100)
-        elif progress:
-            self.every = max(1, math.ceil(n / 10))
-        elif progress is not None and progress is not False:
-            raise ConfigurationError(f"progress must be True, False, None or a callable (k, n), got {progress!r}")
-
-    def __call__(self, k: int, t: float) -> None:
-        """Called after tick ``k`` (1-based count of finished ticks) at plant time ``t``."""
-        if k % self.every and k != self.n:
-            return
-        if self.callback is not None:
-            self.callback(k, self.n)
-        elif self.every <= self.n:
-            elapsed = time.perf_counter() - self.start
-            print(f"wbc.sim: {100 * k // self.n:3d}% ({k}/{self.n} ticks, t = {t:.3f} s, {elapsed:.1f} s elapsed)",
-                  file=sys.stderr, flush=True)
+Observer = Callable[[Tick], object]
+StopPredicate = Callable[[Tick], "str | None"]
 
 
 def run_closed_loop(
@@ -228,41 +74,50 @@ def run_closed_loop(
     qd0: npt.ArrayLike | None = None,
     progress: bool | ProgressCallback | None = None,
     log_path: str | Path | None = None,
+    *,
+    events: Iterable[Event] = (),
+    observers: Sequence[Observer] = (),
+    stop: Sequence[StopPredicate] = (),
+    fall_drop: float | None = FALL_DROP,
+    meta: dict[str, str] | None = None,
 ) -> Record:
     """Run ``controller`` on ``plant`` for ``duration`` seconds and return the :class:`Record`.
 
     Parameters
     ----------
     controller, plant:
-        The controller and the plant; their robots must have the same sizes.
-        The plant is reset to ``(q0, qd0)`` at ``t = 0``.
+        The controller and the plant; their robots must have the same sizes. The plant is reset to
+        ``(q0, qd0)`` at ``t = 0``.
     duration:
         Simulated time [s], > 0; the run has ``max(1, round(duration / plant.dt))`` ticks.
     q0, qd0:
         Initial state; default ``controller.robot.q_rest`` and zero velocity.
     progress:
-        ``True`` prints a line to stderr every ~10 % of the run; a callable
-        ``progress(k, n)`` is called every ~1 % with ``k`` ticks done out of ``n``.
+        ``True``: a progress bar with the time left on stderr; a callable ``progress(k, n)`` is called every
+        ~1 % with ``k`` ticks done out of ``n``.
     log_path:
-        If given, the record is saved there (``.csv`` or ``.npz``) at the end,
-        also when the run diverges.
+        If given, the record is saved there (``.csv`` or ``.npz``) at the end, also when the run fails.
+    events:
+        :class:`Event`\\ s, applied in time order.
+    observers, stop:
+        Called after every step with a :class:`Tick`; a stop predicate that returns a reason (a string)
+        ends the run (:class:`~wbc.sim.failure.RunStopped`).
+    fall_drop:
+        Floating base: a drop of the base origin this far below its start [m] ends the run
+        (:class:`~wbc.sim.failure.RobotFell`); None: never.
+    meta:
+        Written into the record (what ran: ``stack``, ``plant``, ...).
 
     Raises
     ------
-    PlantDiverged
-        When the plant's state becomes non-finite (or beyond ``1e150``) after a step, or the
-        controller rejects the state (:class:`~wbc.errors.InvalidState`). The
-        error's ``record`` holds the ticks done so far (saved to ``log_path``).
+    RunFailure
+        (:class:`~wbc.sim.failure.PlantDiverged`, ``RobotFell``, ``RunStopped``, ``RunInterrupted``) when the
+        run ends early; its ``record`` holds the ticks done (saved to ``log_path``).
     ConfigurationError
-        For a non-positive duration or mismatched robot sizes.
+        For a non-positive duration, mismatched robot sizes or a bad ``log_path``.
     """
     robot = controller.robot
-    try:
-        seconds = float(duration)
-    except (TypeError, ValueError):
-        seconds = math.nan
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise ConfigurationError(f"duration must be a finite number of seconds > 0, got {duration!r}")
+    seconds = check_number("duration (seconds)", duration)
     probot = plant.robot
     if (probot.nq, probot.nv, probot.nu) != (robot.nq, robot.nv, robot.nu):
         raise ConfigurationError(
@@ -275,44 +130,97 @@ def run_closed_loop(
     qd = robot.check_v(np.zeros(robot.nv) if qd0 is None else qd0, "qd0").copy()
     n = max(1, round(seconds / plant.dt))
     entries = controller.entries
-    record = Record.empty(n, robot.nq, robot.nv, robot.nu, [e.name for e in entries])
-    err_cols = [record.errors[e.name] for e in entries]
-    report = _Progress(progress, n)
+    record = Record.empty(n, robot, [e.name for e in entries], {c: contact.dim for c, contact in
+                                                                  controller.contacts.items()})
+    record.units = {e.name: e.task.unit for e in entries}
+    record.meta = {"robot": robot.name, "plant": type(plant).__name__, "metric": controller.metric.name,
+                   "cascade": controller.cascade, "solver": controller.solver, **(meta or {})}
+    pending = sorted(events, key=lambda e: e.t)
+    drop = fall_drop if robot.floating_base else None
+    start_height = float(q[2]) if robot.floating_base else math.nan
+    report = Progress(progress, n, "wbc.sim")
     plant.reset(q, qd)
     perf = time.perf_counter
 
-    def stop(k: int, t: float, reason: str) -> PlantDiverged:
+    def end(reason: Reason, k: int, t: float, detail: str) -> RunFailure:
         partial = record.head(k)
         if log_path is not None:
             partial.save(log_path)
-        return PlantDiverged(f"the closed loop diverged at tick {k} (t = {t:.6g} s): {reason}; "
-                             f"{k} of {n} ticks recorded" + (f", saved to {log_path}" if log_path else ""), partial, k)
+        report.close()
+        message = (f"the closed loop {'was interrupted' if reason is Reason.INTERRUPTED else reason.value} at tick "
+                   f"{k} (t = {t:.6g} s): {detail}; {k} of {n} ticks recorded"
+                   + (f", saved to {log_path}" if log_path else ""))
+        return EXCEPTIONS[reason](reason, message, partial, k, t)
 
-    for k in range(n):
-        t = plant.t
-        start = perf()
-        try:
-            problem = controller.build(q, qd, t)
-            result = controller.solve_problem(problem)
-        except InvalidState as exc:
-            raise stop(k, t, f"the controller rejected the state: {exc}") from exc
-        solve_us = (perf() - start) * 1e6
-        if entries:  # the tick's own terms, still valid: nothing has run pinocchio since the build
-            terms = problem.terms
-            for entry, col in zip(entries, err_cols, strict=True):
-                if entry.enabled:
-                    e = entry.task.error(terms, t)
-                    col[k] = math.sqrt(float(e @ e))
-        record.t[k] = t
-        record.q[k] = q
-        record.qd[k] = qd
-        record.u[k] = result.u
-        record.solve_us[k] = solve_us
-        record.status[k] = result.status.value
-        q, qd = plant.step(result.u)
-        if not (np.max(np.abs(q)) < DIVERGED and np.max(np.abs(qd)) < DIVERGED):  # False for NaN too
-            raise stop(k + 1, plant.t, f"the plant state is not finite (or beyond {DIVERGED:g}) after the step")
-        report(k + 1, plant.t)
+    k = 0
+    try:
+        for k in range(n):
+            t = plant.t
+            while pending and pending[0].t <= t + 0.5 * plant.dt:
+                pending.pop(0).action(controller, plant)
+            begin = perf()
+            try:
+                problem = controller.build(q, qd, t)
+                built = perf()
+                result = controller.solve_problem(problem)
+            except InvalidState as exc:
+                raise end(Reason.REJECTED, k, t, f"the controller rejected the state: {exc}") from exc
+            solved = perf()
+            _record(record, k, t, q, qd, controller, problem, result)
+            record.build_us[k] = (built - begin) * 1e6
+            record.solve_us[k] = (solved - built) * 1e6
+            q_next, qd_next = plant.step(result.u)
+            if diverged(q_next, qd_next):
+                raise end(Reason.DIVERGED, k + 1, plant.t, "the plant state is not finite (or beyond 1e150) "
+                          "after the step")
+            if drop is not None and fell(float(q_next[2]), start_height, drop):
+                raise end(Reason.FELL, k + 1, plant.t, f"the base dropped more than {drop:g} m below its start")
+            if observers or stop:
+                tick = Tick(k, t, q, qd, q_next, qd_next, problem, result, controller, plant)
+                for observe in observers:
+                    observe(tick)
+                for predicate in stop:
+                    reason = predicate(tick)
+                    if reason:
+                        raise end(Reason.STOPPED, k + 1, plant.t, reason)
+            q, qd = q_next, qd_next
+            report(k + 1, plant.t)
+    except KeyboardInterrupt:
+        raise end(Reason.INTERRUPTED, k, plant.t, "Ctrl-C") from None
+    report.close()
     if log_path is not None:
         record.save(log_path)
     return record
+
+
+def _record(record: Record, k: int, t: float, q: Array, qd: Array, controller: Controller, problem: TickProblem,
+            result: TickResult) -> None:
+    """Row ``k`` of ``record``: the state, the command, the task errors, traces and forces (from the tick's own
+    terms, still valid: nothing has run pinocchio since the build)."""
+    record.t[k] = t
+    record.q[k] = q
+    record.qd[k] = qd
+    record.u[k] = result.u
+    record.status[k] = result.status.value
+    for name, error in controller.task_errors(problem, result, t).items():
+        column = record.errors.get(name)
+        if column is None:  # a task added during the run
+            column = record.errors[name] = np.full(len(record), math.nan)
+            record.units[name] = controller.task(name).unit
+        column[k] = error
+    terms = problem.terms
+    for entry in controller.entries:
+        if not entry.enabled:
+            continue
+        trace = entry.task.trace(terms, t)
+        if trace is None:
+            continue
+        columns = record.traces.get(entry.name)
+        if columns is None:
+            n = len(record)
+            columns = record.traces[entry.name] = (np.full((n, trace[0].size), math.nan),
+                                                   np.full((n, trace[1].size), math.nan))
+        columns[0][k], columns[1][k] = trace
+    for name, force in result.forces.items():
+        if name in record.forces:
+            record.forces[name][k] = force

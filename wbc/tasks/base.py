@@ -1,4 +1,6 @@
-"""The task abstraction: a task turns a tick's :class:`~wbc.robot.Terms` into ``A qdd = b``.
+"""The task abstractions: motion tasks ``A qdd = b``, force tasks on the contact forces, joint-space commands.
+
+A motion :class:`Task` turns a tick's :class:`~wbc.robot.Terms` into ``A qdd = b``.
 
 Every task here is a holonomic task function ``e(q, t) = 0`` made an attractor
 by eq. (9) of the paper, ``edd + Kd ed + Kp e = 0``; with ``ed = J qd`` and
@@ -11,18 +13,32 @@ Gains live on the task; level and weight live on the stack entry
 (:meth:`wbc.Controller.add_task`), so one task object can join several stacks.
 A task holds no per-tick state: :meth:`Task.compute` is a function of
 ``(terms, t)`` and of the task's configuration (gains, target).
+
+A :class:`ForceTask` acts on a contact's force ``f_c`` (a variable of the floating-base QP, see
+:mod:`wbc.floating`), never on ``qdd``: its rows are ``f_c = f_ref``. Both kinds are a :class:`StackTask`: they
+join a level of a stack the same way (:meth:`~wbc.Controller.add_task`) and each hands its rows to the
+level by :meth:`StackTask.contribute`, so the controller never asks which kind it has.
+
+Every concrete class is registered in :data:`wbc.registry.TASKS` (or :data:`~wbc.registry.JOINT_SPACES`)
+with its YAML form: ``type_name``, ``summary``, ``parameters``, ``from_spec`` and ``to_spec``.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import TaskError, check_gain
+from wbc.errors import ConfigurationError, TaskError, check_gain
+from wbc.registry import BuildContext, Param
 from wbc.robot import Robot, Terms
+from wbc.spec import Node
+
+if TYPE_CHECKING:
+    from wbc.controller import Controller
 
 Array = npt.NDArray[np.float64]
 
@@ -34,13 +50,73 @@ class TaskRows(NamedTuple):
     b: Array
 
 
-class Task(ABC):
-    """Base class: gains ``kp`` [1/s^2] and ``kd`` [1/s], scalars or one per task row."""
+class LevelRows(Protocol):
+    """What a level collects from its tasks at one tick (see :meth:`StackTask.contribute`)."""
+
+    def add_motion(self, rows: TaskRows, weight: float) -> None:
+        """Rows ``A qdd = b`` with their weight in the level."""
+
+    def add_force(self, task: ForceTask, weight: float) -> None:
+        """Rows ``f_c = f_ref`` of a force task, assembled where the force variables are known."""
+
+
+ForceReadings = Mapping[str, tuple[Array, Array]]
+"""each contact's force at a tick and its static share, ``{contact: (f, f_0)}``, in the contact frame"""
+
+
+class StackTask(ABC):
+    """What every entry of a stack is, motion or force task: a registered type with a YAML form, that hands
+    its rows to its level (:meth:`contribute`) and says how far it is from its target (:meth:`error_at`)."""
+
+    #: the registry name used in YAML stacks
+    type_name: ClassVar[str] = ""
+    #: one line for ``wbc tasks``
+    summary: ClassVar[str] = ""
+    #: the keys of the YAML form (see :mod:`wbc.registry`)
+    parameters: ClassVar[tuple[Param, ...]] = ()
+    #: the unit of the task's error (``m``, ``rad``, ``N``, ...)
+    unit: ClassVar[str] = ""
+
+    @abstractmethod
+    def bind(self, robot: Robot) -> None:
+        """Resolve names (frames, joints) against ``robot``; raises if any is unknown."""
+
+    @abstractmethod
+    def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:
+        """Hand this task's rows to its level at this tick."""
+
+    @abstractmethod
+    def error_at(self, terms: Terms, t: float, forces: ForceReadings) -> Array | None:
+        """The task's error at a tick, in its unit (None where it cannot be known: a force task whose
+        contact is not in force, or a tick that fell back)."""
+
+    def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
+        """The task's value and its target at this tick, in task units, for logs and plots (None for a task
+        without a point-like value, such as an orientation or a force)."""
+        return None
+
+    def attach(self, controller: Controller) -> None:  # noqa: B027 (most tasks have nothing to check)
+        """Check that the task fits ``controller`` beyond its robot (called by ``add_task``)."""
+
+    def acts_on_contact(self, name: str) -> bool:
+        """True for a task on the force of contact ``name``."""
+        return False
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> StackTask:
+        """Build the task from its YAML mapping (see :mod:`wbc.registry`)."""
+        raise ConfigurationError(f"task {cls.__name__} has no stack-file form")
+
+    def to_spec(self) -> dict[str, object]:
+        """The YAML mapping :meth:`from_spec` reads back (``type`` included)."""
+        raise ConfigurationError(f"task {type(self).__name__} has no stack-file form")
+
+
+class Task(StackTask):
+    """Base class of the motion tasks: gains ``kp`` [1/s^2] and ``kd`` [1/s], scalars or one per task row."""
 
     #: number of rows of ``A``
     dim: int
-    #: the registry name used in YAML stacks
-    type_name: str = ""
 
     def __init__(self, kp: npt.ArrayLike, kd: npt.ArrayLike, dim: int) -> None:
         self.dim = dim
@@ -72,14 +148,72 @@ class Task(ABC):
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift
 
+    def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:
+        """Hand this task's rows ``A qdd = b`` to its level."""
+        rows.add_motion(self.compute(terms, t), weight)
+
+    def error_at(self, terms: Terms, t: float, forces: ForceReadings) -> Array | None:
+        return self.error(terms, t)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dim={self.dim})"
+
+
+def gain_spec(values: Array) -> float | list[float]:
+    """A gain for a YAML file: one number when every row has the same, else the list."""
+    return float(values[0]) if np.all(values == values[0]) else values.tolist()
+
+
+class ForceTask(StackTask):
+    """Base class of the tasks on a contact's force ``f_c`` (floating base): rows ``f_c = f_ref``.
+
+    The rows act on the QP's force variables, assembled by :mod:`wbc.floating` from :meth:`reference`; a
+    contact not in force at a tick contributes none. ``f_ref`` is in the contact frame: a wrench
+    ``(f, tau)`` [N, N m] for a 6D contact, a force [N] for a point contact.
+    """
+
+    unit: ClassVar[str] = "N, N m"
+
+    def __init__(self, contact: str) -> None:
+        self.contact = contact
+        self.robot: Robot | None = None
+
+    def bind(self, robot: Robot) -> None:
+        if not robot.floating_base:
+            raise TaskError(f"a contact force task needs a floating base with contacts; {robot.name} has a fixed base")
+        self.robot = robot
+
+    def attach(self, controller: Controller) -> None:
+        """The contact must be in ``controller``."""
+        if self.contact not in controller.contacts:
+            raise ConfigurationError(f"contact force task: no contact named {self.contact!r}; contacts: "
+                                     f"{list(controller.contacts)} (add the contact first)")
+
+    def acts_on_contact(self, name: str) -> bool:
+        return self.contact == name
+
+    def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:
+        rows.add_force(self, weight)
+
+    @abstractmethod
+    def reference(self, static: Array) -> Array:
+        """``f_ref`` given the contact's static share ``f_0`` (its least-norm share of the weight)."""
+
+    def error(self, force: Array, static: Array) -> Array:
+        """``f_ref - f_c`` [N, N m] for the contact's force ``force`` of a tick."""
+        return self.reference(static) - force
+
+    def error_at(self, terms: Terms, t: float, forces: ForceReadings) -> Array | None:
+        reading = forces.get(self.contact)
+        return None if reading is None else self.error(*reading)
 
 
 class JointCommand(ABC):
     """A joint-space motor command ``u0(q, qd, t)`` of shape ``(nu,)`` (the paper's Sect. 2.3.2)."""
 
-    type_name: str = ""
+    type_name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    parameters: ClassVar[tuple[Param, ...]] = ()
 
     @abstractmethod
     def bind(self, robot: Robot) -> None:
@@ -88,3 +222,10 @@ class JointCommand(ABC):
     @abstractmethod
     def compute(self, terms: Terms, t: float) -> Array:
         """The command ``u0`` [N m] at this tick."""
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> JointCommand:
+        raise ConfigurationError(f"joint-space command {cls.__name__} has no stack-file form")
+
+    def to_spec(self) -> dict[str, object]:
+        raise ConfigurationError(f"joint-space command {type(self).__name__} has no stack-file form")

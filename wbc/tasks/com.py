@@ -6,14 +6,20 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, TaskError
+from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Terms
-from wbc.tasks.base import Array, Task, TaskRows
+from wbc.spec import Node
+from wbc.tasks.base import Array, Task, TaskRows, gain_spec
 from wbc.tasks.frame import _as_trajectory
-from wbc.trajectories import Trajectory
+from wbc.trajectories import Trajectory, read_target, target_spec
 
 #: the CoM axes a task may track, by letter
 AXES = "xyz"
+#: the ``axes`` a ``com`` task may track
+AXES_CHOICES = ("xyz", "xy", "xz", "yz", "x", "y", "z")
 
+
+@TASKS.register
 
 class CoM(Task):
     """Track a CoM position ``c_d(t)`` [m], world axes, or some of its axes (``axes="xy"`` tracks the
@@ -23,6 +29,12 @@ class CoM(Task):
     """
 
     type_name = "com"
+    summary = "the centre of mass (or some of its axes) follows a 3D target"
+    unit = "m"
+    parameters = (Param("kp", "gain, 1 or len(axes) numbers", "1/s^2"),
+                  Param("kd", "gain, 1 or len(axes) numbers", "1/s"),
+                  Param("target", "trajectory, 3D", "m", "initial"),
+                  Param("axes", "one of " + ", ".join(AXES_CHOICES), "", "xyz"))
 
     def __init__(self, kp: npt.ArrayLike, kd: npt.ArrayLike, axes: str = AXES) -> None:
         if not axes or any(a not in AXES for a in axes) or len(set(axes)) != len(axes) or list(axes) != sorted(axes):
@@ -44,6 +56,23 @@ class CoM(Task):
             raise TaskError("CoM has no target; call set_target first")
         error: Array = (self.target.sample(t).position - terms.com())[self._rows]
         return error
+
+    def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
+        """The CoM and its target [m] (all three axes)."""
+        if self.target is None:
+            return None
+        return terms.com().copy(), self.target.sample(t).position
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> CoM:
+        axes = node.choice("axes", AXES_CHOICES, "xyz")
+        task = cls(node.gain("kp", len(axes)), node.gain("kd", len(axes)), axes)
+        task.set_target(read_target(node, "target", TargetContext(3, context.initial.com().copy())))
+        return task
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd), "axes": self.axes,
+                "target": target_spec(self.target)}
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)

@@ -1,6 +1,6 @@
 """Contact-force regularisation: bring a contact's force toward a reference (floating base).
 
-Unlike the motion tasks, its rows act on the contact's force ``f_c`` (the QP's force variables,
+A :class:`~wbc.tasks.ForceTask`: its rows act on the contact's force ``f_c`` (the QP's force variables,
 see :mod:`wbc.floating`), not on ``qdd``:
 
 .. math:: f_c = f_{c,ref}
@@ -18,34 +18,36 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ShapeError, TaskError
-from wbc.robot import Robot, Terms
-from wbc.tasks.base import Array, Task, TaskRows
+from wbc.errors import ShapeError
+from wbc.registry import TASKS, BuildContext, Param
+from wbc.spec import Node, kind_text
+from wbc.tasks.base import Array, ForceTask
 
 
-class ContactForce(Task):
+@TASKS.register
+class ContactForce(ForceTask):
     """``f_c = f_ref`` on the contact named ``contact`` (``target=None``: its static share)."""
 
     type_name = "contact_force"
+    summary = "a contact's force toward a wrench, or its static share of the weight (floating base)"
+    parameters = (Param("contact", "contact name"),
+                  Param("target", "static, or 3 (point) / 6 (6D) numbers", "N, N m", "static"))
 
     def __init__(self, contact: str, target: npt.ArrayLike | None = None) -> None:
-        super().__init__(0.0, 0.0, 0)  # no gains: the rows are ``I f_c = f_ref``
-        self.contact = contact
+        super().__init__(contact)
         self.target: Array | None = None
         if target is not None:
             self.set_target(target)
-
-    def bind(self, robot: Robot) -> None:
-        if not robot.floating_base:
-            raise TaskError(f"a contact force task needs a floating base with contacts; {robot.name} has a fixed base")
-        super().bind(robot)
 
     def set_target(self, target: npt.ArrayLike | None) -> None:
         """A wrench in the contact frame (6 values for a 6D contact, 3 for a point), or ``None``: the static share."""
         if target is None:
             self.target = None
             return
-        arr = np.asarray(target, dtype=float)
+        try:
+            arr = np.asarray(target, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.full(1, np.nan)
         if arr.ndim != 1 or arr.size not in (3, 6) or not np.all(np.isfinite(arr)):
             raise ShapeError(f"a contact force target is 3 (point) or 6 (6D) finite numbers, got {target!r}")
         self.target = arr
@@ -59,10 +61,17 @@ class ContactForce(Task):
                              f"{self.target.size}")
         return self.target
 
-    def compute(self, terms: Terms, t: float) -> TaskRows:
-        raise TaskError("a contact force task acts on the QP's force variables, not on qdd; the controller "
-                        "assembles its rows (see wbc.floating)")
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> ContactForce:
+        contact = node.string("contact", required=True)
+        target = node.raw("target", "static")
+        if target == "static":
+            return cls(contact)
+        if not isinstance(target, list):
+            raise node.error("target", f"a contact force target is 'static' (the contact's share of the weight) "
+                             f"or a list of 3 or 6 numbers, got {kind_text(target)}")
+        return cls(contact, node.vector("target", len(target)))
 
-    def error(self, terms: Terms, t: float) -> Array:
-        """Not a function of the state (the force is the QP's): NaN; the forces are in ``TickResult.forces``."""
-        return np.full(self.dim if self.target is None else self.target.size, np.nan)
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "contact": self.contact,
+                "target": "static" if self.target is None else self.target.tolist()}

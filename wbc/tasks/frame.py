@@ -7,9 +7,22 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from wbc.errors import ShapeError, TaskError
+from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
-from wbc.tasks.base import Array, Task, TaskRows
-from wbc.trajectories import Constant, ConstantRotation, RotationPoint, Trajectory
+from wbc.spec import Node
+from wbc.tasks.base import Array, Task, TaskRows, gain_spec
+from wbc.trajectories import (
+    Constant,
+    ConstantRotation,
+    RotationPoint,
+    Trajectory,
+    read_rotation,
+    read_target,
+    rotation_spec,
+    target_spec,
+)
+
+FRAME = Param("frame", "frame name")
 
 
 def _as_trajectory(target: Trajectory | npt.ArrayLike, dim: int) -> Trajectory:
@@ -40,6 +53,12 @@ class FrameTask(Task):
         return TaskError(f"{type(self).__name__}({self.frame!r}) has no target; call set_target first")
 
 
+def _placement(node: Node, context: BuildContext) -> pin.SE3:
+    """The placement of the node's ``frame`` at ``q_rest`` (its ``initial`` target)."""
+    return context.initial.frame_placement(context.robot.frame_id(node.string("frame", required=True)))
+
+
+@TASKS.register
 class FramePosition(FrameTask):
     """Track a position ``x_d(t)`` [m] of the frame origin, world axes.
 
@@ -47,6 +66,10 @@ class FramePosition(FrameTask):
     """
 
     type_name = "frame_position"
+    summary = "the position of a frame's origin follows a target (eqs. 23-28)"
+    unit = "m"
+    parameters = (FRAME, Param("kp", "gain, 1 or 3 numbers", "1/s^2"), Param("kd", "gain, 1 or 3 numbers", "1/s"),
+                  Param("target", "trajectory, 3D", "m", "initial"))
 
     def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
         super().__init__(frame, kp, kd, 3)
@@ -58,6 +81,22 @@ class FramePosition(FrameTask):
 
     def position(self, terms: Terms) -> Array:
         return np.asarray(terms.frame_placement(self.frame_index).translation)
+
+    def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
+        if self.target is None:
+            return None
+        return self.position(terms), self.target.sample(t).position
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> FramePosition:
+        placement = _placement(node, context)
+        task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
+        task.set_target(read_target(node, "target", TargetContext(3, np.array(placement.translation))))
+        return task
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
+                "target": target_spec(self.target)}
 
     def error(self, terms: Terms, t: float) -> Array:
         """``x_d(t) - x`` [m]."""
@@ -79,6 +118,7 @@ class FramePosition(FrameTask):
         return TaskRows(J, b)
 
 
+@TASKS.register
 class FrameOrientation(FrameTask):
     """Track an orientation ``R_d(t)``; the error lives on SO(3).
 
@@ -88,6 +128,10 @@ class FrameOrientation(FrameTask):
     """
 
     type_name = "frame_orientation"
+    summary = "the orientation of a frame follows a rotation target (error on SO(3))"
+    unit = "rad"
+    parameters = (FRAME, Param("kp", "gain, 1 or 3 numbers", "1/s^2"), Param("kd", "gain, 1 or 3 numbers", "1/s"),
+                  Param("target", "rotation: initial, {rpy: [r, p, y]} or 3x3", "rad", "initial"))
 
     def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
         super().__init__(frame, kp, kd, 3)
@@ -107,6 +151,17 @@ class FrameOrientation(FrameTask):
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
         return rotation_error(ref.rotation, terms.frame_placement(self.frame_index).rotation)
 
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
+        placement = _placement(node, context)
+        task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
+        task.set_target(read_rotation(node, "target", np.array(placement.rotation)))
+        return task
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
+                "target": rotation_spec(self.target)}
+
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
         if self.target is None:
@@ -120,6 +175,7 @@ class FrameOrientation(FrameTask):
         return TaskRows(J, b)
 
 
+@TASKS.register
 class FramePose(FrameTask):
     """Position and orientation together (6 rows: linear then angular).
 
@@ -128,6 +184,11 @@ class FramePose(FrameTask):
     """
 
     type_name = "frame_pose"
+    summary = "position and orientation of a frame together (6 rows: linear, then angular)"
+    unit = "m, rad"
+    parameters = (FRAME, Param("kp", "gain, 1 or 6 numbers", "1/s^2"), Param("kd", "gain, 1 or 6 numbers", "1/s"),
+                  Param("target", "{position: trajectory, rotation: rotation}", "m, rad",
+                        {"position": "initial", "rotation": "initial"}))
 
     def __init__(self, frame: str, kp: npt.ArrayLike, kd: npt.ArrayLike) -> None:
         super().__init__(frame, kp, kd, 6)
@@ -160,6 +221,24 @@ class FramePose(FrameTask):
     def error(self, terms: Terms, t: float) -> Array:
         """Position error [m] then rotation error [rad]."""
         return np.concatenate([self._position.error(terms, t), self._orientation.error(terms, t)])
+
+    def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
+        """The frame origin's position and target [m]."""
+        return self._position.trace(terms, t)
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> FramePose:
+        placement = _placement(node, context)
+        task = cls(node.string("frame"), node.gain("kp", 6), node.gain("kd", 6))
+        target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
+        task.set_target((read_target(target, "position", TargetContext(3, np.array(placement.translation))),
+                         read_rotation(target, "rotation", np.array(placement.rotation)).rotation))
+        return task
+
+    def to_spec(self) -> dict[str, object]:
+        position, rotation = self.target
+        return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
+                "target": {"position": target_spec(position), "rotation": rotation_spec(rotation)}}
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         """``A = J`` (6 rows), ``b`` the position and the orientation attractors stacked (one Jacobian,

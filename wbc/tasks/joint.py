@@ -1,4 +1,5 @@
-"""Joint-space tasks: :class:`JointTrajectory` (eqs. 15-17) and :class:`Posture`."""
+"""Joint-space tasks (:class:`JointTrajectory`, eqs. 15-17, and :class:`Posture`) and the joint-space
+commands (:class:`RestPosture`, :class:`GravityCompensation`)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,27 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import ShapeError, TaskError
+from wbc.errors import ConfigurationError, ShapeError, TaskError, WbcError, check_number
+from wbc.registry import JOINT_SPACES, TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
-from wbc.tasks.base import Array, JointCommand, Task, TaskRows
-from wbc.trajectories import Constant, Trajectory
+from wbc.spec import Node
+from wbc.tasks.base import Array, JointCommand, Task, TaskRows, gain_spec
+from wbc.trajectories import Constant, Trajectory, read_target, target_spec
 
+JOINTS = Param("joints", "list of joint names", "", "every actuated joint")
+
+
+def _joint_rest(node: Node, context: BuildContext) -> tuple[list[str] | None, Array]:
+    """The node's ``joints`` (None: all) and ``q_rest`` on them (their ``rest`` target)."""
+    joints = node.strings("joints")
+    names = joints if joints is not None else list(context.robot.joint_names)
+    try:
+        return joints, context.robot.q_rest[context.robot.configuration_indices(names)]
+    except WbcError as exc:
+        raise node.error("joints", str(exc)) from None
+
+
+@TASKS.register
 
 class JointTrajectory(Task):
     """Track ``q_d(t)`` on some joints: ``A = S_j`` (rows of the identity), eq. (16), and
@@ -26,6 +43,10 @@ class JointTrajectory(Task):
     """
 
     type_name = "joint_trajectory"
+    summary = "the joints follow a trajectory q_d(t) (eqs. 15-17; A = I is inverse dynamics, eq. 18)"
+    unit = "rad"
+    parameters = (Param("kp", "gain, 1 or one per joint", "1/s^2"), Param("kd", "gain, 1 or one per joint", "1/s"),
+                  JOINTS, Param("target", "trajectory over the joints", "rad or m"))
 
     def __init__(
         self,
@@ -40,6 +61,9 @@ class JointTrajectory(Task):
 
     def bind(self, robot: Robot) -> None:
         joints = self.joints if self.joints is not None else robot.joint_names
+        twice = sorted({j for j in joints if list(joints).count(j) > 1})
+        if twice:
+            raise ConfigurationError(f"{type(self).__name__}: joints {twice} are listed more than once; name each once")
         v_idx = robot.velocity_indices(joints)
         q_idx = robot.configuration_indices(joints)
         if q_idx.size != v_idx.size:
@@ -76,11 +100,33 @@ class JointTrajectory(Task):
         b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_idx], err, 0.0 * err)
         return TaskRows(self._A, b)
 
+    def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
+        """The tracked joints' values and targets [rad or m]."""
+        return terms.q[self._q_idx].copy(), self.trajectory.sample(t).position
 
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> JointTrajectory:
+        joints, rest = _joint_rest(node, context)
+        kp, kd = node.gain("kp", rest.size), node.gain("kd", rest.size)
+        return JointTrajectory(read_target(node, "target", TargetContext(rest.size, rest, "rest"), required=True),
+                               kp, kd, joints)
+
+    def to_spec(self) -> dict[str, object]:
+        spec: dict[str, object] = {"type": self.type_name, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd)}
+        if self.joints is not None:
+            spec["joints"] = list(self.joints)
+        spec["target"] = target_spec(self.trajectory)
+        return spec
+
+
+@TASKS.register
 class Posture(JointTrajectory):
     """Hold a constant posture ``target`` on ``joints`` (default all actuated joints)."""
 
     type_name = "posture"
+    summary = "hold the joints at a constant posture (rest: q_rest)"
+    parameters = (Param("kp", "gain, 1 or one per joint", "1/s^2"), Param("kd", "gain, 1 or one per joint", "1/s"),
+                  JOINTS, Param("target", "list of joint values, or rest", "rad or m", "rest"))
 
     def __init__(
         self,
@@ -91,7 +137,23 @@ class Posture(JointTrajectory):
     ) -> None:
         super().__init__(Constant(target), kp, kd, joints)
 
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> Posture:
+        joints, rest = _joint_rest(node, context)
+        kp, kd = node.gain("kp", rest.size), node.gain("kd", rest.size)
+        target = node.raw("target", "rest")
+        return cls(rest if target == "rest" else node.vector("target", rest.size), kp, kd, joints)
 
+    def to_spec(self) -> dict[str, object]:
+        spec = super().to_spec()
+        if isinstance(self.trajectory, Constant):
+            spec["type"] = self.type_name
+        else:  # retargeted with a trajectory: a joint trajectory now
+            spec["type"] = JointTrajectory.type_name
+        return spec
+
+
+@JOINT_SPACES.register
 class RestPosture(JointCommand):
     """Joint-space PD towards a rest posture, scaled by the inertia (paper Sect. 4):
 
@@ -99,14 +161,25 @@ class RestPosture(JointCommand):
     """
 
     type_name = "rest_posture"
+    summary = "u0 = M (kp (q_rest - q) - kd qd), in the tasks' null space (Sect. 4)"
+    parameters = (Param("kp", "number >= 0", "1/s^2"), Param("kd", "number >= 0", "1/s"),
+                  Param("q_rest", "configuration (nq numbers), or rest", "rad or m", "rest"))
 
     def __init__(self, q_rest: npt.ArrayLike, kp: float, kd: float) -> None:
         self.q_rest = np.asarray(q_rest, dtype=float)
-        if not (np.isfinite(kp) and np.isfinite(kd) and kp >= 0 and kd >= 0):
-            raise TaskError(f"RestPosture gains must be finite and >= 0, got kp={kp}, kd={kd}")
-        self.kp = float(kp)
-        self.kd = float(kd)
+        self.kp = check_number("RestPosture gain kp", kp, allow_zero=True)
+        self.kd = check_number("RestPosture gain kd", kd, allow_zero=True)
         self._robot: Robot | None = None
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> RestPosture:
+        robot = context.robot
+        q_rest = node.raw("q_rest", "rest")
+        q = robot.q_rest if q_rest == "rest" else node.vector("q_rest", robot.nq)
+        return cls(q, kp=node.number("kp", nonnegative=True), kd=node.number("kd", nonnegative=True))
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "kp": self.kp, "kd": self.kd, "q_rest": self.q_rest.tolist()}
 
     def bind(self, robot: Robot) -> None:
         self.q_rest = robot.check_q(self.q_rest, "q_rest")
@@ -119,3 +192,26 @@ class RestPosture(JointCommand):
         acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
         u0: Array = terms.M @ acc
         return u0[k:]
+
+
+@JOINT_SPACES.register
+class GravityCompensation(JointCommand):
+    """No joint-space command of its own: ``u0 = 0``, so that with compensation ``u1 = C + G`` (on a
+    floating base ``h_a - J_{c,a}^T f_0``, see :mod:`wbc.floating`)."""
+
+    type_name = "gravity_compensation"
+    summary = "u0 = 0: the joint space only compensates C + G (with the contacts carrying their share)"
+    parameters = ()
+
+    def bind(self, robot: Robot) -> None:
+        self._zero = np.zeros(robot.nu)
+
+    def compute(self, terms: Terms, t: float) -> Array:
+        return self._zero
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> GravityCompensation:
+        return cls()
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name}

@@ -5,12 +5,15 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Terms
-from wbc.tasks.base import Array, Task, TaskRows
+from wbc.spec import Node
+from wbc.tasks.base import Array, Task, TaskRows, gain_spec
 from wbc.tasks.frame import _as_trajectory
-from wbc.trajectories import Constant, Trajectory
+from wbc.trajectories import Constant, Trajectory, read_target, target_spec
 
 
+@TASKS.register
 class AngularMomentum(Task):
     """Track the angular momentum about the CoM, ``L = A_g,ang qd`` [kg m^2/s], world axes.
 
@@ -20,6 +23,10 @@ class AngularMomentum(Task):
     """
 
     type_name = "angular_momentum"
+    summary = "the angular momentum about the CoM follows a target (first order; default zero)"
+    unit = "kg m^2/s"
+    parameters = (Param("kd", "gain, 1 or 3 numbers", "1/s"),
+                  Param("target", "trajectory, 3D (its velocity is the rate)", "kg m^2/s", [0.0, 0.0, 0.0]))
 
     def __init__(self, kd: npt.ArrayLike) -> None:
         super().__init__(0.0, kd, 3)
@@ -28,6 +35,16 @@ class AngularMomentum(Task):
     def set_target(self, target: Trajectory | npt.ArrayLike) -> None:
         """A trajectory of angular momenta (its ``velocity`` is the rate ``Ldot_d``), or a constant [kg m^2/s]."""
         self.target = _as_trajectory(target, 3)
+
+    @classmethod
+    def from_spec(cls, node: Node, context: BuildContext) -> AngularMomentum:
+        task = cls(node.gain("kd", 3))
+        if node.has("target"):
+            task.set_target(read_target(node, "target", TargetContext(3, np.zeros(3))))
+        return task
+
+    def to_spec(self) -> dict[str, object]:
+        return {"type": self.type_name, "kd": gain_spec(self.kd), "target": target_spec(self.target)}
 
     def error(self, terms: Terms, t: float) -> Array:
         """``L_d(t) - L`` [kg m^2/s]."""
