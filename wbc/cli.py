@@ -259,7 +259,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     plant = _plant_name(args, ctrl)
     meta = {"stack": str(args.stack)}
     record, failure = _run(ctrl, plant, args.duration, args.log, not args.json, meta=meta)
-    summary = _summary(ctrl, record)
+    summary: dict[str, Any] = record.figures()
     summary["plant"], summary["failure"] = plant, failure
     if args.plot and len(record):
         from wbc.plots import plot_record
@@ -287,21 +287,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     if summary["status"].get(TickStatus.FALLBACK.value):
         raise RunFailed(f"{summary['status'][TickStatus.FALLBACK.value]} tick(s) fell back to the safety command")
     return EXIT_OK
-
-
-def _summary(ctrl: Controller, record: Any) -> dict[str, Any]:
-    """The summary figures of a run (NaN written as None)."""
-    out: dict[str, Any] = {"ticks": len(record), "rms_error": {}, "status": record.status_counts()}
-    for name in record.errors:
-        rms = record.rms_error(name)
-        out["rms_error"][name] = rms if math.isfinite(rms) else None
-    if not len(record):
-        return out
-    peak = np.abs(np.asarray(record.u)).max(axis=0)
-    tick = record.tick_us
-    out.update(torque_peak=float(peak.max()), torque_peak_joint=ctrl.robot.joint_names[int(np.argmax(peak))],
-               tick_median_us=float(np.median(tick)), tick_p99_us=float(np.percentile(tick, 99)))
-    return out
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

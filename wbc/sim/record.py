@@ -147,6 +147,22 @@ class Record:
         values, counts = np.unique(self.status, return_counts=True)
         return {str(v): int(c) for v, c in zip(values, counts, strict=True)}
 
+    def figures(self) -> dict[str, object]:
+        """The summary figures of the run (as ``wbc run`` prints them; NaN written as None): ticks, the RMS
+        error per task [its unit], the torque peak [N m] and its joint, the tick median and p99 [µs], and the
+        ticks per status."""
+        out: dict[str, object] = {"ticks": len(self), "status": self.status_counts(),
+                                  "rms_error": {name: _finite_or_none(self.rms_error(name)) for name in self.errors}}
+        if len(self):
+            peak = np.abs(self.u).max(axis=0)
+            tick = self.tick_us[np.isfinite(self.tick_us)]
+            finite = bool(np.any(np.isfinite(peak)))
+            out.update(torque_peak=_finite_or_none(float(np.nanmax(peak))) if finite else None,
+                       torque_peak_joint=self.joint_names[int(np.nanargmax(peak))] if finite else None,
+                       tick_median_us=_finite_or_none(float(np.median(tick))) if tick.size else None,
+                       tick_p99_us=_finite_or_none(float(np.percentile(tick, 99))) if tick.size else None)
+        return out
+
     def summary(self) -> str:
         """A few human-readable lines: duration, per-task RMS / max error, tick time, statuses."""
         n = len(self)
@@ -238,6 +254,10 @@ class Record:
         if suffix != ".csv":
             raise ConfigurationError(f"cannot load a record from {path.name!r}; use a .csv or .npz file")
         return _load_csv(path)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _load_npz(path: Path) -> Record:
