@@ -40,18 +40,10 @@ Contact parameters (:data:`CONTACT_SOLREF`, :data:`CONTACT_IMPRATIO`):
 the default ``solimp``, ``solref = (0.005, 1)``: a critically damped contact
 with a 5 ms (5 ticks) time constant, 2.5 times MuJoCo's floor of ``2 dt`` at
 1 kHz (below it MuJoCo clamps ``timeconst`` to ``2 dt``), and an elliptic
-friction cone with ``impratio = 10``. Measured on Talos dropped 2 cm onto
-the floor under a stiff joint PD plus its static standing torques, at 1 kHz:
-after 1 s the total normal force is 0.9997 ``m g`` (std over the last 0.1 s
-4e-5 ``m g``: no chatter), the soles sink 0.08 mm into the floor, the
-landing peak is 3.9 ``m g``, the feet creep by 0.013 mm/s, a step takes
-about 45 us. MuJoCo's default ``solref = (0.02, 1)`` sinks 0.71 mm;
-``(0.002, 1)`` 0.014 mm with a harder landing (peak 5.3 ``m g``). The
-default pyramidal cone (``impratio = 1``) lets the feet creep 0.16 mm/s
-under the legs' internal lateral forces, at the same cost;
-``noslip_iterations = 10`` stops the creep too (0.005 mm/s) but costs 25 %
-more per step, so it stays 0 (set ``mj_model.opt.noslip_iterations`` to
-use it).
+friction cone with ``impratio = 10``: a stiff contact that neither chatters nor lets the soles creep
+under the legs' internal forces. ``noslip_iterations`` stays 0 (set ``mj_model.opt.noslip_iterations`` to
+use it). What these choices measure against MuJoCo's defaults (sinking, creep, landing peak, cost of a
+step) is in ``benchmarks/README.md``, "The MuJoCo contact model".
 
 The default integrator is MuJoCo's ``Euler``, which with no damping is the
 same semi-implicit Euler step as :class:`~wbc.sim.plant.PinocchioPlant`
