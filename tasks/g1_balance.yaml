@@ -2,15 +2,13 @@
 # holds the centre of mass and the pelvis pose where they start; the joint space pulls to the rest posture
 # with C + G compensation; metric 'torque' (diag of effort limits^-2), torque limits. The soles are the
 # robot file's sole frames (MuJoCo boxes 0.17 x 0.05 m); the centre of pressure keeps 1.5 cm / 0.5 cm
-# inside them. Solver daqp (active set): on G1 (light wrists, 5 N m wrist limits, no armature in the URDF)
-# proxsuite's iterations stall at a dual residual ~1e-9 and run into their cap (~35 ms a tick). Standing,
-# 'proxsuite' now solves nearly every tick on the previous tick's active set (3 s: 415 / 800 us median / p99,
-# against 453 / 662 with daqp), but a tick whose active set moves falls back on those iterations.
+# inside them. The QP backend that finds active sets is DAQP (an active-set solver): on G1 (light wrists,
+# 5 N m wrist limits, no armature in the URDF) proxsuite's iterations stall where the limits bind.
 # Stands on MuJoCo:
 #   wbc run g1_balance --plant mujoco --duration 5
 robot: g1
 metric: torque
-solver: qpsolvers:daqp
+solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 100, kd: 20, compensate: true}

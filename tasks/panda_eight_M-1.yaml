@@ -2,7 +2,7 @@
 # Khatib's operational-space law (N = M^-1, eq. 30), rest-posture PD and C + G compensation in joint space.
 robot: panda
 metric: M^-1
-solver: proxsuite
+solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}

@@ -2,7 +2,7 @@
 # the resolved-acceleration law (N = M^-2, eq. 29), rest-posture PD and C + G compensation in joint space.
 robot: panda
 metric: M^-2
-solver: proxsuite
+solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}

@@ -2,7 +2,7 @@
 # the identity-metric law (N = I, eq. 31), rest-posture PD and C + G compensation in joint space.
 robot: talos_arm
 metric: I
-solver: proxsuite
+solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}

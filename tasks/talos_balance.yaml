@@ -7,7 +7,7 @@
 #   wbc run talos_balance --plant mujoco --duration 10
 robot: talos
 metric: torque  # with M^-1 the soles creep more: see talos_balance_M-1.yaml
-solver: proxsuite
+solver: daqp
 cascade: lexicographic
 rate: 1000
 joint_space: {type: gravity_compensation}

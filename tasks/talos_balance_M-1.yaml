@@ -9,7 +9,7 @@
 #   wbc run talos_balance_M-1 --plant mujoco --duration 10
 robot: talos
 metric: M^-1
-solver: proxsuite
+solver: daqp
 cascade: lexicographic
 rate: 1000
 joint_space: {type: gravity_compensation}

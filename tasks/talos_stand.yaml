@@ -5,7 +5,7 @@
 #   wbc run talos_stand --plant mujoco --duration 10
 robot: talos
 metric: torque
-solver: proxsuite
+solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 100, kd: 20, compensate: true}

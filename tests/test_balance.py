@@ -132,8 +132,9 @@ def test_contact_force_tasks_set_the_force_distribution() -> None:
     for i, foot in enumerate(feet):
         ctrl.add_task(ContactForce(foot, share[6 * i: 6 * i + 6]), level=1, name=f"force:{foot}")
     result = ctrl.solve(q, np.zeros(robot.nv), 0.0)
-    # the forces fix the CoM's acceleration (Newton), so level 1 is dependent on level 0: least squares, met
-    assert result.status is wbc.TickStatus.LEAST_SQUARES
+    # the forces fix the CoM's acceleration (Newton), so level 1 is dependent on level 0; every level is met,
+    # which is what "solved" says (a dependent level that is met is not a least-squares one)
+    assert result.status is wbc.TickStatus.SOLVED
     assert np.all(result.residuals < 1e-6)
     for i, foot in enumerate(feet):
         np.testing.assert_allclose(result.forces[foot], share[6 * i: 6 * i + 6], atol=1e-6 * share[2])

@@ -81,14 +81,12 @@ def test_hierarchy_saves_and_replays(tmp_path: object, arm: wbc.Robot) -> None:
     assert np.allclose(replay.x, ctrl.solve(q, qd, 0.0).u, rtol=1e-9, atol=1e-9)
 
 
-class _SpoiledTieBreak(ProxsuiteBackend):
-    """proxsuite whose tie-break answers are moved 1e-6 off the least-squares minimisers."""
+class _Blurred(wbc.qp.backends.DaqpBackend):
+    """DAQP whose answers are moved by 1e-9 (within the tolerance at which a row counts as at its bound)."""
 
     def solve(self, problem, slot="", start=None):  # type: ignore[no-untyped-def]
         solution = super().solve(problem, slot, start)
-        if slot.endswith(":tie"):
-            return solution._replace(x=solution.x + 1e-6)
-        return solution
+        return solution._replace(x=solution.x + 1e-9)
 
 
 class _OldSignature(wbc.qp.backends.Backend):
@@ -97,16 +95,17 @@ class _OldSignature(wbc.qp.backends.Backend):
     name = "old"
 
     def __init__(self) -> None:
-        self.inner = ProxsuiteBackend()
+        self.inner = wbc.qp.backends.DaqpBackend()
 
     def solve(self, problem, slot=""):  # type: ignore[no-untyped-def]
         return self.inner.solve(problem, slot)
 
 
-def test_a_tie_break_that_leaves_the_minimisers_is_not_taken(arm: wbc.Robot) -> None:
-    """Lexicographic with torque limits, levels in conflict: the tie-break QP's answer is kept only when it
-    meets the re-targeted levels; moved off them, the least-squares minimiser is the answer (same residuals
-    as an unspoilt solve, to 1e-8). A backend without the ``start`` argument still runs these ticks."""
+def test_the_answer_is_the_exact_solve_on_the_active_set_not_the_qps(arm: wbc.Robot) -> None:
+    """Lexicographic with torque limits, levels in conflict, the limits binding: a QP backend only finds the
+    active set, and the answer is the exact solve on it. A backend whose answers are off by 1e-9 (the same
+    active set) gives the same torques to 1e-12, and the same residuals; a backend without the ``start``
+    argument runs these ticks too."""
     rng = np.random.default_rng(3)
     checked = 0
     for _ in range(10):
@@ -114,13 +113,14 @@ def test_a_tie_break_that_leaves_the_minimisers_is_not_taken(arm: wbc.Robot) -> 
         ctrl = build_stack(arm, 3, np.random.default_rng(seed), cascade="lexicographic", torque_limits=True)
         q, qd = arm.random_state(rng)
         plain = ctrl.solve(q, qd, 0.0)
-        if plain.status is not wbc.TickStatus.LEAST_SQUARES:
+        if plain.status is not wbc.TickStatus.LEAST_SQUARES or plain.qp_count == 0 or plain.message:
             continue
         checked += 1
-        for backend in (_SpoiledTieBreak(), _OldSignature()):
+        for backend in (_Blurred(), _OldSignature()):
             ctrl.backend = backend
             other = ctrl.solve(q, qd, 0.0)
             assert other.status is wbc.TickStatus.LEAST_SQUARES
-            np.testing.assert_allclose(other.residuals, plain.residuals, rtol=1e-8, atol=1e-8)
-        ctrl.backend = ProxsuiteBackend()
+            assert np.max(np.abs(other.u - plain.u)) <= 1e-12 * max(1.0, float(np.max(np.abs(plain.u))))
+            np.testing.assert_allclose(other.residuals, plain.residuals, rtol=1e-10, atol=1e-10)
+        ctrl.backend = wbc.qp.backends.DaqpBackend()
     assert checked >= 3

@@ -61,7 +61,7 @@ def test_unknown_joint_lists_the_joints(panda: wbc.Robot) -> None:
 
 @pytest.mark.parametrize("kwargs, valid", [
     ({"metric": "M^-3"}, "'M^-2', 'M\\^-1', 'I', 'torque'"),
-    ({"solver": "cplex"}, "'oracle', 'proxsuite', 'proxsuite-raw', 'osqp', 'qpsolvers:<backend>'"),
+    ({"solver": "cplex"}, "'oracle', 'daqp', 'proxsuite', 'osqp', 'qpsolvers:<backend>'"),
     ({"cascade": "strict"}, "'gauss', 'lexicographic'"),
 ])
 def test_unknown_names_list_the_valid_ones(panda: wbc.Robot, kwargs: dict[str, str], valid: str) -> None:

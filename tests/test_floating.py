@@ -90,11 +90,6 @@ def test_lexicographic_with_a_conflicting_posture_level_is_consistent(metric: st
         check_tick(ctrl, *near_standing(rng))
 
 
-M2_SHORTFALL = pytest.mark.xfail(strict=True, reason="known: N = M^-2 on Talos is ill-conditioned and proxsuite's "
-                                 "iterations alone agree with the closed form to ~1.1e-8 relative, not 1e-8 (its "
-                                 "refinement or the active-set guess, KKT solves on the active set, do)")
-
-
 def assert_qp_equals_closed_form(ctrl: wbc.Controller, cascade: str, check_oracle: bool) -> None:
     """On 10 near-standing states where no inequality is active at the closed form's own answer
     (wbc.oracle.hierarchy_closed_form), the QP's torques are the closed form's to 1e-8; at least 5 compared."""
@@ -128,13 +123,13 @@ def test_qp_equals_the_equality_constrained_closed_form(metric: str, cascade: st
     assert_qp_equals_closed_form(balance(metric, cascade, limits=False, posture=False), cascade, check_oracle=True)
 
 
-@pytest.mark.parametrize("refine", [pytest.param(False, marks=M2_SHORTFALL), True])
 @pytest.mark.parametrize("cascade", ["gauss", "lexicographic"])
-def test_proxsuite_without_the_active_set_guess_for_the_squared_inverse_inertia(cascade: str, refine: bool) -> None:
-    """N = M^-2 with every tick solved by proxsuite's iterations: ~1.1e-8 alone, within 1e-8 of the
-    equality-constrained closed form once refined (the KKT point of its active set)."""
+def test_the_squared_inverse_inertia_is_exact_whatever_the_backend(cascade: str) -> None:
+    """N = M^-2 on Talos, the worst-conditioned metric: with proxsuite as the backend too, the torques are the
+    equality-constrained closed form's to 1e-8 (no QP runs where no inequality binds: the exact solve does; with
+    proxsuite's iterations alone this was ~1.1e-8)."""
     ctrl = balance("M^-2", cascade, limits=False, posture=False)
-    ctrl.backend = ProxsuiteBackend(refine=refine, guess_active_set=False)
+    ctrl.backend = ProxsuiteBackend()
     assert_qp_equals_closed_form(ctrl, cascade, check_oracle=False)
 
 
@@ -244,7 +239,7 @@ def test_standing_on_mujoco_for_5_s() -> None:
 
 
 def test_a_saved_tick_replays_with_its_semantics_and_its_torques(tmp_path) -> None:
-    """Hierarchy.save / load keep bound_every_level and the rank weight; a built problem is not changed by a
+    """Hierarchy.save / load keep bound_every_level and the metric's factor; a built problem is not changed by a
     later build (the torque map's offset is a copy, not pinocchio's data.nle)."""
     rng = np.random.default_rng(6)
     ctrl = balance("M^-1", "gauss", posture=False)
@@ -258,7 +253,9 @@ def test_a_saved_tick_replays_with_its_semantics_and_its_torques(tmp_path) -> No
     path = tmp_path / "tick.npz"
     problem.hierarchy.save(path)
     again = wbc.cascade.Hierarchy.load(path)
-    assert again.bound_every_level and np.array_equal(again.rank_weight, problem.hierarchy.rank_weight)
+    assert again.bound_every_level and again.cost_factor is None is problem.hierarchy.cost_factor
+    replayed = wbc.solve_cascade(again, "gauss", ctrl.backend)
+    np.testing.assert_allclose(problem.layout.tau(replayed.x), first, rtol=1e-9, atol=1e-9)
 
 
 def test_cached_contact_bounds_are_read_only_and_follow_the_parameters() -> None:

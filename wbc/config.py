@@ -5,7 +5,7 @@ levels (highest priority first), each a list of tasks::
 
     robot: panda                 # a shipped robot name, or a path (relative to this file)
     metric: M^-1                 # M^-2 | M^-1 | I | torque | a matrix (list of rows)
-    solver: proxsuite            # oracle | proxsuite | proxsuite-raw | osqp | qpsolvers:<backend>
+    solver: daqp                 # oracle | daqp | proxsuite | osqp | qpsolvers:<backend>
     cascade: gauss               # gauss | lexicographic
     rate: 1000                   # control rate [Hz]
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
@@ -60,7 +60,7 @@ TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limi
 TOP_PARAMETERS = (
     Param("robot", "shipped robot name, or a robot .yaml / .urdf path (relative to the stack file)"),
     Param("metric", "one of " + ", ".join(METRIC_NAMES) + ", or a matrix (list of rows)", "", "M^-1"),
-    Param("solver", "one of " + ", ".join(SOLVER_NAMES), "", "proxsuite"),
+    Param("solver", "one of " + ", ".join(SOLVER_NAMES), "", "daqp"),
     Param("cascade", "one of " + ", ".join(CASCADE_NAMES), "", "gauss"),
     Param("rate", "number > 0", "Hz", 1000.0),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
@@ -117,7 +117,7 @@ def _build(source: Source, data: object) -> Controller:
     top = source.root(data, TOP_KEYS)
     robot = _robot(top)
     metric = _metric(top, robot)
-    solver = top.string("solver", "proxsuite")
+    solver = top.string("solver", "daqp")
     try:
         check_solver(solver)
     except UnknownChoiceError as exc:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+import time
 import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -29,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc import oracle as closed_form
-from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
+from wbc.cascade import CASCADE_NAMES, ActiveSets, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
 from wbc.errors import (
     ConfigurationError,
@@ -43,7 +44,7 @@ from wbc.errors import (
 )
 from wbc.floating import ForceRows, Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
-from wbc.qp.backends import Backend, adapt_backend, check_solver, make_backend
+from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
 from wbc.robot import Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 
@@ -87,12 +88,15 @@ class TickStatus(enum.Enum):
     """some level met only in the least-squares sense (conflict, singularity, active limit)"""
     FALLBACK = "fallback"
     """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
+    DEADLINE = "deadline"
+    """the tick's time budget (``Controller.deadline``) ran out: ``u`` is the fallback command"""
 
 
 _TICK_STATUS = {
     CascadeStatus.SOLVED: TickStatus.SOLVED,
     CascadeStatus.LEAST_SQUARES: TickStatus.LEAST_SQUARES,
     CascadeStatus.FAILED: TickStatus.FALLBACK,
+    CascadeStatus.DEADLINE: TickStatus.DEADLINE,
 }
 
 
@@ -140,9 +144,9 @@ class Controller:
         ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
         or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`).
     solver:
-        ``"oracle"`` (the closed form), ``"proxsuite"`` (default: proxsuite with the KKT steps of
-        the active set, see :mod:`wbc.qp.backends`), ``"proxsuite-raw"`` (its iterations alone),
-        ``"osqp"``, or ``"qpsolvers:<backend>"``.
+        The QP backend that finds the active set where inequalities bind (every answer is the exact solve
+        of :mod:`wbc.cascade`): ``"daqp"`` (default), ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<backend>"``;
+        or ``"oracle"``, the closed form (no inequalities).
     cascade:
         ``"gauss"`` (Prop. 4) or ``"lexicographic"`` (see :mod:`wbc.cascade`).
     torque_limits:
@@ -154,17 +158,23 @@ class Controller:
     rate:
         The control rate the stack is meant for [Hz]; runners and the service
         step at ``dt = 1 / rate``.
+    deadline:
+        A time budget per tick [s], or None. A tick that would pass it returns the fallback command with
+        status ``deadline`` instead of running on (the cascade checks the clock between its steps, and
+        DAQP is given the time left: a tick ends within about one exact solve of the budget); the
+        count is :attr:`deadline_misses`.
     """
 
     def __init__(
         self,
         robot: Robot,
         metric: MetricSpec = "M^-1",
-        solver: str = "proxsuite",
+        solver: str = "daqp",
         cascade: str = "gauss",
         torque_limits: bool = False,
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
+        deadline: float | None = None,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
         check_solver(solver)
@@ -185,6 +195,10 @@ class Controller:
         self.torque_limits = torque_limits
         self.fallback_damping = float(fallback_damping)
         self.rate = float(rate)
+        self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
+        self.deadline_misses = 0
+        """ticks that ran out of their time budget"""
+        self._active_sets = ActiveSets()
         self._backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
         self._contacts: dict[str, tuple[Contact, Ramp | None]] = {}
@@ -375,17 +389,22 @@ class Controller:
         for A, b in task_levels:
             E = A @ Minv
             levels.append(Level(E, b + E @ h))
-        hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.inverse(terms, N))
+        hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.factor(terms))
         return TickProblem(terms, task_levels, u1, N, hierarchy)
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:
         """Solve one tick; the command is always finite (fallback and status on failure)."""
-        return self.solve_problem(self.build(q, qd, t))
+        start = time.perf_counter()
+        return self.solve_problem(self.build(q, qd, t), start)
 
-    def solve_problem(self, problem: TickProblem) -> TickResult:
+    def solve_problem(self, problem: TickProblem, start: float | None = None) -> TickResult:
         """Solve a problem made by :meth:`build` (build and solve are separate steps, so that a tick
-        can be inspected, saved with ``problem.hierarchy.save`` and replayed)."""
+        can be inspected, saved with ``problem.hierarchy.save`` and replayed). ``start`` is the
+        ``time.perf_counter()`` at which the tick began, for :attr:`deadline` (default: now)."""
         terms, layout = problem.terms, problem.layout
+        deadline = None
+        if self.deadline is not None:
+            deadline = (time.perf_counter() if start is None else start) + self.deadline
         if self.backend is None:
             x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
@@ -395,12 +414,16 @@ class Controller:
                 status, message = TickStatus.FALLBACK, "closed form not finite"
             residuals = None
         else:
-            result = solve_cascade(problem.hierarchy, self.cascade, self.backend)
+            if deadline is not None and isinstance(self.backend, DaqpBackend):
+                self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)
+            result = solve_cascade(problem.hierarchy, self.cascade, self.backend, self._active_sets, deadline)
             x, qp_count, message = result.x, result.qp_count, result.message
             status = _TICK_STATUS[result.status]
             residuals = result.residuals  # E x - e of each level is A qdd - b
         forces: dict[str, Array] = {}
-        if status is TickStatus.FALLBACK:
+        if status is TickStatus.DEADLINE:
+            self.deadline_misses += 1
+        if status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
             u = self.fallback_command(terms)
             qdd = np.full(self.robot.nv, np.nan) if layout is not None else terms.Minv @ (u - terms.h)
             residuals = None if layout is None else np.full(len(problem.task_levels), np.nan)
@@ -422,9 +445,9 @@ class Controller:
         :class:`~wbc.errors.FallbackWarning`; :meth:`solve` gives the status.
         """
         result = self.solve(q, qd, t)
-        if result.status is TickStatus.FALLBACK:
-            warnings.warn(f"wbc: tick at t={t} fell back to G(q) - d M qd: {result.message}", FallbackWarning,
-                          stacklevel=2)
+        if result.status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
+            warnings.warn(f"wbc: tick at t={t} fell back to G(q) - d M qd ({result.status.value}): {result.message}",
+                          FallbackWarning, stacklevel=2)
         return result.u
 
     def oracle(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:

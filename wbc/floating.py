@@ -38,7 +38,6 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -95,14 +94,6 @@ class Layout:
             if key == name:
                 return x[s]
         raise KeyError(name)
-
-
-@functools.cache
-def _identity(n: int) -> Array:
-    """``I_n``, shared and read-only (the rank checks' weight)."""
-    eye = np.eye(n)
-    eye.setflags(write=False)
-    return eye
 
 
 def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
@@ -213,6 +204,5 @@ def floating_hierarchy(
         lows.append(-torque_limit - t0)
         highs.append(torque_limit - t0)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
-    # rank checks: the rows' own geometry (the cost is nearly singular in some directions of x)
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, _identity(n), bound_every_level=True)
+    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, bound_every_level=True)
     return hierarchy, layout

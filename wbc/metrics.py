@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg import lapack
 
 from wbc.errors import MetricError, UnknownChoiceError
 from wbc.robot import Robot, Terms
@@ -61,7 +62,7 @@ class Metric:
         nu = robot.nu
         self._constant: Array | None = None
         self._function: Callable[[Terms], npt.ArrayLike] | None = None
-        self._constant_inverse: Array | None = None
+        self._constant_factor: Array | None = None
         if isinstance(spec, str):
             if spec not in METRIC_NAMES:
                 raise UnknownChoiceError("metric", spec, [*METRIC_NAMES, "an SPD matrix", "a callable"])
@@ -83,7 +84,7 @@ class Metric:
             self._constant = check_spd(spec, nu)
 
         if self._constant is not None:
-            self._constant_inverse = np.asarray(np.linalg.inv(self._constant), dtype=float)
+            self._constant_factor = np.asarray(np.linalg.cholesky(np.linalg.inv(self._constant)), dtype=float)
 
     def matrix(self, terms: Terms) -> Array:
         """``N`` at this tick, shape ``(nu, nu)``."""
@@ -94,14 +95,20 @@ class Metric:
         minv_a = actuated_inverse_inertia(terms)
         return minv_a @ minv_a if self.name == "M^-2" else minv_a
 
-    def inverse(self, terms: Terms, N: Array) -> Array:
-        """``N^-1`` at this tick (``N`` is :meth:`matrix` of the same tick), by its closed form where
-        there is one: ``M^2`` for ``M^-2``, ``M`` for ``M^-1`` (fixed base)."""
-        if self._constant_inverse is not None:
-            return self._constant_inverse
-        if self._function is None and terms.robot.n_unactuated == 0:
-            return terms.M @ terms.M if self.name == "M^-2" else terms.M
-        return np.asarray(np.linalg.inv(N))
+    def factor(self, terms: Terms) -> Array | None:
+        """Fixed base: ``S`` with ``S S^T = N^-1`` at this tick, by its closed form where there is one (``M``
+        for ``M^-2``, the Cholesky factor of ``M`` for ``M^-1``, ``diag(tau_max)`` for ``torque``, once for a
+        constant matrix); None on a floating base or for a callable (the cascade factors its cost)."""
+        if terms.robot.n_unactuated:
+            return None
+        if self._constant_factor is not None:
+            return self._constant_factor
+        if self._function is not None:
+            return None
+        if self.name == "M^-2":
+            return terms.M
+        L, info = lapack.dpotrf(terms.M, lower=1, clean=1)
+        return L if info == 0 else None
 
     def describe(self) -> str:
         return self.name

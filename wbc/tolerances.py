@@ -16,9 +16,24 @@ PINV_RCOND = 1e-10
 #: fraction of its largest diagonal entry
 RANK_TOLERANCE = 1e-12
 
-#: relative weight of the metric term added to a least-squares stage under inequalities, or for backends
-#: that need a strictly convex QP (it biases that stage's residual by about this fraction)
-STRICT_CONVEXITY = 1e-12
+#: the QP that finds a level's active set minimises its residual plus this fraction (of its largest
+#: curvature) of the metric on the level's null space; only its active set is used, the answer is the exact
+#: solve on it (1e-4 and above bias which rows bind; 1e-8 and below leave DAQP's dual ill-conditioned)
+ACTIVE_SET_REGULARIZATION = 1e-6
+
+#: a row counts as pushing on its bound in an active-set QP when its multiplier exceeds this fraction of
+#: the QP's largest multiplier: smaller ones are the regularisation's own pushes
+ACTIVE_MULTIPLIER = 1e-3
+
+#: relative weight of the held levels where the backend calls holding them exactly infeasible
+HELD_PENALTY = 1e6
+
+#: a level counts as met when its residual is within this fraction of ``1 + |e|`` (else the tick's
+#: status is least squares)
+LEVEL_MET = 1e-9
+
+#: a bound this large (in magnitude) is no bound: the open side of a one-sided row
+INF = 1e19
 
 #: floating base: weight of ``||qdd||^2 + ||f - f_0||^2`` in the cost, relative to the largest diagonal
 #: entry of ``T^T N T`` (makes every floating-base QP strictly convex)

@@ -1,27 +1,21 @@
-"""QP backends behind one interface: ``Backend.solve(problem, slot) -> QPSolution``.
+"""QP backends behind one interface: ``Backend.solve(problem, slot, start) -> QPSolution``.
 
-``slot`` names the place of the QP in the per-tick sequence (e.g. ``"level0"``):
-backends that keep state (proxsuite, osqp) keep one solver object per slot
-and problem shape, built once and warm-started from the previous tick.
+The cascade (:mod:`wbc.cascade`) solves every tick exactly by nested null spaces; a QP backend is asked only
+where inequalities bind, to find the active set (the answer is then the exact solve on it). ``slot`` names
+the place of the QP in the tick: backends that keep state (proxsuite, osqp) keep one solver object per slot
+and problem shape, warm-started from the previous tick.
 
-=======================  ==================================  =========================
-solver name              backend                             tolerance (absolute)
-=======================  ==================================  =========================
-``proxsuite``            the previous tick's active set      round-off where the KKT
-                         (or one a row away) if the KKT      conditions prove an active set;
-                         conditions prove it optimal; else   else ``1e-12``, ``1e-9`` accepted
-                         proxsuite dense ProxQP (warm        at the iteration limit; a failed
-                         start), refined on its active set   QP is retried cold, then by daqp
-``proxsuite-raw``        proxsuite's iterations alone        as above, without the KKT steps
-``osqp``                 OSQP (sparse ADMM), polished        ``1e-7`` then polishing
-``qpsolvers:<name>``     any qpsolvers backend, e.g. daqp    the backend's own (proxqp:
-                                                             none set in ``QPSOLVERS_DEFAULTS``)
-=======================  ==================================  =========================
+=======================  ==========================================  ==============================
+solver name              backend                                     tolerance
+=======================  ==========================================  ==============================
+``daqp`` (default)       DAQP, a dual active-set solver in C          exact on its active set
+``proxsuite``            proxsuite's dense ProxQP, warm-started       ``1e-12`` absolute (``1e-9``
+                         (a failed QP retried cold, then by DAQP)     accepted at the iteration cap)
+``osqp``                 OSQP (sparse ADMM), polished                 ``1e-7`` then polishing
+``qpsolvers:<name>``     any qpsolvers backend                        the backend's own
+=======================  ==========================================  ==============================
 
-The KKT steps of ``proxsuite`` (:mod:`wbc.qp.active_set`) run on QPs of 16 variables or more;
-the first also tries the bounds active at a ``start`` point the caller passes (the cascade does
-for its tie-break QPs). ``proxsuite-polish``, the former name of the refinement, is accepted
-with a warning.
+``proxsuite-raw`` and ``proxsuite-polish``, former names, are read as ``proxsuite`` with a warning.
 """
 
 from __future__ import annotations
@@ -30,14 +24,11 @@ import importlib.util
 import inspect
 import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
 from wbc.errors import BackendNotInstalled, UnknownChoiceError
-from wbc.qp import active_set
-from wbc.qp.active_set import ActiveSet
 from wbc.qp.problem import Array, QPProblem, QPSolution
 
 INSTALL_HINTS = {
@@ -45,10 +36,6 @@ INSTALL_HINTS = {
     "osqp": "pip install osqp",
     "qpsolvers": "pip install qpsolvers",
 }
-
-
-#: the status of a QP solved by the slot's previous active set (:mod:`wbc.qp.active_set`)
-GUESSED = "solved on the previous active set"
 
 
 def _require(module: str, install: str) -> None:
@@ -94,44 +81,70 @@ def adapt_backend(backend: Backend) -> Backend:
     return backend if takes_start else _WithoutStart(backend)
 
 
-def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int) -> QPSolution:
+def _finish(problem: QPProblem, x: Any, ok: bool, status: str, iterations: int, z: Any = None) -> QPSolution:
     x = np.array(x, dtype=float) if x is not None else np.full(problem.n, np.nan)
     found = bool(ok and x.shape == (problem.n,) and np.all(np.isfinite(x)))
-    return QPSolution(x, found, status, iterations)
+    multipliers = None if z is None else np.array(z, dtype=float).reshape(-1)[-problem.C.shape[0]:] \
+        if problem.C.shape[0] else np.zeros(0)
+    return QPSolution(x, found, status, iterations, multipliers)
+
+
+class DaqpBackend(Backend):
+    """DAQP (Arnstroem, Bemporad, Axehill 2022), a dual active-set solver in C: exact on its final active set,
+    no iteration tolerance to tune, and a time limit it honours. The QPs the cascade hands it are strictly
+    convex (see :mod:`wbc.cascade`). ``time_limit`` [s], when set, bounds each solve."""
+
+    name = "daqp"
+
+    def __init__(self, iter_limit: int = 2000) -> None:
+        _require("daqp", "pip install daqp")
+        import daqp
+
+        self._daqp = daqp
+        self.iter_limit = iter_limit
+        self.time_limit: float | None = None
+
+    def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
+        m_eq, m_in = problem.A.shape[0], problem.C.shape[0]
+        A = np.vstack([problem.A, problem.C]) if m_eq else problem.C
+        upper = np.concatenate([problem.b, np.minimum(problem.u, _DAQP_INF)])
+        lower = np.concatenate([problem.b, np.maximum(problem.l, -_DAQP_INF)])
+        sense = np.zeros(m_eq + m_in, dtype=np.int32)
+        sense[:m_eq] = 5  # equality
+        settings: dict[str, Any] = {"iter_limit": self.iter_limit, "eq_reduction": -1, "eps_prox": 0.0}
+        if self.time_limit is not None:
+            settings["time_limit"] = max(self.time_limit, 1e-6)
+        try:
+            x, _, exitflag, info = self._daqp.solve(problem.H, problem.g, np.ascontiguousarray(A), upper, lower,
+                                                    sense, **settings)
+        except Exception as exc:  # a backend error becomes a failed solve, reported in the status
+            return _finish(problem, None, False, f"{type(exc).__name__}: {exc}", 0)
+        status = _DAQP_EXIT.get(int(exitflag), f"exit flag {int(exitflag)}")
+        return _finish(problem, x, int(exitflag) > 0, status, int(info.get("iterations", 0)), info.get("lam"))
+
+
+#: DAQP's infinite bound
+_DAQP_INF = 1e30
+_DAQP_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+              -4: "iteration limit", -5: "not convex", -6: "initial working set overdetermined", -7: "time limit"}
 
 
 class ProxsuiteBackend(Backend):
-    """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks."""
+    """proxsuite's dense ProxQP; one QP object per (slot, shape), warm-started across ticks; a QP it cannot
+    solve is retried cold, then handed to DAQP (the status says so)."""
 
     name = "proxsuite"
 
-    def __init__(
-        self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
-        rescue: bool = True, guess_active_set: bool = True, refine: bool = True, kkt_min_variables: int = 16,
-    ) -> None:
+    def __init__(self, eps_abs: float = 1e-12, accept_abs: float = 1e-9, max_iter: int = 200, max_iter_in: int = 50,
+                 rescue: bool = True) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
-        # before proxsuite, the slot's previous active set; after it, proxsuite's own: each
-        # searched by wbc.qp.active_set.solve_from, kept only when the KKT conditions prove it
-        self.guess_active_set = guess_active_set
-        self.refine = refine
-        # ... on QPs of at least this many variables: below it proxsuite's warm solve is the cheaper
-        # (the 7-DOF arm: ~20 us against ~30 us for the KKT steps; Talos, 50 variables: ~150-400 us
-        # against ~110 us), and its 1e-12 tolerance is met on such small problems anyway
-        self.kkt_min_variables = kkt_min_variables
-        #: KKT solves spent on each such search
-        self.active_set_solves = 3
-        self._active: dict[tuple[str, int, int, int], ActiveSet] = {}
-        # the last resort of a QP proxsuite cannot solve: an active-set solver, exact on the nearly
-        # singular, LP-like cost of a least-squares stage under inequalities (slow: ~10 ms on Talos)
-        available = all(importlib.util.find_spec(m) is not None for m in ("daqp", "qpsolvers"))
-        self.rescue: Backend | None = QpsolversBackend("daqp") if rescue and available else None
-        # outer x inner iterations bound the time of a hard (degenerate or infeasible) QP to a
-        # few milliseconds; a well-posed tick takes 2-10 outer iterations
+        self.rescue: Backend | None = DaqpBackend() if rescue and importlib.util.find_spec("daqp") else None
+        # outer x inner iterations bound the time of a hard (degenerate or infeasible) QP
         self.max_iter = max_iter
         self.max_iter_in = max_iter_in
         self._solved = proxsuite.proxqp.PROXQP_SOLVED
@@ -146,11 +159,10 @@ class ProxsuiteBackend(Backend):
         qp.settings.eps_rel = 0.0
         qp.settings.max_iter = self.max_iter
         qp.settings.max_iter_in = self.max_iter_in
-        # our QPs are bounded below (convex, least-squares or SPD cost): a "dual infeasible"
-        # verdict can only be a false positive of a cost whose eigenvalues span many decades
+        # our QPs are bounded below (strictly convex): a "dual infeasible" verdict is a false positive
         qp.settings.eps_dual_inf = 1e-30
-        # proxsuite's primal-infeasibility test (default 1e-4) fires at the first iteration on
-        # feasible floating-base QPs; a genuinely infeasible QP runs into the iteration caps
+        # proxsuite's primal-infeasibility test (default 1e-4) fires at the first iteration on feasible
+        # floating-base QPs; a genuinely infeasible QP runs into the iteration caps
         qp.settings.eps_primal_inf = 1e-12
         qp.settings.verbose = False
         qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -164,51 +176,10 @@ class ProxsuiteBackend(Backend):
         return A, b, C, lo, hi
 
     def solve(self, problem: QPProblem, slot: str = "", start: Array | None = None) -> QPSolution:
-        """1. When ``guess_active_set``: the slot's previous active set, then the rows at a bound at
-        ``start`` (if given), each searched a row either way (:func:`wbc.qp.active_set.solve_from`);
-        a set the KKT conditions prove optimal is the answer, at round-off (status
-        ``"solved on the previous active set"``).
-        2. Otherwise proxsuite, warm-started from the slot's previous solution with the
-        preconditioner of its first QP; should that fail, once more from scratch (a cold start and
-        a fresh preconditioner), which then becomes the slot's QP; should that fail too (or a fresh
-        QP fail at once), the rescue backend (daqp), and the status says so.
-        3. When ``refine``: proxsuite's answer (good to its tolerances, ~1e-10 on a normalised
-        problem) is replaced by the KKT point of its active set, searched as in 1, where that is
-        proved optimal (status ``"...; refined"``). The slot keeps the active set for the next tick.
-
-        Steps 1 and 3 are taken on QPs of at least ``kkt_min_variables`` variables only."""
+        """proxsuite, warm-started from the slot's previous solution with the preconditioner of its first QP;
+        should that fail, once more from scratch (which then becomes the slot's QP); should that fail too,
+        the rescue backend (DAQP), and the status says so."""
         key = (slot, problem.n, problem.A.shape[0], problem.C.shape[0])
-        kkt = problem.n >= self.kkt_min_variables
-        if self.guess_active_set and kkt:
-            for guess in self._guesses(problem, key, start):
-                found = active_set.solve_from(problem, guess, self.active_set_solves)
-                if found is not None:
-                    point, self._active[key] = found
-                    return _finish(problem, point.x, True, GUESSED, 0)
-        solution = self._solve_proxsuite(problem, key)
-        qp = self._qps.get(key)  # gone after a rescue
-        if not (solution.found and qp is not None and kkt):
-            self._active.pop(key, None)
-            return solution
-        active = ActiveSet.of_solution(problem, solution.x, np.asarray(qp.results.z, dtype=float))
-        self._active[key] = active
-        if self.refine:
-            found = active_set.solve_from(problem, active, self.active_set_solves)
-            if found is not None:
-                point, self._active[key] = found
-                return _finish(problem, point.x, True, f"{solution.status}; refined", solution.iterations)
-        return solution
-
-    def _guesses(self, problem: QPProblem, key: tuple[str, int, int, int], start: Array | None) -> Iterator[ActiveSet]:
-        """The slot's previous active set, then the bounds active at ``start``, each made only when
-        the one before it failed."""
-        previous = self._active.get(key)
-        if previous is not None:
-            yield previous
-        if start is not None:
-            yield ActiveSet.at_point(problem, start)
-
-    def _solve_proxsuite(self, problem: QPProblem, key: tuple[str, int, int, int]) -> QPSolution:
         qp = self._qps.get(key)
         fresh = qp is None
         if qp is None:
@@ -237,13 +208,14 @@ class ProxsuiteBackend(Backend):
     def _result(self, problem: QPProblem, qp: Any) -> QPSolution:
         info = qp.results.info
         code = info.status
+        z = qp.results.z if problem.C.shape[0] else None
         if code == self._solved:
-            return _finish(problem, qp.results.x, True, "PROXQP_SOLVED", info.iter)
+            return _finish(problem, qp.results.x, True, "PROXQP_SOLVED", info.iter, z)
         status = str(code).rsplit(".", 1)[-1]
         ok = code == self._max_iter and max(info.pri_res, info.dua_res) <= self.accept_abs
         if ok:
             status = f"{status} (accepted: residuals {info.pri_res:.1e}, {info.dua_res:.1e})"
-        return _finish(problem, qp.results.x, ok, status, info.iter)
+        return _finish(problem, qp.results.x, ok, status, info.iter, z)
 
 
 class _DenseCsc:
@@ -306,7 +278,7 @@ class OsqpBackend(Backend):
         res = solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = status.lower().startswith("solved") and "inaccurate" not in status.lower()
-        return _finish(problem, res.x, ok, status, int(res.info.iter))
+        return _finish(problem, res.x, ok, status, int(res.info.iter), res.y)
 
 
 #: tolerances wbc asks of qpsolvers backends whose defaults are loose (the others keep theirs)
@@ -349,7 +321,7 @@ class QpsolversBackend(Backend):
         return _finish(problem, sol.x, bool(sol.found), "found" if sol.found else "not found", 0)
 
 
-SOLVER_NAMES = ("oracle", "proxsuite", "proxsuite-raw", "osqp", "qpsolvers:<backend>")
+SOLVER_NAMES = ("oracle", "daqp", "proxsuite", "osqp", "qpsolvers:<backend>")
 """the solver names a stack or a :class:`~wbc.Controller` takes (``<backend>``: any qpsolvers backend)"""
 
 
@@ -357,21 +329,25 @@ def check_solver(name: object) -> str:
     """``name`` when it is a solver name of :data:`SOLVER_NAMES` (``qpsolvers:`` followed by a backend name
     counts); raises :class:`~wbc.errors.UnknownChoiceError` listing them otherwise. Whether the backend is
     installed is checked when it is made (:func:`make_backend`)."""
-    if isinstance(name, str) and (name in SOLVER_NAMES[:-1] or name == "proxsuite-polish"
+    if isinstance(name, str) and (name in SOLVER_NAMES[:-1] or name in RENAMED
                                   or (name.startswith("qpsolvers:") and len(name) > len("qpsolvers:"))):
         return name
     raise UnknownChoiceError("solver", name, SOLVER_NAMES)
 
 
+RENAMED = {"proxsuite-raw": "proxsuite", "proxsuite-polish": "proxsuite"}
+"""former solver names: every answer is now the exact solve on the active set the QP finds, whichever QP"""
+
+
 def make_backend(name: str) -> Backend:
     """The backend for a solver name (not ``"oracle"``, which needs no QP)."""
-    if name == "proxsuite":
-        return ProxsuiteBackend()
-    if name == "proxsuite-raw":
-        return ProxsuiteBackend(guess_active_set=False, refine=False)
-    if name == "proxsuite-polish":  # its KKT step on the active set is now part of "proxsuite"
-        warnings.warn("solver 'proxsuite-polish' is now 'proxsuite' (which refines on the active set)",
+    if name in RENAMED:
+        warnings.warn(f"solver {name!r} is now {RENAMED[name]!r}: every QP's active set is solved exactly",
                       DeprecationWarning, stacklevel=2)
+        name = RENAMED[name]
+    if name == "daqp":
+        return DaqpBackend()
+    if name == "proxsuite":
         return ProxsuiteBackend()
     if name == "osqp":
         return OsqpBackend()

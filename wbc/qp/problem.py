@@ -77,10 +77,13 @@ class QPProblem(NamedTuple):
 
 
 class QPSolution(NamedTuple):
-    """``x`` (finite only when ``found``), the backend's status text and its iteration count.
-    ``QPProblem.primal_residual(x)`` gives the constraint violation on demand."""
+    """``x`` (finite only when ``found``), the backend's status text, its iteration count, and the inequality
+    rows' multipliers ``z`` where the backend gives them (``> 0`` pushing on the upper bound, ``< 0`` on the
+    lower, 0 off the active set; None otherwise). ``QPProblem.primal_residual(x)`` gives the constraint
+    violation on demand."""
 
     x: Array
     found: bool
     status: str
     iterations: int
+    z: Array | None = None

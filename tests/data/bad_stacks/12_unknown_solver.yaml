@@ -1,4 +1,4 @@
-# expect: solver .*unknown solver 'gurobi'; valid solvers are: 'oracle', 'proxsuite'
+# expect: solver .*unknown solver 'gurobi'; valid solvers are: 'oracle', 'daqp', 'proxsuite'
 robot: panda
 solver: gurobi
 stack:

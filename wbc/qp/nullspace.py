@@ -1,0 +1,202 @@
+"""A hierarchy of equalities solved exactly, by nested null spaces (no QP, no iteration).
+
+**The reduction** (:class:`Reducer`). The hard equalities ``K x = k`` (a floating base's dynamics and contacts)
+are eliminated first, in ``x`` itself: ``x = x_p + Z y`` with ``Z`` an orthonormal basis of their null space
+(pivoted QR of ``K^T``). On that set the metric is ``H_y = Z^T W Z``, positive definite whenever the cascade is
+well posed (on a floating base ``W = T^T N T`` is singular, but not on the contact-consistent motions), and
+``H_y = L L^T`` gives ``x = x_0 + B z`` with ``B = Z L^-T`` and ``x_0`` the metric's choice on the hard set:
+then ``||x - x_ref||_W^2 = ||z||^2 + const``. Without hard rows ``B`` is a factor ``S`` with
+``S S^T = W^-1`` (``M`` for ``N = M^-2``: no factorisation at all) and ``x_0 = x_ref``.
+
+**The solve** (:func:`solve_equalities`). In ``z`` every row block ``E x = e`` reads ``D z = r`` with
+``D = E B``, ``r = e - E x_0``, and the metric is ``||z||``. With pivoted QR factorisations ``D^T P = Q R`` of
+each block (its rank read off ``|R_jj|``):
+
+- extra hard rows (the inequality rows of a working set, held at their bounds) are met exactly first:
+  their minimum-norm solution, and the null space they leave (inconsistent rows: :class:`Inconsistent`);
+- ``"lexicographic"``: each level, highest first, is met in the least-squares sense within the null space
+  left by the rows above it (``z += N w``, ``w`` the minimum-norm least-squares solution of
+  ``D_i N w = r_i - D_i z``), whose null space then shrinks to ``N <- N Q_2``;
+- ``"gauss"`` (Prop. 4): from the lowest level to the highest, each level corrects ``z`` by the minimum-norm
+  least-squares ``w`` of ``D_i N_0 w = r_i - D_i z`` (only the hard rows are kept).
+
+The answer is the paper's closed form (eq. 12, Prop. 4, the lexicographic recursion) in factored form: the
+same minimiser, at round-off, for every metric, and the same answer whatever the order of the rows (up to
+round-off). A row block whose pivots fall below :data:`~wbc.tolerances.PINV_RCOND` of its unprojected size
+has that many directions counted as dependent, as the oracle's pseudo-inverses count them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+from wbc.errors import WbcError
+from wbc.tolerances import FEASIBILITY, PINV_RCOND
+
+Array = npt.NDArray[np.float64]
+Rows = tuple[Array, Array]
+
+
+class Inconsistent(WbcError, ArithmeticError):
+    """Hard rows that cannot all be met (dependent rows with different right-hand sides), or a metric that is
+    not positive definite on the hard set."""
+
+
+class Reduction(NamedTuple):
+    """``x = x0 + B z``: ``x0`` the metric's minimiser on the hard equality, ``B (n, d)`` its metric-orthonormal
+    directions (``||x - x_ref||_W^2 = ||z||^2 + const``)."""
+
+    x0: Array
+    B: Array
+
+    def rows(self, E: Array, e: Array) -> Rows:
+        """``E x = e`` in ``z``: ``(E B, e - E x0)``."""
+        return E @ self.B, e - E @ self.x0
+
+
+class EqualitySolution(NamedTuple):
+    """``x``; each level's residual ``||E_i x - e_i||``; each level's rank within the null space it was solved in
+    (fewer than its rows: it was met in the least-squares sense or had dependent rows); and, lexicographic,
+    the answer after each level (that of the levels down to it alone)."""
+
+    x: Array
+    residuals: Array
+    ranks: tuple[int, ...]
+    prefixes: tuple[Array, ...] = ()
+
+
+def _min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
+    """The minimum-norm least-squares solution ``w`` of ``A w = b`` (``A`` of shape ``(k, d)``), its rank, and
+    (with ``null``) an orthonormal basis ``(d, d - rank)`` of the null space of ``A``. Pivots below
+    ``PINV_RCOND * scale`` count as zero."""
+    k, d = A.shape
+    if k == 0 or d == 0:
+        return np.zeros(d), 0, np.eye(d) if null else None
+    qr, jpvt, tau, _, _ = lapack.dgeqp3(np.array(A.T, order="F"))  # A^T P = Q R, Q (d, d), R (d, k)
+    rows = min(d, k)
+    pivots = np.abs(np.diagonal(qr)[:rows])
+    rank = int(np.count_nonzero(pivots > PINV_RCOND * scale)) if scale > 0 else 0
+    bp = b[jpvt[:k] - 1]  # P^T b
+    # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
+    y = np.zeros(d)
+    if rank:
+        T = np.triu(qr[:rank, :k]).T  # (k, rank), lower trapezoidal
+        if rank == k:
+            y[:rank] = lapack.dtrtrs(T[:rank], bp, lower=1)[0]
+        else:  # T has full column rank: its least-squares solution, by QR (dgels)
+            y[:rank] = lapack.dgels(T, bp)[1][:rank]
+    reflectors = qr[:, : tau.size]
+    lwork = max(1, 64 * d)
+    w = lapack.dormqr("L", "N", reflectors, tau, y.reshape(d, 1), lwork)[0]
+    if not null:
+        return w[:, 0], rank, None
+    basis = np.zeros((d, d - rank), order="F")
+    basis[rank:, :] = np.eye(d - rank)
+    space = lapack.dormqr("L", "N", reflectors, tau, basis, lwork)[0] if d > rank else basis
+    return w[:, 0], rank, space
+
+
+def row_space(D: Array) -> Array:
+    """An orthonormal basis ``(d, rank)`` of the row space of ``D (k, d)`` (pivoted QR; pivots below
+    :data:`~wbc.tolerances.PINV_RCOND` of ``D``'s size count as zero)."""
+    k, d = D.shape
+    if k == 0:
+        return np.zeros((d, 0))
+    qr, _, tau, _, _ = lapack.dgeqp3(np.array(D.T, order="F"))
+    scale = _scale(D)
+    rank = int(np.count_nonzero(np.abs(np.diagonal(qr)[: min(d, k)]) > PINV_RCOND * scale)) if scale > 0 else 0
+    if rank == 0:
+        return np.zeros((d, 0))
+    basis = np.zeros((d, rank), order="F")
+    basis[:rank, :] = np.eye(rank)
+    return np.asarray(lapack.dormqr("L", "N", qr[:, : tau.size], tau, basis, max(1, 64 * d))[0])
+
+
+def _scale(D: Array) -> float:
+    """The size of a row block: its largest row norm (the scale of its rank decisions)."""
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", D, D), initial=0.0)))
+
+
+def _meet(A: Array, b: Array) -> tuple[Array, Array]:
+    """The minimum-norm solution of the hard rows ``A w = b`` and the null space they leave; raises
+    :class:`Inconsistent` when they cannot all be met."""
+    w, _, space = _min_norm(A, b, _scale(A))
+    assert space is not None
+    off = float(np.max(np.abs(A @ w - b), initial=0.0))
+    if off > FEASIBILITY * (1.0 + float(np.max(np.abs(b), initial=0.0))):
+        raise Inconsistent(f"the hard equalities cannot all be met (off by {off:.3g})")
+    return w, space
+
+
+class Reducer:
+    """The hard equality eliminated and the metric factored on its solutions, once per tick: :meth:`around`
+    gives the :class:`Reduction` for a reference ``x_ref`` (the gauss cascade moves it step by step)."""
+
+    def __init__(self, W: Array, hard: Rows | None, factor: Array | None = None) -> None:
+        self.W = W
+        self.hard = hard is not None and bool(hard[0].shape[0])
+        if not self.hard:
+            self.B = factor if factor is not None else _inverse_factor(W)
+            return
+        assert hard is not None
+        self.x_p, self.Z = _meet(*hard)
+        L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, lower=1, clean=1)
+        if info != 0:
+            raise Inconsistent("the metric is not positive definite on the hard equality's solutions")
+        self.L = L
+        self.B = self.Z @ lapack.dtrtri(L, lower=1)[0].T
+
+    def around(self, x_ref: Array) -> Reduction:
+        """``x0 = argmin ||x - x_ref||_W`` on the hard set, and ``B``."""
+        if not self.hard:
+            return Reduction(x_ref, self.B)
+        # y1 = argmin ||x_p + Z y - x_ref||_W = (Z^T W Z)^-1 Z^T W (x_ref - x_p)
+        y1 = lapack.dpotrs(self.L, self.Z.T @ (self.W @ (x_ref - self.x_p)), lower=1)[0]
+        return Reduction(self.x_p + self.Z @ y1, self.B)
+
+
+def _inverse_factor(W: Array) -> Array:
+    """``S = L^-T`` of the Cholesky factor ``W = L L^T`` (so that ``S S^T = W^-1``)."""
+    L, info = lapack.dpotrf(W, lower=1, clean=1)
+    if info != 0:
+        raise Inconsistent(f"the metric is not positive definite (Cholesky info {info})")
+    return np.asarray(lapack.dtrtri(L, lower=1)[0].T)
+
+
+def solve_equalities(
+    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None
+) -> EqualitySolution:
+    """The cascade's answer over ``x`` for these levels (see the module docstring), with the extra hard rows
+    ``held`` (in ``z``: ``D z = r``) met first. Raises :class:`Inconsistent` when those cannot be met."""
+    d = reduction.B.shape[1]
+    z = np.zeros(d)
+    N = np.eye(d)
+    if held is not None and held[0].shape[0]:
+        z, N = _meet(*held)
+    blocks = [reduction.rows(E, e) for E, e in levels]
+    ranks = [0] * len(blocks)
+    prefixes: list[Array] = []
+    if semantics == "gauss":
+        N0 = N
+        for i in reversed(range(len(blocks))):
+            D, r = blocks[i]
+            w, ranks[i], _ = _min_norm(D @ N0, r - D @ z, _scale(D), null=False)
+            z = z + N0 @ w
+    else:
+        last = len(blocks) - 1
+        for i, (D, r) in enumerate(blocks):
+            if N.shape[1]:
+                w, ranks[i], space = _min_norm(D @ N, r - D @ z, _scale(D), null=i < last)
+                z = z + N @ w
+                if space is not None:
+                    N = N @ space
+            prefixes.append(z)
+    x = reduction.x0 + reduction.B @ z
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
+        residuals = np.array([float(np.linalg.norm(D @ z - r)) for D, r in blocks])
+    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes))
