@@ -72,6 +72,11 @@ class InvalidState(WbcError, ValueError):
     """The state ``(q, qd, t)`` holds NaN or inf, or has the wrong size."""
 
 
+class StateOverflow(InvalidState):
+    """The state is finite but so far outside any physical range that its dynamics overflow (a diverged
+    simulation, in a closed loop)."""
+
+
 class MetricError(WbcError, ValueError):
     """A custom metric is not a symmetric positive-definite matrix of the right size."""
 
@@ -93,7 +98,7 @@ class ContactGoneWarning(UserWarning):
     solve (kept in the stack) until a contact of that name is added again."""
 
 
-def _as_float(value: object) -> float:
+def as_real(value: object) -> float:
     """``value`` as a float, or NaN when it is not a real number (a bool, a string, an array, an integer
     too large for a float, ...)."""
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
@@ -109,7 +114,7 @@ def _as_float(value: object) -> float:
 def check_number(name: str, value: object, allow_zero: bool = False) -> float:
     """Return ``value`` as a finite float ``> 0`` (``>= 0`` with ``allow_zero``) or raise
     :class:`ConfigurationError` naming ``name`` and what is valid."""
-    number = _as_float(value)
+    number = as_real(value)
     if not (math.isfinite(number) and (number >= 0 if allow_zero else number > 0)):
         raise ConfigurationError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {value!r}")
     return number
@@ -117,7 +122,7 @@ def check_number(name: str, value: object, allow_zero: bool = False) -> float:
 
 def check_real(name: str, value: object, unit: str = "") -> float:
     """Return ``value`` as a finite float (any sign) or raise :class:`ConfigurationError` naming ``name``."""
-    number = _as_float(value)
+    number = as_real(value)
     if not math.isfinite(number):
         raise ConfigurationError(f"{name} must be finite (a real number{f' of {unit}' if unit else ''}), got {value!r}")
     return number
@@ -126,7 +131,7 @@ def check_real(name: str, value: object, unit: str = "") -> float:
 def check_range(name: str, value: object, low: float, high: float, high_included: bool = True) -> float:
     """Return ``value`` as a float in ``[low, high]`` (``[low, high)`` without ``high_included``) or raise
     :class:`ConfigurationError`."""
-    number = _as_float(value)
+    number = as_real(value)
     inside = low <= number <= high if high_included else low <= number < high
     if not (math.isfinite(number) and inside):
         bracket = "]" if high_included else ")"
@@ -151,7 +156,7 @@ def check_choice(what: str, value: object, valid: Iterable[str]) -> str:
     return value
 
 
-def _as_array(name: str, value: object, error: type[WbcError]) -> npt.NDArray[np.float64]:
+def as_array(name: str, value: object, error: type[WbcError]) -> npt.NDArray[np.float64]:
     """``value`` as a float array, or ``error`` naming ``name`` when it is not numbers (strings, ragged lists,
     mappings, objects)."""
     if isinstance(value, (str, bytes, dict)):
@@ -165,7 +170,7 @@ def _as_array(name: str, value: object, error: type[WbcError]) -> npt.NDArray[np
 
 def check_vector(name: str, value: object, size: int, unit: str = "") -> npt.NDArray[np.float64]:
     """Return ``value`` as a finite float vector of length ``size`` (a copy) or raise :class:`ShapeError`."""
-    arr = _as_array(name, value, ShapeError)
+    arr = as_array(name, value, ShapeError)
     if arr.ndim == 0 and size == 1:
         arr = arr.reshape(1)
     what = f"{size} finite number{'s' if size != 1 else ''}{f' [{unit}]' if unit else ''}"
@@ -179,7 +184,7 @@ def check_vector(name: str, value: object, size: int, unit: str = "") -> npt.NDA
 def check_gain(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
     """Return a non-negative gain broadcast to length ``size`` (a scalar or a vector), or raise
     :class:`ConfigurationError`."""
-    arr = _as_array(f"gain {name}", value, ConfigurationError)
+    arr = as_array(f"gain {name}", value, ConfigurationError)
     if arr.ndim == 0:
         arr = np.full(size, float(arr))
     if arr.shape != (size,):

@@ -12,6 +12,7 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +20,8 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import FrameNotFound, InvalidState, JointNotFound
+from wbc.errors import FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
+from wbc.tolerances import UNIT_QUATERNION
 
 Array = npt.NDArray[np.float64]
 
@@ -140,7 +142,20 @@ class Robot:
 
     # -- validation ------------------------------------------------------
     def check_q(self, q: npt.ArrayLike, name: str = "q") -> Array:
-        return _check_state_vector(name, q, self.nq)
+        """``q`` as a float vector of ``nq`` finite numbers; on a floating base its quaternion ``q[3:7]`` must
+        have unit norm to :data:`~wbc.tolerances.UNIT_QUATERNION` (a state estimator's round-off passes; a
+        quaternion of norm 0 or 2 is a bug upstream, not a rotation), and is normalised to 1 (a copy).
+        Raises :class:`~wbc.errors.InvalidState`."""
+        arr = _check_state_vector(name, q, self.nq)
+        if self.floating_base:
+            norm = float(np.linalg.norm(arr[3:7]))
+            if not abs(norm - 1.0) <= UNIT_QUATERNION:
+                raise InvalidState(f"{name}[3:7], the base quaternion (x, y, z, w), must have unit norm (to "
+                                   f"{UNIT_QUATERNION:g}); its norm is {norm:.6g}")
+            if norm != 1.0:
+                arr = arr.copy()
+                arr[3:7] /= norm
+        return arr
 
     def check_v(self, v: npt.ArrayLike, name: str = "qd") -> Array:
         return _check_state_vector(name, v, self.nv)
@@ -188,6 +203,11 @@ class Robot:
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = math.isfinite(float(data.nle @ data.nle)) and math.isfinite(float(np.sum(data.M)))
+        if not finite:
+            raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
+                               "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
         return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g)
@@ -199,7 +219,7 @@ class Robot:
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
-    arr = np.asarray(value, dtype=float)
+    arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
     if not np.isfinite(arr).all():

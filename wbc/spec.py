@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from wbc.errors import ConfigurationError, _as_float
+from wbc.errors import ConfigurationError, as_real
 
 Array = npt.NDArray[np.float64]
 KeyPath = tuple[str | int, ...]
@@ -121,14 +121,18 @@ def read_file(path: str | Path) -> tuple[Source, Any]:
         data = yaml.load(text, Loader=_Loader)  # a SafeLoader
     except _DuplicateKey as dup:
         raise SpecError(str(path), dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow
+        line = text[: exc.position].count("\n") + 1
+        raise SpecError(str(path), (), line, f"not valid YAML: character #x{exc.character:04x} is not allowed "
+                                             "(a control character)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        problem = getattr(exc, "problem", None) or str(exc)
+        at: int | None = mark.line + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
         context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
         if context and context_mark is not None:
             problem += f" ({context} that starts on line {context_mark.line + 1})"
-        raise SpecError(str(path), (), line, f"not valid YAML: {problem}") from None
+        raise SpecError(str(path), (), at, f"not valid YAML: {problem}") from None
     return Source(str(path), path.parent, lines), data
 
 
@@ -145,7 +149,7 @@ def kind_text(value: object) -> str:
 
 def is_number(value: object) -> bool:
     """A finite real number (not a bool, not a string, not an integer too large for a float)."""
-    return math.isfinite(_as_float(value)) and not isinstance(value, np.ndarray)
+    return math.isfinite(as_real(value)) and not isinstance(value, np.ndarray)
 
 
 class Node:

@@ -7,26 +7,22 @@ torques (``tests/reference``) all rest on them.
 
 from __future__ import annotations
 
-#: singular values below this fraction of the largest count as zero in the oracle's pseudo-inverses;
-#: without it the projected matrices of the lexicographic recursion, whose null directions carry
-#: round-off of order 1e-15, would be inverted along those directions
+#: pivots or singular values below this fraction of a row block's size count as zero, in the oracle's
+#: pseudo-inverses and the exact solve alike: without it the projected matrices of the lexicographic
+#: recursion, whose null directions carry round-off of order 1e-15, would be inverted along those directions
 PINV_RCOND = 1e-10
 
-#: a stack of rows counts as full row rank when its Gram matrix's Cholesky pivots stay above this
-#: fraction of its largest diagonal entry
-RANK_TOLERANCE = 1e-12
 
-#: the QP that finds a level's active set minimises its residual plus this fraction (of its largest
-#: curvature) of the metric on the level's null space; only its active set is used, the answer is the exact
-#: solve on it (1e-4 and above bias which rows bind; 1e-8 and below leave DAQP's dual ill-conditioned)
-ACTIVE_SET_REGULARIZATION = 1e-6
+#: a held inequality row is released when its multiplier pulls it off its bound by more than this fraction of
+#: ``1 + |gradient| + |multipliers|`` (the primal active-set steps of :mod:`wbc.qp.active_set`)
+DUAL_TOLERANCE = 1e-9
 
-#: a row counts as pushing on its bound in an active-set QP when its multiplier exceeds this fraction of
-#: the QP's largest multiplier: smaller ones are the regularisation's own pushes
-ACTIVE_MULTIPLIER = 1e-3
+#: the largest number of those steps (exact solves) per cascade step: this plus two per inequality row
+ACTIVE_SET_STEPS = 20
 
-#: relative weight of the held levels where the backend calls holding them exactly infeasible
-HELD_PENALTY = 1e6
+#: the start of those steps, where the previous tick's working set does not fit: the backend's QP of the
+#: step's weighted levels plus this fraction of their largest curvature times ``||z||^2`` (a guess only)
+START_REGULARIZATION = 1e-9
 
 #: a level counts as met when its residual is within this fraction of ``1 + |e|`` (else the tick's
 #: status is least squares)
@@ -39,19 +35,12 @@ INF = 1e19
 #: entry of ``T^T N T`` (makes every floating-base QP strictly convex)
 REGULARIZATION = 1e-8
 
-#: a point meets a level's equalities, the hard equality and the inequalities when it is off by no more
-#: than this fraction of their size (the tie-break's and the inequality checks of the cascade)
+#: a point meets the hard equality and the inequalities when each row is off by no more than this fraction
+#: of ``1 +`` the size of its terms, ``|C_i| |x|`` (what round-off in evaluating the row can reach)
 FEASIBILITY = 1e-9
 
-#: active set (normalised problem): stationarity, bounds and multiplier signs
-KKT_TOLERANCE = 1e-9
 
-#: active set: the KKT point's equalities and active bounds, relative to the largest right-hand side
-CONSTRAINT_TOLERANCE = 1e-12
 
-#: active set: ``delta`` of the factorised KKT matrix's ``-delta I`` block (dependent but consistent
-#: rows stay solvable; iterative refinement removes its bias)
-DUAL_REGULARIZATION = 1e-12
 
 #: the static share's residual ``|J_b^T f - h_b|^2 / (1 + |h_b|^2)`` below which the support carries the
 #: robot exactly (else the least-squares share is used)
@@ -63,7 +52,8 @@ SYMMETRY = 1e-10
 #: a rotation matrix is orthonormal when ``max |R^T R - I|`` is below this
 ORTHONORMALITY = 1e-6
 
-#: a quaternion is a unit quaternion when ``| |q| - 1 |`` is below this
+#: a quaternion is a unit quaternion when ``| |q| - 1 |`` is below this (a robot file's ``q_rest``, and a
+#: floating base's state, which is then normalised)
 UNIT_QUATERNION = 1e-6
 
 #: a state entry beyond this magnitude (or NaN, inf) is a diverged simulation (its square would overflow)

@@ -22,7 +22,15 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc import tolerances
-from wbc.errors import ConfigurationError, ShapeError, UnknownChoiceError, WbcError, check_number, check_real
+from wbc.errors import (
+    ConfigurationError,
+    ShapeError,
+    UnknownChoiceError,
+    WbcError,
+    as_array,
+    check_number,
+    check_real,
+)
 from wbc.registry import TRAJECTORIES, Param, TargetContext
 from wbc.spec import Node, SpecError, keys_text, kind_text
 
@@ -46,10 +54,10 @@ class RotationPoint(NamedTuple):
 
 
 def _vector(name: str, value: npt.ArrayLike) -> Array:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    arr = np.atleast_1d(as_array(name, value, ShapeError))
     if arr.ndim != 1 or not np.all(np.isfinite(arr)):
-        raise ShapeError(f"{name} must be a finite vector, got {value!r}")
-    return arr
+        raise ShapeError(f"{name} must be a finite vector, got {value!r:.80}")
+    return np.array(arr)
 
 
 class Trajectory(ABC):
@@ -287,7 +295,7 @@ class ConstantRotation:
     """A fixed orientation target (3x3 rotation matrix in world axes)."""
 
     def __init__(self, rotation: npt.ArrayLike) -> None:
-        R = np.asarray(rotation, dtype=float)
+        R = np.array(as_array("rotation", rotation, ShapeError))
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise ShapeError(f"rotation must be a finite 3x3 matrix, got shape {R.shape}")
         if np.max(np.abs(R.T @ R - np.eye(3))) > tolerances.ORTHONORMALITY or np.linalg.det(R) < 0:

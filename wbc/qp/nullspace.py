@@ -68,9 +68,11 @@ class EqualitySolution(NamedTuple):
     residuals: Array
     ranks: tuple[int, ...]
     prefixes: tuple[Array, ...] = ()
+    z: Array = np.zeros(0)
+    """the answer in the reduction's coordinates (``x = x0 + B z``)"""
 
 
-def _min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
+def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
     """The minimum-norm least-squares solution ``w`` of ``A w = b`` (``A`` of shape ``(k, d)``), its rank, and
     (with ``null``) an orthonormal basis ``(d, d - rank)`` of the null space of ``A``. Pivots below
     ``PINV_RCOND * scale`` count as zero."""
@@ -101,23 +103,7 @@ def _min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Arra
     return w[:, 0], rank, space
 
 
-def row_space(D: Array) -> Array:
-    """An orthonormal basis ``(d, rank)`` of the row space of ``D (k, d)`` (pivoted QR; pivots below
-    :data:`~wbc.tolerances.PINV_RCOND` of ``D``'s size count as zero)."""
-    k, d = D.shape
-    if k == 0:
-        return np.zeros((d, 0))
-    qr, _, tau, _, _ = lapack.dgeqp3(np.array(D.T, order="F"))
-    scale = _scale(D)
-    rank = int(np.count_nonzero(np.abs(np.diagonal(qr)[: min(d, k)]) > PINV_RCOND * scale)) if scale > 0 else 0
-    if rank == 0:
-        return np.zeros((d, 0))
-    basis = np.zeros((d, rank), order="F")
-    basis[:rank, :] = np.eye(rank)
-    return np.asarray(lapack.dormqr("L", "N", qr[:, : tau.size], tau, basis, max(1, 64 * d))[0])
-
-
-def _scale(D: Array) -> float:
+def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
     return float(np.sqrt(np.max(np.einsum("ij,ij->i", D, D), initial=0.0)))
 
@@ -125,7 +111,7 @@ def _scale(D: Array) -> float:
 def _meet(A: Array, b: Array) -> tuple[Array, Array]:
     """The minimum-norm solution of the hard rows ``A w = b`` and the null space they leave; raises
     :class:`Inconsistent` when they cannot all be met."""
-    w, _, space = _min_norm(A, b, _scale(A))
+    w, _, space = min_norm(A, b, row_scale(A))
     assert space is not None
     off = float(np.max(np.abs(A @ w - b), initial=0.0))
     if off > FEASIBILITY * (1.0 + float(np.max(np.abs(b), initial=0.0))):
@@ -172,12 +158,16 @@ def solve_equalities(
     reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None
 ) -> EqualitySolution:
     """The cascade's answer over ``x`` for these levels (see the module docstring), with the extra hard rows
-    ``held`` (in ``z``: ``D z = r``) met first. Raises :class:`Inconsistent` when those cannot be met."""
+    ``held`` (in ``z``: ``D z = r``, each scaled to unit norm) met first. Raises :class:`Inconsistent` when
+    those cannot be met."""
     d = reduction.B.shape[1]
     z = np.zeros(d)
     N = np.eye(d)
     if held is not None and held[0].shape[0]:
-        z, N = _meet(*held)
+        H, h = held
+        norms = np.sqrt(np.einsum("ij,ij->i", H, H))
+        norms[norms == 0] = 1.0
+        z, N = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
     blocks = [reduction.rows(E, e) for E, e in levels]
     ranks = [0] * len(blocks)
     prefixes: list[Array] = []
@@ -185,13 +175,13 @@ def solve_equalities(
         N0 = N
         for i in reversed(range(len(blocks))):
             D, r = blocks[i]
-            w, ranks[i], _ = _min_norm(D @ N0, r - D @ z, _scale(D), null=False)
+            w, ranks[i], _ = min_norm(D @ N0, r - D @ z, row_scale(D), null=False)
             z = z + N0 @ w
     else:
         last = len(blocks) - 1
         for i, (D, r) in enumerate(blocks):
             if N.shape[1]:
-                w, ranks[i], space = _min_norm(D @ N, r - D @ z, _scale(D), null=i < last)
+                w, ranks[i], space = min_norm(D @ N, r - D @ z, row_scale(D), null=i < last)
                 z = z + N @ w
                 if space is not None:
                     N = N @ space
@@ -199,4 +189,4 @@ def solve_equalities(
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([float(np.linalg.norm(D @ z - r)) for D, r in blocks])
-    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes))
+    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z)

@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.controller import Controller, TickProblem, TickResult
-from wbc.errors import ConfigurationError, InvalidState, check_number
+from wbc.errors import ConfigurationError, InvalidState, StateOverflow, check_number
 from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged, fell
 from wbc.sim.plant import Array, Plant
 from wbc.sim.progress import Progress, ProgressCallback
@@ -163,6 +163,8 @@ def run_closed_loop(
                 problem = controller.build(q, qd, t)
                 built = perf()
                 result = controller.solve_problem(problem)
+            except StateOverflow as exc:
+                raise end(Reason.DIVERGED, k, t, f"the plant state diverged: {exc}") from exc
             except InvalidState as exc:
                 raise end(Reason.REJECTED, k, t, f"the controller rejected the state: {exc}") from exc
             solved = perf()

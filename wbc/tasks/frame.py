@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import ShapeError, TaskError
+from wbc.errors import ShapeError, TaskError, as_array
 from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -201,18 +201,23 @@ class FramePose(FrameTask):
         self._orientation.bind(robot)
 
     def set_target(self, target: pin.SE3 | npt.ArrayLike | tuple[Trajectory, npt.ArrayLike]) -> None:
-        """An SE3 / 4x4 pose, or ``(position trajectory or vector, 3x3 rotation)``."""
+        """An SE3 / 4x4 pose, or ``(position trajectory or vector, 3x3 rotation)``; both parts are checked
+        before either is changed (a rejected target leaves the task as it was)."""
         if isinstance(target, pin.SE3):
             position, rotation = target.translation, target.rotation
         elif isinstance(target, tuple):
+            if len(target) != 2:
+                raise ShapeError(f"a pose target pair is (position, rotation), got {len(target)} items")
             position, rotation = target
         else:
-            T = np.asarray(target, dtype=float)
+            T = np.array(as_array("a pose target", target, ShapeError))
             if T.shape != (4, 4):
                 raise ShapeError(f"a pose target must be a pin.SE3, a 4x4 matrix or a pair, got shape {T.shape}")
             position, rotation = T[:3, 3], T[:3, :3]
-        self._position.set_target(position)
-        self._orientation.set_target(rotation)
+        trajectory = _as_trajectory(position, 3)
+        orientation = rotation if isinstance(rotation, ConstantRotation) else ConstantRotation(rotation)
+        self._position.set_target(trajectory)
+        self._orientation.set_target(orientation)
 
     @property
     def target(self) -> tuple[Trajectory | None, ConstantRotation | None]:

@@ -1,0 +1,202 @@
+"""Primal active-set steps on the exact hierarchy: from a feasible point to the lexicographic optimum.
+
+The inequalities of a step, ``lo <= C z <= hi`` in the coordinates ``z`` of :mod:`wbc.qp.nullspace` (where the
+metric is ``||z||``), sit above every level. The stages of the step are its levels ``||D_j z - r_j||``, highest
+first, and last the metric ``||z||``. On the polyhedron ``P`` of the inequalities, stage ``j``'s minimisers
+among those of the stages above are ``{z in P : D_i z = D_i z*, i < j}`` (a least-squares objective has one
+optimal value of ``D_i z``), so a stage once proved optimal is *frozen*: the orthogonal complement ``F`` of
+the null space its level and those above leave joins the hard rows, ``F z = F z_now`` (orthonormal rows, the
+rank the exact solve gives the levels), and the later steps improve the stages below it only.
+
+Given a feasible ``z`` and a working set ``W`` (rows held at a bound), each step solves the stages not frozen
+exactly with ``W`` and the frozen rows held (:func:`~wbc.qp.nullspace.solve_equalities`), and moves towards
+that answer ``z_W``:
+
+- if a row outside ``W`` blocks the way (the ratio test; a row that the step crosses by round-off only, one
+  dependent on the held rows, does not block), ``z`` stops on it and the row joins ``W``;
+  A row released and blocking at once (a move of round-off) is *settled*: its multiplier was round-off, and it is
+  not released again until ``z`` moves;
+- else ``z = z_W``, and the multipliers of the held rows are read stage by stage from the first stage not
+  frozen: stage ``j``'s gradient ``g_j`` (``D_j^T (D_j z - r_j)``, or ``z`` for the metric) is
+  ``-H^T mu - D_<j^T nu`` (``H`` the held rows, ``D_<j`` the stages above). Projected on the null space ``N``
+  of ``D_<j``, ``mu`` is the minimum-norm solution of ``N^T H^T mu = -N^T g_j``. If a held row's ``mu``
+  pulls it off its bound (``< 0`` at an upper bound, ``> 0`` at a lower one, beyond
+  :data:`~wbc.tolerances.DUAL_TOLERANCE` of the gradient), the stages above ``j`` are optimal and are frozen,
+  and that row leaves ``W`` (releasing it improves stage ``j``). Else stage ``j`` is optimal too, and the
+  next stage is read.
+
+When no stage has a row pulling away, ``z`` meets the KKT conditions of every stage: it is the lexicographic
+optimum, unique because the last stage is the strictly convex ``||z||`` (the answer of the cascade, at
+round-off, whatever the start and the order of the rows). The steps stop after ``max_steps`` (the answer is
+then the last feasible point, which :func:`polish` says is not proved).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+from wbc.qp.nullspace import Reduction, Rows, min_norm, row_scale, solve_equalities
+from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
+
+Array = npt.NDArray[np.float64]
+Sides = npt.NDArray[np.int8]
+
+
+class Polished(NamedTuple):
+    """The last point ``z``, its working set, whether it is proved optimal, and the exact solves it took."""
+
+    z: Array
+    working: Sides
+    optimal: bool
+    solves: int
+
+
+def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
+    """The rows of ``working`` as equalities at their bounds."""
+    held = working != 0
+    return C[held], np.where(working > 0, hi, lo)[held]
+
+
+def at_bounds(C: Array, lo: Array, hi: Array, z: Array) -> Sides:
+    """The rows of ``C z`` at (or past) a finite bound, to 10 :data:`~wbc.tolerances.FEASIBILITY` of
+    ``1 + |C z|``: +1 upper, -1 lower."""
+    cz = C @ z
+    tol = 10 * FEASIBILITY * (1.0 + np.abs(cz))
+    upper = (hi - cz <= tol) & (np.abs(hi) < INF)
+    lower = (cz - lo <= tol) & (np.abs(lo) < INF) & ~upper
+    return np.asarray(upper.astype(np.int8) - lower.astype(np.int8))
+
+
+def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
+    """``working`` without the rows that depend on the others, or on the frozen rows whose null space is ``N``
+    (pivoted QR of the held rows projected on ``N``, each scaled by its own norm): the multipliers of the rows
+    left are then unique. A dropped row is held at its bound by the others, and never blocks a step."""
+    held = np.flatnonzero(working)
+    if not held.size:
+        return working
+    rows = C[held] if N is None else C[held] @ N
+    rows = rows / np.maximum(np.linalg.norm(C[held], axis=1), 1e-300)[:, None]
+    if not rows.shape[1]:
+        return np.zeros_like(working)
+    qr, jpvt, _, _, _ = lapack.dgeqp3(np.array(rows.T, order="F"))
+    rank = int(np.count_nonzero(np.abs(np.diagonal(qr)[: min(qr.shape)]) > PINV_RCOND))
+    kept = working.copy()
+    kept[held[jpvt[rank:] - 1]] = 0
+    return kept
+
+
+def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array,
+           free: npt.NDArray[np.bool_]) -> tuple[float, int, int]:
+    """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the free rows' bounds, the blocking row and its
+    side (``-1`` row when nothing blocks). A row whose change along the whole step is round-off does not block:
+    ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
+    ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade)."""
+    cz, cd = C @ z, C @ step
+    moves = (np.abs(cd) > PINV_RCOND * np.sqrt(np.einsum("ij,ij->i", C, C)) * float(np.linalg.norm(step))) & (
+        np.abs(cd) > FEASIBILITY * (1.0 + np.abs(cz)))
+    alpha, row, side = 1.0, -1, 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(free & moves & (cd > 0) & (np.abs(hi) < INF), np.maximum(hi - cz, 0.0) / cd, np.inf)
+        down = np.where(free & moves & (cd < 0) & (np.abs(lo) < INF), np.maximum(cz - lo, 0.0) / -cd, np.inf)
+    i, j = int(np.argmin(up)), int(np.argmin(down))
+    if up[i] < alpha:
+        alpha, row, side = float(up[i]), i, 1
+    if down[j] < alpha:
+        alpha, row, side = float(down[j]), j, -1
+    return alpha, row, side
+
+
+def _null_space(D: Array, N: Array) -> Array:
+    """``N`` times an orthonormal basis of the null space of ``D N`` (a level's rank, as the exact solve
+    decides it)."""
+    if not D.shape[0] or not N.shape[1]:
+        return N
+    _, _, space = min_norm(D @ N, np.zeros(D.shape[0]), row_scale(D))
+    assert space is not None
+    return N @ space
+
+
+def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Array,
+             settled: npt.NDArray[np.bool_]) -> tuple[int, int, Array]:
+    """The first stage from ``first`` on whose multipliers pull a held row off its bound, the index (into the
+    held rows) of the row that pulls hardest, and the null space of the stages above it; ``(-1, -1, N)`` when
+    none does. A ``settled`` row is not released (its multiplier proved to be round-off)."""
+    N = np.eye(z.size)
+    for D, _ in stages[:first]:
+        N = _null_space(D, N)
+    if not H.shape[0]:
+        return -1, -1, N
+    for j in range(first, len(stages) + 1):
+        if not N.shape[1]:
+            break
+        if j < len(stages):
+            D, r = stages[j]
+            g = D.T @ (D @ z - r)
+        else:
+            g = z
+        A = (H @ N).T  # (dim N, held)
+        mu, _, _ = min_norm(A, -(N.T @ g), row_scale(A.T), null=False)
+        pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
+        tol = DUAL_TOLERANCE * (1.0 + float(np.linalg.norm(g)) + float(np.abs(mu).max(initial=0.0)))
+        k = int(np.argmax(pull))
+        if pull[k] > tol:
+            return j, k, N
+        if j < len(stages):
+            N = _null_space(stages[j][0], N)
+    return -1, -1, N
+
+
+def _complement(N: Array) -> Array:
+    """Orthonormal rows spanning the orthogonal complement of ``N``'s (orthonormal) columns."""
+    d, k = N.shape
+    if k == 0:
+        return np.eye(d)
+    Q, _ = np.linalg.qr(N, mode="complete")
+    return np.asarray(Q[:, k:].T)
+
+
+def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
+           working: Sides, max_steps: int, check_time: Callable[[], None]) -> Polished:
+    """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
+    independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them."""
+    working = independent(C, working)
+    stages = [reduction.rows(E, e) for E, e in levels]
+    first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
+    F, f = np.zeros((0, z.size)), np.zeros(0)
+    released = -1
+    settled = np.zeros(working.size, dtype=bool)
+    for solves in range(1, max_steps + 1):
+        check_time()
+        H, h = held_rows(C, lo, hi, working)
+        hard = np.vstack([H, F]), np.concatenate([h, f])
+        z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
+        step = z_w - z
+        alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
+        moved = alpha * float(np.linalg.norm(step)) > PINV_RCOND * (1.0 + float(np.linalg.norm(z)))
+        if moved:
+            settled[:] = False
+        if row >= 0:
+            z = z + alpha * step
+            working[row] = side
+            if row == released and not moved:
+                settled[row] = True  # released and straight back: its multiplier was round-off
+            released = -1
+            continue
+        z = z_w
+        held = np.flatnonzero(working)
+        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held])
+        if stage < 0:
+            return Polished(z, working, True, solves)
+        released = int(held[k])
+        working[released] = 0
+        if stage > first:
+            first = stage
+            F = _complement(N)
+            f = F @ z
+            working = independent(C, working, N)
+    return Polished(z, working, False, max_steps)
