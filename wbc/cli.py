@@ -1,6 +1,6 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks | experiment``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment | view``; ``wbc COMMAND --help`` for each.
 Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_positive, default=4.0, help="simulated time [s] (default 4)")
     run.add_argument("--plot", type=Path, help="write a PNG of the task errors, paths, forces and torques")
     run.add_argument("--log", type=Path, help="write every tick to this CSV (or .npz) file")
+    run.add_argument("--html", type=Path, help="write the run's 3D replay to this self-contained HTML file")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     _stack_options(run)
 
@@ -131,6 +132,13 @@ def build_parser() -> argparse.ArgumentParser:
                                 add_help=False)
     experiment.add_argument("name", choices=EXPERIMENTS, help="the experiment ('wbc experiment NAME --help')")
     experiment.add_argument("args", nargs=argparse.REMAINDER, help="its options")
+
+    view = sub.add_parser("view", help="serve the 3D replay of saved logs (CSV or NPZ; the first drawn solid, the "
+                          "others as ghosts) on loopback, until Ctrl-C")
+    view.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="a log of 'wbc run --log' (.csv or .npz)")
+    view.add_argument("--port", type=int, default=8000, help="the port (default 8000; 0: any free port)")
+    view.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1, loopback)")
+    view.add_argument("--robot", help="the robot (default: the log's own, which a CSV log does not keep)")
     return parser
 
 
@@ -279,6 +287,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         text.append("  " + LEAST_SQUARES_NOTE)
     if args.plot and len(record):
         text.append(f"  plot: {args.plot}")
+    if args.html and len(record):
+        from wbc.replay import write_replay
+
+        write_replay(record, ctrl.robot, args.html, label=str(args.stack))
+        text.append(f"  replay: {args.html} ({args.html.stat().st_size / 1e6:.1f} MB)")
     if args.log:
         text.append(f"  log: {args.log}")
     _emit(args, summary, text)
@@ -354,8 +367,35 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return int(module.main(list(args.args)))
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    """``wbc view LOG ...``: the replay of the logs, served at ``http://HOST:PORT/`` until Ctrl-C."""
+    from wbc.errors import ConfigurationError
+    from wbc.replay import replay_html, run_label
+    from wbc.replay.serve import log_robot, make_server, serve_until_interrupted
+    from wbc.sim import Record
+
+    if not 0 <= args.port <= 65535:
+        raise ConfigurationError(f"--port must be in 0 .. 65535, got {args.port}")
+    missing = [str(p) for p in args.logs if not p.is_file()]
+    if missing:
+        raise ConfigurationError(f"no such log file: {', '.join(missing)}")
+    records = [Record.load(p) for p in args.logs]
+    robot = log_robot(records[0], args.robot)
+    runs = [(f"{run_label(r)} ({p.name})", r) for p, r in zip(args.logs, records, strict=True)]
+    page = replay_html(runs, robot, title=f"{args.logs[0].name} on {robot.name}")
+    try:
+        server = make_server(page, args.host, args.port)
+    except OSError as exc:
+        raise ConfigurationError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
+    host, port = str(server.server_address[0]), int(server.server_address[1])
+    print(f"wbc view: the replay of {', '.join(str(p) for p in args.logs)} is at http://{host}:{port}/ "
+          "(Ctrl-C to stop)", flush=True)
+    serve_until_interrupted(server)
+    return EXIT_OK
+
+
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
-            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment}
+            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "view": cmd_view}
 
 
 if __name__ == "__main__":

@@ -68,6 +68,10 @@ class ShapeError(ConfigurationError):
     """An array has the wrong shape (or holds NaN); the message gives the expected one."""
 
 
+class RecordError(ConfigurationError):
+    """A record (a run's log) cannot be used as asked: it is empty, of another robot, or has NaN rows."""
+
+
 class InvalidState(WbcError, ValueError):
     """The state ``(q, qd, t)`` holds NaN or inf, or has the wrong size."""
 

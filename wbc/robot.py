@@ -40,14 +40,15 @@ def is_floating_base(model: pin.Model) -> bool:
 @dataclass(frozen=True)
 class RobotInfo:
     """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
-    a floating base stands on (``feet``), and the simulator's contact boxes under frames (None: not
-    declared)."""
+    a floating base stands on (``feet``), the simulator's contact boxes under frames (None: not
+    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`)."""
 
     description: str = ""
     end_effector: str | None = None
     source: Path | None = None
     feet: tuple[str, ...] = ()
     contact_boxes: dict[str, HalfSizes] | None = None
+    urdf: Path | None = None
 
 
 class Robot:

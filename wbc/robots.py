@@ -90,7 +90,7 @@ def load_robot(name_or_path: str | Path) -> Robot:
         if not path.is_file():
             raise RobotNotFound(f"URDF file {text!r} does not exist")
         model = pin.buildModelFromUrdf(str(path))
-        return Robot(model, name=path.stem)
+        return Robot(model, name=path.stem, info=RobotInfo(urdf=path.resolve()))
     if path.suffix.lower() in (".yaml", ".yml"):
         if not path.is_file():
             raise RobotNotFound(f"robot file {text!r} does not exist")
@@ -156,6 +156,7 @@ def robot_from_yaml(path: Path) -> Robot:
         description=spec.string("description", ""),
         end_effector=_frame(spec, "end_effector", robot) if spec.has("end_effector") else None,
         source=path,
+        urdf=urdf,
         feet=tuple(_frame(spec, "feet", robot, name) for name in spec.strings("feet") or ()),
         contact_boxes=_contact_boxes(spec, robot) if spec.has("contact_boxes") else None,
     )

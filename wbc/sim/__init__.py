@@ -25,6 +25,7 @@ from wbc.sim.record import Record
 from wbc.sim.runner import Event, Tick, run_closed_loop
 
 if TYPE_CHECKING:
+    from wbc.replay import write_replay
     from wbc.sim.mujoco_plant import MujocoPlant
 
 PLANT_NAMES = ("pinocchio", "mujoco")
@@ -57,11 +58,16 @@ def make_plant(name: str, robot: Robot, dt: float = 1e-3, **options: Any) -> Pla
 
 
 def __getattr__(attr: str) -> Any:
-    """``wbc.sim.MujocoPlant`` on first use, so that importing wbc.sim does not import mujoco."""
+    """``wbc.sim.MujocoPlant`` and ``wbc.sim.write_replay`` (:mod:`wbc.replay`) on first use, so that importing
+    wbc.sim imports neither mujoco nor the replay."""
     if attr == "MujocoPlant":
         from wbc.sim.mujoco_plant import MujocoPlant
 
         return MujocoPlant
+    if attr == "write_replay":
+        from wbc.replay import write_replay
+
+        return write_replay
     raise AttributeError(f"module 'wbc.sim' has no attribute {attr!r}")
 
 
@@ -82,4 +88,5 @@ __all__ = [
     "make_plant",
     "perturbed_model",
     "run_closed_loop",
+    "write_replay",
 ]

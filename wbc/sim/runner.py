@@ -17,6 +17,7 @@ rejected its state, a floating base fell, a stop predicate said so, or Ctrl-C.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -134,7 +135,10 @@ def run_closed_loop(
                                                                   controller.contacts.items()})
     record.units = {e.name: e.task.unit for e in entries}
     record.meta = {"robot": robot.name, "plant": type(plant).__name__, "metric": controller.metric.name,
-                   "cascade": controller.cascade, "solver": controller.solver, **(meta or {})}
+                   "cascade": controller.cascade, "solver": controller.solver,
+                   "tasks": json.dumps({e.name: e.task.type_name for e in entries}),
+                   "contacts": json.dumps({c: contact.frame for c, contact in controller.contacts.items()}),
+                   **(meta or {})}
     pending = sorted(events, key=lambda e: e.t)
     drop = fall_drop if robot.floating_base else None
     start_height = float(q[2]) if robot.floating_base else math.nan
