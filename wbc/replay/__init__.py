@@ -67,6 +67,8 @@ def write_replay(record: Record, robot: Robot, path: str | Path, *, ghosts: Mapp
     anything is written (:func:`~wbc.replay.runs.check_record`): a bad one raises
     :class:`~wbc.errors.RecordError` and leaves no file.
     """
+    if Path(path).suffix.lower() not in (".html", ".htm"):
+        raise ConfigurationError(f"a replay is an HTML file: give a path ending in .html, got {str(path)!r}")
     runs = [(label or run_label(record), record), *(ghosts or {}).items()]
     return write_text_atomic(Path(path), replay_html(runs, robot, fps=fps, title=title))
 

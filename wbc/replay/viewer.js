@@ -380,8 +380,9 @@
     }
 
     project(point) {
-      this.viewer.camera.updateMatrixWorld(true);
-      const v = new THREE.Vector3(point[0], point[1], point[2]).project(this.viewer.camera);
+      this.viewer.scene.updateMatrixWorld(true); // meshcat's scene is z-up inside three's y-up world
+      const v = new THREE.Vector3(point[0], point[1], point[2]).applyMatrix4(this.viewer.scene.matrixWorld)
+        .project(this.viewer.camera);
       const canvas = this.viewer.renderer.domElement.getBoundingClientRect();
       return [canvas.left + ((v.x + 1) / 2) * canvas.width, canvas.top + ((1 - v.y) / 2) * canvas.height];
     }

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from wbc.experiments.table1.config import (
     LABELS,
@@ -103,7 +104,26 @@ __all__ = [
     "run_table1",
     "to_json",
     "write_outputs",
+    "write_replays",
 ]
+
+
+def write_replays(result: Table1Result, out: Path) -> list[Path]:
+    """``out/replay_<period>s.html`` per speed: every run of the main section at that speed (the three metrics,
+    and mink), the first drawn solid and the others as ghosts (:func:`wbc.replay.write_replay`)."""
+    from wbc.replay import write_replay
+
+    section, robot = result.main, prepare_robot(result.config)
+    paths = []
+    for period in result.config.periods:
+        runs = {LABELS[key]: run.record for (key, p), run in section.runs.items()
+                if p == period and run.record is not None and len(run.record)}
+        if not runs:
+            continue
+        (label, first), *ghosts = runs.items()
+        paths.append(write_replay(first, robot, out / f"replay_{period:g}s.html", label=label, ghosts=dict(ghosts),
+                                  title=f"Table 1, {section.name} model, {period:g} s per cycle"))
+    return paths
 
 
 def main(argv: list[str]) -> int:
@@ -111,10 +131,14 @@ def main(argv: list[str]) -> int:
     options exit 2 (argparse) or raise :class:`~wbc.errors.ConfigurationError`."""
     parser = argparse.ArgumentParser(prog="wbc experiment table1", description=__doc__.split("\n\n")[0])
     add_arguments(parser)
+    parser.add_argument("--html", action="store_true", help="also write replay_<period>s.html per speed: the "
+                        "runs of the first section overlaid (the first solid, the others as ghosts)")
     args = parser.parse_args(argv)
     config = config_from_args(args, argv)
     result = run_table1(config, progress=not args.quiet)
     files = write_outputs(result, args.out)
+    if args.html:
+        files += write_replays(result, args.out)
     print(format_markdown(result))
     print("wrote: " + ", ".join(str(f) for f in files))
     if result.failed:

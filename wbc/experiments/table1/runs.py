@@ -18,7 +18,7 @@ from wbc.errors import ConfigurationError, FallbackWarning
 from wbc.experiments.table1.config import LABELS, METRICS, MINK, Table1Config
 from wbc.robot import Robot
 from wbc.robots import load_robot
-from wbc.sim import PlantDiverged, run_closed_loop
+from wbc.sim import PlantDiverged, Record, run_closed_loop
 from wbc.sim.progress import Progress
 from wbc.tasks import FramePosition, RestPosture
 from wbc.trajectories import FigureEight, Trajectory
@@ -101,7 +101,8 @@ class Run:
     Arrays have one row per tick: ``t (n,)``, ``q (n, nq)``, ``x`` and
     ``x_desired (n, 3)`` [m], ``error (n,)`` the norm of ``x_d - x`` [m],
     ``tick_us (n,)`` the controller's time per tick (for mink: IK step + control) [µs].
-    ``diverged`` is a message if the plant blew up (the arrays then stop there).
+    ``diverged`` is a message if the plant blew up (the arrays then stop there); ``record`` is the closed
+    loop's own record (for its replay, ``--html``).
     """
 
     key: str
@@ -118,6 +119,7 @@ class Run:
     wall_s: float
     diverged: str | None = None
     extra: dict[str, float] = field(default_factory=dict)
+    record: Record | None = field(default=None, repr=False, compare=False)
 
     def _rms(self, mask: npt.NDArray[np.bool_]) -> float:
         err = self.error[mask]
@@ -244,7 +246,8 @@ def _run(
     peak = float(np.max(np.abs(u[:, ok]) / limit[ok])) if u.size and ok.any() else math.nan
     run = Run(key=key, period=period, window_start=config.window_start(period), t=np.asarray(record.t), q=record.q,
               x=x, x_desired=desired, error=np.linalg.norm(desired - x, axis=1), tick_us=tick_us,
-              peak_torque_ratio=peak, status=record.status_counts(), wall_s=wall, diverged=diverged, extra=extra)
+              peak_torque_ratio=peak, status=record.status_counts(), wall_s=wall, diverged=diverged, extra=extra,
+              record=record)
     progress.note(f"{label}: " + (diverged or f"RMS {run.rms:.3g} m (first cycle {run.rms_first_cycle:.3g} m), "
                                    f"median tick {np.median(tick_us):.0f} µs, {wall:.1f} s"))
     progress.advance()
