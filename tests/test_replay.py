@@ -249,7 +249,8 @@ class Browser:
         self.page.goto(path.resolve().as_uri())
         self.page.wait_for_function("document.body.dataset.ready", timeout=120_000)
         assert self.page.evaluate("document.body.dataset.ready") == "1", self.errors
-        self.page.evaluate("['wbc-panel', 'wbc-controls'].forEach(id => document.getElementById(id).style.display = 'none')")
+        self.page.evaluate("['wbc-panel', 'wbc-controls'].forEach(id => "
+                           "document.getElementById(id).style.display = 'none')")
 
     def shot(self, t: float) -> np.ndarray:
         """The page at time ``t`` [s] (an RGB array, the panel and controls hidden)."""
@@ -274,12 +275,12 @@ def browser() -> Iterator[Browser]:
 
 
 def window(image: np.ndarray, xy: list[float], half: int = 25) -> np.ndarray:
-    x, y = (int(round(v)) for v in xy)
+    x, y = (round(v) for v in xy)
     return image[max(0, y - half): y + half, max(0, x - half): x + half]
 
 
 def check_slider(browser: Browser, record: Record) -> None:
-    low, high = browser.page.evaluate("[document.getElementById('wbc-time').min, document.getElementById('wbc-time').max]")
+    low, high = browser.page.evaluate("['min', 'max'].map(k => document.getElementById('wbc-time')[k])")
     assert float(low) == record.t[0] and float(high) == record.t[-1]
     assert float(high) - float(low) == pytest.approx(record.t[-1] - record.t[0], abs=1e-12)  # the run's duration
 

@@ -161,6 +161,7 @@
       r.mats = Array.from({ length: this.njoints }, () => new THREE.Matrix4());
       const robot = new THREE.Group();
       for (const s of data.shapes) {
+        if (ghost && s.joint === 0) continue; // what is fixed to the world is drawn once, by the first run
         const geometry = s.mesh >= 0 ? this.geometries[s.mesh] : new THREE.BoxGeometry(2 * s.box[0], 2 * s.box[1], 2 * s.box[2]);
         const material = ghost
           ? new THREE.MeshPhongMaterial({ color, transparent: true, opacity: GHOST_OPACITY, depthWrite: false })
