@@ -1,6 +1,6 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks | experiment``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment | sweep``; ``wbc COMMAND --help`` for each.
 Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -131,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 add_help=False)
     experiment.add_argument("name", choices=EXPERIMENTS, help="the experiment ('wbc experiment NAME --help')")
     experiment.add_argument("args", nargs=argparse.REMAINDER, help="its options")
+
+    # wbc.sweep.cli parses its own options: '+' as the prefix lets '--resume', '--help', ... through to it
+    sweep = sub.add_parser("sweep", help="run a sweep file's grid of closed-loop runs (local processes or Ray) into "
+                           "one table; 'wbc sweep report DIR' plots it ('wbc sweep --help')", add_help=False,
+                           prefix_chars="+")
+    sweep.add_argument("args", nargs=argparse.REMAINDER, help="a sweep file and options, or 'report DIR'")
     return parser
 
 
@@ -354,8 +360,15 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return int(module.main(list(args.args)))
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``wbc sweep ARGS``: wbc.sweep.cli (imported now, not before) parses its own options."""
+    from wbc.sweep.cli import main as sweep_main
+
+    return sweep_main(args.args)
+
+
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
-            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment}
+            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "sweep": cmd_sweep}
 
 
 if __name__ == "__main__":
