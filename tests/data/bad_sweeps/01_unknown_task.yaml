@@ -1,0 +1,4 @@
+base: {stack: panda_eight_M-1}
+axes:
+  metric: [M^-1, I]
+  stack.0.foot.kp: [100, 200]

@@ -1,0 +1,3 @@
+base: {stack: talos_stand}
+axes:
+  plant: [mujoco, pinocchio]

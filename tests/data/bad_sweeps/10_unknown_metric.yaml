@@ -1,0 +1,5 @@
+base: {stack: panda_eight_M-1}
+axes:
+  metric:
+    - M^-1
+    - M-1
