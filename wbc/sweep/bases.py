@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from wbc.config import load_stack, shipped_stacks, tasks_dir
-from wbc.controller import Controller
 from wbc.errors import ConfigurationError
 from wbc.sim.failure import FALL_DROP
 from wbc.spec import Node, SpecError, read_file
@@ -109,8 +108,8 @@ def read_stack(path: Path) -> dict[str, Any]:
     return out
 
 
-def read_base(node: Node) -> tuple[Base, Controller]:
-    """The base of a sweep file's ``base`` mapping, and the controller of its stack (built once, to check it).
+def read_base(node: Node) -> Base:
+    """The base of a sweep file's ``base`` mapping (its stack built once, to check it and learn its tasks).
 
     Errors name the line of ``base``: an unknown experiment or stack, a stack that does not build.
     """
@@ -138,4 +137,4 @@ def read_base(node: Node) -> tuple[Base, Controller]:
     label = " ".join(f"{k} {node.raw(k)}" for k in BASE_KEYS if node.has(k))
     units = {e.name: e.task.unit for e in ctrl.entries}
     frames = tuple(str(f.name) for f in ctrl.robot.model.frames)
-    return Base(label, str(path), stack, settings, ctrl.robot.floating_base, frames, units, start), ctrl
+    return Base(label, str(path), stack, settings, ctrl.robot.floating_base, frames, units, start)

@@ -21,9 +21,9 @@
 Parameters are key paths (:mod:`wbc.sweep.params`): ``stack.0.hand.kp``, ``metric``, ``model_error``,
 ``seed``, ... An axis is named by its parameter, or, for a linked axis, by a name of its own. Each value
 is checked here, at its line: a run parameter by its own rule; a stack value by building the base stack
-with it (a value the stack refuses is an error; one that only fails beside another axis' value is not,
-and the runs that combine them become rows with the reason). Errors are :class:`~wbc.spec.SpecError`\\ s
-naming the file, the key path and the line.
+with it (a value the stack refuses is an error, unless a value of another axis makes it build: such a
+combination is not a mistake of the file, and the runs that make it become rows with the reason).
+Errors are :class:`~wbc.spec.SpecError`\\ s naming the file, the key path and the line.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ import numpy as np
 
 from wbc.config import load_stack
 from wbc.errors import ConfigurationError
-from wbc.spec import KeyPath, Node, Source, SpecError, kind_text, read_file
-from wbc.sweep.bases import Base, read_base
+from wbc.spec import KeyPath, Node, Source, kind_text, read_file
+from wbc.sweep.bases import BASE_KEYS, Base, read_base
 from wbc.sweep.params import RUN_PARAMETERS, apply, check_key, locate
 
 TOP_KEYS = ("description", "base", "set", "axes", "record", "engine", "workers", "address")
@@ -119,7 +119,7 @@ def load_sweep(path: str | Path) -> Sweep:
     source, data = read_file(path)
     top = source.root(data, TOP_KEYS)
     description = top.string("description", "")
-    base, _ = read_base(top.child("base", ("stack", "experiment")))
+    base = read_base(top.child("base", BASE_KEYS))
     seen: dict[str, KeyPath] = {}
     fixed: dict[str, Any] = {}
     set_node = top.raw("set", {})
@@ -128,7 +128,7 @@ def load_sweep(path: str | Path) -> Sweep:
     for key, value in set_node.items():
         where = ("set", str(key))
         _claim(source, seen, key, where, base)
-        fixed[str(key)] = _value(source, where, str(key), value, base)
+        fixed[str(key)] = _value(source, where, str(key), value)
     axes = _axes(top, source, seen, base)
     for axis in axes:
         shown: dict[str, int] = {}
@@ -162,7 +162,7 @@ def _claim(source: Source, seen: dict[str, KeyPath], key: object, where: KeyPath
     seen[name] = where
 
 
-def _value(source: Source, where: KeyPath, key: str, value: object, base: Base) -> Any:
+def _value(source: Source, where: KeyPath, key: str, value: object) -> Any:
     """``value`` checked for run parameter ``key`` (stack values are checked by building the stack)."""
     parameter = RUN_PARAMETERS.get(key)
     if parameter is None:
@@ -184,7 +184,7 @@ def _axes(top: Node, source: Source, seen: dict[str, KeyPath], base: Base) -> tu
         if isinstance(values, Mapping):
             _claim(source, seen, name, where, base)
             numbers = _range(source, where, values)
-            axes.append(Axis(str(name), (str(name),), tuple((_value(source, where, str(name), v, base),)
+            axes.append(Axis(str(name), (str(name),), tuple((_value(source, where, str(name), v),)
                                                               for v in numbers), tuple(where for _ in numbers)))
             continue
         if not isinstance(values, list) or not values:
@@ -198,7 +198,7 @@ def _axes(top: Node, source: Source, seen: dict[str, KeyPath], base: Base) -> tu
         if not linked:
             _claim(source, seen, name, where, base)
             axes.append(Axis(str(name), (str(name),),
-                             tuple((_value(source, (*where, i), str(name), v, base),) for i, v in enumerate(values)),
+                             tuple((_value(source, (*where, i), str(name), v),) for i, v in enumerate(values)),
                              tuple((*where, i) for i in range(len(values)))))
             continue
         keys = [str(k) for k in values[0]]
@@ -210,7 +210,7 @@ def _axes(top: Node, source: Source, seen: dict[str, KeyPath], base: Base) -> tu
                                    f"in the same order: {', '.join(keys)}")
         for key in keys:
             _claim(source, seen, key, (*where, 0, key), base)
-        points = tuple(tuple(_value(source, (*where, i, k), k, v[k], base) for k in keys) for i, v in enumerate(values))
+        points = tuple(tuple(_value(source, (*where, i, k), k, v[k]) for k in keys) for i, v in enumerate(values))
         axes.append(Axis(str(name), tuple(keys), points, tuple((*where, i) for i in range(len(values)))))
     return tuple(axes)
 
@@ -247,38 +247,39 @@ def _tidy(value: float) -> float:
     return float(f"{value:.12g}")
 
 
-def _related(error: KeyPath, path: tuple[str | int, ...]) -> bool:
-    """Whether a stack error at ``error`` is about the key at ``path`` (the key, inside it, or its parent)."""
-    return bool(error) and (error[:len(path)] == path or path[:len(error)] == error)
-
-
 def _check_stack_values(source: Source, base: Base, fixed: dict[str, Any], fixed_paths: dict[str, KeyPath],
                         axes: tuple[Axis, ...]) -> None:
-    """Build the base stack with the fixed values, then with each axis point; a build error about one of the
-    keys just set is an error at that key's line."""
+    """Build the base stack with the fixed stack values, and with each axis point on top of them. A value
+    that does not build is an error at its line, unless a value of another axis makes it build: then it
+    is a combination that fails (its runs will say why), not a mistake in the file."""
     stack_fixed = {k: v for k, v in fixed.items() if k not in RUN_PARAMETERS}
-    tried: set[str] = set()
+    choices = [[({k: v for k, v in zip(axis.keys, point, strict=True) if k not in RUN_PARAMETERS}, where)
+                for point, where in zip(axis.points, axis.paths, strict=True)] for axis in axes]
+    choices = [axis for axis in choices if axis[0][0]]  # the axes that set stack keys
+    tried: dict[str, str | None] = {}
 
-    def build(values: dict[str, Any], blame: dict[str, KeyPath]) -> None:
+    def problem(values: dict[str, Any]) -> str | None:
+        """Why the base stack with ``values`` does not build (None: it builds)."""
         signature = json.dumps(values, sort_keys=True, default=str)
-        if signature in tried:
-            return
-        tried.add(signature)
-        stack = apply(base.stack, values)
-        try:
-            load_stack(stack)
-        except SpecError as exc:
-            for key, where in blame.items():
-                if _related(exc.path, locate(stack, key)):
-                    raise source.error(where, f"the base stack with {key} = {values[key]!r} does not build: "
-                                       f"{str(exc).removeprefix('<dict>: ')}") from None
-        except ConfigurationError:
-            pass  # not about a key of the file: the runs will say
+        if signature not in tried:
+            try:
+                load_stack(apply(base.stack, values))
+                tried[signature] = None
+            except ConfigurationError as exc:
+                tried[signature] = str(exc).removeprefix("<dict>: ")
+        return tried[signature]
 
-    if stack_fixed:
-        build(stack_fixed, {k: fixed_paths[k] for k in stack_fixed})
-    for axis in axes:
-        for point, where in zip(axis.points, axis.paths, strict=True):
-            values = {k: v for k, v in zip(axis.keys, point, strict=True) if k not in RUN_PARAMETERS}
-            if values:
-                build({**stack_fixed, **values}, {k: where for k in values})
+    def rescued(values: dict[str, Any], skip: int | None = None) -> bool:
+        return any(problem({**values, **other}) is None for i, axis in enumerate(choices) if i != skip
+                   for other, _ in axis)
+
+    if stack_fixed and problem(stack_fixed) and not rescued(stack_fixed):
+        culprit = next((k for k in stack_fixed if problem({k: stack_fixed[k]})), None)
+        where = fixed_paths[culprit] if culprit else ("set",)
+        raise source.error(where, f"the base stack with these values does not build: {problem(stack_fixed)}")
+    for i, axis in enumerate(choices):
+        for values, where in axis:
+            reason = problem({**stack_fixed, **values})
+            if reason and not rescued({**stack_fixed, **values}, skip=i):
+                shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                raise source.error(where, f"the base stack with {shown} does not build: {reason}")
