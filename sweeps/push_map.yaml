@@ -3,7 +3,8 @@
 # start (an impulse spread over 10 ms), then 2.5 s more; 2 cascades x 8 directions x 10 impulses = 160 runs.
 #   wbc sweep sweeps/push_map.yaml --out push_map [--engine ray --address HEAD:6379]
 #   wbc sweep report push_map               # survival maps: direction x impulse, one per cascade
-# A run survives when it neither falls (the base 10 cm below its start) nor diverges (wbc.sweep.bases).
+# As in 'wbc experiment push', a sole that lifts or slides 5 mm, or the base 10 cm down, ends a run; a run
+# that reaches its end survived (wbc.sweep.bases).
 description: Example 2 pushed on the pelvis, by direction and impulse, under both cascades
 base: {experiment: push, stack: talos_balance}
 axes:

@@ -78,6 +78,7 @@ def test_shipped_sweeps_expand_to_their_grids() -> None:
     specs = expand(push)
     assert [p[0] for p in push.axes[1].points] == [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0]
     assert specs[0].plant == "mujoco" and specs[0].push is not None and specs[0].push.frame == "base_link"
+    assert specs[0].foot_lift == specs[0].foot_slip == 0.005 and specs[0].fall_drop == 0.1
     assert specs[0].stack["cascade"] == "lexicographic" and specs[0].stack["stack"][1][0]["name"] == "sway"
     assert [s.run_id for s in expand(push)] == [s.run_id for s in specs]  # a run's id is a function of it
 
@@ -138,6 +139,14 @@ def test_failing_runs_are_rows_with_a_reason(mixed_local: list[dict[str, Any]]) 
         assert row["ok"] and row["reason"] == "" and row["ticks"] == 300 and row["status:solved"] == 300
         assert 0 < row["rms:hand"] < 0.01 and row["torque_peak"] > 0 and row["tick_median_us"] > 0
         assert row["t_end"] == 0.3
+
+
+def test_a_push_that_slides_a_sole_stops_the_run() -> None:
+    small, hard = (run_one(spec).row for spec in expand(load_sweep(SWEEPS / "push.yaml")))
+    assert small["ok"] and small["ticks"] == 300 and small["push.impulse"] == 2.0
+    assert hard["failure"] == "stopped" and not hard["fell"] and not hard["diverged"]
+    assert "sole" in hard["reason"] and ("slid" in hard["reason"] or "lifted" in hard["reason"])
+    assert 50 < hard["ticks"] < 300 and hard["t_end"] == hard["ticks"] * 1e-3
 
 
 def _crash_on_index_2(spec: RunSpec) -> Outcome:

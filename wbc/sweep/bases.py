@@ -13,9 +13,11 @@ experiment's stack and keeps the rest (``{experiment: push, stack: talos_balance
   experiment, the arm has no armature (a robot file has no key for it) and a run's RMS is over the
   whole run (the experiment's skips the first cycle).
 - ``push`` is ``wbc experiment push``'s run: ``talos_stand`` on MuJoCo, an impulse on the pelvis
-  (``base_link``) spread over 10 ms, 0.5 s after the start, then 2.5 s more (3 s in all). A run
-  survives when it neither falls (the base 10 cm below its start) nor diverges; the experiment
-  also stops at a lifted or sliding sole and a CoM still moving at the end, so its verdict is stricter.
+  (``base_link``) spread over 10 ms, 0.5 s after the start, then 2.5 s more (3 s in all). As in the
+  experiment, a run stops when a sole lifts or slides 5 mm (``stop.foot_lift``, ``stop.foot_slip``:
+  ``stopped``) or the base drops 10 cm (``fell``), and survives when it runs to the end; unlike it, a
+  CoM still moving at the end is not a failure. Stopping early also spares the ticks of a robot on
+  its way down, which cost 10 to 50 times a standing one's (their QPs run to proxsuite's limits).
 
 The base stack is read once (:class:`Base` holds its data); each run builds its controller from a copy.
 """
@@ -38,6 +40,7 @@ BASE_KEYS = ("stack", "experiment")
 DEFAULTS: dict[str, Any] = {
     "duration": 4.0, "model_error": 0.0, "friction": 0.0, "seed": 0, "fall_drop": FALL_DROP,
     "push.impulse": 0.0, "push.direction": 0.0, "push.at": 0.5, "push.duration": 0.01, "push.frame": None,
+    "stop.foot_lift": 0.0, "stop.foot_slip": 0.0,
 }
 """the run parameters of a stack base (``plant``: mujoco for a floating base, pinocchio otherwise)"""
 
@@ -62,7 +65,8 @@ EXPERIMENTS: dict[str, Experiment] = {
         {"limits.torque": False}, "hand"),
     "push": Experiment(
         "talos_stand", "a push on the standing Talos' pelvis (wbc experiment push)",
-        {"plant": "mujoco", "duration": 3.0, "push.frame": "base_link", "push.at": 0.5, "push.duration": 0.01}),
+        {"plant": "mujoco", "duration": 3.0, "push.frame": "base_link", "push.at": 0.5, "push.duration": 0.01,
+         "stop.foot_lift": 0.005, "stop.foot_slip": 0.005}),
 }
 """the experiments a sweep can start from (see the module docstring)"""
 
@@ -70,8 +74,8 @@ EXPERIMENTS: dict[str, Experiment] = {
 @dataclass(frozen=True)
 class Base:
     """The base of a sweep: the stack's data (robot path made absolute), the run settings, and what the
-    base controller told: whether the robot has a floating base, its frames and the unit of each task's
-    error (by task name, in stack order)."""
+    base controller told: whether the robot has a floating base, its frames, the unit of each task's
+    error (by task name, in stack order), and its robot file's ``feet``."""
 
     name: str
     stack_file: str
@@ -79,6 +83,7 @@ class Base:
     settings: dict[str, Any]
     floating: bool
     frames: tuple[str, ...]
+    feet: tuple[str, ...]
     units: dict[str, str]
     start_on_path: str | None = None
 
@@ -137,4 +142,5 @@ def read_base(node: Node) -> Base:
     label = " ".join(f"{k} {node.raw(k)}" for k in BASE_KEYS if node.has(k))
     units = {e.name: e.task.unit for e in ctrl.entries}
     frames = tuple(str(f.name) for f in ctrl.robot.model.frames)
-    return Base(label, str(path), stack, settings, ctrl.robot.floating_base, frames, units, start)
+    return Base(label, str(path), stack, settings, ctrl.robot.floating_base, frames, ctrl.robot.info.feet, units,
+                start)

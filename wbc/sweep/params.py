@@ -24,6 +24,9 @@ key                 meaning                                                     
 ``push.at``         when the push begins                                                s
 ``push.duration``   how long the impulse is spread over (a constant force)              s
 ``push.frame``      the frame pushed (Talos' pelvis: ``base_link``)
+``stop.foot_lift``  a sole (the robot file's ``feet``) this far above its start ends the   m
+                    run (``stopped``; 0: never)
+``stop.foot_slip``  a sole this far from its start horizontally ends the run (0: never)  m
 ==================  ==================================================================  ===========
 """
 
@@ -83,6 +86,10 @@ RUN_PARAMETERS: dict[str, RunParameter] = {p.key: p for p in (
     RunParameter("push.at", "when the push begins", "s", lambda v: check_number("push.at", v, allow_zero=True)),
     RunParameter("push.duration", "how long the push lasts", "s", lambda v: check_number("push.duration", v)),
     RunParameter("push.frame", "the frame pushed", "", _string("push.frame")),
+    RunParameter("stop.foot_lift", "a sole this far above its start ends the run", "m",
+                 lambda v: check_number("stop.foot_lift", v, allow_zero=True)),
+    RunParameter("stop.foot_slip", "a sole this far from its start ends the run", "m",
+                 lambda v: check_number("stop.foot_slip", v, allow_zero=True)),
 )}
 """the run's own parameters, by key (see the module docstring)"""
 
@@ -102,9 +109,10 @@ def check_key(key: object) -> str:
         raise ConfigurationError(f"a parameter is a dotted key path such as 'stack.0.hand.kp', got {key!r}")
     if key in RUN_PARAMETERS or key.split(".")[0] in STACK_KEYS:
         return key
-    if key.startswith("push."):
-        pushes = [k for k in RUN_PARAMETERS if k.startswith("push.")]
-        raise ConfigurationError(f"unknown push parameter {key!r}; valid ones are {', '.join(pushes)}")
+    group = key.split(".")[0]
+    if group in ("push", "stop"):
+        valid = [k for k in RUN_PARAMETERS if k.startswith(f"{group}.")]
+        raise ConfigurationError(f"unknown {group} parameter {key!r}; valid ones are {', '.join(valid)}")
     raise ConfigurationError(f"unknown parameter {key!r}: a parameter is a key path into the base stack (starting "
                              f"with one of {', '.join(STACK_KEYS)}) or one of the run's own: "
                              f"{', '.join(RUN_PARAMETERS)}")

@@ -8,9 +8,9 @@
   spreads over). Runs that failed are counted beside each box in the summary, not drawn: their error
   is over the ticks before they failed.
 - **Survival maps** (``survival.png``), when ``push.direction`` and ``push.impulse`` are axes: the share
-  of runs that survived (neither fell nor diverged, see :mod:`wbc.sweep.bases`) per direction and
-  impulse, one panel per combination of the other axes; the summary gives, per direction, the largest
-  impulse below which every run survived.
+  of runs that survived (ran to their end: no sole lifted or slid past the stop thresholds, no fall, no
+  divergence; see :mod:`wbc.sweep.bases`) per direction and impulse, one panel per combination of the
+  other axes; the summary gives, per direction, the largest impulse below which every run survived.
 
 The timing columns (tick time, wall time) are summarised once: they are this machine's speed while it
 ran, not results. Plots need matplotlib (``pip install 'wbc[experiments]'``); without it the summary
@@ -51,8 +51,8 @@ def _numeric(rows: Sequence[Row], key: str) -> bool:
 
 
 def _distinct(rows: Sequence[Row], key: str) -> list[Any]:
-    values = list(dict.fromkeys(r.get(key) for r in rows))
-    return sorted(values, key=lambda v: (v is None, v if _numeric([{"k": v}], "k") else str(v)))
+    """The values of ``key`` in the order of the rows (run order: the sweep file's order)."""
+    return list(dict.fromkeys(r.get(key) for r in rows))
 
 
 def _text(value: Any) -> str:
@@ -61,7 +61,7 @@ def _text(value: Any) -> str:
 
 def _panels(rows: Sequence[Row], keys: Sequence[str]) -> list[tuple[Any, ...]]:
     """The combinations of ``keys``' values that occur in ``rows`` (a linked axis gives only its own)."""
-    return sorted(dict.fromkeys(tuple(r.get(k) for k in keys) for r in rows), key=lambda p: [str(v) for v in p])
+    return list(dict.fromkeys(tuple(r.get(k) for k in keys) for r in rows))
 
 
 def _panel_title(keys: Sequence[str], values: Sequence[Any]) -> str:
@@ -142,7 +142,7 @@ def _draw_boxes(plt: Any, groups: dict[tuple[Any, ...], list[float]], panels: Se
                     positions.append(i + (j - (len(colours) - 1) / 2) * width)
             if data:
                 parts = ax.boxplot(data, positions=positions, widths=0.9 * width, patch_artist=True,
-                                   manage_ticks=False)
+                                   manage_ticks=False, medianprops={"color": "black"})
                 for box in parts["boxes"]:
                     box.set_facecolor(palette(j % 10))
                     box.set_alpha(0.7)
@@ -163,7 +163,7 @@ def _draw_boxes(plt: Any, groups: dict[tuple[Any, ...], list[float]], panels: Se
 
 
 def survived(row: Row) -> bool:
-    """A run survived: it neither fell nor diverged (nor failed in any other way)."""
+    """A run survived: it ran to its end (no stop, fall, divergence or error)."""
     return bool(row["ok"])
 
 
@@ -173,8 +173,9 @@ def _survival_section(rows: Sequence[Row], meta: dict[str, Any], plt: Any, folde
     panels = _panels(rows, others)
     directions, impulses = _distinct(rows, "push.direction"), _distinct(rows, "push.impulse")
     lines = ["## Survival: push direction [deg] x impulse [N s]", "",
-             "A run survives when it neither falls nor diverges. 'Survives up to' is the largest impulse below which "
-             "every run in that direction survived; 'first failure' the smallest impulse at which one did not.", ""]
+             "A run survives when it runs to its end: no sole lifted or slid past the stop thresholds, no fall, no "
+             "divergence. 'Survives up to' is the largest impulse below which every run in that direction survived; "
+             "'first failure' the smallest impulse at which one did not.", ""]
     share = np.full((len(panels), len(impulses), len(directions)), np.nan)
     for p, panel in enumerate(panels):
         lines += [f"### {_panel_title(others, panel)}", "", "| direction [deg] | survives up to [N s] | first failure "

@@ -17,7 +17,7 @@ failure       when
 diverged      the plant's state became non-finite (``diverged`` is true)
 rejected      the controller rejected the plant's state (``diverged`` is true)
 fell          a floating base dropped ``fall_drop`` below its start (``fell`` is true)
-stopped       a stop predicate ended the run
+stopped       a sole lifted or slid (``stop.foot_lift``, ``stop.foot_slip``; the reason says which)
 error         building or running it raised an exception (its type and message are the reason)
 crashed       the worker process died, or the engine lost the task (made by the engine)
 ============  ==================================================================================
@@ -43,11 +43,13 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
 from wbc.config import load_stack
 from wbc.controller import Controller, TickStatus
 from wbc.errors import ConfigurationError
-from wbc.sim import Event, Plant, Reason, Record, RunFailure, RunInterrupted, make_plant, run_closed_loop
+from wbc.robot import Robot
+from wbc.sim import Event, Plant, Reason, Record, RunFailure, RunInterrupted, Tick, make_plant, run_closed_loop
 from wbc.sweep.file import Sweep
 from wbc.sweep.params import RUN_PARAMETERS, apply
 
@@ -82,6 +84,31 @@ class Push:
         return Event(self.at, push, "push")
 
 
+class FeetWatch:
+    """A stop predicate: a sole (a frame of the robot file's ``feet``) more than ``lift`` [m] above where it
+    started, or more than ``slip`` [m] from it horizontally (0: not checked), ends the run; measured after
+    every step on a pinocchio data of its own."""
+
+    def __init__(self, robot: Robot, q0: npt.NDArray[np.float64], lift: float, slip: float) -> None:
+        self.model, self.data = robot.model, robot.model.createData()
+        self.feet = [(name, robot.frame_id(name)) for name in robot.info.feet]
+        self.lift, self.slip = lift, slip
+        self.start = self._positions(q0)
+
+    def _positions(self, q: npt.NDArray[np.float64]) -> list[npt.NDArray[np.float64]]:
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return [np.array(self.data.oMf[frame].translation) for _, frame in self.feet]
+
+    def __call__(self, tick: Tick) -> str | None:
+        for (name, _), now, start in zip(self.feet, self._positions(tick.q_next), self.start, strict=True):
+            rise, shift = float(now[2] - start[2]), float(np.linalg.norm((now - start)[:2]))
+            if self.lift and rise > self.lift:
+                return f"sole {name} lifted {1e3 * rise:.1f} mm"
+            if self.slip and shift > self.slip:
+                return f"sole {name} slid {1e3 * shift:.1f} mm"
+        return None
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """Everything one run needs (plain data: it is pickled to the worker that runs it)."""
@@ -97,6 +124,10 @@ class RunSpec:
     fall_drop: float
     push: Push | None
     start_on_path: str | None
+    foot_lift: float
+    """[m] a sole this far above its start stops the run (0: never)"""
+    foot_slip: float
+    """[m] a sole this far from its start horizontally stops the run (0: never)"""
     tasks: tuple[str, ...]
     """the base stack's task names (the ``rms:`` columns)"""
     keep_log: bool = False
@@ -135,7 +166,8 @@ def expand(sweep: Sweep) -> list[RunSpec]:
         options = {k: settings[k] for k in PLANT_OPTIONS if k in _plant_parameters(settings["plant"])}
         spec = dict(params=params, stack=apply(base.stack, values), plant=settings["plant"], plant_options=options,
                     duration=float(settings["duration"]), fall_drop=float(settings["fall_drop"]), push=push,
-                    start_on_path=base.start_on_path, tasks=tuple(base.units))
+                    start_on_path=base.start_on_path, foot_lift=float(settings["stop.foot_lift"]),
+                    foot_slip=float(settings["stop.foot_slip"]), tasks=tuple(base.units))
         digest = hashlib.sha256(json.dumps(spec, sort_keys=True, default=_plain).encode()).hexdigest()[:16]
         specs.append(RunSpec(index, digest, **spec, keep_log=sweep.log is not None))  # type: ignore[arg-type]
     return specs
@@ -172,6 +204,9 @@ def _conflict(settings: dict[str, Any], sweep: Sweep) -> tuple[str, str] | None:
             return "push.impulse", "a push needs push.frame, the frame to push (e.g. base_link)"
         if frame not in base.frames:
             return "push.frame", f"the robot has no frame {frame!r}"
+    for key in ("stop.foot_lift", "stop.foot_slip"):
+        if settings[key] and not base.feet:
+            return key, "the robot file names no feet (its key 'feet': the sole frames) to watch"
     return None
 
 
@@ -200,10 +235,12 @@ def _simulate(spec: RunSpec) -> Record:
     ctrl = load_stack(spec.stack)
     robot = ctrl.robot
     plant = make_plant(spec.plant, robot, dt=1.0 / ctrl.rate, **spec.plant_options)
+    q0 = robot.standing_start()
     qd0 = _start_velocity(ctrl, spec.start_on_path) if spec.start_on_path else None
     events = [spec.push.event()] if spec.push is not None else []
-    return run_closed_loop(ctrl, plant, spec.duration, robot.standing_start(), qd0, events=events,
-                           fall_drop=spec.fall_drop, meta={"sweep_run": spec.run_id})
+    stop = [FeetWatch(robot, q0, spec.foot_lift, spec.foot_slip)] if spec.foot_lift or spec.foot_slip else []
+    return run_closed_loop(ctrl, plant, spec.duration, q0, qd0, events=events, stop=stop, fall_drop=spec.fall_drop,
+                           meta={"sweep_run": spec.run_id})
 
 
 def _start_velocity(ctrl: Controller, name: str) -> npt.NDArray[np.float64]:
