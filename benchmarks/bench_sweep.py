@@ -5,8 +5,10 @@ Usage::
     python benchmarks/bench_sweep.py [--runs 40] [--duration 5] [--json out.json] [--skip-ray]
 
 The sweep: ``talos_arm_eight_M-1`` (Table 1's arm on the figure eight, pinocchio plant, 10 % model
-error), ``--duration`` simulated seconds a run (5 s: about 2 s of wall time here), over 4 metrics and
-``--runs / 4`` seeds. Each case runs it whole through :func:`wbc.sweep.run_sweep` into a fresh folder:
+error), ``--duration`` simulated seconds a run (5 s: about 2 s of wall time here), with the metrics
+``M^-2`` and ``M^-1`` and ``--runs / 2`` seeds. (With ``I`` or ``torque`` and the stack's torque limits
+the arm saturates and diverges in most runs: runs of 2 to 25 s, whose figures do not repeat from one
+process to the next, see tests/test_sweep.py.) Each case runs it whole through :func:`wbc.sweep.run_sweep` into a fresh folder:
 
 ``bare``
     every run's :func:`wbc.sweep.run_one` called in turn in this process (no engine, no table): the
@@ -49,21 +51,21 @@ description: bench_sweep.py's sweep
 base: {{stack: talos_arm_eight_M-1}}
 set: {{duration: {duration}, model_error: 0.1}}
 axes:
-  metric: [M^-2, M^-1, I, torque]
+  metric: [M^-2, M^-1]
   seed: {{from: 0, to: {last_seed}}}
 """
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", type=int, default=40, help="runs in the sweep, a multiple of 4 (default 40)")
+    parser.add_argument("--runs", type=int, default=40, help="runs in the sweep, an even number (default 40)")
     parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds a run (default 5)")
     parser.add_argument("--json", type=Path, help="also write every figure to this JSON file")
     parser.add_argument("--skip-ray", action="store_true", help="leave out the ray case")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     path = folder / "bench.yaml"
-    path.write_text(SWEEP.format(duration=args.duration, last_seed=max(1, args.runs // 4) - 1))
+    path.write_text(SWEEP.format(duration=args.duration, last_seed=max(1, args.runs // 2) - 1))
     sweep = load_sweep(path)
     n = sweep.size
     env = environment()

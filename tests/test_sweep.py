@@ -72,6 +72,7 @@ def test_shipped_sweeps_expand_to_their_grids() -> None:
     fast = next(s for s in specs if s.params["duration"] == 8.0)
     assert fast.stack["stack"][0][0]["target"]["period"] == 4.0 and fast.duration == 8.0
     assert fast.plant == "pinocchio" and fast.plant_options["friction"] == 0.5 and fast.start_on_path == "hand"
+    assert fast.armature == 0.1
     assert fast.stack["limits"] == {"torque": False}
     push = load_sweep(SHIPPED / "push_map.yaml")
     assert push.size == 2 * 8 * 10
@@ -139,6 +140,18 @@ def test_failing_runs_are_rows_with_a_reason(mixed_local: list[dict[str, Any]]) 
         assert row["ok"] and row["reason"] == "" and row["ticks"] == 300 and row["status:solved"] == 300
         assert 0 < row["rms:hand"] < 0.01 and row["torque_peak"] > 0 and row["tick_median_us"] > 0
         assert row["t_end"] == 0.3
+
+
+def test_the_table1_base_runs_what_the_experiment_runs() -> None:
+    from wbc.experiments.table1 import Table1Config, quick, run_table1
+
+    experiment = run_table1(quick(Table1Config(mink=False, perfect=False)), progress=False).main
+    rows = [run_one(spec).row for spec in expand(load_sweep(SWEEPS / "table1.yaml"))]
+    assert len(rows) == len(experiment.runs) == 6
+    for row in rows:
+        run = experiment.runs[(row["metric"], row["stack.0.hand.target.period"])]
+        assert row["ok"] and row["ticks"] == run.t.size == 1000
+        assert row["rms:hand"] == pytest.approx(run.rms_all, rel=1e-9)  # the whole run's RMS, as the sweep's
 
 
 def test_a_push_that_slides_a_sole_stops_the_run() -> None:

@@ -7,11 +7,11 @@ of :data:`EXPERIMENTS`, which brings its own stack and run settings; ``stack`` b
 experiment's stack and keeps the rest (``{experiment: push, stack: talos_balance}`` pushes Example 2).
 
 - ``table1`` is Sect. 4 / Table 1 as ``wbc experiment table1`` runs its three laws: the Talos arm's
-  hand on the 0.1 x 0.1 m figure eight (``tasks/talos_arm_eight_M-1.yaml``, no torque limits), 2 cycles
-  of the slow 8 s period (16 s), the plant pinocchio with 20 % mass and inertia error (seed 0) and
-  0.5 N m s/rad of friction, each run starting on the path (``qd0 = J^+ xd_d(0)``). Unlike the
-  experiment, the arm has no armature (a robot file has no key for it) and a run's RMS is over the
-  whole run (the experiment's skips the first cycle).
+  hand on the 0.1 x 0.1 m figure eight (``tasks/talos_arm_eight_M-1.yaml``, no torque limits), 0.1
+  kg m^2 of armature on every joint, 2 cycles of the slow 8 s period (16 s), the plant pinocchio with
+  20 % mass and inertia error (seed 0) and 0.5 N m s/rad of friction, each run starting on the path
+  (``qd0 = J^+ xd_d(0)``). Unlike the experiment's, a run's RMS is over the whole run (the
+  experiment's skips the first cycle).
 - ``push`` is ``wbc experiment push``'s run: ``talos_stand`` on MuJoCo, an impulse on the pelvis
   (``base_link``) spread over 10 ms, 0.5 s after the start, then 2.5 s more (3 s in all). As in the
   experiment, a run stops when a sole lifts or slides 5 mm (``stop.foot_lift``, ``stop.foot_slip``:
@@ -38,11 +38,12 @@ from wbc.sweep.params import apply
 BASE_KEYS = ("stack", "experiment")
 
 DEFAULTS: dict[str, Any] = {
-    "duration": 4.0, "model_error": 0.0, "friction": 0.0, "seed": 0, "fall_drop": FALL_DROP,
+    "duration": 4.0, "model_error": 0.0, "friction": 0.0, "seed": 0, "armature": None, "fall_drop": FALL_DROP,
     "push.impulse": 0.0, "push.direction": 0.0, "push.at": 0.5, "push.duration": 0.01, "push.frame": None,
     "stop.foot_lift": 0.0, "stop.foot_slip": 0.0,
 }
-"""the run parameters of a stack base (``plant``: mujoco for a floating base, pinocchio otherwise)"""
+"""the run parameters of a stack base (``plant``: mujoco for a floating base, pinocchio otherwise;
+``armature`` None: the robot file's)"""
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class Experiment:
 EXPERIMENTS: dict[str, Experiment] = {
     "table1": Experiment(
         "talos_arm_eight_M-1", "Table 1: the Talos arm's figure eight, imperfect model (wbc experiment table1)",
-        {"plant": "pinocchio", "duration": 16.0, "model_error": 0.2, "friction": 0.5, "seed": 0},
+        {"plant": "pinocchio", "duration": 16.0, "model_error": 0.2, "friction": 0.5, "seed": 0, "armature": 0.1},
         {"limits.torque": False}, "hand"),
     "push": Experiment(
         "talos_stand", "a push on the standing Talos' pelvis (wbc experiment push)",

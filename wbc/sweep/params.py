@@ -18,6 +18,8 @@ key                 meaning                                                     
 ``model_error``     the plant's mass and inertia error, drawn per body (pinocchio)      fraction
 ``friction``        the plant's viscous joint friction (pinocchio)                      N m s/rad
 ``seed``            the seed of the model-error draw (nothing else in a run is random)
+``armature``        rotor inertia (x gear ratio squared) on every actuated joint, the      kg m^2
+                    controller's model and the plant's alike (Talos' SRDF: 0.1)
 ``fall_drop``       a floating base this far below its start has fallen                 m
 ``push.impulse``    the impulse of a push on ``push.frame`` (0: no push; mujoco)         N s
 ``push.direction``  its horizontal direction, from +x (forward) towards +y (left)       deg
@@ -77,6 +79,8 @@ RUN_PARAMETERS: dict[str, RunParameter] = {p.key: p for p in (
     RunParameter("friction", "the plant's viscous joint friction", "N m s/rad",
                  lambda v: check_number("friction", v, allow_zero=True)),
     RunParameter("seed", "the seed of the model-error draw", "", lambda v: check_integer("seed", v)),
+    RunParameter("armature", "rotor inertia on every actuated joint, controller and plant", "kg m^2",
+                 lambda v: check_number("armature", v, allow_zero=True)),
     RunParameter("fall_drop", "a floating base this far below its start has fallen", "m",
                  lambda v: check_number("fall_drop", v)),
     RunParameter("push.impulse", "the impulse of the push", "N s",

@@ -124,6 +124,8 @@ class RunSpec:
     fall_drop: float
     push: Push | None
     start_on_path: str | None
+    armature: float | None
+    """[kg m^2] on every actuated joint of the controller's model, which the plant copies (None: the robot's)"""
     foot_lift: float
     """[m] a sole this far above its start stops the run (0: never)"""
     foot_slip: float
@@ -166,7 +168,8 @@ def expand(sweep: Sweep) -> list[RunSpec]:
         options = {k: settings[k] for k in PLANT_OPTIONS if k in _plant_parameters(settings["plant"])}
         spec = dict(params=params, stack=apply(base.stack, values), plant=settings["plant"], plant_options=options,
                     duration=float(settings["duration"]), fall_drop=float(settings["fall_drop"]), push=push,
-                    start_on_path=base.start_on_path, foot_lift=float(settings["stop.foot_lift"]),
+                    start_on_path=base.start_on_path, armature=settings["armature"],
+                    foot_lift=float(settings["stop.foot_lift"]),
                     foot_slip=float(settings["stop.foot_slip"]), tasks=tuple(base.units))
         digest = hashlib.sha256(json.dumps(spec, sort_keys=True, default=_plain).encode()).hexdigest()[:16]
         specs.append(RunSpec(index, digest, **spec, keep_log=sweep.log is not None))  # type: ignore[arg-type]
@@ -234,6 +237,8 @@ def run_one(spec: RunSpec) -> Outcome:
 def _simulate(spec: RunSpec) -> Record:
     ctrl = load_stack(spec.stack)
     robot = ctrl.robot
+    if spec.armature is not None:  # the controller's own model (robots load anew), before the plant copies it
+        robot.model.armature[robot.n_unactuated:] = spec.armature
     plant = make_plant(spec.plant, robot, dt=1.0 / ctrl.rate, **spec.plant_options)
     q0 = robot.standing_start()
     qd0 = _start_velocity(ctrl, spec.start_on_path) if spec.start_on_path else None
