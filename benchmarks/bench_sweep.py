@@ -8,7 +8,8 @@ The sweep: ``talos_arm_eight_M-1`` (Table 1's arm on the figure eight, pinocchio
 error), ``--duration`` simulated seconds a run (5 s: about 2 s of wall time here), with the metrics
 ``M^-2`` and ``M^-1`` and ``--runs / 2`` seeds. (With ``I`` or ``torque`` and the stack's torque limits
 the arm saturates and diverges in most runs: runs of 2 to 25 s, whose figures do not repeat from one
-process to the next, see tests/test_sweep.py.) Each case runs it whole through :func:`wbc.sweep.run_sweep` into a fresh folder:
+process to the next, see tests/test_sweep.py.) Each engine case runs it whole through
+:func:`wbc.sweep.run_sweep` into a fresh folder:
 
 ``bare``
     every run's :func:`wbc.sweep.run_one` called in turn in this process (no engine, no table): the
@@ -24,13 +25,16 @@ from the engine's start to its last run (what the sweep prints; the pool's worke
 this 2-core VM, the two slow each other down, and so does whatever else the VM runs); the engine's
 overhead per run, ``engine s * workers / runs - run s`` [s] and in % of the bare run: dispatch,
 pickling, the workers' start-up, idle slots at the end; ``start s``, ``total - engine`` (Ray's
-start-up). The tables of every case are compared with the bare runs' (timing columns left out).
+start-up); ``load``, the machine's 1-minute load average at the case's end (this case's own workers
+included: more than the workers means others were using the cores). The tables of every case are
+compared with the bare runs' (timing columns left out).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -77,7 +81,7 @@ def main() -> int:
     bare_total = time.perf_counter() - began
     bare = float(np.mean([r["wall_s"] for r in bare_rows]))
     cases: list[dict[str, Any]] = [{"case": "bare", "workers": 1, "total_s": bare_total, "engine_s": bare_total,
-                                    "run_s": bare, "differences": 0}]
+                                    "run_s": bare, "differences": 0, "load": os.getloadavg()[0]}]
     plans = [("local 1", "local", 1), ("local 2", "local", 2)] + ([] if args.skip_ray else [("ray 2", "ray", 2)])
     for label, engine, workers in plans:
         out = folder / label.replace(" ", "_")
@@ -87,7 +91,8 @@ def main() -> int:
         table = read_rows(out)
         diff = differences(table, bare_rows, ignore=TIMING_COLUMNS)
         cases.append({"case": label, "workers": workers, "total_s": total, "engine_s": result.wall_s,
-                      "run_s": float(np.mean([r["wall_s"] for r in table])), "differences": len(diff), "ok": result.ok})
+                      "run_s": float(np.mean([r["wall_s"] for r in table])), "differences": len(diff), "ok": result.ok,
+                      "load": os.getloadavg()[0]})
         print(f"{label}: {total:.1f} s, {len(diff)} differences from the bare runs", flush=True)
     rows = []
     for case in cases:
@@ -95,10 +100,11 @@ def main() -> int:
         case.update(runs_per_min=60 * n / case["engine_s"], overhead_s=per_run - case["run_s"],
                     overhead_pct=100 * (per_run - case["run_s"]) / bare, start_s=case["total_s"] - case["engine_s"])
         rows.append([case["case"], case["total_s"], case["engine_s"], case["runs_per_min"], f"{case['run_s']:.3f}",
-                     f"{case['overhead_s']:.3f}", f"{case['overhead_pct']:.1f}", case["start_s"], case["differences"]])
+                     f"{case['overhead_s']:.3f}", f"{case['overhead_pct']:.1f}", case["start_s"], f"{case['load']:.1f}",
+                     case["differences"]])
     print_table(f"{n} runs, bare run {bare:.2f} s mean (min {min(r['wall_s'] for r in bare_rows):.2f}, max "
                 f"{max(r['wall_s'] for r in bare_rows):.2f})",
-                ["case", "total s", "engine s", "runs/min", "run s", "overhead s/run", "overhead %", "start s",
+                ["case", "total s", "engine s", "runs/min", "run s", "overhead s/run", "overhead %", "start s", "load",
                  "differences"], rows)
     by = {c["case"]: c for c in cases}
     print(f"speed-up from 1 to 2 local workers: {by['local 1']['engine_s'] / by['local 2']['engine_s']:.2f}x")
