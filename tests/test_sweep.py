@@ -28,6 +28,7 @@ import pytest
 
 from wbc import cli
 from wbc.errors import ConfigurationError
+from wbc.sim import Record
 from wbc.sweep import expand, load_sweep, run_one, run_sweep, write_report
 from wbc.sweep.engines import LocalEngine
 from wbc.sweep.runs import TIMING_COLUMNS, Outcome, RunSpec
@@ -160,6 +161,18 @@ def test_a_push_that_slides_a_sole_stops_the_run() -> None:
     assert hard["failure"] == "stopped" and not hard["fell"] and not hard["diverged"]
     assert "sole" in hard["reason"] and ("slid" in hard["reason"] or "lifted" in hard["reason"])
     assert 50 < hard["ticks"] < 300 and hard["t_end"] == hard["ticks"] * 1e-3
+
+
+def test_full_logs_are_kept_when_the_file_asks(tmp_path: Path) -> None:
+    result = run_sweep(load_sweep(SWEEPS / "logged.yaml"), tmp_path, workers=1, progress=False)
+    assert result.complete and result.ok == 2
+    for row in read_rows(tmp_path):
+        assert row["log"] == f"logs/{row['index']:05d}_{row['run_id']}.csv"
+        record = Record.load(tmp_path / row["log"])
+        assert len(record) == row["ticks"] == 100 and "hand" in record.errors
+    meta = json.loads((tmp_path / "sweep.json").read_text())
+    assert meta["parameters"] == ["metric"] and meta["units"]["rms:hand"] == "m" and meta["log"] == "csv"
+    assert (tmp_path / "sweep.yaml").read_text() == (SWEEPS / "logged.yaml").read_text()
 
 
 def _crash_on_index_2(spec: RunSpec) -> Outcome:

@@ -31,6 +31,7 @@ the simulated time reached and ``wall_s`` [s] the run's wall time. The timing fi
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import inspect
 import itertools
@@ -38,7 +39,7 @@ import json
 import math
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -166,21 +167,20 @@ def expand(sweep: Sweep) -> list[RunSpec]:
             push = Push(settings["push.frame"], settings["push.at"], settings["push.impulse"],
                         settings["push.direction"], settings["push.duration"])
         options = {k: settings[k] for k in PLANT_OPTIONS if k in _plant_parameters(settings["plant"])}
-        spec = dict(params=params, stack=apply(base.stack, values), plant=settings["plant"], plant_options=options,
-                    duration=float(settings["duration"]), fall_drop=float(settings["fall_drop"]), push=push,
-                    start_on_path=base.start_on_path, armature=settings["armature"],
-                    foot_lift=float(settings["stop.foot_lift"]),
-                    foot_slip=float(settings["stop.foot_slip"]), tasks=tuple(base.units))
-        digest = hashlib.sha256(json.dumps(spec, sort_keys=True, default=_plain).encode()).hexdigest()[:16]
-        specs.append(RunSpec(index, digest, **spec, keep_log=sweep.log is not None))  # type: ignore[arg-type]
+        spec = RunSpec(index, "", params, apply(base.stack, values), settings["plant"], options,
+                       float(settings["duration"]), float(settings["fall_drop"]), push, base.start_on_path,
+                       settings["armature"], float(settings["stop.foot_lift"]), float(settings["stop.foot_slip"]),
+                       tuple(base.units), keep_log=sweep.log is not None)
+        specs.append(dataclasses.replace(spec, run_id=_digest(spec)))
     return specs
 
 
-def _plain(value: object) -> object:
-    """JSON for the digest: a push as its fields, a tuple as a list."""
-    if isinstance(value, Push):
-        return asdict(value)
-    raise TypeError(f"cannot digest {type(value).__name__}")
+def _digest(spec: RunSpec) -> str:
+    """The run's id: a digest of everything that makes the run (not its index, nor whether its log is kept)."""
+    fields = dataclasses.asdict(spec)
+    for key in ("index", "run_id", "keep_log"):
+        del fields[key]
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _plant_parameters(plant: str) -> set[str]:
