@@ -1,6 +1,6 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks | experiment | view``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment | view | sweep``; ``wbc COMMAND --help`` for each.
 Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -139,6 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--port", type=int, default=8000, help="the port (default 8000; 0: any free port)")
     view.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1, loopback)")
     view.add_argument("--robot", help="the robot (default: the log's own, which a CSV log does not keep)")
+    # wbc.sweep.cli parses its own options: '+' as the prefix lets '--resume', '--help', ... through to it
+    sweep = sub.add_parser("sweep", help="run a sweep file's grid of closed-loop runs (local processes or Ray) into "
+                           "one table; 'wbc sweep report DIR' plots it ('wbc sweep --help')", add_help=False,
+                           prefix_chars="+")
+    sweep.add_argument("args", nargs=argparse.REMAINDER, help="a sweep file and options, or 'report DIR'")
     return parser
 
 
@@ -394,8 +399,16 @@ def cmd_view(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``wbc sweep ARGS``: wbc.sweep.cli (imported now, not before) parses its own options."""
+    from wbc.sweep.cli import main as sweep_main
+
+    return sweep_main(args.args)
+
+
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
-            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "view": cmd_view}
+            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "view": cmd_view,
+            "sweep": cmd_sweep}
 
 
 if __name__ == "__main__":
