@@ -37,6 +37,7 @@ from wbc.errors import (
     ContactGoneWarning,
     FallbackWarning,
     TaskError,
+    as_array,
     check_choice,
     check_integer,
     check_number,
@@ -44,9 +45,11 @@ from wbc.errors import (
 )
 from wbc.floating import ForceRows, Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
+from wbc.muscles import muscle_hierarchy
 from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
-from wbc.robot import Robot, Terms
+from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
+from wbc.wrenches import WrenchReadings, check_wrenches, joint_torque
 
 Array = npt.NDArray[np.float64]
 
@@ -60,23 +63,30 @@ class StackEntry:
     level: int
     weight: float
     enabled: bool = True
+    started: bool = False
+    """the entry has acted in a build since it was added or last enabled (its start checks passed)"""
 
 
 class _LevelRows:
     """One level's rows at a tick, as its tasks hand them over (:meth:`Task.contribute`): the motion rows
-    ``A qdd = b`` with their weights, and the force tasks with theirs."""
+    ``A qdd = b`` with their weights, the force tasks with theirs, and the presses of the force-controlling
+    tasks (:meth:`wbc.tasks.base.LevelRows.add_press`)."""
 
-    __slots__ = ("forces", "motion")
+    __slots__ = ("forces", "motion", "presses")
 
     def __init__(self) -> None:
         self.motion: list[tuple[TaskRows, float]] = []
         self.forces: list[tuple[ForceTask, float]] = []
+        self.presses: list[tuple[int, Array, bool]] = []
 
     def add_motion(self, rows: TaskRows, weight: float) -> None:
         self.motion.append((rows, weight))
 
     def add_force(self, task: ForceTask, weight: float) -> None:
         self.forces.append((task, weight))
+
+    def add_press(self, frame: int, reaction: Array, modelled: bool) -> None:
+        self.presses.append((frame, reaction, modelled))
 
 
 class TickStatus(enum.Enum):
@@ -102,7 +112,9 @@ _TICK_STATUS = {
 
 class TickResult(NamedTuple):
     """``u`` (shape ``(nu,)``, always finite), ``status``, the resulting ``qdd`` for the model,
-    the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message.
+    the per-level residual ``||A_i qdd - b_i||`` (weighted rows), the QP count and a message; ``space``
+    says what ``u`` is: joint torques [N m], or a muscle robot's muscle forces [N] (the joints then feel
+    ``D u``).
 
     On a floating base ``qdd``, the residuals and ``forces`` come from the QP; after a fallback they
     are not known (the contact forces that ``u`` would produce need a solve), so ``qdd`` and the
@@ -116,6 +128,8 @@ class TickResult(NamedTuple):
     message: str
     forces: dict[str, Array] = {}  # noqa: RUF012 -- read-only default of a NamedTuple
     """floating base: each contact's force (wrench) in its frame [N, N m]"""
+    space: ActuatorSpace = ActuatorSpace.JOINT
+    """the actuator space of ``u``: :attr:`~wbc.robot.ActuatorSpace.JOINT` or ``MUSCLE``"""
 
 
 class TickProblem(NamedTuple):
@@ -130,6 +144,14 @@ class TickProblem(NamedTuple):
     """floating base: where ``qdd`` and the contact forces sit in the QP's ``x = (qdd, f)``, and the map
     ``tau = T x + t0``. (``u1`` is the joint-space command before the contacts' static share is
     subtracted; the QP's reference torque is ``u1 - J_{c,a}^T f_0``.)"""
+    F: Array | None = None
+    """the model force ``F = -(C + G) + sum_k J_k^T f_k`` [N m] of eq. (32) (:mod:`wbc.wrenches`): the measured
+    wrenches and the reactions the stack's presses expect; None: ``-terms.h``, no external wrench"""
+
+    @property
+    def model_force(self) -> Array:
+        """``F`` of every law this tick (``-terms.h`` without external wrenches)."""
+        return -self.terms.h if self.F is None else self.F
 
 
 class Controller:
@@ -142,7 +164,8 @@ class Controller:
         :meth:`add_contact` (see :mod:`wbc.floating`); on a fixed base over ``u``.
     metric:
         ``"M^-2"``, ``"M^-1"``, ``"I"``, ``"torque"``, an SPD ``(nu, nu)`` matrix,
-        or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`).
+        or a callable ``terms -> matrix`` (see :mod:`wbc.metrics`); default ``"M^-1"``, and ``"I"`` (eq. 22's)
+        for a muscle robot, whose metric weighs its muscle forces.
     solver:
         The QP backend that finds the active set where inequalities bind (every answer is the exact solve
         of :mod:`wbc.cascade`): ``"daqp"`` (default), ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<backend>"``;
@@ -163,21 +186,40 @@ class Controller:
         status ``deadline`` instead of running on (the cascade checks the clock between its steps, and
         DAQP is given the time left: a tick ends within about one exact solve of the budget); the
         count is :attr:`deadline_misses`.
+    tone:
+        A muscle robot's tone [N], one number or one per muscle (>= 0): the co-contraction the metric pulls
+        the muscle forces toward, projected on the null space of ``D`` (it makes no torque; see
+        :mod:`wbc.muscles`). A muscle robot's forces are always bounded, ``0 <= f <= f_max``.
+
+    **External wrenches.** ``build``, ``solve``, ``tick`` and ``oracle`` take ``f_ext``, the measured wrenches
+    ``{frame: (f, tau)}`` the environment exerts on the robot (world axes, at the frame's origin, [N, N m];
+    :mod:`wbc.wrenches`). They enter the model force of every law, ``F = -(C + G) + sum J^T f`` (eq. 32), and
+    the tasks that read them (:class:`~wbc.tasks.Impedance`); :attr:`sensed_frames` names the frames the stack
+    reads, which :func:`wbc.sim.run_closed_loop` measures on its plant.
     """
 
     def __init__(
         self,
         robot: Robot,
-        metric: MetricSpec = "M^-1",
+        metric: MetricSpec | None = None,
         solver: str = "daqp",
         cascade: str = "gauss",
         torque_limits: bool = False,
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
         deadline: float | None = None,
+        tone: npt.ArrayLike | None = None,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
         check_solver(solver)
+        if metric is None:
+            metric = "M^-1" if robot.muscles is None else "I"
+        if robot.muscles is not None and torque_limits:
+            raise ConfigurationError(f"{robot.name} is moved by muscles: its limits are the muscles' 0 <= f <= f_max, "
+                                     "always imposed; torque_limits applies to joint motors (leave it off)")
+        if robot.muscles is None and tone is not None:
+            raise ConfigurationError(f"tone is the co-contraction of a muscle robot's muscles; {robot.name} has joint "
+                                     "motors (leave tone unset)")
         if solver == "oracle" and torque_limits:
             raise ConfigurationError(
                 "solver 'oracle' (the closed form) cannot express torque limits; "
@@ -198,6 +240,11 @@ class Controller:
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
         self.deadline_misses = 0
         """ticks that ran out of their time budget"""
+        self.tone = _check_tone(robot, tone)
+        """a muscle robot's tone [N], one per muscle (empty for joint motors)"""
+        self.simulation: object | None = None
+        """how a stack file says to simulate this stack (:class:`wbc.sim.setup.Simulation`, set by
+        :func:`wbc.load_stack`); the controller itself never reads it"""
         self._active_sets = ActiveSets()
         self._backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
@@ -205,7 +252,7 @@ class Controller:
         self.joint_space: JointCommand | None = None
         self.compensate = False
         nu = robot.nu
-        self._zero_u = np.zeros(nu)
+        self._zero_u = np.zeros(robot.nj)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
 
     @property
@@ -250,11 +297,24 @@ class Controller:
         return self._entry(name).task
 
     def enable(self, name: str) -> None:
+        """Bring the task back into the solve; it starts at the next :meth:`build` (which runs its start checks,
+        :meth:`~wbc.tasks.base.StackTask.check_start`, e.g. a hybrid task's distance to its surface)."""
         self._entry(name).enabled = True
 
     def disable(self, name: str) -> None:
         """Leave the task in the stack but out of the solve until :meth:`enable`."""
-        self._entry(name).enabled = False
+        entry = self._entry(name)
+        entry.enabled = False
+        entry.started = False
+
+    @property
+    def sensed_frames(self) -> tuple[str, ...]:
+        """The frames whose measured wrench (``f_ext``) the enabled tasks read, each once, in stack order."""
+        frames: list[str] = []
+        for entry in self._entries.values():
+            if entry.enabled:
+                frames += [f for f in entry.task.sensed_frames() if f not in frames]
+        return tuple(frames)
 
     @property
     def entries(self) -> list[StackEntry]:
@@ -341,8 +401,9 @@ class Controller:
 
     # -- one tick --------------------------------------------------------
     def joint_space_command(self, terms: Terms, t: float) -> Array:
-        """``u1`` at this tick, shape ``(nu,)`` (on a floating base: with the actuated part of ``C + G``;
-        :func:`wbc.floating.floating_hierarchy` subtracts the contacts' static share)."""
+        """``u1`` at this tick, joint torques of shape ``(nv - n_unactuated,)`` (on a floating base: with the
+        actuated part of ``C + G``; :func:`wbc.floating.floating_hierarchy` subtracts the contacts' static
+        share). The presses of force-controlling tasks are added by :meth:`build` (eq. 40)."""
         u1 = self._zero_u if self.joint_space is None else self.joint_space.compute(terms, t)
         if not self.compensate:
             return u1
@@ -365,37 +426,74 @@ class Controller:
         contact-force tasks only has no rows here: they act on the forces, see :mod:`wbc.floating`)."""
         return [_stacked(level.motion, self.robot.nv) for level in self.level_rows(terms, t)]
 
-    def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickProblem:
-        """Assemble the tick's problem without solving it (see :class:`TickProblem`)."""
+    def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> TickProblem:
+        """Assemble the tick's problem without solving it (see :class:`TickProblem`); ``f_ext`` the measured
+        external wrenches (:mod:`wbc.wrenches`). Every input is checked before anything changes."""
         t = check_real("t", t, "s")
-        terms = self.robot.terms(q, qd)
+        wrenches = check_wrenches(self.robot, f_ext)
+        terms = self.robot.terms(q, qd, wrenches)
+        self._start_entries(terms, t)
         if self._contacts:
             self._drop_finished_contacts(t)
         rows = self.level_rows(terms, t)
         nv = self.robot.nv
         task_levels = [_stacked(level.motion, nv) for level in rows]
         u1 = self.joint_space_command(terms, t)
+        h, u1 = self._external(terms, rows, u1)
+        F = None if h is terms.h else -h
         N = self.metric.matrix(terms)
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             hierarchy, layout = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
-                force_levels=force_rows,
+                force_levels=force_rows, h=h,
             )
-            return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
-        Minv, h = terms.Minv, terms.h
+            return TickProblem(terms, task_levels, u1, N, hierarchy, layout, F)
+        if self.robot.muscles is not None:
+            hierarchy = muscle_hierarchy(terms, task_levels, h, N, self.metric.factor(terms), u1, self.tone)
+            return TickProblem(terms, task_levels, u1, N, hierarchy, None, F)
+        Minv = terms.Minv
         levels = []
         for A, b in task_levels:
             E = A @ Minv
             levels.append(Level(E, b + E @ h))
         hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.factor(terms))
-        return TickProblem(terms, task_levels, u1, N, hierarchy)
+        return TickProblem(terms, task_levels, u1, N, hierarchy, None, F)
 
-    def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:
+    def _start_entries(self, terms: Terms, t: float) -> None:
+        """Run the start checks of the enabled entries that have not acted since they were added or enabled
+        (all of them, before any is marked started: a failing check changes nothing)."""
+        fresh = [e for e in self._entries.values() if e.enabled and not e.started]
+        for entry in fresh:
+            entry.task.check_start(terms, t)
+        for entry in fresh:
+            entry.started = True
+
+    def _external(self, terms: Terms, rows: list[_LevelRows], u1: Array) -> tuple[Array, Array]:
+        """The model's ``h - sum J^T f`` (eq. 32) and ``u1`` with the presses (eq. 40) at this tick.
+
+        A press (a force-controlling task, :meth:`~wbc.tasks.base.LevelRows.add_press`) adds ``-J^T w`` to
+        ``u1``: the robot pushes so that the environment can push back with ``w``. A modelled press puts
+        that reaction ``w`` into the model in place of any measured wrench at its frame; every other
+        measured wrench enters the model as it was measured. ``terms.h`` itself when nothing is external."""
+        presses = [press for level in rows for press in level.presses]
+        if not presses and not terms.wrenches:
+            return terms.h, u1
+        modelled = {frame for frame, _, is_modelled in presses if is_modelled}
+        external = [(frame, w) for frame, w in terms.wrenches.items() if frame not in modelled]
+        external += [(frame, w) for frame, w, is_modelled in presses if is_modelled]
+        torque = joint_torque(terms, external)
+        h = terms.h if torque is None else terms.h - torque
+        pushed = joint_torque(terms, [(frame, w) for frame, w, _ in presses])
+        if pushed is not None:
+            u1 = u1 - pushed[self.robot.n_unactuated:]
+        return h, u1
+
+    def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> TickResult:
         """Solve one tick; the command is always finite (fallback and status on failure)."""
         start = time.perf_counter()
-        return self.solve_problem(self.build(q, qd, t), start)
+        return self.solve_problem(self.build(q, qd, t, f_ext), start)
 
     def solve_problem(self, problem: TickProblem, start: float | None = None) -> TickResult:
         """Solve a problem made by :meth:`build` (build and solve are separate steps, so that a tick
@@ -421,52 +519,59 @@ class Controller:
             status = _TICK_STATUS[result.status]
             residuals = result.residuals  # E x - e of each level is A qdd - b
         forces: dict[str, Array] = {}
+        robot = self.robot
+        F = problem.model_force
         if status is TickStatus.DEADLINE:
             self.deadline_misses += 1
         if status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
             u = self.fallback_command(terms)
-            qdd = np.full(self.robot.nv, np.nan) if layout is not None else terms.Minv @ (u - terms.h)
+            qdd = np.full(robot.nv, np.nan) if layout is not None else terms.Minv @ (robot.joint_torques(u) + F)
             residuals = None if layout is None else np.full(len(problem.task_levels), np.nan)
         elif layout is not None:
             u, qdd = layout.tau(x), layout.qdd(x)
             forces = {name: x[s] for name, s in layout.forces}
         else:
             u = x
-            qdd = terms.Minv @ (u - terms.h)
+            if robot.muscles is not None and self.backend is not None:
+                u = robot.muscles.pull(x)  # met to round-off (FEASIBILITY): no muscle is ever asked to push
+            qdd = terms.Minv @ (robot.joint_torques(u) + F)
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
-        return TickResult(u, status, qdd, residuals, qp_count, message, forces)
+        return TickResult(u, status, qdd, residuals, qp_count, message, forces, robot.actuator_space)
 
-    def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
-        """The motor command ``u`` [N m], shape ``(nu,)``, never NaN.
+    def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> Array:
+        """The motor command ``u``, shape ``(nu,)``, never NaN: joint torques [N m], or a muscle robot's
+        muscle forces [N] (:attr:`TickResult.space`). ``f_ext``: the measured external wrenches
+        (:mod:`wbc.wrenches`), optional.
 
         A failed solve returns :meth:`fallback_command` and emits a
         :class:`~wbc.errors.FallbackWarning`; :meth:`solve` gives the status.
         """
-        result = self.solve(q, qd, t)
+        result = self.solve(q, qd, t, f_ext)
         if result.status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
             warnings.warn(f"wbc: tick at t={t} fell back to G(q) - d M qd ({result.status.value}): {result.message}",
                           FallbackWarning, stacklevel=2)
         return result.u
 
-    def oracle(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
+    def oracle(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> Array:
         """The closed form for the same stack, metric, cascade and state (no inequalities): the motor
-        command ``u`` (on a floating base, ``tau`` of the equality-constrained closed form)."""
-        problem = self.build(q, qd, t)
+        command ``u`` (on a floating base, ``tau`` of the equality-constrained closed form; for muscles,
+        their forces without the bounds ``0 <= f <= f_max``, which may be negative)."""
+        problem = self.build(q, qd, t, f_ext)
         x = self._closed_form(problem)
         return x if problem.layout is None else problem.layout.tau(x)
 
     def _closed_form(self, problem: TickProblem) -> Array:
-        """Fixed base: the paper's laws in ``u``. Floating base: the equality-constrained closed form
-        of the hierarchy in ``x = (qdd, f)`` (:func:`wbc.oracle.hierarchy_closed_form`)."""
+        """Fixed base: the paper's laws in ``u``. Floating base and muscles: the equality-constrained closed form
+        of the hierarchy in ``x = (qdd, f)`` or the muscle forces (:func:`wbc.oracle.hierarchy_closed_form`)."""
         terms = problem.terms
-        if problem.layout is not None:
+        if problem.layout is not None or self.robot.muscles is not None:
             h = problem.hierarchy
             eq = (h.equality.E, h.equality.e) if h.equality is not None else None
             return closed_form.hierarchy_closed_form(h.cost, h.reference, eq, h.levels, self.cascade)
         law = closed_form.gauss_cascade if self.cascade == "gauss" else closed_form.lexicographic_cascade
-        return law(terms.M, -terms.h, problem.task_levels, problem.metric, problem.u1)
+        return law(terms.M, problem.model_force, problem.task_levels, problem.metric, problem.u1)
 
     def task_errors(self, problem: TickProblem, result: TickResult, t: float) -> dict[str, float]:
         """The error norm of every enabled entry at a solved tick (:meth:`StackTask.error_at`): a motion
@@ -487,12 +592,31 @@ class Controller:
 
     def fallback_command(self, terms: Terms) -> Array:
         """``G(q) - d M qd``: gravity compensation and inertia-scaled damping, within the torque limits
-        (on a floating base, its actuated part)."""
+        (on a floating base, its actuated part; for muscles, the forces in ``[0, f_max]`` whose torque is
+        nearest it)."""
         k = self.robot.n_unactuated
         u: Array = (terms.g - self.fallback_damping * (terms.M @ terms.qd))[k:]
+        if self.robot.muscles is not None:
+            return self.robot.muscles.forces_for(u)
         if self.torque_limits:
             u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
         return u
+
+
+def _check_tone(robot: Robot, tone: npt.ArrayLike | None) -> Array:
+    """``tone`` as one force >= 0 per muscle [N] (zeros when None; empty for a robot without muscles)."""
+    if robot.muscles is None:
+        return np.zeros(0)
+    nm = robot.muscles.count
+    if tone is None:
+        return np.zeros(nm)
+    arr = np.atleast_1d(as_array("tone", tone, ConfigurationError))
+    if arr.shape == (1,):
+        arr = np.full(nm, arr[0])
+    if arr.shape != (nm,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigurationError(f"tone must be one force >= 0 [N] or {nm} of them (one per muscle: "
+                                 f"{', '.join(robot.muscles.names)}), got {tone!r}")
+    return arr
 
 
 def _stacked(rows: list[tuple[TaskRows, float]], nv: int) -> tuple[Array, Array]:

@@ -93,6 +93,11 @@ class TaskError(WbcError, ValueError):
     """A task is misconfigured (no target, wrong target shape, ...)."""
 
 
+class ContactNotMade(TaskError):
+    """Force control was asked to start with its frame farther from its surface than allowed; the message
+    gives the distance, the bound and what to do."""
+
+
 class FallbackWarning(UserWarning):
     """A tick could not be solved and the documented fallback command was returned."""
 

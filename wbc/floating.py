@@ -123,6 +123,7 @@ def floating_hierarchy(
     torque_limit: Array | None,
     carry_weight: bool = False,
     force_levels: list[list[ForceRows]] | None = None,
+    h: Array | None = None,
 ) -> tuple[Hierarchy, Layout]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 
@@ -130,7 +131,8 @@ def floating_hierarchy(
     and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
     (gravity compensation with the contacts carrying the static share). ``force_levels[i]`` are
     the contact-force tasks of level ``i`` with their weights: rows ``sqrt(w) f_c = sqrt(w) f_ref``
-    stacked under the level's motion rows (none for a contact not active at this tick).
+    stacked under the level's motion rows (none for a contact not active at this tick). ``h`` is the model's
+    ``C + G - sum J^T f_ext`` with the external wrenches (:mod:`wbc.wrenches`); default ``terms.h``.
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
@@ -147,7 +149,8 @@ def floating_hierarchy(
     n, nf = start, start - nv
     Jc = np.vstack(jacobians) if jacobians else np.zeros((0, nv))
     drift = np.concatenate(drifts) if drifts else np.zeros(0)
-    M, h = terms.M, terms.h
+    M = terms.M
+    h = terms.h if h is None else h
     f0 = static_share(Jc[:, :k], h[:k], np.concatenate(weights) if weights else np.zeros(0))
     T = np.empty((nu, n))
     T[:, :nv] = M[k:]

@@ -12,6 +12,10 @@ callable    ``f(terms) -> (nu, nu)`` SPD array  re-checked every tick
 ==========  =================================  ==============================
 
 Units: ``N`` weighs torques, so ``u^T N u`` is in ``[N m]^2 [N]`` (the metric's units).
+
+A muscle robot's command is its muscle forces (:mod:`wbc.muscles`): ``N`` weighs them, ``(nm, nm)``;
+``I`` gives eq. (22), ``torque`` is ``diag(f_max^-2)`` (the load shared by the muscles' strength), and the
+inertia metrics, which weigh joint torques, do not apply.
 On a floating base, ``M^-1`` is replaced by ``S M^-1 S^T``, the block of the
 inverse inertia seen by the actuated joints (``S`` selects them); on a fixed
 base ``S = I`` and the two coincide.
@@ -67,6 +71,11 @@ class Metric:
             if spec not in METRIC_NAMES:
                 raise UnknownChoiceError("metric", spec, [*METRIC_NAMES, "an SPD matrix", "a callable"])
             self.name = spec
+            if robot.muscles is not None and spec in ("M^-2", "M^-1"):
+                raise MetricError(
+                    f"metric {spec!r} weighs joint torques by the inertia; {robot.name}'s command is its "
+                    f"{robot.nu} muscle forces: use 'I' (eq. 22), 'torque' (diag(f_max^-2), the load shared by the "
+                    f"muscles' strength) or a ({robot.nu}, {robot.nu}) SPD matrix")
             if spec == "I":
                 self._constant = np.eye(nu)
             elif spec == "torque":

@@ -11,7 +11,9 @@ matrix square roots on purpose: they are the specification, not the fast path.
   recursive null-space projector, the ``N``-norm resolving the freedom left
 - specialised laws: eq. (18) :func:`inverse_dynamics`, eq. (22)
   :func:`overactuated_inverse_dynamics`, eq. (29) :func:`resolved_acceleration`,
-  eq. (30) :func:`operational_space`, eq. (31) :func:`identity_metric_law`
+  eq. (30) :func:`operational_space`, eq. (31) :func:`identity_metric_law`; with contact (eq. 32):
+  impedance, eq. (36) :func:`impedance_separation` and eq. (38) :func:`impedance_consistent`;
+  hybrid position/force, eq. (42) :func:`hybrid_position_force`
 
 Levels are given highest priority FIRST (the paper numbers the highest LAST).
 """
@@ -111,11 +113,20 @@ def inverse_dynamics(M: Array, h: Array, b: Array) -> Array:
     return M @ b + h
 
 
-def overactuated_inverse_dynamics(M: Array, h: Array, D: Array, b: Array) -> Array:
+def overactuated_inverse_dynamics(M: Array, h: Array, D: Array, b: Array, f1: Array | None = None) -> Array:
     """Eq. (22): actuators ``D u = M qdd + h`` (e.g. muscle pairs, eq. 20) give
-    ``u = D^+ M b + D^+ (C + G)``."""
+    ``u = D^+ M b + D^+ (C + G)``; with a reference ``f1`` of the actuators (e.g. a muscle tone) its part in
+    the null space of ``D`` is added, ``+ (I - D^+ D) f1`` (Prop. 3 over ``u`` with ``N = I``: ``A = I``
+    fixes ``D u``, and ``f1`` only chooses among the ``u`` that make it).
+
+    The paper's intermediate eq. (21), ``u = M~^1/2 (A M~^-1/2)^+ (...)`` with ``M~ = D^+ M``, is not
+    well formed as printed (``D^+ M`` is ``nm x nv``, it has no square root); eq. (22) is what the
+    minimum of ``||u||^2`` subject to ``D u = M b + C + G`` is, and what this function returns."""
     Dp = pinv(D)
-    return Dp @ M @ b + Dp @ h
+    u = Dp @ M @ b + Dp @ h
+    if f1 is not None:
+        u = u + f1 - Dp @ (D @ f1)
+    return np.asarray(u)
 
 
 def resolved_acceleration(M: Array, h: Array, J: Array, b: Array, u0: Array) -> Array:
@@ -142,6 +153,78 @@ def identity_metric_law(M: Array, h: Array, J: Array, b: Array, u1: Array) -> Ar
     P = pinv(JMi)
     n = M.shape[0]
     return P @ (b + JMi @ h) + (np.eye(n) - P @ JMi) @ u1
+
+
+# -- constrained manipulators (Sect. 3.3): the contact wrench in the model, eq. (32) ---------------------------
+#
+# With a measured wrench ``f`` [N, N m] the environment exerts on the robot at the end effector (world axes,
+# at its origin), the model is ``M qdd + h = u + J^T f``, i.e. ``F = -(C + G) + J^T f`` (eq. 32 with
+# ``F_C = -f``, the wrench the robot exerts). Impedance (eq. 33) asks the end effector to behave as
+# ``M_d (xdd - xdd_d) + D_d (xd - xd_d) + P_d (x - x_d) = f``: the task (eq. 34) is
+# ``A = M_d J``, ``b = f + M_d (xdd_d - Jdot qd) + D_d (xd_d - J qd) + P_d (x_d - x)``. (As printed, eq. 34
+# carries ``F_C`` and ``M_d xdd_d`` with the opposite signs of its own eq. 33; these follow eq. 33.) Its
+# desired end-effector acceleration is ``a = xdd_d + M_d^-1 (f + D_d (xd_d - J qd) + P_d (x_d - x))``.
+
+
+def impedance_separation(M: Array, h: Array, J: Array, drift: Array, M_d: Array, D_d: Array, P_d: Array,
+                         error: Array, velocity_error: Array, acceleration: Array, f: Array, u0: Array) -> Array:
+    """Eq. (36), ``N = M^-2``, ``u1 = C + G + u0``, the wrench ``f`` in the model (eq. 32):
+
+    ``u = M J^+ (a - Jdot qd) + C + G + M (I - J^+ J) M^-1 u0 - M J^+ J M^-1 J^T f``
+
+    with ``a`` the desired acceleration above (``(M_d J)^+ = J^+ M_d^-1``, ``J`` of full row rank). The last
+    term is the model's ``J^T f`` that the kinematic metric hands to the task; the rest of ``J^T f``,
+    ``(I - J^+ J) M^-1 J^T f``, moves the null space: a push on the hand swings the arm's redundancy. With
+    ``f = 0`` it is eq. (36) as printed (up to eq. 34's signs). ``error = x_d (-) x``,
+    ``velocity_error = xd_d - J qd``, ``acceleration = xdd_d``, ``drift = Jdot qd``."""
+    Jp = pinv(J)
+    Minv = np.linalg.inv(M)
+    a = acceleration + np.linalg.solve(M_d, f + D_d @ velocity_error + P_d @ error)
+    n = M.shape[0]
+    return np.asarray(M @ Jp @ (a - drift) + h + M @ (np.eye(n) - Jp @ J) @ Minv @ u0 - M @ Jp @ J @ Minv @ J.T @ f)
+
+
+def impedance_consistent(M: Array, h: Array, J: Array, drift: Array, M_d: Array, D_d: Array, P_d: Array,
+                         error: Array, velocity_error: Array, acceleration: Array, f: Array, u0: Array) -> Array:
+    """Eq. (38), ``N = M^-1`` (dynamically consistent), ``u1 = C + G + u0``, the wrench ``f`` in the model:
+
+    ``u = J^T L (a - Jdot qd) + C + G + (I - J^T L J M^-1) u0 - J^T f``, ``L = (J M^-1 J^T)^-1``,
+
+    derived from eq. (37) with ``(M_d J M^-1/2)^+ = M^-1/2 J^T L M_d^-1``. The whole ``J^T f`` is
+    handed to the task: a push on the hand does not move the null space. As printed, eq. (38) carries
+    eq. (36)'s ``M J^+`` in its drift and null-space terms and drops ``M_d xdd_d``; the derivation from
+    eq. (37), which the generic law (eq. 12) reproduces, has ``J^T L`` there."""
+    Minv = np.linalg.inv(M)
+    L = np.linalg.inv(J @ Minv @ J.T)
+    a = acceleration + np.linalg.solve(M_d, f + D_d @ velocity_error + P_d @ error)
+    n = M.shape[0]
+    return np.asarray(J.T @ L @ (a - drift) + h + (np.eye(n) - J.T @ L @ J @ Minv) @ u0 - J.T @ f)
+
+
+def hybrid_position_force(M: Array, h: Array, A: Array, b: Array, N: Array, J_phi: Array, lam: Array, u0: Array,
+                          reaction: bool = True) -> Array:
+    """Eq. (42): the constraint and motion rows ``A qdd = b`` (eqs. 39, 41) and the force through the joint
+    space, ``u1 = C + G + u0 + J_phi^T lam`` (eq. 40; ``lam`` the force the robot exerts along the rows
+    ``J_phi``, so pressing into a surface of outward unit normal ``n`` with ``F_d`` is ``J_phi = n^T J``,
+    ``lam = -F_d``). With ``D = A M^-1 N^-1/2``:
+
+    - ``reaction=False``, eq. (42) as printed, the model without the contact (``F = -(C + G)``):
+      ``u = C + G + N^-1/2 D^+ b + N^-1/2 (I - D^+ D) N^1/2 (J_phi^T lam + u0)``. The force is projected on the
+      null space of the rows; when they include the constraint (``J_phi`` in the row space of ``A``) and
+      ``N = M^-1``, nothing of it is left: the arm does not press.
+    - ``reaction=True``, the model in contact (eq. 32 with ``F_C = J_phi^T lam``: the surface pushes back with
+      what the robot presses, ``F = -(C + G) - J_phi^T lam``), so ``F + u1 = u0``:
+      ``u = C + G + N^-1/2 D^+ b + J_phi^T lam + N^-1/2 (I - D^+ D) N^1/2 u0``. The whole ``J_phi^T lam`` is
+      pressed; the surface holds the rows' constraint, so its reaction is ``lam`` (the rows are met with it).
+    """
+    N_h, N_ih = spd_sqrt(N)
+    D = A @ np.linalg.inv(M) @ N_ih
+    Dp = pinv(D)
+    free = np.eye(M.shape[0]) - Dp @ D
+    u = h + N_ih @ Dp @ b
+    if reaction:
+        return np.asarray(u + J_phi.T @ lam + N_ih @ free @ N_h @ u0)
+    return np.asarray(u + N_ih @ free @ N_h @ (J_phi.T @ lam + u0))
 
 
 # -- any hierarchy without inequalities (floating base) ---------------------------------------

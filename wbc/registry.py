@@ -1,4 +1,5 @@
-"""One registry per kind of thing a stack file names by ``type``: tasks, trajectories, contacts, joint spaces.
+"""One registry per kind of thing a stack file names by ``type``: tasks, trajectories, contacts, joint spaces,
+surfaces.
 
 A registered class declares, in its own body, everything the YAML layer, the command line and the docs
 need (the recipe is in ``CONTRIBUTING.md``):
@@ -134,6 +135,8 @@ TASKS = Registry("task type")
 TRAJECTORIES = Registry("trajectory type")
 CONTACTS = Registry("contact type")
 JOINT_SPACES = Registry("joint_space type")
+SURFACES = Registry("surface type")
+"""the constraints a hybrid position/force task moves on (:mod:`wbc.surfaces`)"""
 
 
 def parameter_names(cls: Registered) -> tuple[str, ...]:

@@ -12,16 +12,21 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
+from wbc.errors import ConfigurationError, FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
 from wbc.tolerances import UNIT_QUATERNION
+
+if TYPE_CHECKING:
+    from wbc.muscles import Muscles
 
 Array = npt.NDArray[np.float64]
 
@@ -39,11 +44,23 @@ def is_floating_base(model: pin.Model) -> bool:
     return bool(model.njoints > 1 and model.joints[1].shortname() == FREE_FLYER)
 
 
+class ActuatorSpace(enum.Enum):
+    """What a robot's motor command ``u`` is (:attr:`Robot.actuator_space`, :attr:`wbc.TickResult.space`)."""
+
+    JOINT = "joint"
+    """``u`` is the actuated joints' torques [N m] (forces [N] on prismatic joints), shape ``(nv - n_unactuated,)``"""
+    MUSCLE = "muscle"
+    """``u`` is the muscles' forces [N], shape ``(nm,)``, ``0 <= u <= f_max``; the joints feel ``D u``
+    (:mod:`wbc.muscles`)"""
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
     a floating base stands on (``feet``), the simulator's contact boxes under frames (None: not
-    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`)."""
+    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`); and
+    what :func:`wbc.robots.dump_robot` needs to write the file back: the joints kept (None: all), the SRDF and
+    its reference configuration, the added frames (``{name: {parent, translation, rpy}}``)."""
 
     description: str = ""
     end_effector: str | None = None
@@ -51,6 +68,10 @@ class RobotInfo:
     feet: tuple[str, ...] = ()
     contact_boxes: dict[str, HalfSizes] | None = None
     urdf: Path | None = None
+    joints: tuple[str, ...] | None = None
+    srdf: Path | None = None
+    reference: str | None = None
+    frames: dict[str, dict[str, object]] = field(default_factory=dict)
 
 
 class Robot:
@@ -67,6 +88,9 @@ class Robot:
         Rest configuration, shape ``(nq,)``; defaults to ``pin.neutral(model)``.
     info:
         Description and end-effector frame, as read from a robot file.
+    muscles:
+        A fixed-base robot actuated by muscles (:class:`wbc.muscles.Muscles`): its command is then the
+        muscle forces (``nu = nm``, :attr:`actuator_space` ``MUSCLE``, :attr:`effort_limit` their ``f_max``).
     """
 
     def __init__(
@@ -75,6 +99,7 @@ class Robot:
         name: str = "robot",
         q_rest: npt.ArrayLike | None = None,
         info: RobotInfo | None = None,
+        muscles: Muscles | None = None,
     ) -> None:
         self.model = model
         self.info = info if info is not None else RobotInfo()
@@ -86,15 +111,27 @@ class Robot:
         self.nv = model.nv
         # a free flyer has 6 velocity coordinates, none actuated
         self.n_unactuated = 6 if self.floating_base else 0
-        self.nu = self.nv - self.n_unactuated
+        self.nj = self.nv - self.n_unactuated
+        """the number of actuated joint coordinates: the size of a joint-space command ``u1``"""
         first = 2 if self.floating_base else 1
         self.joint_names: tuple[str, ...] = tuple(model.names[i] for i in range(first, model.njoints))
         self.frame_names: tuple[str, ...] = tuple(f.name for f in model.frames)
         self._frame_ids = {name_: i for i, name_ in enumerate(self.frame_names)}
-        self.S: Array = np.hstack([np.zeros((self.nu, self.n_unactuated)), np.eye(self.nu)])
-        """Actuation selection matrix, shape ``(nu, nv)``: ``qd_actuated = S qd``."""
-        self.effort_limit: Array = np.array(model.effortLimit[self.n_unactuated :], dtype=float)
-        """Torque limits of the actuated joints [N m or N], shape ``(nu,)``."""
+        self.S: Array = np.hstack([np.zeros((self.nj, self.n_unactuated)), np.eye(self.nj)])
+        """Actuation selection matrix, shape ``(nv - n_unactuated, nv)``: ``qd_actuated = S qd``."""
+        if muscles is not None and (self.floating_base or muscles.D.shape[0] != self.nv):
+            raise ConfigurationError(f"muscles act on a fixed-base robot's nv = {self.nv} joints; {name} has a "
+                                     f"{'floating' if self.floating_base else 'fixed'} base and D has "
+                                     f"{muscles.D.shape[0]} rows")
+        self.muscles: Muscles | None = muscles
+        """the muscles of a muscle robot (None: the joints are its actuators)"""
+        self.actuator_space = ActuatorSpace.JOINT if muscles is None else ActuatorSpace.MUSCLE
+        self.nu = self.nj if muscles is None else muscles.count
+        """the size of the motor command ``u``: the actuated joints, or the muscles"""
+        self.effort_limit: Array = (np.array(model.effortLimit[self.n_unactuated :], dtype=float) if muscles is None
+                                    else muscles.f_max.copy())
+        """Limits of the command [N m or N], shape ``(nu,)``: the actuated joints' torque limits, or the muscles'
+        ``f_max``."""
         self.weight = float(pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear))
         """The robot's weight ``m |g|`` [N]."""
         self.velocity_limit: Array = np.array(model.velocityLimit[self.n_unactuated :], dtype=float)
@@ -105,13 +142,31 @@ class Robot:
         self._zero_v = np.zeros(self.nv)
 
     @classmethod
-    def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None) -> Robot:
+    def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None,
+                       muscles: Muscles | None = None) -> Robot:
         """Wrap a pinocchio model built in code (e.g. ``pin.buildSampleModelManipulator()``)."""
-        return cls(model, name=name, q_rest=q_rest)
+        return cls(model, name=name, q_rest=q_rest, muscles=muscles)
+
+    @property
+    def actuator_names(self) -> tuple[str, ...]:
+        """The names of the command's entries: the actuated velocity coordinates, or the muscles."""
+        if self.muscles is not None:
+            return self.muscles.names
+        names: list[str] = []
+        for j in range(2 if self.floating_base else 1, self.model.njoints):
+            joint = str(self.model.names[j])
+            nv = int(self.model.nvs[j])
+            names += [joint] if nv == 1 else [f"{joint}:{i}" for i in range(nv)]
+        return tuple(names)
+
+    def joint_torques(self, u: Array) -> Array:
+        """The actuated joints' torques [N m] of a command ``u``: ``u`` itself, or ``D u`` for muscles."""
+        return u if self.muscles is None else self.muscles.torques(u)
 
     def __repr__(self) -> str:
         base = "floating" if self.floating_base else "fixed"
-        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, nu={self.nu}, base={base})"
+        muscles = "" if self.muscles is None else f", muscles={self.muscles.count}"
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, nu={self.nu}, base={base}{muscles})"
 
     # -- names -----------------------------------------------------------
     def frame_id(self, name: str) -> int:
@@ -190,8 +245,9 @@ class Robot:
         return q, speed * rng.uniform(-1.0, 1.0, self.nv)
 
     # -- the tick --------------------------------------------------------
-    def terms(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> Terms:
-        """Run the one pinocchio pass of a tick and return its :class:`Terms`.
+    def terms(self, q: npt.ArrayLike, qd: npt.ArrayLike, wrenches: dict[int, Array] | None = None) -> Terms:
+        """Run the one pinocchio pass of a tick and return its :class:`Terms` (with the tick's measured
+        ``wrenches``, ``{frame index: wrench}`` as :func:`wbc.wrenches.check_wrenches` makes them).
 
         ``computeAllTerms`` gives ``M``, ``h = C + G``, ``G``, the joint
         Jacobians, the CoM and its Jacobian; ``forwardKinematics`` with
@@ -211,7 +267,7 @@ class Robot:
                                "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g)
+        return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g, wrenches=wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
@@ -238,10 +294,14 @@ class Terms:
     (a floating base with a diagonal metric never needs ``Minv``).
     """
 
-    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot")
+    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot",
+                 "wrenches")
 
-    def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array) -> None:
+    def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array,
+                 wrenches: dict[int, Array] | None = None) -> None:
         self.robot = robot
+        self.wrenches: dict[int, Array] = {} if wrenches is None else wrenches
+        """the measured external wrenches of this tick, ``{frame index: (f, tau)}`` (see :mod:`wbc.wrenches`)"""
         self.q = q
         self.qd = qd
         self.M = M
@@ -251,6 +311,11 @@ class Terms:
         self._jacobians: dict[int, Array] = {}
         self._com_drift: Array | None = None
         self._centroidal_drift: Array | None = None
+
+    def wrench(self, frame: int) -> Array | None:
+        """The measured wrench the environment exerts on the robot at frame ``frame`` (by index): ``(f [N],
+        tau [N m])`` about its origin, world axes (:mod:`wbc.wrenches`); None when none was measured there."""
+        return self.wrenches.get(frame)
 
     @property
     def Minv(self) -> Array:  # noqa: N802 (the maths name, as M and h)

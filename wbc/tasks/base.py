@@ -59,6 +59,12 @@ class LevelRows(Protocol):
     def add_force(self, task: ForceTask, weight: float) -> None:
         """Rows ``f_c = f_ref`` of a force task, assembled where the force variables are known."""
 
+    def add_press(self, frame: int, reaction: Array, modelled: bool) -> None:
+        """A task controlling a force at ``frame`` (by index): the robot presses so that the environment pushes
+        back with the wrench ``reaction`` (on the robot, world axes, at the frame's origin [N, N m]); the
+        joint-space command gets ``-J^T reaction`` (eq. 40). ``modelled``: the model's force ``F`` expects that
+        reaction (eq. 32 with the contact force the task makes), in place of a measured wrench at the frame."""
+
 
 ForceReadings = Mapping[str, tuple[Array, Array]]
 """each contact's force at a tick and its static share, ``{contact: (f, f_0)}``, in the contact frame"""
@@ -101,6 +107,14 @@ class StackTask(ABC):
     def acts_on_contact(self, name: str) -> bool:
         """True for a task on the force of contact ``name``."""
         return False
+
+    def sensed_frames(self) -> tuple[str, ...]:
+        """The frames whose measured external wrench (``f_ext``, :mod:`wbc.wrenches`) this task reads."""
+        return ()
+
+    def check_start(self, terms: Terms, t: float) -> None:  # noqa: B027 (most tasks start anywhere)
+        """Check that the task can start acting in this state (called at the first build after it is added or
+        enabled; raising leaves it not started, and the build changes nothing)."""
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> StackTask:

@@ -204,7 +204,7 @@ class GravityCompensation(JointCommand):
     parameters = ()
 
     def bind(self, robot: Robot) -> None:
-        self._zero = np.zeros(robot.nu)
+        self._zero = np.zeros(robot.nj)
 
     def compute(self, terms: Terms, t: float) -> Array:
         return self._zero
