@@ -7,6 +7,8 @@ from wbc.tasks.base import ForceTask, JointCommand, Task, TaskRows
 from wbc.tasks.com import CoM
 from wbc.tasks.force import ContactForce
 from wbc.tasks.frame import FrameOrientation, FramePose, FramePosition
+from wbc.tasks.hybrid import HybridForce
+from wbc.tasks.impedance import Impedance
 from wbc.tasks.joint import GravityCompensation, JointTrajectory, Posture, RestPosture
 from wbc.tasks.momentum import AngularMomentum
 
@@ -19,6 +21,8 @@ __all__ = [
     "FramePose",
     "FramePosition",
     "GravityCompensation",
+    "HybridForce",
+    "Impedance",
     "JointCommand",
     "JointTrajectory",
     "Posture",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TypeAlias
+
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
@@ -23,6 +25,11 @@ from wbc.trajectories import (
 )
 
 FRAME = Param("frame", "frame name")
+POSE_TARGET = Param("target", "{position: trajectory, rotation: rotation}", "m, rad",
+                    {"position": "initial", "rotation": "initial"})
+
+PoseTarget: TypeAlias = pin.SE3 | npt.ArrayLike | tuple[Trajectory | npt.ArrayLike, npt.ArrayLike]
+"""a pose target: a ``pin.SE3``, a 4x4 homogeneous matrix, or ``(position trajectory or vector, 3x3 rotation)``"""
 
 
 def _as_trajectory(target: Trajectory | npt.ArrayLike, dim: int) -> Trajectory:
@@ -30,6 +37,37 @@ def _as_trajectory(target: Trajectory | npt.ArrayLike, dim: int) -> Trajectory:
     if traj.dim != dim:
         raise ShapeError(f"a position target must have {dim} components, got {traj.dim}")
     return traj
+
+
+def pose_target(target: PoseTarget) -> tuple[Trajectory, ConstantRotation]:
+    """The position trajectory and the rotation of a pose target (see :data:`PoseTarget`), both checked."""
+    if isinstance(target, pin.SE3):
+        position, rotation = target.translation, target.rotation
+    elif isinstance(target, tuple):
+        if len(target) != 2:
+            raise ShapeError(f"a pose target pair is (position, rotation), got {len(target)} items")
+        position, rotation = target
+    else:
+        T = np.array(as_array("a pose target", target, ShapeError))
+        if T.shape != (4, 4):
+            raise ShapeError(f"a pose target must be a pin.SE3, a 4x4 matrix or a pair, got shape {T.shape}")
+        position, rotation = T[:3, 3], T[:3, :3]
+    trajectory = _as_trajectory(position, 3)
+    orientation = rotation if isinstance(rotation, ConstantRotation) else ConstantRotation(rotation)
+    return trajectory, orientation
+
+
+def read_pose_target(node: Node, context: BuildContext) -> tuple[Trajectory, ConstantRotation]:
+    """A task's ``target: {position, rotation}`` (each ``initial`` by default: the frame's pose at ``q_rest``)."""
+    placement = _placement(node, context)
+    target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
+    return (read_target(target, "position", TargetContext(3, np.array(placement.translation))),
+            read_rotation(target, "rotation", np.array(placement.rotation)))
+
+
+def pose_target_spec(position: Trajectory | None, rotation: ConstantRotation | None) -> dict[str, object]:
+    """The YAML form of a pose target that :func:`read_pose_target` reads back."""
+    return {"position": target_spec(position), "rotation": rotation_spec(rotation)}
 
 
 def rotation_error(R_d: Array, R: Array) -> Array:
@@ -200,22 +238,10 @@ class FramePose(FrameTask):
         self._position.bind(robot)
         self._orientation.bind(robot)
 
-    def set_target(self, target: pin.SE3 | npt.ArrayLike | tuple[Trajectory, npt.ArrayLike]) -> None:
+    def set_target(self, target: PoseTarget) -> None:
         """An SE3 / 4x4 pose, or ``(position trajectory or vector, 3x3 rotation)``; both parts are checked
         before either is changed (a rejected target leaves the task as it was)."""
-        if isinstance(target, pin.SE3):
-            position, rotation = target.translation, target.rotation
-        elif isinstance(target, tuple):
-            if len(target) != 2:
-                raise ShapeError(f"a pose target pair is (position, rotation), got {len(target)} items")
-            position, rotation = target
-        else:
-            T = np.array(as_array("a pose target", target, ShapeError))
-            if T.shape != (4, 4):
-                raise ShapeError(f"a pose target must be a pin.SE3, a 4x4 matrix or a pair, got shape {T.shape}")
-            position, rotation = T[:3, 3], T[:3, :3]
-        trajectory = _as_trajectory(position, 3)
-        orientation = rotation if isinstance(rotation, ConstantRotation) else ConstantRotation(rotation)
+        trajectory, orientation = pose_target(target)
         self._position.set_target(trajectory)
         self._orientation.set_target(orientation)
 
@@ -233,17 +259,13 @@ class FramePose(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FramePose:
-        placement = _placement(node, context)
-        task = cls(node.string("frame"), node.gain("kp", 6), node.gain("kd", 6))
-        target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
-        task.set_target((read_target(target, "position", TargetContext(3, np.array(placement.translation))),
-                         read_rotation(target, "rotation", np.array(placement.rotation)).rotation))
+        task = cls(node.string("frame", required=True), node.gain("kp", 6), node.gain("kd", 6))
+        task.set_target(read_pose_target(node, context))
         return task
 
     def to_spec(self) -> dict[str, object]:
-        position, rotation = self.target
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
-                "target": {"position": target_spec(position), "rotation": rotation_spec(rotation)}}
+                "target": pose_target_spec(*self.target)}
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         """``A = J`` (6 rows), ``b`` the position and the orientation attractors stacked (one Jacobian,
