@@ -7,3 +7,7 @@ joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, p
 q_rest: {panda_joint1: 0.0, panda_joint2: -0.785, panda_joint3: 0.0, panda_joint4: -2.356,
          panda_joint5: 0.0, panda_joint6: 1.571, panda_joint7: 0.785}
 end_effector: panda_hand
+# a wiping pad at the fingertips, 10.34 cm beyond the flange (Franka's fingertip TCP), its z axis turned back to
+# the hand so that a MuJoCo contact box under it (bottom face on the frame's origin) is the pad's contact face
+frames:
+  panda_pad: {parent: panda_hand, translation: [0.0, 0.0, 0.1034], rpy: [3.141592653589793, 0.0, 0.0]}

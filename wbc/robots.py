@@ -15,6 +15,8 @@ A robot YAML file says which URDF to load and how::
     frames:                                   # optional, frames added to the model (OP_FRAME)
       left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}  # [m], rpy [rad] optional
     contact_boxes: {left_sole_link: [0.085, 0.025, 0.005]}  # optional, MuJoCo sole boxes (hx, hy, hz) [m]
+    muscles:                                  # optional (fixed base): the actuators are muscles, not the joints
+      - {name: shoulder_flexor, f_max: 800, moment_arms: {shoulder: 0.04}}   # [N], {joint: arm [m]}
 
 Relative ``urdf``/``srdf`` paths are looked up next to the YAML file first,
 then in example-robot-data's ``share/example-robot-data/robots`` folder.
@@ -41,14 +43,15 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import FrameNotFound, JointNotFound, RobotNotFound
+from wbc.errors import ConfigurationError, FrameNotFound, JointNotFound, RobotNotFound
+from wbc.muscles import muscles_spec, read_muscles
 from wbc.robot import HalfSizes, Robot, RobotInfo
 from wbc.spec import Node, is_number, kind_text, read_file
 from wbc.tolerances import UNIT_QUATERNION
 
 ROBOT_KEYS = (
     "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "feet",
-    "frames", "contact_boxes",
+    "frames", "contact_boxes", "muscles",
 )
 FRAME_KEYS = ("parent", "translation", "rpy")
 """Keys of an entry of a robot file's ``frames``: ``parent`` and ``translation`` required, ``rpy`` optional."""
@@ -132,13 +135,15 @@ def robot_from_yaml(path: Path) -> Robot:
     except (RuntimeError, ValueError) as exc:
         raise spec.error("urdf", f"pinocchio cannot read {urdf}: {exc}") from None
     q_ref = pin.neutral(full)
+    srdf, reference = None, None
     if spec.has("srdf"):
-        pin.loadReferenceConfigurations(full, str(_resolve(spec, "srdf")), False)
+        srdf = _resolve(spec, "srdf")
+        pin.loadReferenceConfigurations(full, str(srdf), False)
         if spec.has("reference"):
             refs = {e.key(): np.array(e.data()) for e in full.referenceConfigurations}
-            q_ref = refs[spec.choice("reference", sorted(refs), what="SRDF reference configuration")]
-    if spec.has("frames"):
-        _add_frames(full, spec)
+            reference = spec.choice("reference", sorted(refs), what="SRDF reference configuration")
+            q_ref = refs[reference]
+    frames = _add_frames(full, spec) if spec.has("frames") else {}
     model = full
     first = 2 if base == "floating" else 1
     all_joints = [str(full.names[i]) for i in range(first, full.njoints)]
@@ -150,7 +155,13 @@ def robot_from_yaml(path: Path) -> Robot:
         lock = [full.getJointId(j) for j in all_joints if j not in keep]
         model = pin.buildReducedModel(full, lock, q_ref)
         q_ref = _restrict(full, model, q_ref)
-    robot = Robot(model, name=spec.string("name", path.stem), q_rest=q_ref)
+    name = spec.string("name", path.stem)
+    muscles = None
+    if spec.has("muscles"):
+        if base == "floating":
+            raise spec.error("muscles", "muscles act on a fixed-base robot's joints; this robot has base: floating")
+        muscles = read_muscles(spec, [str(model.names[j]) for j in range(1, model.njoints)], model.nv)
+    robot = Robot(model, name=name, q_rest=q_ref, muscles=muscles)
     _apply_q_rest(robot, spec)
     info = RobotInfo(
         description=spec.string("description", ""),
@@ -159,6 +170,10 @@ def robot_from_yaml(path: Path) -> Robot:
         urdf=urdf,
         feet=tuple(_frame(spec, "feet", robot, name) for name in spec.strings("feet") or ()),
         contact_boxes=_contact_boxes(spec, robot) if spec.has("contact_boxes") else None,
+        joints=tuple(keep) if keep is not None else None,
+        srdf=srdf,
+        reference=reference,
+        frames=frames,
     )
     robot.info = info
     return robot
@@ -186,8 +201,10 @@ def _numbers(node: Node, key: str, value: object, size: int, what: str) -> npt.N
     return np.atleast_1d(np.asarray(value, dtype=float))
 
 
-def _add_frames(model: pin.Model, spec: Node) -> None:
-    """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring)."""
+def _add_frames(model: pin.Model, spec: Node) -> dict[str, dict[str, object]]:
+    """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring);
+    returns them, ``{name: {parent, translation, rpy}}``."""
+    added: dict[str, dict[str, object]] = {}
     frames = spec.raw("frames")
     if not isinstance(frames, dict):
         raise spec.error("frames", f"must be a mapping {{name: {{parent: frame, translation: [x, y, z]}}}}, got "
@@ -207,6 +224,8 @@ def _add_frames(model: pin.Model, spec: Node) -> None:
         placement = model.frames[parent_id].placement * pin.SE3(pin.rpy.rpyToMatrix(rpy), translation)
         model.addFrame(pin.Frame(str(name), model.frames[parent_id].parentJoint, parent_id, placement,
                                  pin.FrameType.OP_FRAME))
+        added[str(name)] = {"parent": parent, "translation": translation.tolist(), "rpy": rpy.tolist()}
+    return added
 
 
 def _apply_q_rest(robot: Robot, spec: Node) -> None:
@@ -255,3 +274,42 @@ def _restrict(full: pin.Model, reduced: pin.Model, q_full: npt.NDArray[np.float6
         i, k = reduced.idx_qs[j], full.idx_qs[jf]
         q[i : i + reduced.nqs[j]] = q_full[k : k + full.nqs[jf]]
     return np.asarray(q, dtype=float)
+
+
+def dump_robot(robot: Robot) -> dict[str, object]:
+    """The robot file of ``robot`` as a mapping (the format of the module docstring) that :func:`load_robot` of
+    a file of it reads back into the same model, rest posture, frames, contact boxes and muscles. Paths are
+    absolute. Only a robot loaded from a robot file can be written (:attr:`RobotInfo.urdf` and the rest)."""
+    info = robot.info
+    if info.urdf is None or info.source is None:
+        raise ConfigurationError(f"robot {robot.name!r} was not loaded from a robot file; only those can be written "
+                                 "back to one")
+    out: dict[str, object] = {"name": robot.name}
+    if info.description:
+        out["description"] = info.description
+    out["urdf"] = str(info.urdf)
+    out["base"] = "floating" if robot.floating_base else "fixed"
+    if info.joints is not None:
+        out["joints"] = list(info.joints)
+    if info.srdf is not None:
+        out["srdf"] = str(info.srdf)
+        if info.reference is not None:
+            out["reference"] = info.reference
+    if info.frames:
+        out["frames"] = {name: dict(frame) for name, frame in info.frames.items()}
+    model = robot.model
+    q_rest: dict[str, object] = {}
+    for j in range(1, model.njoints):
+        i, n = int(model.idx_qs[j]), int(model.nqs[j])
+        values = [float(v) for v in robot.q_rest[i : i + n]]
+        q_rest[str(model.names[j])] = values[0] if n == 1 else values
+    out["q_rest"] = q_rest
+    if info.end_effector is not None:
+        out["end_effector"] = info.end_effector
+    if info.feet:
+        out["feet"] = list(info.feet)
+    if info.contact_boxes is not None:
+        out["contact_boxes"] = {name: list(sizes) for name, sizes in info.contact_boxes.items()}
+    if robot.muscles is not None:
+        out["muscles"] = muscles_spec(robot.muscles, robot.joint_names)
+    return out
