@@ -25,8 +25,9 @@ from wbc.controller import Controller, TickStatus
 from wbc.errors import FallbackWarning, UnknownChoiceError, WbcError
 from wbc.metrics import METRIC_NAMES
 from wbc.qp.backends import SOLVER_NAMES, check_solver
-from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, TRAJECTORIES, Param, Registry
+from wbc.registry import CONTACTS, JOINT_SPACES, SURFACES, TASKS, TRAJECTORIES, Param, Registry
 from wbc.robots import load_robot, shipped_robots
+from wbc.sim.setup import Simulation
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -174,15 +175,21 @@ def _load(args: argparse.Namespace) -> Controller:
     return config.load_stack(args.stack, overrides=overrides)
 
 
+def _simulation(ctrl: Controller) -> Simulation:
+    """The stack file's ``simulation`` key (the defaults when it has none)."""
+    return ctrl.simulation if isinstance(ctrl.simulation, Simulation) else Simulation()
+
+
 def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
-    """``--plant``, or the default for the robot; a floating base on pinocchio is refused (it has no floor)."""
+    """``--plant``, or the stack file's plant, or the default for the robot; a floating base on pinocchio is
+    refused (it has no floor)."""
     name: str | None = getattr(args, "plant", None)
     if ctrl.robot.floating_base:
         if name == "pinocchio":
             raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
                                      f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
         return "mujoco"
-    return name or "pinocchio"
+    return _simulation(ctrl).plant_name(ctrl.robot, name)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -195,6 +202,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
     command = ctrl.joint_space
     space = "none (u1 = 0)" if command is None else command.type_name
     print(f"  joint space: {space}{', with C + G compensation' if ctrl.compensate else ''}")
+    if robot.muscles is not None:
+        print(f"  actuation: {robot.muscles.count} muscles ({', '.join(robot.muscles.names)}), command = muscle forces "
+              f"[N], 0 <= f <= f_max, tone {ctrl.tone.tolist()} N")
+    simulation = _simulation(ctrl)
+    if ctrl.simulation is not None:
+        print(f"  simulation: plant {simulation.plant_name(robot)}, options {simulation.options or 'none'}, "
+              f"{len(simulation.pushes)} push(es)")
+    if ctrl.sensed_frames:
+        print(f"  reads the external wrench (f_ext) at: {', '.join(ctrl.sensed_frames)}")
     for name, contact in ctrl.contacts.items():
         print(f"  contact {name}: {contact.type_name} on {contact.frame}, mu {contact.mu:g}, "
               f"f_z in [{contact.f_min:g}, {contact.f_max:g}] N")
@@ -231,6 +247,7 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         ("trajectories", TRAJECTORIES, "trajectory types (a target may also be a plain vector, or 'initial' / 'rest')"),
         ("contacts", CONTACTS, "contact types (each also takes: name)"),
         ("joint_space", JOINT_SPACES, "joint_space types (each also takes: compensate, default true)"),
+        ("surfaces", SURFACES, "surface types (a hybrid_force task's surface)"),
     ]
     data: dict[str, Any] = {"top-level keys": [{"name": p.name, "kind": p.kind, "unit": p.unit,
                                                 "default": None if p.required else p.default}
@@ -254,10 +271,13 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 def _run(ctrl: Controller, plant_name: str, duration: float, log: Path | None, progress: bool,
          **options: Any) -> tuple[Any, str | None]:
     """A closed loop of ``ctrl`` on a fresh plant: the record and, for a run that ended early,
-    why (its record is then the ticks done). It starts at ``q_rest``, a floating base on its feet."""
-    from wbc.sim import RunFailure, make_plant, run_closed_loop
+    why (its record is then the ticks done). It starts at ``q_rest``, a floating base on its feet; the stack
+    file's ``simulation`` gives the plant's options (for its own plant) and the pushes."""
+    from wbc.sim import RunFailure, run_closed_loop
 
-    plant = make_plant(plant_name, ctrl.robot, dt=1.0 / ctrl.rate)
+    simulation = _simulation(ctrl)
+    plant = simulation.make_plant(ctrl.robot, 1.0 / ctrl.rate, plant_name)
+    options.setdefault("events", simulation.events())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FallbackWarning)
         try:
@@ -285,7 +305,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         text.append(f"  {name:<24} RMS error " + ("n/a (never measured: disabled, or its contact was never in force)"
                                                   if rms is None else f"{rms:.4g} {unit}"))
     if summary["ticks"]:
-        text += [f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {summary['torque_peak_joint']})",
+        peak = "muscle force peak |u|" if ctrl.robot.muscles is not None else "torque peak |u|"
+        unit = "N" if ctrl.robot.muscles is not None else "N m"
+        text += [f"  {peak} {summary['torque_peak']:.4g} {unit} ({summary['torque_peak_joint']})",
                  f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
                  "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
     if summary["status"].get(TickStatus.LEAST_SQUARES.value):
@@ -343,11 +365,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     worst = {"gap": 0.0, "t": 0.0, "limited": 0}
 
     def against_oracle(tick: Tick) -> None:
-        u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t)
+        f_ext = {frame: tick.problem.terms.wrenches[robot.frame_id(frame)] for frame in ctrl.sensed_frames
+                 if robot.frame_id(frame) in tick.problem.terms.wrenches}
+        u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t, f_ext)
         if tick.result.status is TickStatus.FALLBACK:
             return
         if ctrl.torque_limits and np.any(np.abs(u_ref) > robot.effort_limit):
             worst["limited"] += 1  # the oracle cannot honour the limits: not a like-for-like tick
+            return
+        if robot.muscles is not None and np.any((u_ref < 0) | (u_ref > robot.effort_limit)):
+            worst["limited"] += 1  # the closed form asks a muscle to push (or beyond f_max): bounds active
             return
         gap = float(np.max(np.abs(u - u_ref)) / max(1.0, float(np.max(np.abs(u_ref)))))
         if gap > worst["gap"]:
@@ -361,7 +388,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 "ticks_with_active_limits": limited}
     _emit(args, data_out, [
         f"{args.stack}: {ctrl.solver} vs oracle over {steps} ticks: largest |u_qp - u_oracle| / max(1, |u_oracle|) = "
-        f"{worst['gap']:.3e} at t = {worst['t']:.3f} s" + (f" ({limited} ticks with active torque limits left out)"
+        f"{worst['gap']:.3e} at t = {worst['t']:.3f} s" + (f" ({limited} ticks with active limits left out)"
                                                             if limited else "")])
     return EXIT_OK
 

@@ -11,6 +11,8 @@ levels (highest priority first), each a list of tasks::
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
     limits: {torque: true}
     contacts: []                 # floating base: [{type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05}]
+    tone: 10                     # a muscle robot's co-contraction [N] (one number, or one per muscle)
+    simulation: {plant: mujoco}  # how wbc run simulates it: plant, options, pushes (wbc.sim.setup)
     stack:
       - - {name: hand, type: frame_position, frame: panda_hand, kp: 400, kd: 40,
            target: {type: figure_eight, center: initial, width: 0.2, height: 0.1, plane: yz, period: 8.0}}
@@ -51,21 +53,26 @@ from wbc.qp.backends import SOLVER_NAMES, check_solver
 from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, BuildContext, Param, Registry, parameter_names
 from wbc.robot import Robot
 from wbc.robots import load_robot, robots_dir
+from wbc.sim.setup import SIMULATION_KEYS, Simulation, read_simulation
 from wbc.spec import KeyPath, Node, Source, SpecError, keys_text, kind_text, read_file
 
 StackError = SpecError
 """A stack definition is not valid; the message names the file, key path, line and fix."""
 
-TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "stack")
+TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "tone", "simulation",
+            "stack")
 TOP_PARAMETERS = (
     Param("robot", "shipped robot name, or a robot .yaml / .urdf path (relative to the stack file)"),
-    Param("metric", "one of " + ", ".join(METRIC_NAMES) + ", or a matrix (list of rows)", "", "M^-1"),
+    Param("metric", "one of " + ", ".join(METRIC_NAMES) + ", or a matrix (list of rows)", "",
+          "M^-1 (I for a muscle robot)"),
     Param("solver", "one of " + ", ".join(SOLVER_NAMES), "", "daqp"),
     Param("cascade", "one of " + ", ".join(CASCADE_NAMES), "", "gauss"),
     Param("rate", "number > 0", "Hz", 1000.0),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
     Param("limits", "{torque: bool}", "", {"torque": False}),
     Param("contacts", "list of contacts (floating base)", "", []),
+    Param("tone", "a muscle robot's co-contraction: a number or one per muscle, >= 0", "N", 0.0),
+    Param("simulation", "{plant, options, pushes}: how wbc run and the examples simulate the stack", "", "none"),
     Param("stack", "list of levels, highest priority first; each a list of tasks"),
 )
 """the top-level keys of a stack file, for ``wbc tasks``"""
@@ -125,14 +132,18 @@ def _build(source: Source, data: object) -> Controller:
     cascade = top.choice("cascade", CASCADE_NAMES, "gauss")
     rate = top.number("rate", 1000.0, positive=True)
     torque = top.child("limits", ("torque",), {}).boolean("torque", False)
+    tone = _tone(top, robot)
     try:
-        ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate)
+        ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate,
+                          tone=tone)
     except MetricError as exc:
         raise top.error("metric", str(exc)) from None
     except (BackendNotInstalled, UnknownChoiceError) as exc:
         raise top.error("solver", str(exc)) from None
     except ConfigurationError as exc:
-        raise top.error("limits" if torque else "robot", str(exc)) from None
+        raise top.error("limits" if torque else "tone" if tone is not None else "robot", str(exc)) from None
+    if top.has("simulation"):
+        ctrl.simulation = read_simulation(top.child("simulation", SIMULATION_KEYS), robot)
     context = BuildContext(robot, robot.terms(robot.q_rest, np.zeros(robot.nv)))
     if top.has("joint_space"):
         _joint_space(source, top, ctrl, context)
@@ -163,8 +174,18 @@ def _robot(top: Node) -> Robot:
         raise top.error("robot", str(exc)) from None
 
 
+def _tone(top: Node, robot: Robot) -> Any:
+    """The ``tone`` key: a number or a list of one per muscle (checked by the controller); None when absent."""
+    if not top.has("tone"):
+        return None
+    raw = top.raw("tone")
+    if isinstance(raw, list):
+        return top.vector("tone", len(raw))
+    return top.number("tone", nonnegative=True)
+
+
 def _metric(top: Node, robot: Robot) -> Any:
-    metric: Any = top.raw("metric", "M^-1")
+    metric: Any = top.raw("metric", "M^-1" if robot.muscles is None else "I")
     if isinstance(metric, str):
         if metric not in METRIC_NAMES:
             raise top.error("metric", f"unknown metric {metric!r}; valid metrics are {keys_text(METRIC_NAMES)} "
@@ -251,6 +272,10 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
     elif ctrl.compensate:
         out["joint_space"] = {"type": "gravity_compensation"}
     out["limits"] = {"torque": ctrl.torque_limits}
+    if robot.muscles is not None:
+        out["tone"] = ctrl.tone.tolist() if np.any(ctrl.tone != ctrl.tone[0]) else float(ctrl.tone[0])
+    if isinstance(ctrl.simulation, Simulation):
+        out["simulation"] = ctrl.simulation.to_spec()
     if ctrl.contacts:
         out["contacts"] = [{"name": name, **contact.to_spec()} for name, contact in ctrl.contacts.items()]
     levels: dict[int, list[dict[str, Any]]] = {}

@@ -24,16 +24,25 @@ pinocchio's:
 with ``R`` the base orientation. The quaternion's sign is kept as given
 (``q`` and ``-q`` are the same orientation; neither simulator flips it).
 
+**Muscles.** A muscle robot (:mod:`wbc.muscles`) gets, instead of the joint motors, one *fixed tendon* per
+muscle, whose coefficients are its column of ``D`` (a fixed tendon is MuJoCo's linear combination of joint
+coordinates: its moment arms are constant, exactly the controller's ``tau = D f``), and on each tendon a
+force actuator (gear 1) with ``ctrlrange = [0, f_max]``, clamped by MuJoCo: the plant's muscles pull only and
+saturate, as real ones. MuJoCo's own muscle actuators are not used: their activation dynamics and force-length-
+velocity curves are not in the controller's model (eq. 19), and would make the example a test of that model
+error instead of eq. (22).
+
 **Contacts.** Without contact boxes (the fixed-base default) there are no
 geoms at all and MuJoCo's contact stage is disabled. With contact boxes (the
 floating-base default: the boxes the robot file declares, else one under each of the
 robot file's ``feet``, half sizes ``(0.1, 0.05, 0.005)`` m) the model gets a floor plane at ``z = 0``
+(at ``z = floor_height``: a table for a fixed-base arm's boxes)
 and, for each named frame, a box on the body that carries the frame,
 placed at the frame with its bottom face on the frame's origin (centre
 ``hz`` above it along the frame's z). Only floor-box pairs collide (the
 boxes' ``contype``/``conaffinity`` bits exclude box-box and everything else
 has no geom), so :meth:`MujocoPlant.contact_forces` is exactly the
-foot-floor force.
+foot-floor force, and :meth:`MujocoPlant.external_wrenches` the wrench at a frame (its contacts and pushes).
 
 Contact parameters (:data:`CONTACT_SOLREF`, :data:`CONTACT_IMPRATIO`):
 ``condim = 3`` (the four corners of a box resist yaw), friction ``mu = 1``,
@@ -56,7 +65,7 @@ rotation), so there the trajectories agree to ``O(dt)``, not to round-off.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,8 +78,10 @@ from wbc.errors import (
     InvalidState,
     UnknownChoiceError,
     check_number,
+    check_real,
     check_vector,
 )
+from wbc.muscles import Muscles
 from wbc.robot import FREE_FLYER, Robot
 from wbc.sim.plant import Array, check_command
 
@@ -205,11 +216,13 @@ def build_spec(
     contact_boxes: Mapping[str, HalfSizes] | None = None,
     floor_friction: float = 1.0,
     contact_solref: tuple[float, float] = CONTACT_SOLREF,
+    floor_height: float = 0.0,
+    contact_spheres: Mapping[str, float] | None = None,
 ) -> mujoco.MjSpec:
     """The ``MjSpec`` of ``robot`` (see the module docstring); raises for unsupported joints.
 
-    ``contact_boxes`` are already resolved (:func:`resolve_contact_boxes`):
-    empty or ``None`` means no geoms and MuJoCo's contacts disabled.
+    ``contact_boxes`` are already resolved (:func:`resolve_contact_boxes`), ``contact_spheres`` checked
+    (:func:`check_contact_spheres`): both empty or ``None`` means no geoms and MuJoCo's contacts disabled.
     """
     model = robot.model
     if integrator not in INTEGRATORS:
@@ -222,7 +235,8 @@ def build_spec(
     spec.option.integrator = getattr(mujoco.mjtIntegrator, INTEGRATORS[integrator])
     spec.option.gravity = np.array(model.gravity.linear, dtype=float)
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-    if contact_boxes:  # elliptic cone, impratio 10: MuJoCo's setting against creeping slip (module docstring)
+    contacts = bool(contact_boxes) or bool(contact_spheres)
+    if contacts:  # elliptic cone, impratio 10: MuJoCo's setting against creeping slip (module docstring)
         spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
         spec.option.impratio = CONTACT_IMPRATIO
     else:
@@ -257,13 +271,47 @@ def build_spec(
             limited=mujoco.mjtLimited.mjLIMITED_FALSE,
         )
         bodies[j] = body
-        actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        actuator.set_to_motor()
-        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
-        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
-    if contact_boxes:
-        _add_contacts(spec, bodies, model, contact_boxes, floor_friction, contact_solref)
+        if robot.muscles is None:
+            actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            actuator.set_to_motor()
+            actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+            actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    if robot.muscles is not None:
+        _add_muscles(spec, robot.muscles, robot.joint_names)
+    if contacts:
+        _add_contacts(spec, bodies, model, contact_boxes or {}, floor_friction, contact_solref, floor_height,
+                      contact_spheres or {})
     return spec
+
+
+def check_contact_spheres(robot: Robot, contact_spheres: Mapping[str, object] | None) -> dict[str, float]:
+    """``{frame: radius}`` [m] checked: frames of moving bodies, radii finite and > 0 (``{}`` for None)."""
+    if contact_spheres is None:
+        return {}
+    if not isinstance(contact_spheres, Mapping):
+        raise ConfigurationError(f"contact_spheres must be a mapping {{frame_name: radius}}, got {contact_spheres!r}")
+    out: dict[str, float] = {}
+    for name, radius in contact_spheres.items():
+        frame = robot.model.frames[robot.frame_id(str(name))]
+        if frame.parentJoint == 0:
+            raise ConfigurationError(f"contact_spheres: frame {name!r} is fixed to the world; it cannot carry a sphere")
+        out[str(name)] = check_number(f"contact_spheres[{name!r}] (a radius [m])", radius)
+    return out
+
+
+def _add_muscles(spec: mujoco.MjSpec, muscles: Muscles, joints: Sequence[str]) -> None:
+    """A fixed tendon per muscle (coefficients: its moment arms, a column of ``D``) and a force actuator on it
+    clamped to ``[0, f_max]`` (module docstring)."""
+    for i, name in enumerate(muscles.names):
+        tendon = spec.add_tendon(name=name)
+        for j, joint in enumerate(joints):
+            if muscles.D[j, i] != 0.0:
+                tendon.wrap_joint(joint, float(muscles.D[j, i]))
+        actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+        actuator.set_to_motor()
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.ctrlrange = np.array([0.0, float(muscles.f_max[i])])
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
 
 def _set_inertia(body: mujoco.MjsBody, inertia: pin.Inertia) -> None:
@@ -299,13 +347,16 @@ def _add_contacts(
     contact_boxes: Mapping[str, HalfSizes],
     floor_friction: float,
     solref: tuple[float, float],
+    floor_height: float = 0.0,
+    contact_spheres: Mapping[str, float] | None = None,
 ) -> None:
-    """The floor plane at ``z = 0`` and one box per frame, bottom face on the frame's origin."""
+    """The floor plane at ``z = floor_height``, one box per frame of ``contact_boxes``, bottom face on the frame's
+    origin, and one sphere per frame of ``contact_spheres``, its lowest point (along the frame's ``-z``) there."""
     friction = np.array([floor_friction, 0.005, 0.0001])  # sliding, torsional, rolling (MuJoCo's defaults)
     common = {"condim": 3, "friction": friction, "solref": np.array(solref, dtype=float)}
     spec.worldbody.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=np.array([0.0, 0.0, 1.0]),
-        contype=_FLOOR_BIT, conaffinity=_FLOOR_BIT, **common,
+        pos=np.array([0.0, 0.0, floor_height]), contype=_FLOOR_BIT, conaffinity=_FLOOR_BIT, **common,
     )
     for name, (hx, hy, hz) in contact_boxes.items():
         frame = model.frames[model.getFrameId(name)]
@@ -314,6 +365,14 @@ def _add_contacts(
         bodies[frame.parentJoint].add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=np.array([hx, hy, hz]),
             pos=center, quat=_wxyz(placement.rotation),
+            contype=_BOX_BIT, conaffinity=_FLOOR_BIT, **common,
+        )
+    for name, radius in (contact_spheres or {}).items():
+        frame = model.frames[model.getFrameId(name)]
+        placement = frame.placement
+        center = np.array(placement.translation) + np.array(placement.rotation) @ np.array([0.0, 0.0, radius])
+        bodies[frame.parentJoint].add_geom(
+            name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=np.array([radius, 0.0, 0.0]), pos=center,
             contype=_BOX_BIT, conaffinity=_FLOOR_BIT, **common,
         )
 
@@ -336,6 +395,13 @@ class MujocoPlant:
         (:func:`resolve_contact_boxes`). ``{}``: no contacts.
     floor_friction:
         Coulomb friction coefficient of the floor-box contacts (default 1).
+    floor_height:
+        The floor's height [m] (default 0): with a fixed-base arm's ``contact_boxes``, a table top.
+    contact_spheres:
+        ``{frame name: radius}`` [m]: a collision sphere on the frame's body, its lowest point (along the
+        frame's ``-z``) on the frame's origin: a point contact (a rounded tool tip: a box sliding on a
+        plane rocks between its corners in MuJoCo and bounces, a sphere slides). A frame has a box or a
+        sphere, not both.
     contact_solref:
         MuJoCo's ``solref = (timeconst [s], dampratio)`` of the contacts
         (default :data:`CONTACT_SOLREF`); keep ``timeconst >= 2 dt``.
@@ -346,7 +412,8 @@ class MujocoPlant:
     is converted to and from pinocchio's free-flyer conventions (module
     docstring). :meth:`push` and :meth:`apply_impulse` apply external
     world-frame forces for some steps; :meth:`contact_forces` reads the
-    foot-floor forces.
+    foot-floor forces, :meth:`external_wrenches` the wrench at a frame (a force-torque sensor's reading).
+    A muscle robot's command is its muscle forces (module docstring).
     """
 
     def __init__(
@@ -357,16 +424,24 @@ class MujocoPlant:
         contact_boxes: Mapping[str, npt.ArrayLike] | None = None,
         floor_friction: float = 1.0,
         contact_solref: tuple[float, float] = CONTACT_SOLREF,
+        floor_height: float = 0.0,
+        contact_spheres: Mapping[str, float] | None = None,
     ) -> None:
         self.robot = robot
         self.dt = check_number("dt (seconds)", dt)
         self.integrator = integrator
+        self.floor_height = check_real("floor_height", floor_height, "m")
         self.contact_boxes: dict[str, HalfSizes] = resolve_contact_boxes(robot, contact_boxes)
         """the collision boxes ``{frame name: (hx, hy, hz)}`` [m]; empty: no contacts"""
         self.floor_friction = check_number("floor_friction", floor_friction, allow_zero=True)
         self.contact_solref = _check_solref(contact_solref)
+        self.contact_spheres: dict[str, float] = check_contact_spheres(robot, contact_spheres)
+        """the collision spheres ``{frame name: radius}`` [m]"""
+        both = sorted(set(self.contact_spheres) & set(self.contact_boxes))
+        if both:
+            raise ConfigurationError(f"frames {both} have both a contact box and a contact sphere; give each one")
         self.spec = build_spec(robot, self.dt, integrator, self.contact_boxes, self.floor_friction,
-                               self.contact_solref)
+                               self.contact_solref, self.floor_height, self.contact_spheres)
         try:
             self.mj_model = self.spec.compile()
         except ValueError as exc:
@@ -397,7 +472,8 @@ class MujocoPlant:
                 qpos_scalar.append(qadr)
             v_idx.append(int(model.idx_vs[j]))
             dof_idx.append(int(mj_joint.dofadr[0]))
-            act_idx.append(int(self.mj_model.actuator(name).id))
+            if robot.muscles is None:
+                act_idx.append(int(self.mj_model.actuator(name).id))
         self._q_scalar = np.array(q_scalar, dtype=np.intp)
         self._qpos_scalar = np.array(qpos_scalar, dtype=np.intp)
         self._q_unbounded = np.array(q_unbounded, dtype=np.intp)
@@ -406,9 +482,12 @@ class MujocoPlant:
         order = np.argsort(v_idx)
         self._v_joints = np.array(v_idx, dtype=np.intp)[order]
         self._dof = np.array(dof_idx, dtype=np.intp)[order]
-        self._ctrl = np.array(act_idx, dtype=np.intp)[order]
-        self._box_geoms = {int(self.mj_model.geom(name).id): name for name in self.contact_boxes}
+        self._ctrl = (np.array(act_idx, dtype=np.intp)[order] if robot.muscles is None else
+                      np.array([int(self.mj_model.actuator(m).id) for m in robot.muscles.names], dtype=np.intp))
+        self._box_geoms = {int(self.mj_model.geom(name).id): name for name in [*self.contact_boxes,
+                                                                                *self.contact_spheres]}
         self._pushes: list[_Push] = []
+        self._pushed: list[tuple[int, Array, Array]] = []  # (body, world point, force) of the last step's pushes
         self._diverged = False
         self.reset(robot.q_rest, np.zeros(robot.nv))
 
@@ -476,6 +555,7 @@ class MujocoPlant:
         self._set_state(self.mj_data, q_, qd_)
         mujoco.mj_forward(self.mj_model, self.mj_data)
         self._pushes = []
+        self._pushed = []
         self._diverged = False
         self._k = 0
 
@@ -513,6 +593,7 @@ class MujocoPlant:
             if self._pushes:
                 self._forward_with_pushes(model, data)
             else:
+                self._pushed = []
                 mujoco.mj_forward(model, data)
             if np.max(np.abs(data.qacc), initial=0.0) < _MAXVAL:
                 self._integrate(model, data)
@@ -541,11 +622,13 @@ class MujocoPlant:
         application moves with the body): the position stage, the pushes, then the rest."""
         mujoco.mj_fwdPosition(model, data)
         data.xfrc_applied[:] = 0.0
+        self._pushed = []
         for push in self._pushes:
             b = push.body
             point = data.xpos[b] + data.xmat[b].reshape(3, 3) @ push.point
             data.xfrc_applied[b, :3] += push.force
             data.xfrc_applied[b, 3:] += np.cross(point - data.xipos[b], push.force)
+            self._pushed.append((b, point, push.force.copy()))
         mujoco.mj_forwardSkip(model, data, int(mujoco.mjtStage.mjSTAGE_POS), 0)
         data.xfrc_applied[:] = 0.0  # mj_forward recomputes nothing from it until the next push step
         for push in self._pushes:
@@ -584,7 +667,7 @@ class MujocoPlant:
 
     # -- contacts ------------------------------------------------------------
     def contact_forces(self) -> dict[str, Array]:
-        """Total world-frame contact force [N] on each contact box, by frame name.
+        """Total world-frame contact force [N] on each contact box or sphere, by frame name.
 
         Summed over MuJoCo's active contacts (``mj_contactForce``) of the last
         ``mj_forward``: after :meth:`step`, the force that acted during that
@@ -592,7 +675,7 @@ class MujocoPlant:
         contact gets zeros; ``{}`` when the plant has no contact boxes.
         """
         model, data = self.mj_model, self.mj_data
-        totals = {name: np.zeros(3) for name in self.contact_boxes}
+        totals = {name: np.zeros(3) for name in [*self.contact_boxes, *self.contact_spheres]}
         wrench = np.zeros(6)
         for i in range(data.ncon):
             contact = data.contact[i]
@@ -608,6 +691,46 @@ class MujocoPlant:
             if geom1 in self._box_geoms:
                 totals[self._box_geoms[geom1]] -= force
         return totals
+
+
+    def external_wrenches(self, frames: Sequence[str]) -> dict[str, Array]:
+        """The wrench the environment exerted on each frame's body during the last step, as a force-torque
+        sensor there reads it: every contact force on the body's boxes and every push on the body, summed as
+        ``(f [N], tau [N m])`` about the frame's ORIGIN, world axes (the form of :mod:`wbc.wrenches`). After
+        :meth:`reset`: the contacts of the reset state. Raises :class:`~wbc.errors.FrameNotFound`."""
+        data, robot = self.mj_data, self.robot
+        out: dict[str, Array] = {}
+        for frame in frames:
+            placement = robot.model.frames[robot.frame_id(frame)]
+            body = self._body_of_joint[int(placement.parentJoint)]
+            origin = data.xpos[body] + data.xmat[body].reshape(3, 3) @ np.array(placement.placement.translation)
+            wrench = np.zeros(6)
+            for point, force in self._body_forces(body):
+                wrench[:3] += force
+                wrench[3:] += np.cross(point - origin, force)
+            out[frame] = wrench
+        return out
+
+    def _body_forces(self, body: int) -> list[tuple[Array, Array]]:
+        """``(world point, force)`` of every contact on MuJoCo body ``body`` and every push on it, last step."""
+        model, data = self.mj_model, self.mj_data
+        out = [(point.copy(), force) for b, point, force in self._pushed if b == body]
+        wrench = np.zeros(6)
+        for i in range(data.ncon):
+            contact = data.contact[i]
+            if contact.efc_address < 0:
+                continue
+            geom1, geom2 = int(contact.geom[0]), int(contact.geom[1])
+            on1, on2 = int(model.geom_bodyid[geom1]) == body, int(model.geom_bodyid[geom2]) == body
+            if not (on1 or on2):
+                continue
+            mujoco.mj_contactForce(model, data, i, wrench)
+            force = contact.frame.reshape(3, 3).T @ wrench[:3]  # what geom1 applies to geom2, world axes
+            if on2:
+                out.append((np.array(contact.pos), force))
+            if on1:
+                out.append((np.array(contact.pos), -force))
+        return out
 
 
 def _check_solref(solref: object) -> tuple[float, float]:

@@ -13,11 +13,14 @@ plant's clock.
 with the articulated-body algorithm (ABA) and a semi-implicit Euler step
 ``qd += dt qdd; q = integrate(q, dt qd)``. Optionally the plant's model is
 wrong on purpose (``model_error``) and the joints have viscous friction
-``f``; neither touches the controller's robot.
+``f``; neither touches the controller's robot. A muscle robot's command is its muscle forces ``f``
+(:mod:`wbc.muscles`): the joints get ``D f`` with ``f`` clipped to ``[0, f_max]`` (muscles pull only and
+saturate). It has no environment: :meth:`PinocchioPlant.external_wrenches` reads zero.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -53,6 +56,17 @@ class Plant(Protocol):
 
         A diverged simulation returns a non-finite state; it never raises for that.
         """
+        ...
+
+
+@runtime_checkable
+class SensingPlant(Plant, Protocol):
+    """A plant that reads external wrenches at frames (what :func:`wbc.sim.run_closed_loop` gives a stack that
+    reads them, :attr:`wbc.Controller.sensed_frames`)."""
+
+    def external_wrenches(self, frames: Sequence[str]) -> dict[str, Array]:
+        """``{frame: (f [N], tau [N m])}``: the wrench the environment exerted on each frame's body during the
+        last step, about the frame's origin, world axes (:mod:`wbc.wrenches`)."""
         ...
 
 
@@ -143,10 +157,18 @@ class PinocchioPlant:
         qd_ = np.asarray(qd, dtype=float)
         tau = self._tau
         tau[: self._nu0] = 0.0
-        tau[self._nu0 :] = check_command(u, self.robot.nu)
+        command = check_command(u, self.robot.nu)
+        muscles = self.robot.muscles
+        tau[self._nu0 :] = command if muscles is None else muscles.torques(muscles.pull(command))
         if self.friction:
             tau[self._nu0 :] -= self.friction * qd_[self._nu0 :]
         return np.array(pin.aba(self.model, self.data, q_, qd_, tau))
+
+    def external_wrenches(self, frames: Sequence[str]) -> dict[str, Array]:
+        """Zero for every frame (checked): this plant has no environment, no contact, no push."""
+        for frame in frames:
+            self.robot.frame_id(frame)
+        return {frame: np.zeros(6) for frame in frames}
 
     def step(self, u: npt.ArrayLike) -> tuple[Array, Array]:
         qdd = self.acceleration(self.q, self.qd, u)

@@ -4,15 +4,18 @@ Shapes, with ``n`` ticks: ``t (n,)`` [s], ``q (n, nq)``, ``qd (n, nv)``, ``u (n,
 ``errors[name] (n,)`` the error norm of stack entry ``name`` [its unit: m, rad, N, ...; NaN where it was
 disabled]; ``traces[name] = (values, targets)``, each ``(n, k)``, the task's value and target where it
 has a point-like one (a frame's origin, the CoM, joint values); ``forces[contact] (n, dim)`` the
-contact's force in its frame [N, N m] (NaN where it was not in force); ``build_us``, ``solve_us``,
+contact's force in its frame [N, N m] (NaN where it was not in force); ``wrenches[frame] (n, 6)`` the
+external wrench measured at a frame the stack reads (``f_ext``, :mod:`wbc.wrenches`: on the robot, world
+axes, about the frame's origin [N, N m]; NaN where it was not read); ``build_us``, ``solve_us``,
 ``tick_us (n,)`` the time of ``controller.build``, of ``controller.solve_problem`` and their sum [µs];
 ``status (n,)`` the :class:`~wbc.TickStatus` values. ``names`` has the joint names and what the columns
-of ``q``, ``qd`` and ``u`` are (:func:`coordinate_names`); ``meta`` says what ran (stack, plant, metric,
-cascade) for titles and reports.
+of ``q``, ``qd`` and ``u`` are (:func:`coordinate_names`; a muscle robot's ``u`` columns are its muscles'
+forces [N]); ``meta`` says what ran (stack, plant, metric, cascade) for titles and reports.
 
 CSV files have one row per tick and a header naming every column: ``t``, ``q:<coordinate>``,
 ``qd:<coordinate>``, ``u:<joint>``, ``err:<task>``, ``value:<task>:<i>``, ``target:<task>:<i>``,
-``force:<contact>:<i>``, ``build_us``, ``solve_us``, ``tick_us``, ``status``. NPZ files hold the same
+``force:<contact>:<i>``,
+``wrench:<frame>:<i>``, ``build_us``, ``solve_us``, ``tick_us``, ``status``. NPZ files hold the same
 arrays by key, and ``meta`` and ``units`` too. :meth:`Record.load` reads both back (and the older
 CSV files with ``q0, q1, ...`` columns).
 """
@@ -41,7 +44,8 @@ _BASE_V = ("base_vx", "base_vy", "base_vz", "base_wx", "base_wy", "base_wz")
 
 @dataclass(frozen=True)
 class Names:
-    """Column names: the configuration and velocity coordinates and the actuated joints."""
+    """Column names: the configuration and velocity coordinates and the command's entries (the actuated
+    joints, or a muscle robot's muscles)."""
 
     q: tuple[str, ...]
     qd: tuple[str, ...]
@@ -50,7 +54,8 @@ class Names:
 
 def coordinate_names(robot: Robot) -> Names:
     """``q`` and ``qd`` coordinate names (a free flyer's ``base_x .. base_qw`` and ``base_vx .. base_wz``, then
-    each joint; a joint of several coordinates gets ``:<i>``), and the actuated joints."""
+    each joint; a joint of several coordinates gets ``:<i>``), and the command's entries
+    (:attr:`wbc.Robot.actuator_names`)."""
     model = robot.model
     q: list[str] = list(_BASE_Q) if robot.floating_base else []
     v: list[str] = list(_BASE_V) if robot.floating_base else []
@@ -58,8 +63,7 @@ def coordinate_names(robot: Robot) -> Names:
         name = str(model.names[j])
         q += [name] if model.nqs[j] == 1 else [f"{name}:{i}" for i in range(model.nqs[j])]
         v += [name] if model.nvs[j] == 1 else [f"{name}:{i}" for i in range(model.nvs[j])]
-    joints = tuple(v[robot.n_unactuated:])
-    return Names(tuple(q), tuple(v), joints)
+    return Names(tuple(q), tuple(v), robot.actuator_names)
 
 
 @dataclass
@@ -77,6 +81,8 @@ class Record:
     traces: dict[str, tuple[Array, Array]] = field(default_factory=dict)
     forces: dict[str, Array] = field(default_factory=dict)
     names: Names | None = None
+    wrenches: dict[str, Array] = field(default_factory=dict)
+    """the measured external wrench at each frame the stack read, ``(n, 6)`` [N, N m] (module docstring)"""
     units: dict[str, str] = field(default_factory=dict)
     """the unit of each entry's error (``m``, ``rad``, ``N``, ...)"""
     meta: dict[str, str] = field(default_factory=dict)
@@ -117,7 +123,8 @@ class Record:
             solve_us=self.solve_us[:k].copy(), status=self.status[:k].copy(), build_us=self.build_us[:k].copy(),
             traces={name: (v[:k].copy(), r[:k].copy()) for name, (v, r) in self.traces.items()},
             forces={name: f[:k].copy() for name, f in self.forces.items()}, names=self.names,
-            units=dict(self.units), meta=dict(self.meta),
+            units=dict(self.units), meta=dict(self.meta), wrenches={name: w[:k].copy() for name, w in
+                                                                    self.wrenches.items()},
         )
 
     # -- helpers ---------------------------------------------------------
@@ -199,6 +206,7 @@ class Record:
             blocks.append(([f"value:{name}:{i}" for i in range(values.shape[1])], values))
             blocks.append(([f"target:{name}:{i}" for i in range(targets.shape[1])], targets))
         blocks += [([f"force:{name}:{i}" for i in range(f.shape[1])], f) for name, f in self.forces.items()]
+        blocks += [([f"wrench:{name}:{i}" for i in range(6)], w) for name, w in self.wrenches.items()]
         build = self.build_us if self.build_us.shape == self.t.shape else np.full(n, math.nan)
         blocks += [(["build_us"], build.reshape(n, 1)), (["solve_us"], self.solve_us.reshape(n, 1)),
                    (["tick_us"], self.tick_us.reshape(n, 1))]
@@ -228,7 +236,10 @@ class Record:
                 "errors": (np.column_stack(list(self.errors.values())) if self.errors else np.zeros((len(self), 0))),
                 "trace_names": np.array(list(self.traces), dtype=str),
                 "force_names": np.array(list(self.forces), dtype=str),
+                "wrench_names": np.array(list(self.wrenches), dtype=str),
             }
+            for i, wrench in enumerate(self.wrenches.values()):
+                arrays[f"wrench_{i}"] = wrench
             for i, (values, targets) in enumerate(self.traces.values()):
                 arrays[f"trace_value_{i}"], arrays[f"trace_target_{i}"] = values, targets
             for i, force in enumerate(self.forces.values()):
@@ -276,6 +287,8 @@ def _load_npz(path: Path) -> Record:
             record.traces = {str(n): (f[f"trace_value_{i}"], f[f"trace_target_{i}"])
                              for i, n in enumerate(f["trace_names"])}
             record.forces = {str(n): f[f"force_{i}"] for i, n in enumerate(f["force_names"])}
+        if "wrench_names" in keys:
+            record.wrenches = {str(n): f[f"wrench_{i}"] for i, n in enumerate(f["wrench_names"])}
         return record
 
 
@@ -312,7 +325,7 @@ def _load_csv(path: Path) -> Record:
     build = data[:, header.index("build_us")] if "build_us" in header else np.full(t.shape, math.nan)
     return Record(t=t, q=q, qd=qd, u=u, errors=errors, solve_us=data[:, header.index("solve_us")],
                   status=np.array([r[-1] for r in rows[1:]], dtype="<U16"), build_us=build, traces=traces,
-                  forces=_grouped(header, data, "force:"), names=names)
+                  forces=_grouped(header, data, "force:"), names=names, wrenches=_grouped(header, data, "wrench:"))
 
 
 def _grouped(header: list[str], data: Array, prefix: str) -> dict[str, Array]:

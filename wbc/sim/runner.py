@@ -4,15 +4,19 @@
 clock) it
 
 1. applies the :class:`Event`\\ s due at ``t_k`` (a push, a contact switch, a retarget);
-2. reads the plant state ``(q_k, qd_k)`` and times ``controller.build`` and ``controller.solve_problem``;
+2. reads the plant state ``(q_k, qd_k)`` and, when the stack reads external wrenches
+   (:attr:`~wbc.Controller.sensed_frames`), the plant's wrenches at those frames during the last step
+   (``plant.external_wrenches``, :mod:`wbc.wrenches`: a sensor's reading, one step old), and times
+   ``controller.build`` (with them as ``f_ext``) and ``controller.solve_problem``;
 3. records ``t_k, q_k, qd_k, u_k``, the error norm of every enabled stack entry, the traces (value and
-   target) of the tasks that have them, the contact forces, the two times and the tick status
-   (:class:`~wbc.sim.record.Record`);
+   target) of the tasks that have them, the contact forces, the measured wrenches, the two times and the
+   tick status (:class:`~wbc.sim.record.Record`);
 4. steps the plant with ``u_k`` and calls the observers, then the stop predicates, with a :class:`Tick`.
 
 A run ends early with a :class:`~wbc.sim.failure.RunFailure` that carries the record so far (saved to
 ``log_path`` as well) for one of the reasons of :mod:`wbc.sim.failure`: the plant diverged, the controller
-rejected its state, a floating base fell, a stop predicate said so, or Ctrl-C.
+rejected its state (a non-finite state, or a force-controlling task started away from its surface), a
+floating base fell, a stop predicate said so, or Ctrl-C.
 """
 
 from __future__ import annotations
@@ -28,9 +32,9 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.controller import Controller, TickProblem, TickResult
-from wbc.errors import ConfigurationError, InvalidState, StateOverflow, check_number
+from wbc.errors import ConfigurationError, ContactNotMade, InvalidState, StateOverflow, check_number
 from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged, fell
-from wbc.sim.plant import Array, Plant
+from wbc.sim.plant import Array, Plant, SensingPlant
 from wbc.sim.progress import Progress, ProgressCallback
 from wbc.sim.record import SAVE_FORMATS, Record
 
@@ -162,17 +166,21 @@ def run_closed_loop(
             t = plant.t
             while pending and pending[0].t <= t + 0.5 * plant.dt:
                 pending.pop(0).action(controller, plant)
+            frames = controller.sensed_frames
+            f_ext = _measure(plant, frames) if frames else None
             begin = perf()
             try:
-                problem = controller.build(q, qd, t)
+                problem = controller.build(q, qd, t, f_ext)
                 built = perf()
                 result = controller.solve_problem(problem)
             except StateOverflow as exc:
                 raise end(Reason.DIVERGED, k, t, f"the plant state diverged: {exc}") from exc
-            except InvalidState as exc:
+            except (InvalidState, ContactNotMade) as exc:
                 raise end(Reason.REJECTED, k, t, f"the controller rejected the state: {exc}") from exc
             solved = perf()
             _record(record, k, t, q, qd, controller, problem, result)
+            if f_ext:
+                _record_wrenches(record, k, f_ext)
             record.build_us[k] = (built - begin) * 1e6
             record.solve_us[k] = (solved - built) * 1e6
             q_next, qd_next = plant.step(result.u)
@@ -197,6 +205,23 @@ def run_closed_loop(
     if log_path is not None:
         record.save(log_path)
     return record
+
+
+def _measure(plant: Plant, frames: tuple[str, ...]) -> dict[str, Array]:
+    """The plant's external wrenches at ``frames``; :class:`~wbc.errors.ConfigurationError` for a plant that
+    cannot measure them."""
+    if not isinstance(plant, SensingPlant):
+        raise ConfigurationError(f"the stack reads external wrenches at {list(frames)} (f_ext), but the plant "
+                                 f"{type(plant).__name__} has no external_wrenches(frames) to measure them")
+    return plant.external_wrenches(frames)
+
+
+def _record_wrenches(record: Record, k: int, f_ext: dict[str, Array]) -> None:
+    for frame, wrench in f_ext.items():
+        column = record.wrenches.get(frame)
+        if column is None:
+            column = record.wrenches[frame] = np.full((len(record), 6), math.nan)
+        column[k] = wrench
 
 
 def _record(record: Record, k: int, t: float, q: Array, qd: Array, controller: Controller, problem: TickProblem,
