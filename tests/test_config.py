@@ -16,6 +16,7 @@ from wbc.cli import main
 from wbc.config import shipped_stacks, tasks_dir
 from wbc.sim import make_plant
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
+from wbc.tasks.base import StackTask
 from wbc.trajectories import FigureEight
 
 BAD = sorted((Path(__file__).parent / "data" / "bad_stacks").glob("*.yaml"))
@@ -42,7 +43,8 @@ def assert_same_controller(a: wbc.Controller, b: wbc.Controller, q: np.ndarray, 
     assert np.max(np.abs(ra.u - rb.u)) <= 1e-8 * max(1.0, float(np.max(np.abs(ra.u))))
 
 
-def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def states(robot: wbc.Robot, n: int, seed: int = 0, near_rest: bool = False) -> list[tuple[np.ndarray, np.ndarray,
+                                                                                            float]]:
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
@@ -51,8 +53,16 @@ def states(robot: wbc.Robot, n: int, seed: int = 0) -> list[tuple[np.ndarray, np
             q = robot.q_rest.copy()
             q[7:] += rng.uniform(-0.02, 0.02, robot.nu)
             qd = rng.normal(size=robot.nv) * 0.01
+        elif near_rest:  # a stack that starts only in some states (pressing on a surface): about its start
+            q = robot.q_rest + rng.uniform(-0.002, 0.002, robot.nq)
+            qd = rng.normal(size=robot.nv) * 0.05
         out.append((q, qd, float(rng.uniform(0, 8))))
     return out
+
+
+def starts_anywhere(ctrl: wbc.Controller) -> bool:
+    """False for a stack with a task that checks the state it starts in (force control near its surface)."""
+    return all(type(e.task).check_start is StackTask.check_start for e in ctrl.entries)
 
 
 @pytest.mark.parametrize("name", shipped_stacks())
@@ -82,7 +92,7 @@ def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> Non
     # are part of a controller's state
     for again in (second, third):
         first = wbc.load_stack(name)
-        for q, qd, t in states(first.robot, 10):
+        for q, qd, t in states(first.robot, 10, near_rest=not starts_anywhere(first)):
             assert_same_controller(first, again, q, qd, t)
 
 
