@@ -12,7 +12,7 @@ solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 100, kd: 20, compensate: true}
-limits: {torque: true}
+limits: {torque: true, joints: true}
 contacts:
   - {name: left_foot, type: contact_6d, frame: left_sole_link, lx: 0.07, ly: 0.02, mu: 0.7, f_min: 5.0}
   - {name: right_foot, type: contact_6d, frame: right_sole_link, lx: 0.07, ly: 0.02, mu: 0.7, f_min: 5.0}

@@ -5,7 +5,7 @@ robot: panda
 metric: M^-1
 cascade: lexicographic
 joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
-limits: {torque: true}
+limits: {torque: true, joints: true}
 stack:
   - - {name: hand, type: frame_position, frame: panda_hand, kp: 300, kd: 35,
        target: {type: sinusoid, center: initial, amplitude: [0.0, 0.1, 0.05], frequency: 0.25}}

@@ -6,7 +6,7 @@ solver: daqp
 cascade: gauss
 rate: 1000
 joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
-limits: {torque: true}
+limits: {torque: true, joints: true}
 stack:
   - - {name: hand, type: frame_position, frame: gripper_left_base_link, kp: 400, kd: 40,
        target: {type: figure_eight, center: initial, width: 0.1, height: 0.1, plane: yz, period: 8.0}}

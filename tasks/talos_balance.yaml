@@ -11,7 +11,7 @@ solver: daqp
 cascade: lexicographic
 rate: 1000
 joint_space: {type: gravity_compensation}
-limits: {torque: true}
+limits: {torque: true, joints: true}
 contacts:
   - {name: left_foot, type: contact_6d, frame: left_sole_link, lx: 0.08, ly: 0.04, mu: 0.7, f_min: 5.0}
   - {name: right_foot, type: contact_6d, frame: right_sole_link, lx: 0.08, ly: 0.04, mu: 0.7, f_min: 5.0}

@@ -63,9 +63,14 @@ def test_run_on_mujoco() -> None:
 
 
 def test_compare_prints_the_largest_gap() -> None:
-    out = wbc("compare", "panda_eight_I", "--duration", "0.3", "--json")
+    """panda_eight_M-1 never touches a limit: the QP is the closed form. panda_eight_I drives the wrist into its
+    velocity limit within 10 ms, which the closed form does not know of."""
+    out = wbc("compare", "panda_eight_M-1", "--duration", "0.3", "--json")
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["max_relative_gap"] < 1e-8
+    out = wbc("compare", "panda_eight_I", "--duration", "0.3", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["max_relative_gap"] > 1e-3
 
 
 def test_bench_prints_tick_times() -> None:

@@ -89,7 +89,7 @@ def test_load_dump_load_gives_the_same_torques(name: str, tmp_path: Path) -> Non
 def test_python_and_yaml_build_identical_controllers() -> None:
     """tasks/panda_three_levels.yaml rebuilt by hand with the Python API."""
     robot = wbc.load_robot("panda")
-    ctrl = wbc.Controller(robot, metric="M^-1", cascade="lexicographic", torque_limits=True)
+    ctrl = wbc.Controller(robot, metric="M^-1", cascade="lexicographic", torque_limits=True, joint_limits=True)
     start = robot.terms(robot.q_rest, np.zeros(7))
     hand_frame = robot.frame_id("panda_hand")
     hand = FramePosition("panda_hand", kp=300, kd=35)
@@ -109,7 +109,7 @@ def test_python_and_yaml_build_identical_controllers() -> None:
 def test_python_and_yaml_figure_eight() -> None:
     robot = wbc.load_robot("talos_arm")
     for metric, tag in (("M^-2", "M-2"), ("M^-1", "M-1"), ("I", "I")):
-        ctrl = wbc.Controller(robot, metric=metric, torque_limits=True)
+        ctrl = wbc.Controller(robot, metric=metric, torque_limits=True, joint_limits=True)
         frame = "gripper_left_base_link"
         center = robot.terms(robot.q_rest, np.zeros(7)).frame_placement(robot.frame_id(frame)).translation.copy()
         hand = FramePosition(frame, kp=400, kd=40)

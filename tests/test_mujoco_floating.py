@@ -107,7 +107,7 @@ def free_flight_error(dt: float, duration: float = 0.1) -> tuple[float, float, f
     q0[2] += 5.0
     q0[3:7] = pin.Quaternion(pin.exp3(rng.uniform(-1.0, 1.0, 3))).coeffs()  # tilted: R != I
     qd0 = np.r_[rng.uniform(-1.0, 1.0, 6), rng.uniform(-0.5, 0.5, robot.nu)]
-    plants = (MujocoPlant(robot, dt=dt), PinocchioPlant(robot, dt=dt))
+    plants = (MujocoPlant(robot, dt=dt, joint_ranges=False), PinocchioPlant(robot, dt=dt))
     for plant in plants:
         plant.reset(q0, qd0)
     err_q = err_v = 0.0

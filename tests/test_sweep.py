@@ -74,7 +74,7 @@ def test_shipped_sweeps_expand_to_their_grids() -> None:
     assert fast.stack["stack"][0][0]["target"]["period"] == 4.0 and fast.duration == 8.0
     assert fast.plant == "pinocchio" and fast.plant_options["friction"] == 0.5 and fast.start_on_path == "hand"
     assert fast.armature == 0.1
-    assert fast.stack["limits"] == {"torque": False}
+    assert fast.stack["limits"] == {"torque": False, "joints": False}
     push = load_sweep(SHIPPED / "push_map.yaml")
     assert push.size == 2 * 8 * 10
     specs = expand(push)

@@ -9,7 +9,7 @@ levels (highest priority first), each a list of tasks::
     cascade: gauss               # gauss | lexicographic
     rate: 1000                   # control rate [Hz]
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
-    limits: {torque: true}
+    limits: {torque: true, joints: true}   # the default (off with solver: oracle)
     contacts: []                 # floating base: [{type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05}]
     stack:
       - - {name: hand, type: frame_position, frame: panda_hand, kp: 400, kd: 40,
@@ -56,6 +56,10 @@ from wbc.spec import KeyPath, Node, Source, SpecError, keys_text, kind_text, rea
 StackError = SpecError
 """A stack definition is not valid; the message names the file, key path, line and fix."""
 
+LIMIT_KEYS = ("torque", "joints")
+"""``limits``: ``torque`` (``|u| <=`` the URDF's effort) and ``joints`` (position and velocity, see
+:mod:`wbc.joint_limits`); each on unless the stack says otherwise (off with the closed form)."""
+
 TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "stack")
 TOP_PARAMETERS = (
     Param("robot", "shipped robot name, or a robot .yaml / .urdf path (relative to the stack file)"),
@@ -64,7 +68,8 @@ TOP_PARAMETERS = (
     Param("cascade", "one of " + ", ".join(CASCADE_NAMES), "", "gauss"),
     Param("rate", "number > 0", "Hz", 1000.0),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
-    Param("limits", "{torque: bool}", "", {"torque": False}),
+    Param("limits", "{torque: bool, joints: bool}", "",
+          "on (off with solver 'oracle'; torque: where the URDF has effort limits)"),
     Param("contacts", "list of contacts (floating base)", "", []),
     Param("stack", "list of levels, highest priority first; each a list of tasks"),
 )
@@ -124,15 +129,20 @@ def _build(source: Source, data: object) -> Controller:
         raise top.error("solver", str(exc)) from None
     cascade = top.choice("cascade", CASCADE_NAMES, "gauss")
     rate = top.number("rate", 1000.0, positive=True)
-    torque = top.child("limits", ("torque",), {}).boolean("torque", False)
+    limits = top.child("limits", LIMIT_KEYS, {})
+    qp = solver != "oracle"
+    has_effort = bool(np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)))
+    torque = limits.boolean("torque", qp and has_effort)
+    joints = limits.boolean("joints", qp)
     try:
-        ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate)
+        ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate,
+                          joint_limits=joints)
     except MetricError as exc:
         raise top.error("metric", str(exc)) from None
     except (BackendNotInstalled, UnknownChoiceError) as exc:
         raise top.error("solver", str(exc)) from None
     except ConfigurationError as exc:
-        raise top.error("limits" if torque else "robot", str(exc)) from None
+        raise top.error("limits" if torque or joints else "robot", str(exc)) from None
     context = BuildContext(robot, robot.terms(robot.q_rest, np.zeros(robot.nv)))
     if top.has("joint_space"):
         _joint_space(source, top, ctrl, context)
@@ -250,7 +260,7 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
         out["joint_space"] = {**ctrl.joint_space.to_spec(), "compensate": ctrl.compensate}
     elif ctrl.compensate:
         out["joint_space"] = {"type": "gravity_compensation"}
-    out["limits"] = {"torque": ctrl.torque_limits}
+    out["limits"] = {"torque": ctrl.torque_limits, "joints": ctrl.joint_limits}
     if ctrl.contacts:
         out["contacts"] = [{"name": name, **contact.to_spec()} for name, contact in ctrl.contacts.items()]
     levels: dict[int, list[dict[str, Any]]] = {}

@@ -43,6 +43,7 @@ from wbc.errors import (
     check_real,
 )
 from wbc.floating import ForceRows, Layout, floating_hierarchy
+from wbc.joint_limits import JointLimits
 from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
 from wbc.robot import Robot, Terms
@@ -152,6 +153,11 @@ class Controller:
     torque_limits:
         Enforce ``|u| <= effort limit`` of the URDF as hard QP constraints.
         The oracle cannot express them.
+    joint_limits:
+        Keep every joint with a position range and a velocity limit in its URDF within them: bounds on the
+        tick's ``qdd`` (velocity, and viability of the range at the robot file's ``acceleration_limit``, see
+        :mod:`wbc.joint_limits`) as hard QP constraints over the control period ``1 / rate``. The oracle cannot
+        express them. (A stack file turns both limits on unless it says otherwise; here they are what is asked.)
     fallback_damping:
         ``d`` [1/s] of the fallback command ``u = G(q) - d M qd`` returned,
         clipped to the torque limits, when a solve fails.
@@ -175,14 +181,16 @@ class Controller:
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
         deadline: float | None = None,
+        joint_limits: bool = False,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
         check_solver(solver)
-        if solver == "oracle" and torque_limits:
-            raise ConfigurationError(
-                "solver 'oracle' (the closed form) cannot express torque limits; "
-                "use a QP solver (proxsuite, osqp, qpsolvers:<backend>) or torque_limits=False"
-            )
+        for asked, what in ((torque_limits, "torque_limits"), (joint_limits, "joint_limits")):
+            if solver == "oracle" and asked:
+                raise ConfigurationError(
+                    f"solver 'oracle' (the closed form) cannot express {what.replace('_', ' ')}; "
+                    f"use a QP solver (daqp, proxsuite, osqp, qpsolvers:<backend>) or {what}=False"
+                )
         if torque_limits and not np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)):
             raise ConfigurationError(f"torque_limits needs finite positive effort limits; {robot.name} has "
                                      f"{robot.effort_limit}")
@@ -193,6 +201,8 @@ class Controller:
         self.solver = solver
         self.cascade = cascade
         self.torque_limits = torque_limits
+        self.joint_limits = joint_limits
+        self._joint_limits = JointLimits.of(robot) if joint_limits else None
         self.fallback_damping = float(fallback_damping)
         self.rate = float(rate)
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
@@ -376,12 +386,16 @@ class Controller:
         task_levels = [_stacked(level.motion, nv) for level in rows]
         u1 = self.joint_space_command(terms, t)
         N = self.metric.matrix(terms)
+        bounds = None
+        if self._joint_limits is not None:
+            lo, hi = self._joint_limits.bounds(terms.q, terms.qd, 1.0 / self.rate)
+            bounds = (self._joint_limits.v, lo, hi)
         if self.robot.floating_base:
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             hierarchy, layout = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
-                force_levels=force_rows,
+                force_levels=force_rows, joint_bounds=bounds,
             )
             return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
         Minv, h = terms.Minv, terms.h
@@ -389,7 +403,14 @@ class Controller:
         for A, b in task_levels:
             E = A @ Minv
             levels.append(Level(E, b + E @ h))
-        hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.factor(terms))
+        inequality = self._inequality
+        if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
+            v, lo, hi = bounds
+            shift = (Minv @ h)[v]
+            joint = (Minv[v], lo + shift, hi + shift)
+            inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
+                np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
+        hierarchy = Hierarchy(levels, N, u1, None, inequality, self.metric.factor(terms))
         return TickProblem(terms, task_levels, u1, N, hierarchy)
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:

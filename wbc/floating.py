@@ -123,6 +123,7 @@ def floating_hierarchy(
     torque_limit: Array | None,
     carry_weight: bool = False,
     force_levels: list[list[ForceRows]] | None = None,
+    joint_bounds: tuple[npt.NDArray[np.intp], Array, Array] | None = None,
 ) -> tuple[Hierarchy, Layout]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 
@@ -130,7 +131,8 @@ def floating_hierarchy(
     and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
     (gravity compensation with the contacts carrying the static share). ``force_levels[i]`` are
     the contact-force tasks of level ``i`` with their weights: rows ``sqrt(w) f_c = sqrt(w) f_ref``
-    stacked under the level's motion rows (none for a contact not active at this tick).
+    stacked under the level's motion rows (none for a contact not active at this tick). ``joint_bounds``
+    ``(v, lo, hi)`` bound ``qdd[v]`` (the joint limits, :mod:`wbc.joint_limits`).
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
@@ -190,7 +192,7 @@ def floating_hierarchy(
     _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
     if info != 0:
         reference = np.linalg.solve(cost, linear)
-    # inequalities: contact forces, torque limits
+    # inequalities: contact forces, torque limits, joint limits
     rows, lows, highs = [], [], []
     for (_, contact, alpha), (_, s) in zip(contacts, forces, strict=True):
         C, lo, hi = contact.force_bounds(alpha, robot.weight)
@@ -203,6 +205,13 @@ def floating_hierarchy(
         rows.append(T)
         lows.append(-torque_limit - t0)
         highs.append(torque_limit - t0)
+    if joint_bounds is not None:
+        v, lo, hi = joint_bounds
+        block = np.zeros((v.size, n))
+        block[np.arange(v.size), v] = 1.0
+        rows.append(block)
+        lows.append(lo)
+        highs.append(hi)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
     hierarchy = Hierarchy(levels, cost, reference, equality, inequality, bound_every_level=True)
     return hierarchy, layout

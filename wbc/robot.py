@@ -43,7 +43,8 @@ def is_floating_base(model: pin.Model) -> bool:
 class RobotInfo:
     """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
     a floating base stands on (``feet``), the simulator's contact boxes under frames (None: not
-    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`)."""
+    declared), the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`), and the
+    joints' braking acceleration."""
 
     description: str = ""
     end_effector: str | None = None
@@ -51,6 +52,9 @@ class RobotInfo:
     feet: tuple[str, ...] = ()
     contact_boxes: dict[str, HalfSizes] | None = None
     urdf: Path | None = None
+    acceleration_limit: npt.NDArray[np.float64] | None = None
+    """per actuated joint, the braking ``a_max`` [rad/s^2] of its position limits (:mod:`wbc.joint_limits`);
+    None: the default"""
 
 
 class Robot:

@@ -15,6 +15,8 @@ A robot YAML file says which URDF to load and how::
     frames:                                   # optional, frames added to the model (OP_FRAME)
       left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}  # [m], rpy [rad] optional
     contact_boxes: {left_sole_link: [0.085, 0.025, 0.005]}  # optional, MuJoCo sole boxes (hx, hy, hz) [m]
+    acceleration_limit: 10                    # optional, [rad/s^2]: a number, or {joint: number} (others 10)
+    armature: srdf                            # optional, [kg m^2]: srdf (rotor_params), a number or {joint: number}
 
 Relative ``urdf``/``srdf`` paths are looked up next to the YAML file first,
 then in example-robot-data's ``share/example-robot-data/robots`` folder.
@@ -29,7 +31,11 @@ in the frame ``parent`` (any frame of the model, usually a link). The
 frames when it is given no ``contact_boxes`` (see
 :func:`wbc.sim.mujoco_plant.resolve_contact_boxes`); without them it puts a default box under each
 of the ``feet``. Both are kept in :attr:`Robot.info <wbc.robot.RobotInfo>`. Errors name the file,
-the key and its line (the reader of :mod:`wbc.spec`).
+the key and its line (the reader of :mod:`wbc.spec`). ``acceleration_limit`` is the braking the joint limits
+assume (:mod:`wbc.joint_limits`; the position and velocity limits themselves are the URDF's). ``armature`` is
+each joint's reflected rotor inertia, added to the diagonal of ``M`` (controller and simulators alike): ``srdf``
+reads the SRDF's ``rotor_params`` (rotor inertia times gear ratio squared; Talos' give 0.1 kg m^2), which the
+URDF does not carry; without the key the URDF's (none).
 """
 
 from __future__ import annotations
@@ -42,13 +48,14 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from wbc.errors import FrameNotFound, JointNotFound, RobotNotFound
+from wbc.joint_limits import DEFAULT_ACCELERATION
 from wbc.robot import HalfSizes, Robot, RobotInfo
 from wbc.spec import Node, is_number, kind_text, read_file
 from wbc.tolerances import UNIT_QUATERNION
 
 ROBOT_KEYS = (
     "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "feet",
-    "frames", "contact_boxes",
+    "frames", "contact_boxes", "acceleration_limit", "armature",
 )
 FRAME_KEYS = ("parent", "translation", "rpy")
 """Keys of an entry of a robot file's ``frames``: ``parent`` and ``translation`` required, ``rpy`` optional."""
@@ -152,6 +159,8 @@ def robot_from_yaml(path: Path) -> Robot:
         q_ref = _restrict(full, model, q_ref)
     robot = Robot(model, name=spec.string("name", path.stem), q_rest=q_ref)
     _apply_q_rest(robot, spec)
+    if spec.has("armature"):
+        _apply_armature(robot, spec)
     info = RobotInfo(
         description=spec.string("description", ""),
         end_effector=_frame(spec, "end_effector", robot) if spec.has("end_effector") else None,
@@ -159,6 +168,7 @@ def robot_from_yaml(path: Path) -> Robot:
         urdf=urdf,
         feet=tuple(_frame(spec, "feet", robot, name) for name in spec.strings("feet") or ()),
         contact_boxes=_contact_boxes(spec, robot) if spec.has("contact_boxes") else None,
+        acceleration_limit=_acceleration_limit(spec, robot) if spec.has("acceleration_limit") else None,
     )
     robot.info = info
     return robot
@@ -209,6 +219,28 @@ def _add_frames(model: pin.Model, spec: Node) -> None:
                                  pin.FrameType.OP_FRAME))
 
 
+def _apply_armature(robot: Robot, spec: Node) -> None:
+    """The robot file's ``armature`` on the actuated joints' diagonal of ``M`` [kg m^2] (module docstring)."""
+    model, k = robot.model, robot.n_unactuated
+    value = spec.raw("armature")
+    if value == "srdf":
+        if not spec.has("srdf"):
+            raise spec.error("armature", "'srdf' reads the SRDF's rotor_params, and this file names no srdf")
+        rotors = model.copy()
+        pin.loadRotorParameters(rotors, str(_resolve(spec, "srdf")), False)
+        armature = np.asarray(rotors.rotorInertia * rotors.rotorGearRatio**2, dtype=float)[k:]
+    elif isinstance(value, dict):
+        node = Node(spec.source, value, ("armature",), tuple(str(name) for name in value))
+        armature = np.asarray(model.armature, dtype=float)[k:].copy()
+        for name in value:
+            if name not in robot.joint_names:
+                raise node.error(str(name), str(JointNotFound(str(name), robot.joint_names)))
+            armature[robot.joint_names.index(name)] = node.number(str(name), nonnegative=True)
+    else:
+        armature = np.full(robot.nu, spec.number("armature", nonnegative=True))
+    model.armature[k:] = armature
+
+
 def _apply_q_rest(robot: Robot, spec: Node) -> None:
     """Set ``robot.q_rest`` from the robot file's ``q_rest``: a number per 1-DOF joint [rad or m]; on a
     floating base, the free flyer's name with ``[x, y, z, qx, qy, qz, qw]`` for the base pose."""
@@ -229,6 +261,22 @@ def _apply_q_rest(robot: Robot, spec: Node) -> None:
             raise node.error(joint, str(JointNotFound(str(joint), robot.joint_names)))
         idx = robot.configuration_indices([joint])
         robot.q_rest[idx] = _numbers(node, joint, value, len(idx), f"{len(idx)} finite number(s) [rad or m]")
+
+
+def _acceleration_limit(spec: Node, robot: Robot) -> npt.NDArray[np.float64]:
+    """The robot file's ``acceleration_limit`` per actuated joint [rad/s^2]: a number > 0 for all, or
+    ``{joint: number}`` (the others :data:`~wbc.joint_limits.DEFAULT_ACCELERATION`)."""
+    value = spec.raw("acceleration_limit")
+    if not isinstance(value, dict):
+        return np.full(robot.nu, spec.number("acceleration_limit", positive=True))
+    node = Node(spec.source, value, ("acceleration_limit",), tuple(str(k) for k in value))
+    out = np.full(robot.nu, DEFAULT_ACCELERATION)
+    joints = robot.joint_names
+    for name in value:
+        if name not in joints:
+            raise node.error(str(name), str(JointNotFound(str(name), joints)))
+        out[joints.index(name)] = node.number(str(name), positive=True)
+    return out
 
 
 def _contact_boxes(spec: Node, robot: Robot) -> dict[str, HalfSizes]:

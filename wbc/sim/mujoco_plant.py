@@ -205,11 +205,13 @@ def build_spec(
     contact_boxes: Mapping[str, HalfSizes] | None = None,
     floor_friction: float = 1.0,
     contact_solref: tuple[float, float] = CONTACT_SOLREF,
+    joint_ranges: bool = True,
 ) -> mujoco.MjSpec:
     """The ``MjSpec`` of ``robot`` (see the module docstring); raises for unsupported joints.
 
     ``contact_boxes`` are already resolved (:func:`resolve_contact_boxes`):
-    empty or ``None`` means no geoms and MuJoCo's contacts disabled.
+    empty or ``None`` means no geoms and MuJoCo's contacts disabled. With ``joint_ranges`` every joint with
+    a finite position range in the model is ``limited`` to it (MuJoCo's ``jnt_range``).
     """
     model = robot.model
     if integrator not in INTEGRATORS:
@@ -247,6 +249,9 @@ def build_spec(
         )
         _set_inertia(body, model.inertias[j])
         name = str(model.names[j])
+        iq = model.idx_qs[j]
+        lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        ranged = joint_ranges and model.nqs[j] == 1 and np.isfinite(lo) and np.isfinite(hi) and lo < hi
         body.add_joint(
             name=name,
             type=mujoco.mjtJoint.mjJNT_HINGE if jtype == "hinge" else mujoco.mjtJoint.mjJNT_SLIDE,
@@ -254,7 +259,8 @@ def build_spec(
             armature=float(model.armature[model.idx_vs[j]]),
             damping=0.0,
             frictionloss=0.0,
-            limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE if ranged else mujoco.mjtLimited.mjLIMITED_FALSE,
+            range=np.array([lo, hi]) if ranged else np.zeros(2),
         )
         bodies[j] = body
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
@@ -339,6 +345,8 @@ class MujocoPlant:
     contact_solref:
         MuJoCo's ``solref = (timeconst [s], dampratio)`` of the contacts
         (default :data:`CONTACT_SOLREF`); keep ``timeconst >= 2 dt``.
+    joint_ranges:
+        Limit each joint to the model's (URDF's) position range, as MuJoCo's ``jnt_range`` (default on).
 
     ``mj_model`` and ``mj_data`` are MuJoCo's model and data. A bad (NaN or
     huge, by MuJoCo's own bound) state makes :meth:`step` return a NaN state,
@@ -357,6 +365,7 @@ class MujocoPlant:
         contact_boxes: Mapping[str, npt.ArrayLike] | None = None,
         floor_friction: float = 1.0,
         contact_solref: tuple[float, float] = CONTACT_SOLREF,
+        joint_ranges: bool = True,
     ) -> None:
         self.robot = robot
         self.dt = check_number("dt (seconds)", dt)
@@ -365,8 +374,9 @@ class MujocoPlant:
         """the collision boxes ``{frame name: (hx, hy, hz)}`` [m]; empty: no contacts"""
         self.floor_friction = check_number("floor_friction", floor_friction, allow_zero=True)
         self.contact_solref = _check_solref(contact_solref)
+        self.joint_ranges = bool(joint_ranges)
         self.spec = build_spec(robot, self.dt, integrator, self.contact_boxes, self.floor_friction,
-                               self.contact_solref)
+                               self.contact_solref, self.joint_ranges)
         try:
             self.mj_model = self.spec.compile()
         except ValueError as exc:

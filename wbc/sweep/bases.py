@@ -7,7 +7,7 @@ of :data:`EXPERIMENTS`, which brings its own stack and run settings; ``stack`` b
 experiment's stack and keeps the rest (``{experiment: push, stack: talos_balance}`` pushes Example 2).
 
 - ``table1`` is Sect. 4 / Table 1 as ``wbc experiment table1`` runs its three laws: the Talos arm's
-  hand on the 0.1 x 0.1 m figure eight (``tasks/talos_arm_eight_M-1.yaml``, no torque limits), 0.1
+  hand on the 0.1 x 0.1 m figure eight (``tasks/talos_arm_eight_M-1.yaml``, no torque or joint limits), 0.1
   kg m^2 of armature on every joint, 2 cycles of the slow 8 s period (16 s), the plant pinocchio with
   20 % mass and inertia error (seed 0) and 0.5 N m s/rad of friction, each run starting on the path
   (``qd0 = J^+ xd_d(0)``). Unlike the experiment's, a run's RMS is over the whole run (the
@@ -63,7 +63,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "table1": Experiment(
         "talos_arm_eight_M-1", "Table 1: the Talos arm's figure eight, imperfect model (wbc experiment table1)",
         {"plant": "pinocchio", "duration": 16.0, "model_error": 0.2, "friction": 0.5, "seed": 0, "armature": 0.1},
-        {"limits.torque": False}, "hand"),
+        {"limits.torque": False, "limits.joints": False}, "hand"),
     "push": Experiment(
         "talos_stand", "a push on the standing Talos' pelvis (wbc experiment push)",
         {"plant": "mujoco", "duration": 3.0, "push.frame": "base_link", "push.at": 0.5, "push.duration": 0.01,

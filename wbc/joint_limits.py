@@ -1,0 +1,102 @@
+"""Joint position and velocity limits as bounds on the joint accelerations of one tick.
+
+Over the control period ``dt`` [s], a joint at ``(q, qd)`` with acceleration ``qdd`` reaches
+``qd' = qd + dt qdd`` and ``q' = q + dt qd + dt^2 qdd / 2``. Its bounds ``lo <= qdd <= hi`` are the
+tightest of:
+
+- the velocity limit ``|qd'| <= v_max``: ``(-v_max - qd) / dt <= qdd <= (v_max - qd) / dt``;
+- viability of the position limits (Del Prete, "Joint position and velocity bounds in discrete-time
+  acceleration/torque control of robot manipulators", RA-L 2018; TSID's ``TaskJointPosVelAccBounds``): after the
+  tick the joint can still stop within its range at the deceleration ``a_max``, ``qd'^2 <= 2 a_max (q_max - q')``
+  (and its mirror at ``q_min``). In ``qdd`` that is ``dt^2 qdd^2 + dt (2 qd + a_max dt) qdd + qd^2
+  - 2 a_max (q_max - q - dt qd) <= 0``, whose larger root is the bound (no root: ``-qd / dt``, stop now).
+
+A joint already past its velocity limit, or too fast to stop before a position limit, would be asked for a
+deceleration no actuator gives (``v / dt`` at 1 kHz is thousands of rad/s^2): no bound asks for more than
+``a_max`` (``hi >= -a_max``, ``lo <= a_max``), so the bounds of a tick are never empty (where the two sides
+would still cross, both are their midpoint). Units: rad, rad/s, rad/s^2 (m, m/s, m/s^2 for a prismatic joint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from wbc.errors import check_number
+from wbc.robot import Robot
+
+Array = npt.NDArray[np.float64]
+
+DEFAULT_ACCELERATION = 10.0
+"""``a_max`` [rad/s^2] of a robot file without ``acceleration_limit``: a braking every arm and humanoid joint
+here delivers within its torque limits (the Panda's datasheet gives 7.5-20 rad/s^2)."""
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """The limits of the robot's bounded joints: ``v`` their indices in ``qd``, ``q`` in ``q`` (one coordinate
+    each), their position range, velocity limit and braking ``a_max``."""
+
+    v: npt.NDArray[np.intp]
+    q: npt.NDArray[np.intp]
+    q_min: Array
+    q_max: Array
+    v_max: Array
+    a_max: Array
+
+    @staticmethod
+    def of(robot: Robot, acceleration: float | Array | None = None) -> JointLimits | None:
+        """The limits of every actuated one-coordinate joint with a finite range and a finite positive velocity
+        limit in the robot's model (URDF), with ``acceleration`` (default: the robot file's
+        ``acceleration_limit``, else :data:`DEFAULT_ACCELERATION`) as ``a_max``; None if no joint has them."""
+        model = robot.model
+        k = robot.n_unactuated
+        a = robot.info.acceleration_limit if acceleration is None else acceleration
+        a_all = np.broadcast_to(np.asarray(DEFAULT_ACCELERATION if a is None else a, dtype=float), (robot.nu,))
+        for value in a_all:
+            check_number("acceleration_limit (rad/s^2)", float(value))
+        v_idx, q_idx, v_pos = [], [], []
+        for j in range(1, model.njoints):
+            joint = model.joints[j]
+            if joint.nq != 1 or joint.nv != 1 or joint.idx_v < k:
+                continue
+            iq, iv = joint.idx_q, joint.idx_v
+            lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+            vmax = model.velocityLimit[iv]
+            if np.isfinite(lo) and np.isfinite(hi) and lo < hi and np.isfinite(vmax) and vmax > 0:
+                v_idx.append(iv)
+                q_idx.append(iq)
+                v_pos.append(iv - k)
+        if not v_idx:
+            return None
+        q_arr = np.array(q_idx)
+        v_arr = np.array(v_idx)
+        return JointLimits(v_arr, q_arr, model.lowerPositionLimit[q_arr].astype(float),
+                           model.upperPositionLimit[q_arr].astype(float), model.velocityLimit[v_arr].astype(float),
+                           np.array(a_all[np.array(v_pos)], dtype=float))
+
+    def bounds(self, q: Array, qd: Array, dt: float) -> tuple[Array, Array]:
+        """``(lo, hi)`` on ``qdd[self.v]`` for one tick of ``dt`` [s] from ``(q, qd)`` (module docstring)."""
+        x, v = q[self.q], qd[self.v]
+        a = self.a_max
+        hi = np.minimum((self.v_max - v) / dt, _viable(x, v, self.q_max, a, dt))
+        lo = np.maximum((-self.v_max - v) / dt, -_viable(-x, -v, -self.q_min, a, dt))
+        hi = np.maximum(hi, -a)  # never more braking than a_max: a state past saving brakes at a_max
+        lo = np.minimum(lo, a)
+        crossed = lo > hi
+        if np.any(crossed):
+            mid = 0.5 * (lo + hi)
+            lo, hi = np.where(crossed, mid, lo), np.where(crossed, mid, hi)
+        return lo, hi
+
+
+def _viable(x: Array, v: Array, x_max: Array, a: Array, dt: float) -> Array:
+    """The largest ``qdd`` after which a joint at ``(x, v)`` can still stop below ``x_max`` braking at ``a``."""
+    A = dt * dt
+    B = dt * (2.0 * v + a * dt)
+    C = v * v - 2.0 * a * (x_max - x - dt * v)
+    delta = B * B - 4.0 * A * C
+    root = (-B + np.sqrt(np.maximum(delta, 0.0))) / (2.0 * A)
+    return np.where(delta >= 0.0, root, -v / dt)
