@@ -37,9 +37,9 @@ def worst_mismatch(robot: wbc.Robot, metric: str, cascade: str, n_levels: int, s
 @pytest.mark.parametrize("metric", METRICS)
 @pytest.mark.parametrize("cascade", CASCADES)
 @pytest.mark.parametrize("n_levels", (1, 2, 3))
-def test_proxsuite_equals_oracle_on_shipped_robots(robot_name: str, metric: str, cascade: str, n_levels: int) -> None:
+def test_the_qp_equals_the_oracle_on_shipped_robots(robot_name: str, metric: str, cascade: str, n_levels: int) -> None:
     robot = shipped_robot(robot_name)
-    worst, statuses = worst_mismatch(robot, metric, cascade, n_levels, "proxsuite", N_STATES, seed=n_levels)
+    worst, statuses = worst_mismatch(robot, metric, cascade, n_levels, "daqp", N_STATES, seed=n_levels)
     assert wbc.TickStatus.FALLBACK not in statuses
     assert worst <= 1e-8
 
@@ -47,17 +47,17 @@ def test_proxsuite_equals_oracle_on_shipped_robots(robot_name: str, metric: str,
 @pytest.mark.parametrize("metric", METRICS)
 @pytest.mark.parametrize("cascade", CASCADES)
 @pytest.mark.parametrize("n_levels", (1, 2, 3))
-def test_proxsuite_equals_oracle_on_random_chains(metric: str, cascade: str, n_levels: int) -> None:
+def test_the_qp_equals_the_oracle_on_random_chains(metric: str, cascade: str, n_levels: int) -> None:
     worst = 0.0
     for seed in range(20):  # 20 chains x 10 states = 200 states
         robot = random_chain(seed)
-        w, statuses = worst_mismatch(robot, metric, cascade, n_levels, "proxsuite", 10, seed=100 + seed)
+        w, statuses = worst_mismatch(robot, metric, cascade, n_levels, "daqp", 10, seed=100 + seed)
         assert wbc.TickStatus.FALLBACK not in statuses
         worst = max(worst, w)
     assert worst <= 1e-8
 
 
-BACKENDS = [("osqp", 1e-6), ("qpsolvers:daqp", 1e-8), ("qpsolvers:proxqp", 2e-5)]
+BACKENDS = [("proxsuite", 1e-8), ("osqp", 1e-6), ("qpsolvers:daqp", 1e-8), ("qpsolvers:proxqp", 2e-5)]
 # OSQP's ADMM does not converge on the ill-conditioned least-squares stage that a conflicting lower level
 # (3 levels, lexicographic) needs: that combination is left out here and shown in the next test
 BACKEND_CASES = [(s, tol, c, n) for s, tol in BACKENDS for c in CASCADES for n in (1, 2, 3)
@@ -96,7 +96,7 @@ def test_osqp_on_conflicting_lexicographic_levels_falls_back_cleanly() -> None:
 @settings(max_examples=60, deadline=None)
 def test_property_random_chain_and_state(seed: int, metric: str, cascade: str, n_levels: int) -> None:
     robot = random_chain(seed)
-    worst, _ = worst_mismatch(robot, metric, cascade, n_levels, "proxsuite", 3, seed=seed)
+    worst, _ = worst_mismatch(robot, metric, cascade, n_levels, "daqp", 3, seed=seed)
     assert worst <= 1e-8
 
 

@@ -8,6 +8,7 @@ levels (highest priority first), each a list of tasks::
     solver: daqp                 # oracle | daqp | proxsuite | osqp | qpsolvers:<backend>
     cascade: gauss               # gauss | lexicographic
     rate: 1000                   # control rate [Hz]
+    deadline_us: 900             # optional: a time budget per tick [us] (past it: the fallback, status deadline)
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
     limits: {torque: true, joints: true}   # the default (off with solver: oracle)
     contacts: []                 # floating base: [{type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05}]
@@ -60,13 +61,16 @@ LIMIT_KEYS = ("torque", "joints")
 """``limits``: ``torque`` (``|u| <=`` the URDF's effort) and ``joints`` (position and velocity, see
 :mod:`wbc.joint_limits`); each on unless the stack says otherwise (off with the closed form)."""
 
-TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "stack")
+TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "deadline_us", "joint_space", "limits", "contacts",
+            "stack")
 TOP_PARAMETERS = (
     Param("robot", "shipped robot name, or a robot .yaml / .urdf path (relative to the stack file)"),
     Param("metric", "one of " + ", ".join(METRIC_NAMES) + ", or a matrix (list of rows)", "", "M^-1"),
     Param("solver", "one of " + ", ".join(SOLVER_NAMES), "", "daqp"),
     Param("cascade", "one of " + ", ".join(CASCADE_NAMES), "", "gauss"),
     Param("rate", "number > 0", "Hz", 1000.0),
+    Param("deadline_us", "number > 0", "us", "none",
+          "a time budget per tick: past it the tick returns the fallback, status deadline"),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
     Param("limits", "{torque: bool, joints: bool}", "",
           "on (off with solver 'oracle'; torque: where the URDF has effort limits)"),
@@ -129,6 +133,7 @@ def _build(source: Source, data: object) -> Controller:
         raise top.error("solver", str(exc)) from None
     cascade = top.choice("cascade", CASCADE_NAMES, "gauss")
     rate = top.number("rate", 1000.0, positive=True)
+    deadline = top.number("deadline_us", positive=True) * 1e-6 if top.has("deadline_us") else None
     limits = top.child("limits", LIMIT_KEYS, {})
     qp = solver != "oracle"
     has_effort = bool(np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)))
@@ -136,7 +141,7 @@ def _build(source: Source, data: object) -> Controller:
     joints = limits.boolean("joints", qp)
     try:
         ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate,
-                          joint_limits=joints)
+                          joint_limits=joints, deadline=deadline)
     except MetricError as exc:
         raise top.error("metric", str(exc)) from None
     except (BackendNotInstalled, UnknownChoiceError) as exc:
@@ -256,6 +261,8 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
         "cascade": ctrl.cascade,
         "rate": ctrl.rate,
     }
+    if ctrl.deadline is not None:
+        out["deadline_us"] = ctrl.deadline * 1e6
     if ctrl.joint_space is not None:
         out["joint_space"] = {**ctrl.joint_space.to_spec(), "compensate": ctrl.compensate}
     elif ctrl.compensate:

@@ -23,6 +23,7 @@ import enum
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -46,8 +47,10 @@ from wbc.floating import ForceRows, Layout, floating_hierarchy
 from wbc.joint_limits import JointLimits
 from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
+from wbc.qp.direct import DirectSolution, solve_direct
 from wbc.robot import Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
+from wbc.tolerances import FEASIBILITY
 
 Array = npt.NDArray[np.float64]
 
@@ -119,18 +122,41 @@ class TickResult(NamedTuple):
     """floating base: each contact's force (wrench) in its frame [N, N m]"""
 
 
-class TickProblem(NamedTuple):
-    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1`` and the QP hierarchy."""
+@dataclass
+class TickProblem:
+    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1``, the metric matrix, the
+    joint limits' bounds on ``qdd`` and the QP hierarchy (on a fixed base built when first read: a tick that the
+    direct solve of :mod:`wbc.qp.direct` answers never needs it)."""
 
     terms: Terms
     task_levels: list[tuple[Array, Array]]
     u1: Array
     metric: Array
-    hierarchy: Hierarchy
     layout: Layout | None = None
     """floating base: where ``qdd`` and the contact forces sit in the QP's ``x = (qdd, f)``, and the map
     ``tau = T x + t0``. (``u1`` is the joint-space command before the contacts' static share is
     subtracted; the QP's reference torque is ``u1 - J_{c,a}^T f_0``.)"""
+    limits: JointLimits | None = None
+    """the joint limits, over a tick of ``dt`` [s] (:mod:`wbc.joint_limits`)"""
+    dt: float = 1e-3
+    built: Hierarchy | None = None
+    make: Callable[[], Hierarchy] | None = None
+
+    @property
+    def bounds(self) -> tuple[npt.NDArray[np.intp], Array, Array] | None:
+        """The joint limits' ``(v, lo, hi)`` at this tick: ``lo <= qdd[v] <= hi``."""
+        if self.limits is None:
+            return None
+        lo, hi = self.limits.bounds(self.terms.q, self.terms.qd, self.dt)
+        return self.limits.v, lo, hi
+
+    @property
+    def hierarchy(self) -> Hierarchy:
+        """The QP hierarchy of the tick (see :mod:`wbc.cascade`)."""
+        if self.built is None:
+            assert self.make is not None
+            self.built = self.make()
+        return self.built
 
 
 class Controller:
@@ -386,32 +412,38 @@ class Controller:
         task_levels = [_stacked(level.motion, nv) for level in rows]
         u1 = self.joint_space_command(terms, t)
         N = self.metric.matrix(terms)
-        bounds = None
-        if self._joint_limits is not None:
-            lo, hi = self._joint_limits.bounds(terms.q, terms.qd, 1.0 / self.rate)
-            bounds = (self._joint_limits.v, lo, hi)
+        dt = 1.0 / self.rate
         if self.robot.floating_base:
+            bounds = None
+            if self._joint_limits is not None:
+                lo, hi = self._joint_limits.bounds(terms.q, terms.qd, dt)
+                bounds = (self._joint_limits.v, lo, hi)
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             hierarchy, layout = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
                 force_levels=force_rows, joint_bounds=bounds,
             )
-            return TickProblem(terms, task_levels, u1, N, hierarchy, layout)
-        Minv, h = terms.Minv, terms.h
-        levels = []
-        for A, b in task_levels:
-            E = A @ Minv
-            levels.append(Level(E, b + E @ h))
-        inequality = self._inequality
-        if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
-            v, lo, hi = bounds
-            shift = (Minv @ h)[v]
-            joint = (Minv[v], lo + shift, hi + shift)
-            inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
-                np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
-        hierarchy = Hierarchy(levels, N, u1, None, inequality, self.metric.factor(terms))
-        return TickProblem(terms, task_levels, u1, N, hierarchy)
+            return TickProblem(terms, task_levels, u1, N, layout, self._joint_limits, dt, hierarchy)
+
+        def fixed_hierarchy() -> Hierarchy:
+            Minv, h = terms.Minv, terms.h
+            bounds = problem.bounds
+            levels = []
+            for A, b in task_levels:
+                E = A @ Minv
+                levels.append(Level(E, b + E @ h))
+            inequality = self._inequality
+            if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
+                v, lo, hi = bounds
+                shift = (Minv @ h)[v]
+                joint = (Minv[v], lo + shift, hi + shift)
+                inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
+                    np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
+            return Hierarchy(levels, N, u1, None, inequality, self.metric.factor(terms))
+
+        problem = TickProblem(terms, task_levels, u1, N, None, self._joint_limits, dt, None, fixed_hierarchy)
+        return problem
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> TickResult:
         """Solve one tick; the command is always finite (fallback and status on failure)."""
@@ -426,6 +458,7 @@ class Controller:
         deadline = None
         if self.deadline is not None:
             deadline = (time.perf_counter() if start is None else start) + self.deadline
+        direct: DirectSolution | None = None
         if self.backend is None:
             x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
@@ -434,6 +467,9 @@ class Controller:
             if not finite:
                 status, message = TickStatus.FALLBACK, "closed form not finite"
             residuals = None
+        elif (direct := self._direct(problem)) is not None:
+            self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
+            x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
         else:
             if deadline is not None and isinstance(self.backend, DaqpBackend):
                 self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)
@@ -451,6 +487,8 @@ class Controller:
         elif layout is not None:
             u, qdd = layout.tau(x), layout.qdd(x)
             forces = {name: x[s] for name, s in layout.forces}
+        elif direct is not None:
+            u, qdd = direct.u, direct.qdd
         else:
             u = x
             qdd = terms.Minv @ (u - terms.h)
@@ -458,6 +496,25 @@ class Controller:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
         return TickResult(u, status, qdd, residuals, qp_count, message, forces)
+
+    def _direct(self, problem: TickProblem) -> DirectSolution | None:
+        """A fixed base's tick by :func:`wbc.qp.direct.solve_direct`, where its answer meets every level and every
+        bound (to :data:`~wbc.tolerances.FEASIBILITY`): the cascade's answer, in fewer steps. None otherwise."""
+        if problem.layout is not None:
+            return None
+        terms = problem.terms
+        direct = solve_direct(terms.M, terms.h, problem.u1, problem.task_levels, self.metric.factor(terms),
+                              self.metric.name, self.cascade)
+        if direct is None:
+            return None
+        u, qdd = direct.u, direct.qdd
+        if self.torque_limits:
+            limit = self.robot.effort_limit
+            if not bool((np.abs(u) <= limit + FEASIBILITY * (1.0 + float(np.sqrt(u @ u)))).all()):
+                return None
+        if problem.limits is not None and not problem.limits.admits(terms.q, terms.qd, qdd, problem.dt):
+            return None
+        return direct
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float) -> Array:
         """The motor command ``u`` [N m], shape ``(nu,)``, never NaN.

@@ -26,6 +26,7 @@ import numpy.typing as npt
 
 from wbc.errors import check_number
 from wbc.robot import Robot
+from wbc.tolerances import FEASIBILITY
 
 Array = npt.NDArray[np.float64]
 
@@ -90,6 +91,46 @@ class JointLimits:
             mid = 0.5 * (lo + hi)
             lo, hi = np.where(crossed, mid, lo), np.where(crossed, mid, hi)
         return lo, hi
+
+
+    def admits(self, q: Array, qd: Array, qdd: Array, dt: float) -> bool:
+        """Whether ``qdd`` (all of it, shape ``(nv,)``) is within :meth:`bounds` at ``(q, qd)``, read off the next
+        state ``(x', v')`` instead of the bounds' roots: per side, ``v' <= v_max`` and viability (``v'^2 <= 2 a_max
+        (q_max - x')``, or ``qdd`` below the vertex of that quadratic, or ``v' <= 0`` where it has no root), or
+        the cap (``qdd <= -a_max``); the mirror at ``q_min``. To :data:`~wbc.tolerances.FEASIBILITY` of the terms.
+        A loop over the joints: cheaper than numpy's calls on vectors this short."""
+        lists = self._lists
+        for x, v, acc, lo, hi, vmax, a in zip(q[self.q].tolist(), qd[self.v].tolist(), qdd[self.v].tolist(),
+                                              *lists, strict=True):
+            v1 = v + dt * acc
+            x1 = x + dt * v + 0.5 * dt * dt * acc
+            tol = FEASIBILITY * (1.0 + v1 * v1 + 2.0 * a * (abs(x1) + abs(lo) + abs(hi)))
+            vertex = -0.5 * a * dt
+            if acc > -a and not (v1 <= vmax * (1.0 + FEASIBILITY)
+                                 and _viable_side(v1, 2.0 * a * (hi - x1), v, hi - x, a, dt, vertex, tol)):
+                return False
+            if acc < a and not (v1 >= -vmax * (1.0 + FEASIBILITY)
+                                and _viable_side(-v1, 2.0 * a * (x1 - lo), -v, x - lo, a, dt, vertex, tol)):
+                return False
+        return True
+
+    @property
+    def _lists(self) -> tuple[list[float], ...]:
+        cached = self.__dict__.get("_cached_lists")
+        if cached is None:
+            cached = (self.q_min.tolist(), self.q_max.tolist(), self.v_max.tolist(), self.a_max.tolist())
+            object.__setattr__(self, "_cached_lists", cached)
+        return cached
+
+
+def _viable_side(v1: float, room: float, v: float, margin: float, a: float, dt: float, vertex: float,
+                 tol: float) -> bool:
+    """Viability towards one limit (:meth:`JointLimits.admits`): ``v1`` the next speed towards it, ``room``
+    ``2 a`` times the next distance to it, ``v`` and ``margin`` the present speed towards it and distance to it."""
+    if v1 * v1 <= room + tol or v1 < vertex:
+        return True
+    delta = (2.0 * v + a * dt) ** 2 - 4.0 * (v * v - 2.0 * a * (margin - dt * v))  # over dt^2
+    return v1 <= 0.0 and delta < 0.0
 
 
 def _viable(x: Array, v: Array, x_max: Array, a: Array, dt: float) -> Array:

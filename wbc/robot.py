@@ -208,14 +208,15 @@ class Robot:
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
+        M, h = data.M, data.nle
         with np.errstate(over="ignore", invalid="ignore"):
-            finite = math.isfinite(float(data.nle @ data.nle)) and math.isfinite(float(np.sum(data.M)))
+            finite = math.isfinite(float(h @ h)) and math.isfinite(float(M.ravel() @ M.ravel()))
         if not finite:
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g)
+        return Terms(self, q, qd, M, h, data.g)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
@@ -224,6 +225,10 @@ class Robot:
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
+        with np.errstate(over="ignore", invalid="ignore"):
+            if math.isfinite(float(value @ value)):  # every entry finite (and below 1e154)
+                return value
     arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")

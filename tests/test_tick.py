@@ -1,0 +1,123 @@
+"""The tick's two paths and its time budget (issue #9): the direct solve of a fixed base (wbc.qp.direct) equals
+the cascade's general path; a stack changed between ticks is solved as a fresh controller would; a tick past
+its deadline returns the fallback with status deadline, and the next tick solves normally."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import wbc
+from wbc.cascade import solve_cascade
+from wbc.config import shipped_stacks
+from wbc.qp.backends import DaqpBackend
+from wbc.qp.direct import solve_direct
+from wbc.qp.problem import QPProblem, QPSolution
+
+REFERENCE = Path(__file__).parent / "reference"
+FIXED = [name for name in shipped_stacks() if not wbc.load_stack(name).robot.floating_base]
+
+
+def relative_gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+@pytest.mark.parametrize("name", FIXED)
+def test_the_direct_solve_is_the_cascade(name: str) -> None:
+    """Over the recorded closed loop of every fixed-base shipped stack: where the direct solve answers, its
+    torques equal the general path's (the cascade on the tick's hierarchy) to 1e-10; where it declines, the
+    bounds moved the general path's answer off the unbounded one (it never declines a tick it had right)."""
+    ctrl = wbc.load_stack(name)
+    with np.load(REFERENCE / f"{name}.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    answered_ticks = 0
+    for k in range(0, t.size, 4):
+        problem = ctrl.build(q[k], qd[k], float(t[k]))
+        general = solve_cascade(problem.hierarchy, ctrl.cascade, ctrl.backend)
+        assert general.status.value in ("solved", "least_squares")
+        answered = ctrl._direct(problem)
+        if answered is not None:
+            answered_ticks += 1
+            assert relative_gap(answered.u, general.x) <= 1e-10, (name, t[k])
+            continue
+        terms = problem.terms
+        unbounded = solve_direct(terms.M, terms.h, problem.u1, problem.task_levels, ctrl.metric.factor(terms),
+                                 ctrl.metric.name, ctrl.cascade)
+        assert unbounded is not None, (name, t[k])  # the shipped stacks are all of full rank
+        assert relative_gap(unbounded.u, general.x) > 1e-8, (name, t[k])
+    assert answered_ticks > 0
+
+
+def test_a_stack_changed_between_ticks_is_solved_as_a_fresh_one() -> None:
+    """Disable, enable, remove and add tasks between ticks: each tick equals a fresh controller's on that stack."""
+    rng = np.random.default_rng(4)
+    ctrl = wbc.load_stack("panda_three_levels")
+    robot = ctrl.robot
+    changes = [
+        lambda c: c.disable("swivel"),
+        lambda c: c.enable("swivel"),
+        lambda c: c.disable("point_down"),
+        lambda c: c.remove_task("swivel"),
+    ]
+    fresh = wbc.load_stack("panda_three_levels")
+    for change in changes:
+        change(ctrl)
+        change(fresh)
+        q, qd = robot.random_state(rng, speed=0.3)
+        again = wbc.load_stack(wbc.dump_stack(fresh))
+        a, b = ctrl.solve(q, qd, 0.5), again.solve(q, qd, 0.5)
+        assert relative_gap(a.u, b.u) <= 1e-12
+        assert a.status is b.status
+
+
+class SlowBackend(DaqpBackend):
+    """DAQP that first sleeps ``delay`` seconds (a QP that takes too long)."""
+
+    def __init__(self, delay: float) -> None:
+        super().__init__()
+        self.delay = delay
+
+    def solve(self, problem: QPProblem, slot: str = "", start: np.ndarray | None = None) -> QPSolution:
+        time.sleep(self.delay)
+        return super().solve(problem, slot, start)
+
+
+def binding_panda() -> tuple[wbc.Controller, np.ndarray, np.ndarray]:
+    """The panda with a hand task so stiff that the torque limits bind at once (the backend must run)."""
+    ctrl = wbc.load_stack({"robot": "panda", "stack": [[{"name": "hand", "type": "frame_position",
+                                                          "frame": "panda_hand", "kp": 1e6, "kd": 2e3,
+                                                          "target": [0.6, 0.3, 0.2]}]]})
+    return ctrl, ctrl.robot.q_rest.copy(), np.zeros(ctrl.robot.nv)
+
+
+def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves() -> None:
+    ctrl, q, qd = binding_panda()
+    assert ctrl.solve(q, qd, 0.0).status is wbc.TickStatus.LEAST_SQUARES  # the bounds bind: a QP runs
+    slow = wbc.load_stack(wbc.dump_stack(ctrl))
+    slow.backend = SlowBackend(0.05)
+    slow.deadline = 0.01
+    start = time.perf_counter()
+    result = slow.solve(q, qd, 0.0)
+    elapsed = time.perf_counter() - start
+    assert result.status is wbc.TickStatus.DEADLINE and slow.deadline_misses == 1
+    np.testing.assert_array_equal(result.u, slow.fallback_command(slow.robot.terms(q, qd)))
+    # the bound: the budget plus the one step that was running (here the backend's 50 ms sleep), no more
+    assert elapsed < 0.05 + 0.04, elapsed
+    with pytest.warns(wbc.errors.FallbackWarning, match="deadline"):
+        slow.tick(q, qd, 0.001)
+    slow.backend = DaqpBackend()
+    after = slow.solve(q, qd, 0.002)
+    assert after.status is wbc.TickStatus.LEAST_SQUARES
+    assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
+
+
+def test_a_deadline_in_a_stack_file() -> None:
+    hand = {"name": "hand", "type": "frame_position", "frame": "panda_hand", "kp": 100, "kd": 20, "target": "initial"}
+    ctrl = wbc.load_stack({"robot": "panda", "deadline_us": 800, "stack": [[hand]]})
+    assert ctrl.deadline == pytest.approx(8e-4)
+    assert wbc.dump_stack(ctrl)["deadline_us"] == pytest.approx(800)
+    with pytest.raises(wbc.StackError, match="deadline_us"):
+        wbc.load_stack({"robot": "panda", "deadline_us": -1, "stack": []})

@@ -1,0 +1,134 @@
+"""A fixed base's tick solved directly: the cascade from the Cholesky factor of ``M``, when nothing binds.
+
+On a fixed base the decision is ``u``, the metric part is ``||u - u1||_W`` (``W = N``) and each level reads
+``A_i qdd = b_i`` with ``qdd = M^-1 (u - h)``. With ``S S^T = W^-1`` (the metric's factor, :meth:`Metric.factor
+<wbc.metrics.Metric.factor>`) and ``u = u1 + S z``, the metric is ``||z||`` and level ``i`` is ``D_i z = r_i``:
+
+.. math:: D_i^T = S^T M^{-1} A_i^T, \\qquad r_i = b_i - A_i \\ddot q_1, \\quad \\ddot q_1 = M^{-1} (u_1 - h),
+
+both from one Cholesky factor ``M = L L^T`` (``N = M^-1``: ``S = L``, so ``D^T = L^-1 A^T``; ``N = M^-2``:
+``S = M``, ``D = A``). Each level is then met by its minimum-norm correction, from the QR factorisation of
+``D_i^T`` (of ``D_i`` projected on the null space of the levels above, under ``lexicographic``): the same
+steps as :func:`wbc.qp.nullspace.solve_equalities` without hard rows, in fewer calls.
+
+:func:`solve_direct` gives up (returns None) where the general path is needed: a level not of full row rank
+(its smallest QR pivot below :data:`DIRECT_RCOND` of its size: least squares, a singularity), a metric
+without a factor, or an answer that leaves a bound (the caller's ``within``). Otherwise its answer is the
+cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+Array = npt.NDArray[np.float64]
+
+DIRECT_RCOND = 1e-7
+"""a level's smallest QR pivot must exceed this fraction of its largest row norm for the direct solve (well
+above :data:`~wbc.tolerances.PINV_RCOND`, so that the general path, with its pivoted rank decisions, takes every
+level near a singularity)"""
+
+
+class DirectSolution(NamedTuple):
+    """``u``, ``qdd = M^-1 (u - h)`` and the factor ``L`` of ``M``."""
+
+    u: Array
+    qdd: Array
+    L: Array
+
+
+def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Array]], factor: Array | None,
+                 metric: str, semantics: str) -> DirectSolution | None:
+    """The cascade's ``u`` for ``levels`` ``[(A_i, b_i)]`` (highest first) without inequalities, or None where
+    the direct solve does not apply (module docstring). ``factor`` is ``S`` (``S S^T = N^-1``), ``metric`` the
+    metric's name (``M^-1`` and ``M^-2`` skip a product; ``S`` is then ``L`` and ``M``)."""
+    if factor is None:  # a metric given as a function: the general path factors it
+        return None
+    L, info = lapack.dpotrf(M, lower=1, clean=1)
+    if info != 0:
+        return None
+    qdd1 = lapack.dpotrs(L, u1 - h, lower=1)[0]
+    nv = u1.size
+    z = np.zeros(nv)
+    if levels:
+        A = levels[0][0] if len(levels) == 1 else np.vstack([a for a, _ in levels])
+        b = levels[0][1] if len(levels) == 1 else np.concatenate([e for _, e in levels])
+        r = b - A @ qdd1
+        if metric == "M^-1":
+            DT = lapack.dtrtrs(L, A.T, lower=1)[0]
+        elif metric == "M^-2":
+            DT = A.T
+        else:
+            DT = factor.T @ lapack.dpotrs(L, A.T, lower=1)[0]
+        sizes = [a.shape[0] for a, _ in levels]
+        bounds = np.cumsum([0, *sizes])
+        if semantics == "gauss":
+            for i in reversed(range(len(levels))):
+                s = slice(bounds[i], bounds[i + 1])
+                factored = _factor(DT[:, s])
+                if factored is None:
+                    return None
+                z += _step(factored, r[s] - DT[:, s].T @ z)
+        else:
+            N: Array | None = None  # the null space of the levels above (None: everything)
+            for i in range(len(levels)):
+                s = slice(bounds[i], bounds[i + 1])
+                Di = DT[:, s]
+                factored = _factor(Di if N is None else N.T @ Di)
+                if factored is None:
+                    return None
+                w = _step(factored, r[s] - Di.T @ z)
+                z += w if N is None else N @ w
+                if i < len(levels) - 1:
+                    null = _null(factored)
+                    N = null if N is None else N @ null
+    u = u1 + (L @ z if metric == "M^-1" else factor @ z)
+    qdd = lapack.dpotrs(L, u - h, lower=1)[0]
+    return DirectSolution(u, qdd, L)
+
+
+class _Factored(NamedTuple):
+    """``D^T = Q R`` (LAPACK's compact form) of a level of full row rank."""
+
+    qr: Array
+    tau: Array
+
+
+def _factor(DT: Array) -> _Factored | None:
+    """The QR factorisation of ``D^T`` (``m x k``), or None if ``D`` is not of full row rank by
+    :data:`DIRECT_RCOND` (its smallest pivot against its largest row norm)."""
+    m, k = DT.shape
+    if k > m:
+        return None
+    if k == 0:
+        return _Factored(np.zeros((m, 0)), np.zeros(0))
+    qr, tau, _, info = lapack.dgeqrf(DT)
+    scale = float(np.sqrt(np.max(np.einsum("ij,ij->j", DT, DT))))
+    if info != 0 or not scale > 0 or float(np.abs(qr.diagonal()).min()) <= DIRECT_RCOND * scale:
+        return None
+    return _Factored(qr, tau)
+
+
+def _step(f: _Factored, rhs: Array) -> Array:
+    """The minimum-norm ``w`` with ``D w = rhs``: ``w = Q_1 R^-T rhs``."""
+    m, k = f.qr.shape
+    y = np.zeros((m, 1))
+    if k:
+        y[:k, 0] = lapack.dtrtrs(f.qr[:k, :k], rhs, lower=0, trans=1)[0]  # R^T y = rhs
+        y = lapack.dormqr("L", "N", f.qr, f.tau, y, max(1, 64 * m))[0]
+    return np.asarray(y[:, 0])
+
+
+def _null(f: _Factored) -> Array:
+    """``Q_2``: an orthonormal basis ``(m, m - k)`` of the null space of ``D``."""
+    m, k = f.qr.shape
+    basis = np.zeros((m, m - k), order="F")
+    basis[k:, :] = np.eye(m - k)
+    if not k or m == k:
+        return basis
+    return np.asarray(lapack.dormqr("L", "N", f.qr, f.tau, basis, max(1, 64 * m))[0])
