@@ -74,7 +74,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out"), help="folder of muscles.png (default out)")
     args = parser.parse_args()
     runs = [run("QP, 0 <= f <= f_max", args.duration),
-            run("eq. (22), the closed form", args.duration, {"solver": "oracle", "tone": 0.0})]
+            run("eq. (22), the closed form", args.duration,
+                {"solver": "oracle", "tone": 0.0, "limits": {"joints": False}})]
     print("muscle arm, 2 joints, 6 muscles, a joint trajectory (0.5 Hz, 0.6 and 0.8 rad) on MuJoCo")
     for ctrl, record in runs:
         after = record.t >= FADE

@@ -170,7 +170,8 @@ def test_on_mujoco_no_muscle_pushes_and_the_joints_track() -> None:
     assert np.all(record.u >= 0.0) and np.all(record.u <= robot.effort_limit)
     values, targets = record.traces["joints"]
     assert np.sqrt(np.mean(np.sum((targets - values) ** 2, axis=1))) < 2e-3
-    closed = wbc.load_stack("muscle_arm_track", overrides={"solver": "oracle", "tone": 0.0})
+    closed = wbc.load_stack("muscle_arm_track", overrides={"solver": "oracle", "tone": 0.0,
+                                                               "limits": {"joints": False}})
     contrast = run_closed_loop(closed, make_plant("mujoco", robot), 1.0)
     assert np.all(np.any(contrast.u < 0.0, axis=1))
     values, targets = contrast.traces["joints"]

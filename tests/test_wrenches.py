@@ -10,6 +10,7 @@ import pinocchio as pin
 import pytest
 
 import wbc
+from wbc.cascade import solve_cascade
 from wbc.errors import FrameNotFound, ShapeError
 from wbc.sim import Record, make_plant, run_closed_loop
 from wbc.tasks import FramePosition, Impedance, RestPosture
@@ -134,3 +135,45 @@ def test_the_runner_passes_the_wrenches_a_stack_reads_and_records_them(tmp_path:
     ctrl.disable("hand")
     assert ctrl.sensed_frames == ()
     assert run_closed_loop(ctrl, make_plant("pinocchio", robot), 0.01).wrenches == {}  # nothing read, nothing kept
+
+
+def relative_gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+@pytest.mark.parametrize("name", ["hand", "panda_impedance_M-1", "panda_impedance_M-2", "panda_wipe"])
+def test_a_tick_with_f_ext_on_the_direct_path_equals_the_cascade_and_the_oracle(name: str) -> None:
+    """The fixed base's direct solve (wbc.qp.direct, ``M qdd + h = u``) is given the tick's model force of eq. (32)
+    (the measured wrench; the wipe's modelled reaction to its press) in place of ``C + G``: where it answers a
+    tick with ``f_ext``, its ``u`` equals the cascade's on the tick's hierarchy and the closed form (oracle) to
+    1e-10, and the wrench changes the command. States about the rest posture, where no bound is active."""
+    ctrl = hand_controller() if name == "hand" else wbc.load_stack(name)
+    robot = ctrl.robot
+    rng = np.random.default_rng(7)
+    answered = 0
+    for k in range(8):
+        q, qd = robot.q_rest + rng.uniform(-0.002, 0.002, robot.nq), rng.normal(size=robot.nv) * 0.05
+        t = 0.01 * k
+        f_ext = {HAND: rng.normal(size=6) * np.array([20, 20, 20, 2, 2, 2])}
+        problem = ctrl.build(q, qd, t, f_ext=f_ext)
+        direct = ctrl._direct(problem)
+        general = solve_cascade(problem.hierarchy, ctrl.cascade, ctrl.backend)
+        assert general.status.value == "solved"
+        oracle = ctrl.oracle(q, qd, t, f_ext=f_ext)
+        u = ctrl.tick(q, qd, t, f_ext=f_ext)
+        assert relative_gap(u, general.x) <= 1e-10 and relative_gap(u, oracle) <= 1e-10
+        if direct is not None:
+            answered += 1
+            assert relative_gap(direct.u, general.x) <= 1e-10
+        assert relative_gap(u, ctrl.tick(q, qd, t)) > 1e-6
+    assert answered == 8
+
+
+def test_a_muscle_robot_s_tick_never_takes_the_direct_path() -> None:
+    """The direct solve is in joint torques; a muscle robot's decision is its muscle forces, 0 <= f <= f_max."""
+    ctrl = wbc.load_stack("muscle_arm_track")
+    robot = ctrl.robot
+    problem = ctrl.build(robot.q_rest, np.zeros(robot.nv), 0.3)
+    assert ctrl._direct(problem) is None
+    result = ctrl.solve_problem(problem)
+    assert result.u.shape == (robot.nu,) and result.space is wbc.robot.ActuatorSpace.MUSCLE

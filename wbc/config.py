@@ -8,8 +8,9 @@ levels (highest priority first), each a list of tasks::
     solver: daqp                 # oracle | daqp | proxsuite | osqp | qpsolvers:<backend>
     cascade: gauss               # gauss | lexicographic
     rate: 1000                   # control rate [Hz]
+    deadline_us: 900             # optional: a time budget per tick [us] (past it: the fallback, status deadline)
     joint_space: {type: rest_posture, kp: 10, kd: 6, compensate: true}
-    limits: {torque: true}
+    limits: {torque: true, joints: true}   # the default (off with solver: oracle)
     contacts: []                 # floating base: [{type: contact_6d, frame: left_sole_link, lx: 0.1, ly: 0.05}]
     tone: 10                     # a muscle robot's co-contraction [N] (one number, or one per muscle)
     simulation: {plant: mujoco}  # how wbc run simulates it: plant, options, pushes (wbc.sim.setup)
@@ -59,7 +60,13 @@ from wbc.spec import KeyPath, Node, Source, SpecError, keys_text, kind_text, rea
 StackError = SpecError
 """A stack definition is not valid; the message names the file, key path, line and fix."""
 
-TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "joint_space", "limits", "contacts", "tone", "simulation",
+LIMIT_KEYS = ("torque", "joints")
+"""``limits``: ``torque`` (``|u| <=`` the URDF's effort) and ``joints`` (position and velocity, see
+:mod:`wbc.joint_limits`); each on unless the stack says otherwise (off with the closed form; ``torque`` off for a
+muscle robot, whose bounds are its muscles' ``0 <= f <= f_max``, always imposed)."""
+
+TOP_KEYS = ("robot", "metric", "solver", "cascade", "rate", "deadline_us", "joint_space", "limits", "contacts", "tone",
+            "simulation",
             "stack")
 TOP_PARAMETERS = (
     Param("robot", "shipped robot name, or a robot .yaml / .urdf path (relative to the stack file)"),
@@ -68,8 +75,11 @@ TOP_PARAMETERS = (
     Param("solver", "one of " + ", ".join(SOLVER_NAMES), "", "daqp"),
     Param("cascade", "one of " + ", ".join(CASCADE_NAMES), "", "gauss"),
     Param("rate", "number > 0", "Hz", 1000.0),
+    Param("deadline_us", "number > 0", "us", "none",
+          "a time budget per tick: past it the tick returns the fallback, status deadline"),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
-    Param("limits", "{torque: bool}", "", {"torque": False}),
+    Param("limits", "{torque: bool, joints: bool}", "",
+          "on (off with solver 'oracle'; torque: where the URDF has effort limits)"),
     Param("contacts", "list of contacts (floating base)", "", []),
     Param("tone", "a muscle robot's co-contraction: a number or one per muscle, >= 0", "N", 0.0),
     Param("simulation", "{plant, options, pushes}: how wbc run and the examples simulate the stack", "", "none"),
@@ -131,17 +141,22 @@ def _build(source: Source, data: object) -> Controller:
         raise top.error("solver", str(exc)) from None
     cascade = top.choice("cascade", CASCADE_NAMES, "gauss")
     rate = top.number("rate", 1000.0, positive=True)
-    torque = top.child("limits", ("torque",), {}).boolean("torque", False)
+    deadline = top.number("deadline_us", positive=True) * 1e-6 if top.has("deadline_us") else None
+    limits = top.child("limits", LIMIT_KEYS, {})
+    qp = solver != "oracle"
+    has_effort = bool(np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)))
+    torque = limits.boolean("torque", qp and has_effort and robot.muscles is None)
+    joints = limits.boolean("joints", qp)
     tone = _tone(top, robot)
     try:
         ctrl = Controller(robot, metric=metric, solver=solver, cascade=cascade, torque_limits=torque, rate=rate,
-                          tone=tone)
+                          joint_limits=joints, deadline=deadline, tone=tone)
     except MetricError as exc:
         raise top.error("metric", str(exc)) from None
     except (BackendNotInstalled, UnknownChoiceError) as exc:
         raise top.error("solver", str(exc)) from None
     except ConfigurationError as exc:
-        raise top.error("limits" if torque else "tone" if tone is not None else "robot", str(exc)) from None
+        raise top.error("limits" if torque or joints else "tone" if tone is not None else "robot", str(exc)) from None
     if top.has("simulation"):
         ctrl.simulation = read_simulation(top.child("simulation", SIMULATION_KEYS), robot)
     context = BuildContext(robot, robot.terms(robot.q_rest, np.zeros(robot.nv)))
@@ -267,11 +282,13 @@ def dump_stack(ctrl: Controller) -> dict[str, Any]:
         "cascade": ctrl.cascade,
         "rate": ctrl.rate,
     }
+    if ctrl.deadline is not None:
+        out["deadline_us"] = ctrl.deadline * 1e6
     if ctrl.joint_space is not None:
         out["joint_space"] = {**ctrl.joint_space.to_spec(), "compensate": ctrl.compensate}
     elif ctrl.compensate:
         out["joint_space"] = {"type": "gravity_compensation"}
-    out["limits"] = {"torque": ctrl.torque_limits}
+    out["limits"] = {"torque": ctrl.torque_limits, "joints": ctrl.joint_limits}
     if robot.muscles is not None:
         out["tone"] = ctrl.tone.tolist() if np.any(ctrl.tone != ctrl.tone[0]) else float(ctrl.tone[0])
     if isinstance(ctrl.simulation, Simulation):

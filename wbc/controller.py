@@ -23,6 +23,7 @@ import enum
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -44,11 +45,14 @@ from wbc.errors import (
     check_real,
 )
 from wbc.floating import ForceRows, Layout, floating_hierarchy
+from wbc.joint_limits import JointLimits
 from wbc.metrics import Metric, MetricSpec
 from wbc.muscles import muscle_hierarchy
 from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
+from wbc.qp.direct import DirectSolution, solve_direct
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
+from wbc.tolerances import FEASIBILITY
 from wbc.wrenches import WrenchReadings, check_wrenches, joint_torque
 
 Array = npt.NDArray[np.float64]
@@ -132,18 +136,25 @@ class TickResult(NamedTuple):
     """the actuator space of ``u``: :attr:`~wbc.robot.ActuatorSpace.JOINT` or ``MUSCLE``"""
 
 
-class TickProblem(NamedTuple):
-    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1`` and the QP hierarchy."""
+@dataclass
+class TickProblem:
+    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1``, the metric matrix, the
+    joint limits' bounds on ``qdd`` and the QP hierarchy (on a fixed base built when first read: a tick that the
+    direct solve of :mod:`wbc.qp.direct` answers never needs it)."""
 
     terms: Terms
     task_levels: list[tuple[Array, Array]]
     u1: Array
     metric: Array
-    hierarchy: Hierarchy
     layout: Layout | None = None
     """floating base: where ``qdd`` and the contact forces sit in the QP's ``x = (qdd, f)``, and the map
     ``tau = T x + t0``. (``u1`` is the joint-space command before the contacts' static share is
     subtracted; the QP's reference torque is ``u1 - J_{c,a}^T f_0``.)"""
+    limits: JointLimits | None = None
+    """the joint limits, over a tick of ``dt`` [s] (:mod:`wbc.joint_limits`)"""
+    dt: float = 1e-3
+    built: Hierarchy | None = None
+    make: Callable[[], Hierarchy] | None = None
     F: Array | None = None
     """the model force ``F = -(C + G) + sum_k J_k^T f_k`` [N m] of eq. (32) (:mod:`wbc.wrenches`): the measured
     wrenches and the reactions the stack's presses expect; None: ``-terms.h``, no external wrench"""
@@ -152,6 +163,22 @@ class TickProblem(NamedTuple):
     def model_force(self) -> Array:
         """``F`` of every law this tick (``-terms.h`` without external wrenches)."""
         return -self.terms.h if self.F is None else self.F
+
+    @property
+    def bounds(self) -> tuple[npt.NDArray[np.intp], Array, Array] | None:
+        """The joint limits' ``(v, lo, hi)`` at this tick: ``lo <= qdd[v] <= hi``."""
+        if self.limits is None:
+            return None
+        lo, hi = self.limits.bounds(self.terms.q, self.terms.qd, self.dt)
+        return self.limits.v, lo, hi
+
+    @property
+    def hierarchy(self) -> Hierarchy:
+        """The QP hierarchy of the tick (see :mod:`wbc.cascade`)."""
+        if self.built is None:
+            assert self.make is not None
+            self.built = self.make()
+        return self.built
 
 
 class Controller:
@@ -175,6 +202,11 @@ class Controller:
     torque_limits:
         Enforce ``|u| <= effort limit`` of the URDF as hard QP constraints.
         The oracle cannot express them.
+    joint_limits:
+        Keep every joint with a position range and a velocity limit in its URDF within them: bounds on the
+        tick's ``qdd`` (velocity, and viability of the range at the robot file's ``acceleration_limit``, see
+        :mod:`wbc.joint_limits`) as hard QP constraints over the control period ``1 / rate``. The oracle cannot
+        express them. (A stack file turns both limits on unless it says otherwise; here they are what is asked.)
     fallback_damping:
         ``d`` [1/s] of the fallback command ``u = G(q) - d M qd`` returned,
         clipped to the torque limits, when a solve fails.
@@ -208,6 +240,7 @@ class Controller:
         fallback_damping: float = 10.0,
         rate: float = 1000.0,
         deadline: float | None = None,
+        joint_limits: bool = False,
         tone: npt.ArrayLike | None = None,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
@@ -220,11 +253,12 @@ class Controller:
         if robot.muscles is None and tone is not None:
             raise ConfigurationError(f"tone is the co-contraction of a muscle robot's muscles; {robot.name} has joint "
                                      "motors (leave tone unset)")
-        if solver == "oracle" and torque_limits:
-            raise ConfigurationError(
-                "solver 'oracle' (the closed form) cannot express torque limits; "
-                "use a QP solver (proxsuite, osqp, qpsolvers:<backend>) or torque_limits=False"
-            )
+        for asked, what in ((torque_limits, "torque_limits"), (joint_limits, "joint_limits")):
+            if solver == "oracle" and asked:
+                raise ConfigurationError(
+                    f"solver 'oracle' (the closed form) cannot express {what.replace('_', ' ')}; "
+                    f"use a QP solver (daqp, proxsuite, osqp, qpsolvers:<backend>) or {what}=False"
+                )
         if torque_limits and not np.all(np.isfinite(robot.effort_limit) & (robot.effort_limit > 0)):
             raise ConfigurationError(f"torque_limits needs finite positive effort limits; {robot.name} has "
                                      f"{robot.effort_limit}")
@@ -235,6 +269,8 @@ class Controller:
         self.solver = solver
         self.cascade = cascade
         self.torque_limits = torque_limits
+        self.joint_limits = joint_limits
+        self._joint_limits = JointLimits.of(robot) if joint_limits else None
         self.fallback_damping = float(fallback_damping)
         self.rate = float(rate)
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
@@ -442,24 +478,40 @@ class Controller:
         h, u1 = self._external(terms, rows, u1)
         F = None if h is terms.h else -h
         N = self.metric.matrix(terms)
+        dt = 1.0 / self.rate
         if self.robot.floating_base:
+            bounds = None
+            if self._joint_limits is not None:
+                lo, hi = self._joint_limits.bounds(terms.q, terms.qd, dt)
+                bounds = (self._joint_limits.v, lo, hi)
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             hierarchy, layout = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
-                force_levels=force_rows, h=h,
+                force_levels=force_rows, h=h, joint_bounds=bounds,
             )
-            return TickProblem(terms, task_levels, u1, N, hierarchy, layout, F)
-        if self.robot.muscles is not None:
-            hierarchy = muscle_hierarchy(terms, task_levels, h, N, self.metric.factor(terms), u1, self.tone)
-            return TickProblem(terms, task_levels, u1, N, hierarchy, None, F)
-        Minv = terms.Minv
-        levels = []
-        for A, b in task_levels:
-            E = A @ Minv
-            levels.append(Level(E, b + E @ h))
-        hierarchy = Hierarchy(levels, N, u1, None, self._inequality, self.metric.factor(terms))
-        return TickProblem(terms, task_levels, u1, N, hierarchy, None, F)
+            return TickProblem(terms, task_levels, u1, N, layout, self._joint_limits, dt, hierarchy, F=F)
+
+        def fixed_hierarchy() -> Hierarchy:
+            Minv = terms.Minv
+            bounds = problem.bounds
+            if self.robot.muscles is not None:  # over the muscle forces, 0 <= f <= f_max (wbc.muscles)
+                return muscle_hierarchy(terms, task_levels, h, N, self.metric.factor(terms), u1, self.tone, bounds)
+            levels = []
+            for A, b in task_levels:
+                E = A @ Minv
+                levels.append(Level(E, b + E @ h))
+            inequality = self._inequality
+            if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
+                v, lo, hi = bounds
+                shift = (Minv @ h)[v]
+                joint = (Minv[v], lo + shift, hi + shift)
+                inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
+                    np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
+            return Hierarchy(levels, N, u1, None, inequality, self.metric.factor(terms))
+
+        problem = TickProblem(terms, task_levels, u1, N, None, self._joint_limits, dt, None, fixed_hierarchy, F)
+        return problem
 
     def _start_entries(self, terms: Terms, t: float) -> None:
         """Run the start checks of the enabled entries that have not acted since they were added or enabled
@@ -503,6 +555,7 @@ class Controller:
         deadline = None
         if self.deadline is not None:
             deadline = (time.perf_counter() if start is None else start) + self.deadline
+        direct: DirectSolution | None = None
         if self.backend is None:
             x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
@@ -511,6 +564,9 @@ class Controller:
             if not finite:
                 status, message = TickStatus.FALLBACK, "closed form not finite"
             residuals = None
+        elif (direct := self._direct(problem)) is not None:
+            self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
+            x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
         else:
             if deadline is not None and isinstance(self.backend, DaqpBackend):
                 self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)
@@ -530,6 +586,8 @@ class Controller:
         elif layout is not None:
             u, qdd = layout.tau(x), layout.qdd(x)
             forces = {name: x[s] for name, s in layout.forces}
+        elif direct is not None:
+            u, qdd = direct.u, direct.qdd
         else:
             u = x
             if robot.muscles is not None and self.backend is not None:
@@ -539,6 +597,27 @@ class Controller:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
         return TickResult(u, status, qdd, residuals, qp_count, message, forces, robot.actuator_space)
+
+    def _direct(self, problem: TickProblem) -> DirectSolution | None:
+        """A fixed base's tick by :func:`wbc.qp.direct.solve_direct`, where its answer meets every level and every
+        bound (to :data:`~wbc.tolerances.FEASIBILITY`): the cascade's answer, in fewer steps. None otherwise, and
+        always for a muscle robot (its decision is the muscle forces, bounded by ``0 <= f <= f_max``). The
+        model force is the tick's (``-F``, with the external wrenches and presses of eq. 32, in place of ``h``)."""
+        if problem.layout is not None or self.robot.muscles is not None:
+            return None
+        terms = problem.terms
+        direct = solve_direct(terms.M, -problem.model_force, problem.u1, problem.task_levels,
+                              self.metric.factor(terms), self.metric.name, self.cascade)
+        if direct is None:
+            return None
+        u, qdd = direct.u, direct.qdd
+        if self.torque_limits:
+            limit = self.robot.effort_limit
+            if not bool((np.abs(u) <= limit + FEASIBILITY * (1.0 + float(np.sqrt(u @ u)))).all()):
+                return None
+        if problem.limits is not None and not problem.limits.admits(terms.q, terms.qd, qdd, problem.dt):
+            return None
+        return direct
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> Array:
         """The motor command ``u``, shape ``(nu,)``, never NaN: joint torques [N m], or a muscle robot's

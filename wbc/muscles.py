@@ -169,10 +169,13 @@ def muscle_pinv(D: Array, N_inv: Array) -> Array:
 
 
 def muscle_hierarchy(terms: Terms, task_levels: list[tuple[Array, Array]], h: Array, N: Array, factor: Array | None,
-                     u1: Array, tone: Array) -> Hierarchy:
+                     u1: Array, tone: Array,
+                     joint_bounds: tuple[npt.NDArray[np.intp], Array, Array] | None = None) -> Hierarchy:
     """The hierarchy of one tick of a muscle robot over its muscle forces (see the module docstring): ``h`` the
     model's ``C + G - sum J^T f_ext``, ``N`` the metric of the forces, ``factor`` an ``S`` with ``S S^T = N^-1``
-    (or None), ``u1`` the joint-space command [N m], ``tone`` [N]."""
+    (or None), ``u1`` the joint-space command [N m], ``tone`` [N]. ``joint_bounds`` ``(v, lo, hi)``, the joint
+    limits' ``lo <= qdd[v] <= hi`` (:mod:`wbc.joint_limits`), are rows ``lo + (M^-1 h)[v] <= (M^-1 D)[v] f <= hi
+    + (M^-1 h)[v]`` under the muscles' own bounds."""
     muscles = terms.robot.muscles
     if muscles is None:
         raise ConfigurationError(f"{terms.robot.name} has no muscles")
@@ -185,4 +188,9 @@ def muscle_hierarchy(terms: Terms, task_levels: list[tuple[Array, Array]], h: Ar
     reference = Dp @ u1 + tone - Dp @ (D @ tone)
     nm = muscles.count
     bounds = (np.eye(nm), np.zeros(nm), muscles.f_max.copy())
+    if joint_bounds is not None:
+        v, lo, hi = joint_bounds
+        shift = (Minv @ h)[v]
+        bounds = (np.vstack([bounds[0], MD[v]]), np.concatenate([bounds[1], lo + shift]),
+                  np.concatenate([bounds[2], hi + shift]))
     return Hierarchy(levels, N, reference, None, bounds, factor)

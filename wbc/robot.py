@@ -58,9 +58,10 @@ class ActuatorSpace(enum.Enum):
 class RobotInfo:
     """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
     a floating base stands on (``feet``), the simulator's contact boxes under frames (None: not
-    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`); and
-    what :func:`wbc.robots.dump_robot` needs to write the file back: the joints kept (None: all), the SRDF and
-    its reference configuration, the added frames (``{name: {parent, translation, rpy}}``)."""
+    declared), the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`), and the
+    joints' braking acceleration; and what :func:`wbc.robots.dump_robot` needs to write the file back: the joints
+    kept (None: all), the SRDF and its reference configuration, the added frames
+    (``{name: {parent, translation, rpy}}``)."""
 
     description: str = ""
     end_effector: str | None = None
@@ -72,6 +73,9 @@ class RobotInfo:
     srdf: Path | None = None
     reference: str | None = None
     frames: dict[str, dict[str, object]] = field(default_factory=dict)
+    acceleration_limit: npt.NDArray[np.float64] | None = None
+    """per actuated joint, the braking ``a_max`` [rad/s^2] of its position limits (:mod:`wbc.joint_limits`);
+    None: the default"""
 
 
 class Robot:
@@ -260,14 +264,15 @@ class Robot:
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
+        M, h = data.M, data.nle
         with np.errstate(over="ignore", invalid="ignore"):
-            finite = math.isfinite(float(data.nle @ data.nle)) and math.isfinite(float(np.sum(data.M)))
+            finite = math.isfinite(float(h @ h)) and math.isfinite(float(M.ravel() @ M.ravel()))
         if not finite:
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g, wrenches=wrenches)
+        return Terms(robot=self, q=q, qd=qd, M=M, h=h, g=data.g, wrenches=wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
@@ -276,6 +281,10 @@ class Robot:
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
+        with np.errstate(over="ignore", invalid="ignore"):
+            if math.isfinite(float(value @ value)):  # every entry finite (and below 1e154)
+                return value
     arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")

@@ -218,11 +218,14 @@ def build_spec(
     contact_solref: tuple[float, float] = CONTACT_SOLREF,
     floor_height: float = 0.0,
     contact_spheres: Mapping[str, float] | None = None,
+    joint_ranges: bool = True,
 ) -> mujoco.MjSpec:
     """The ``MjSpec`` of ``robot`` (see the module docstring); raises for unsupported joints.
 
     ``contact_boxes`` are already resolved (:func:`resolve_contact_boxes`), ``contact_spheres`` checked
     (:func:`check_contact_spheres`): both empty or ``None`` means no geoms and MuJoCo's contacts disabled.
+    With ``joint_ranges`` every joint with a finite position range in the model is ``limited`` to it (MuJoCo's
+    ``jnt_range``).
     """
     model = robot.model
     if integrator not in INTEGRATORS:
@@ -261,6 +264,9 @@ def build_spec(
         )
         _set_inertia(body, model.inertias[j])
         name = str(model.names[j])
+        iq = model.idx_qs[j]
+        lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        ranged = joint_ranges and model.nqs[j] == 1 and np.isfinite(lo) and np.isfinite(hi) and lo < hi
         body.add_joint(
             name=name,
             type=mujoco.mjtJoint.mjJNT_HINGE if jtype == "hinge" else mujoco.mjtJoint.mjJNT_SLIDE,
@@ -268,7 +274,8 @@ def build_spec(
             armature=float(model.armature[model.idx_vs[j]]),
             damping=0.0,
             frictionloss=0.0,
-            limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE if ranged else mujoco.mjtLimited.mjLIMITED_FALSE,
+            range=np.array([lo, hi]) if ranged else np.zeros(2),
         )
         bodies[j] = body
         if robot.muscles is None:
@@ -405,6 +412,8 @@ class MujocoPlant:
     contact_solref:
         MuJoCo's ``solref = (timeconst [s], dampratio)`` of the contacts
         (default :data:`CONTACT_SOLREF`); keep ``timeconst >= 2 dt``.
+    joint_ranges:
+        Limit each joint to the model's (URDF's) position range, as MuJoCo's ``jnt_range`` (default on).
 
     ``mj_model`` and ``mj_data`` are MuJoCo's model and data. A bad (NaN or
     huge, by MuJoCo's own bound) state makes :meth:`step` return a NaN state,
@@ -426,6 +435,7 @@ class MujocoPlant:
         contact_solref: tuple[float, float] = CONTACT_SOLREF,
         floor_height: float = 0.0,
         contact_spheres: Mapping[str, float] | None = None,
+        joint_ranges: bool = True,
     ) -> None:
         self.robot = robot
         self.dt = check_number("dt (seconds)", dt)
@@ -440,8 +450,9 @@ class MujocoPlant:
         both = sorted(set(self.contact_spheres) & set(self.contact_boxes))
         if both:
             raise ConfigurationError(f"frames {both} have both a contact box and a contact sphere; give each one")
+        self.joint_ranges = bool(joint_ranges)
         self.spec = build_spec(robot, self.dt, integrator, self.contact_boxes, self.floor_friction,
-                               self.contact_solref, self.floor_height, self.contact_spheres)
+                               self.contact_solref, self.floor_height, self.contact_spheres, self.joint_ranges)
         try:
             self.mj_model = self.spec.compile()
         except ValueError as exc:
