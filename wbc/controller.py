@@ -31,7 +31,15 @@ import numpy.typing as npt
 from wbc import oracle as closed_form
 from wbc.cascade import CASCADE_NAMES, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
-from wbc.errors import ConfigurationError, ContactGoneWarning, FallbackWarning, TaskError, UnknownChoiceError
+from wbc.errors import (
+    ConfigurationError,
+    ContactGoneWarning,
+    FallbackWarning,
+    TaskError,
+    UnknownChoiceError,
+    check_gain,
+    check_number,
+)
 from wbc.floating import Layout, floating_hierarchy
 from wbc.metrics import Metric, MetricSpec
 from wbc.qp.backends import Backend, make_backend
@@ -62,6 +70,8 @@ class TickStatus(enum.Enum):
     """some level met only in the least-squares sense (conflict, singularity, active limit)"""
     FALLBACK = "fallback"
     """the solve failed: ``u`` is the fallback command ``G(q) - d M qd`` (see :class:`Controller`)"""
+    DEADLINE = "deadline"
+    """the tick would have passed its time budget (:attr:`Controller.deadline`): ``u`` is the fallback command"""
 
 
 def _duration(value: float) -> float:
@@ -168,6 +178,9 @@ class Controller:
         self.torque_limits = torque_limits
         self.fallback_damping = float(fallback_damping)
         self.rate = float(rate)
+        self.deadline: float | None = None
+        """The per-tick time budget [s], or ``None`` for none. (A placeholder here: the budget is
+        enforced by the core's own implementation of :attr:`TickStatus.DEADLINE`.)"""
         self.backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
         self._contacts: dict[str, tuple[Contact, Ramp | None]] = {}
@@ -219,6 +232,32 @@ class Controller:
     def disable(self, name: str) -> None:
         """Leave the task in the stack but out of the solve until :meth:`enable`."""
         self._entry(name).enabled = False
+
+    def set_weight(self, name: str, weight: float) -> None:
+        """Set the weight (a finite number > 0) of task ``name`` inside its level.
+
+        Raises :class:`~wbc.errors.TaskError` for an unknown name and
+        :class:`~wbc.errors.ConfigurationError` for a bad weight; a rejected call changes nothing.
+        """
+        entry = self._entry(name)
+        entry.weight = check_number(f"the weight of task {name!r}", weight)
+
+    def set_gains(self, name: str, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """Set the gains ``kp`` [1/s^2] and/or ``kd`` [1/s] of task ``name``: each a number >= 0 or one
+        per task row (``None`` keeps it).
+
+        Both are checked before either changes: a rejected call (unknown task, a task without gains,
+        a negative, non-finite or wrongly sized gain) raises and changes nothing.
+        """
+        entry = self._entry(name)
+        task = entry.task
+        if kp is None and kd is None:
+            raise ConfigurationError(f"set_gains({name!r}): give kp, kd or both")
+        if isinstance(task, ContactForce):
+            raise ConfigurationError(f"task {name!r} ({task.type_name}) has no gains: its rows are f_c = f_ref")
+        new_kp = task.kp if kp is None else check_gain("kp", kp, task.dim)
+        new_kd = task.kd if kd is None else check_gain("kd", kd, task.dim)
+        task.kp, task.kd = new_kp, new_kd
 
     @property
     def entries(self) -> list[StackEntry]:
