@@ -301,12 +301,20 @@ def load_stack(source: str | Path | Mapping[str, Any]) -> Controller:
         path = shipped
     if not path.is_file():
         raise StackError(str(source), (), None, "no such file")
-    text = path.read_text()
+    return load_stack_text(path.read_text(), str(path), path.parent)
+
+
+def load_stack_text(text: str, source: str = "<text>", base: str | Path | None = None) -> Controller:
+    """Build a :class:`Controller` from the YAML text of a stack (as :func:`load_stack` does from a file).
+
+    ``source`` names the text in error messages; relative robot paths are resolved against
+    ``base`` (default: the current folder). Raises :class:`StackError` with the key path and line.
+    """
     try:
         lines = _line_map(text)
         data = yaml.load(text, Loader=_Loader)  # a SafeLoader
     except _DuplicateKey as dup:
-        raise StackError(str(path), dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
+        raise StackError(source, dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
@@ -314,8 +322,8 @@ def load_stack(source: str | Path | Mapping[str, Any]) -> Controller:
         context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
         if context and context_mark is not None:
             problem += f" ({context} that starts on line {context_mark.line + 1})"
-        raise StackError(str(path), (), line, f"not valid YAML: {problem}") from None
-    return _build(_Context(str(path), path.parent, lines), data)
+        raise StackError(source, (), line, f"not valid YAML: {problem}") from None
+    return _build(_Context(source, Path.cwd() if base is None else Path(base), lines), data)
 
 
 def _build(ctx: _Context, data: object) -> Controller:
@@ -398,6 +406,22 @@ def _joint_space(node: _Node, ctrl: Controller, robot: Robot) -> None:
 
 def _add_contact(ctx: _Context, path: Path_, spec: object, ctrl: Controller) -> None:
     """A contact: ``{type: contact_6d | point, frame, [name], mu, f_min, f_max, kd, (lx, ly for 6D)}``."""
+    contact, name, node = _contact(ctx, path, spec)
+    try:
+        ctrl.add_contact(contact, name=name)
+    except WbcError as exc:
+        raise node.error("frame" if isinstance(exc, FrameNotFound) else "type", str(exc)) from None
+
+
+def contact_from_spec(spec: object, source: str = "<contact>") -> tuple[Contact, str | None]:
+    """A contact and its name (``None``: the frame's) from a mapping in the form of a stack file's
+    ``contacts`` entries; raises :class:`StackError` naming the key. The frame is checked when the
+    contact is added to a controller."""
+    contact, name, _ = _contact(_Context(source, Path.cwd(), {}), (), spec)
+    return contact, name
+
+
+def _contact(ctx: _Context, path: Path_, spec: object) -> tuple[Contact, str | None, _Node]:
     if not isinstance(spec, Mapping) or spec.get("type") not in CONTACT_PARAMETERS:
         raise ctx.error(path, f"a contact must be a mapping with a type in {_keys(list(CONTACT_PARAMETERS))}, "
                         f"got {_kind(spec)}")
@@ -414,11 +438,12 @@ def _add_contact(ctx: _Context, path: Path_, spec: object, ctrl: Controller) -> 
             contact: Contact = Contact6D(frame, **options)
         else:
             contact = PointContact(frame, **options)
-        ctrl.add_contact(contact, name=node.string("name") if node.has("name") else None)
+        name = node.string("name") if node.has("name") else None
     except StackError:
         raise
     except WbcError as exc:
-        raise node.error("frame" if isinstance(exc, FrameNotFound) else "type", str(exc)) from None
+        raise node.error("type", str(exc)) from None
+    return contact, name, node
 
 
 def _add_task(ctx: _Context, path: Path_, spec: object, ctrl: Controller, robot: Robot, initial: Terms,
@@ -544,6 +569,47 @@ def _trajectory(
     if kind == "figure_eight" and size != 3:
         raise node.error(key, f"a figure_eight is a 3D path; this target has {size} values")
     return makers[kind]()
+
+
+def target_from_spec(task: Task, spec: object, source: str = "<target>") -> Any:
+    """The argument of ``task.set_target`` for ``spec``, a target in the form a stack file gives the
+    ``target`` key of the task's type: a vector, a trajectory mapping, ``initial`` (the task's value at
+    ``q_rest``) or ``rest``, a rotation (``{rpy: [...]}`` or 3 rows), ``{position, rotation}`` for a
+    pose, ``static`` or a wrench for a contact force.
+
+    ``task`` must be in a controller (bound). Everything is checked, sizes included, before this
+    returns, so that ``task.set_target(target_from_spec(task, spec))`` either raises
+    :class:`StackError` (naming ``source`` and the key) or sets the target.
+    """
+    robot = task.robot
+    if robot is None:
+        raise TaskError(f"{type(task).__name__} is not bound to a robot; add it to a Controller first")
+    node = _Node(_Context(source, Path.cwd(), {}), {"target": spec}, (), ("target",))
+    if isinstance(task, ContactForce):
+        if spec == "static":
+            return None
+        if not isinstance(spec, list):
+            raise node.error("target", f"a contact force target is 'static' or a list of {task.dim} numbers, got "
+                             f"{_kind(spec)}")
+        return node.vector("target", task.dim)
+    initial = robot.terms(robot.q_rest, np.zeros(robot.nv))
+    if isinstance(task, (FramePosition, FrameOrientation, FramePose)):
+        placement = initial.frame_placement(task.frame_index)
+        if isinstance(task, FramePosition):
+            return _trajectory(node, "target", 3, np.array(placement.translation))
+        if isinstance(task, FrameOrientation):
+            return _rotation(node, "target", np.array(placement.rotation))
+        pose = _Node(node.ctx, spec, ("target",), ("position", "rotation"))
+        return (_trajectory(pose, "position", 3, np.array(placement.translation)),
+                _rotation(pose, "rotation", np.array(placement.rotation)).rotation)
+    if isinstance(task, CoM):
+        return _trajectory(node, "target", 3, initial.com().copy())
+    if isinstance(task, JointTrajectory):
+        rest = robot.q_rest[robot.configuration_indices(task.joints or robot.joint_names)]
+        if isinstance(task, Posture):
+            return Constant(rest if spec == "rest" else node.vector("target", rest.size))
+        return _trajectory(node, "target", rest.size, rest, "rest", required=True)
+    raise TaskError(f"task {type(task).__name__} has no target of a stack-file form")
 
 
 def _broadcast(node: _Node, key: str, size: int, default: float | None = None) -> Array:
