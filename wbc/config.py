@@ -292,6 +292,13 @@ def load_stack(source: str | Path | Mapping[str, Any]) -> Controller:
     """
     if isinstance(source, Mapping):
         return _build(_Context("<dict>", Path.cwd(), {}), source)
+    path = resolve_stack(source)
+    return load_stack_text(path.read_text(), str(path), path.parent)
+
+
+def resolve_stack(source: str | Path) -> Path:
+    """The file of a stack: ``source`` itself, or the shipped stack of that name (``tasks/*.yaml``);
+    :class:`StackError` listing the shipped stacks if there is none."""
     path = Path(source)
     if not path.suffix and not path.exists():
         shipped = tasks_dir() / f"{path}.yaml"
@@ -301,7 +308,7 @@ def load_stack(source: str | Path | Mapping[str, Any]) -> Controller:
         path = shipped
     if not path.is_file():
         raise StackError(str(source), (), None, "no such file")
-    return load_stack_text(path.read_text(), str(path), path.parent)
+    return path
 
 
 def load_stack_text(text: str, source: str = "<text>", base: str | Path | None = None) -> Controller:
