@@ -27,6 +27,9 @@ with a warning.
 from __future__ import annotations
 
 import importlib.util
+import os
+import platform
+import sys
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
@@ -48,6 +51,37 @@ INSTALL_HINTS = {
 
 #: the status of a QP solved by the slot's previous active set (:mod:`wbc.qp.active_set`)
 GUESSED = "solved on the previous active set"
+
+
+PROXSUITE_BUILD_VARIABLE = "WBC_PROXSUITE_BUILD"
+"""The environment variable that, set to ``native``, lets proxsuite load its AVX2 / AVX-512 build."""
+
+
+def import_proxsuite() -> Any:
+    """The ``proxsuite`` module, with its portable build where this process loads proxsuite first.
+
+    proxsuite's package loader picks its AVX2 or AVX-512 build on a CPU that has them. Their answers
+    depend on the heap alignment of the QP object's buffers: two QP objects given the same problem
+    differ in the last bits (on ``panda_eight_M-1``, 4 of 5 identical controllers built one after the
+    other in one process gave torques differing by 1 ulp from the first). Identical controllers, or
+    the control service and its replay, would then not give the same torques bit for bit. The
+    portable build has no such dependence (0 of 5), at the same speed on wbc's QPs (measured within
+    this VM's noise: 248-259 against 264-268 µs a panda tick, 1259-1329 against 1226-1232 µs a
+    Talos Example 2 tick). Set ``WBC_PROXSUITE_BUILD=native`` to keep proxsuite's own choice. If
+    something imported proxsuite before wbc, its choice stands.
+    """
+    if "proxsuite" not in sys.modules and os.environ.get(PROXSUITE_BUILD_VARIABLE, "") != "native":
+        machine = platform.machine
+        # proxsuite/__init__.py loads the vector builds unless platform.machine() names a CPU without
+        # x86 vector instructions ("arm", ...): say so for the time of that import only
+        platform.machine = lambda: "arm (wbc: proxsuite's portable build)"
+        try:
+            import proxsuite
+        finally:
+            platform.machine = machine
+    import proxsuite
+
+    return proxsuite
 
 
 def _require(module: str, install: str) -> None:
@@ -87,8 +121,7 @@ class ProxsuiteBackend(Backend):
         rescue: bool = True, guess_active_set: bool = True, refine: bool = True, kkt_min_variables: int = 16,
     ) -> None:
         _require("proxsuite", INSTALL_HINTS["proxsuite"])
-        import proxsuite
-
+        proxsuite = import_proxsuite()
         self._proxqp = proxsuite.proxqp
         self.eps_abs = eps_abs
         self.accept_abs = accept_abs
@@ -295,6 +328,8 @@ class QpsolversBackend(Backend):
 
     def __init__(self, solver: str, **options: Any) -> None:
         _require("qpsolvers", INSTALL_HINTS["qpsolvers"])
+        if importlib.util.find_spec("proxsuite") is not None:
+            import_proxsuite()  # before qpsolvers imports it (see import_proxsuite)
         import qpsolvers
 
         self._qpsolvers = qpsolvers
