@@ -127,3 +127,32 @@ def check_gain(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ConfigurationError(f"gain {name} must be finite and >= 0, got {arr}")
     return arr
+
+
+class ServiceError(WbcError):
+    """Base class of the control service's errors (:mod:`wbc.service`, ``docs/protocol.md``)."""
+
+
+class ProtocolError(ServiceError, ValueError):
+    """A message to the control service is not valid; ``code`` is the error code of the reply
+    (``bad_message``, ``bad_field``, ``bad_state``, ...: see ``docs/protocol.md``), ``kind`` the
+    name of the library error behind it, if any; ``seq`` and ``request_id`` are the message's own
+    when it carried them."""
+
+    def __init__(self, code: str, message: str, kind: str = "", seq: int | None = None,
+                 request_id: int | None = None) -> None:
+        self.code, self.kind, self.seq, self.request_id = code, kind or type(self).__name__, seq, request_id
+        super().__init__(message)
+
+
+class RemoteError(ServiceError, RuntimeError):
+    """The control service answered a request with an error: ``code`` (see ``docs/protocol.md``),
+    ``kind`` (the server's error class) and the server's message."""
+
+    def __init__(self, code: str, message: str, kind: str = "") -> None:
+        self.code, self.kind = code, kind
+        super().__init__(f"{code}: {message}")
+
+
+class ServiceTimeout(ServiceError, TimeoutError):
+    """The control service did not answer in time."""
