@@ -1,0 +1,241 @@
+"""What the service does to its controller: a tick, the hold command, and each operation.
+
+A :class:`Session` owns the :class:`~wbc.Controller` behind ``wbc serve`` and the YAML text it was
+built from. It has no sockets and no clocks: the server calls it in the order messages arrive and
+decides *when* (tick boundaries, the watchdog, the time budget); :func:`wbc.service.log.replay`
+calls it in the order a log recorded, and so gets the same torques.
+
+Every operation either applies completely or raises :class:`~wbc.errors.ProtocolError` (its
+``code`` says why, its ``kind`` names the library error behind it) and changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from wbc.config import (
+    StackError,
+    contact_from_spec,
+    dump_stack,
+    load_stack_text,
+    resolve_stack,
+    target_from_spec,
+)
+from wbc.controller import Controller, TickStatus
+from wbc.errors import ConfigurationError, ProtocolError, WbcError
+from wbc.service.protocol import MUTATIONS, plain
+
+Array = npt.NDArray[np.float64]
+
+#: the ``cmd`` status of each controller status (a deadline is answered as a fallback is: the hold command)
+STATUS = {TickStatus.SOLVED: "solved", TickStatus.LEAST_SQUARES: "least_squares", TickStatus.FALLBACK: "fallback",
+          TickStatus.DEADLINE: "deadline"}
+
+
+class TickOutcome(NamedTuple):
+    """One served tick: the command ``u`` (nu,) [N m, N], its ``status`` (:data:`STATUS` values), a
+    message (empty, or why the hold command was sent) and the controller's time ``solve_us`` [µs]."""
+
+    u: Array
+    status: str
+    message: str
+    solve_us: float
+
+
+def read_stack_source(stack: str | Path) -> tuple[str, str, Path]:
+    """``(yaml text, source name, base folder)`` of a stack file or shipped stack name (as
+    :func:`wbc.load_stack` resolves it); :class:`~wbc.config.StackError` if there is none."""
+    path = resolve_stack(stack)
+    return path.read_text(), str(path), path.parent.resolve()
+
+
+class Session:
+    """The served controller, built from YAML ``text`` (``source`` names it, ``base`` resolves its
+    relative robot paths), with the per-tick budget ``deadline`` [s] or None.
+
+    ``epoch`` counts the operations applied to the stack (:data:`~wbc.service.protocol.MUTATIONS`):
+    a command computed at epoch ``e`` saw exactly the first ``e`` of them.
+    """
+
+    def __init__(self, text: str, source: str = "<stack>", base: Path | None = None,
+                 deadline: float | None = None) -> None:
+        self.source, self.base, self.deadline = source, base, deadline
+        self.ctrl = self._build(text, source)
+        self.text = text
+        self.epoch = 0
+
+    @classmethod
+    def from_stack(cls, stack: str | Path, deadline: float | None = None) -> Session:
+        """A session on a stack file or a shipped stack name."""
+        text, source, base = read_stack_source(stack)
+        return cls(text, source, base, deadline)
+
+    def _build(self, text: str, source: str) -> Controller:
+        ctrl = load_stack_text(text, source, self.base)
+        ctrl.deadline = self.deadline
+        return ctrl
+
+    # -- ticks ------------------------------------------------------------------------------------
+    def tick(self, q: Array, qd: Array, t: float) -> TickOutcome:
+        """``Controller.solve`` on a checked state; a solve that raises (a bug) is answered with the
+        hold command and status ``fallback``, never with an exception."""
+        start = time.perf_counter()
+        try:
+            result = self.ctrl.solve(q, qd, t)
+        except Exception as exc:  # the tick must answer; the message says what broke
+            solve_us = (time.perf_counter() - start) * 1e6
+            return TickOutcome(self.hold(q, qd), "fallback", f"the solve raised {type(exc).__name__}: {exc}", solve_us)
+        solve_us = (time.perf_counter() - start) * 1e6
+        status = STATUS[result.status]
+        return TickOutcome(result.u, status, result.message if status in ("fallback", "deadline") else "", solve_us)
+
+    def hold(self, q: Array, qd: Array) -> Array:
+        """The hold command ``G(q) - d M qd`` [N m] (gravity compensation and inertia-scaled joint
+        damping, within the torque limits: :meth:`Controller.fallback_command`) for a checked state."""
+        return self.ctrl.fallback_command(self.ctrl.robot.terms(q, qd))
+
+    def task_errors(self, q: Array, qd: Array, t: float) -> dict[str, float]:
+        """The error norm of every enabled task at a state [task units: m, rad] (NaN where a task
+        has none of its own, e.g. a contact force)."""
+        terms = self.ctrl.robot.terms(q, qd)
+        out = {}
+        for entry in self.ctrl.entries:
+            if entry.enabled:
+                with np.errstate(invalid="ignore"):
+                    out[entry.name] = float(np.linalg.norm(entry.task.error(terms, t)))
+        return out
+
+    # -- operations -------------------------------------------------------------------------------
+    def apply(self, op: str, args: dict[str, Any]) -> dict[str, Any]:
+        """Apply the operation ``op`` (one of :data:`~wbc.service.protocol.MUTATIONS`) with its checked
+        fields; the result map of the ack. Raises :class:`ProtocolError` and changes nothing if it
+        cannot be applied."""
+        if op not in MUTATIONS:
+            raise ProtocolError("unknown_op", f"{op!r} is not an operation on the stack; those are: "
+                                f"{', '.join(MUTATIONS)}")
+        ctrl = self.ctrl
+        result: dict[str, Any] = {}
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                if op == "load_stack":
+                    result = self._load_stack(args["yaml"])
+                elif op in ("add_contact", "remove_contact"):
+                    self._contact(op, args)
+                else:
+                    name = self._task_name(args["task"])
+                    if op == "set_target":
+                        task = ctrl.task(name)
+                        target = target_from_spec(task, args["target"], f"set_target {name!r}")
+                        task.set_target(target)  # type: ignore[attr-defined]  # every task with a target form has it
+                    elif op == "set_gain":
+                        ctrl.set_gains(name, kp=args.get("kp"), kd=args.get("kd"))
+                    elif op == "set_weight":
+                        ctrl.set_weight(name, args["weight"])
+                    elif op == "enable":
+                        ctrl.enable(name)
+                    else:
+                        ctrl.disable(name)
+        except ProtocolError:
+            raise
+        except StackError as exc:
+            code = "bad_stack" if op == "load_stack" else "bad_value"
+            raise ProtocolError(code, str(exc), type(exc).__name__) from None
+        except WbcError as exc:
+            raise ProtocolError("bad_value", f"{op}: {exc}", type(exc).__name__) from None
+        if caught:
+            result["warnings"] = [str(w.message) for w in caught]
+        self.epoch += 1
+        return result
+
+    def _task_name(self, name: str) -> str:
+        names = [e.name for e in self.ctrl.entries]
+        if name not in names:
+            raise ProtocolError("unknown_task", f"no task named {name!r}; the stack has: {', '.join(names)}",
+                                "TaskError")
+        return name
+
+    def _contact(self, op: str, args: dict[str, Any]) -> None:
+        ctrl = self.ctrl
+        t, duration = args.get("t"), float(args.get("duration", 0.0))
+        if not (math.isfinite(duration) and duration >= 0):
+            raise ProtocolError("bad_field", f"{op}: 'duration' must be a number of seconds >= 0, got {duration}")
+        if duration > 0 and t is None:
+            raise ProtocolError("bad_field", f"{op}: a ramp (duration > 0) needs its start 't' [s]")
+        if op == "add_contact":
+            contact, name = contact_from_spec(args["contact"], "add_contact")
+            ctrl.add_contact(contact, name=name, t=t, duration=duration)
+            return
+        name = args["contact"]
+        if name not in ctrl.contacts:
+            raise ProtocolError("unknown_contact", f"no contact named {name!r}; contacts: "
+                                f"{', '.join(ctrl.contacts) or 'none'}", "ConfigurationError")
+        ctrl.remove_contact(name, t=t, duration=duration)
+
+    def _load_stack(self, text: str) -> dict[str, Any]:
+        start = time.perf_counter()
+        new = self._build(text, "load_stack")
+        old = self.ctrl.robot
+        robot = new.robot
+        if (robot.name, robot.joint_names, robot.nq, robot.nv) != (old.name, old.joint_names, old.nq, old.nv):
+            raise ProtocolError("bad_stack", f"load_stack: the stack is for robot {robot.name!r} ({robot.nv} DOF); "
+                                f"this server serves {old.name!r} ({old.nv} DOF, the joint order its welcome gave): "
+                                "start a server for the other robot", "ConfigurationError")
+        self.ctrl, self.text = new, text
+        return {"build_ms": (time.perf_counter() - start) * 1e3}
+
+    # -- queries ----------------------------------------------------------------------------------
+    def tasks(self, t: float | None = None) -> dict[str, Any]:
+        """The stack's tasks (name, type, level, weight, enabled, rows, gains) and contacts (``t`` [s]:
+        with their ramp factor ``alpha`` at that time)."""
+        tasks = []
+        for entry in self.ctrl.entries:
+            task = entry.task
+            info: dict[str, Any] = {"name": entry.name, "type": task.type_name, "level": entry.level,
+                                    "weight": entry.weight, "enabled": entry.enabled, "rows": task.dim,
+                                    "kp": task.kp.tolist(), "kd": task.kd.tolist()}
+            for key in ("frame", "joints", "contact", "axes"):
+                value = getattr(task, key, None)
+                if value is not None:
+                    info[key] = list(value) if isinstance(value, tuple) else value
+            tasks.append(info)
+        active = {} if t is None else {name: alpha for name, _, alpha in self.ctrl.active_contacts(t)}
+        contacts = [{"name": name, "frame": c.frame, "type": type(c).__name__, "alpha": active.get(name)}
+                    for name, c in self.ctrl.contacts.items()]
+        return {"tasks": tasks, "contacts": contacts}
+
+    def stack(self) -> dict[str, Any]:
+        """The stack in the stack-file form (:func:`wbc.dump_stack`), or only the text it was loaded
+        from where it has no such form."""
+        try:
+            return {"stack": plain(dump_stack(self.ctrl)), "yaml": self.text}
+        except ConfigurationError as exc:
+            return {"stack": None, "yaml": self.text, "note": str(exc)}
+
+    def describe(self) -> dict[str, Any]:
+        """The robot and the stack, as ``welcome`` gives them (shapes and units in ``docs/protocol.md``)."""
+        ctrl = self.ctrl
+        robot = ctrl.robot
+        levels: dict[int, list[str]] = {}
+        for entry in ctrl.entries:
+            levels.setdefault(entry.level, []).append(entry.name)
+        return {
+            "robot": {"name": robot.name, "nq": robot.nq, "nv": robot.nv, "nu": robot.nu,
+                      "floating_base": robot.floating_base, "joints": list(robot.joint_names),
+                      "q_rest": robot.q_rest.tolist()},
+            "limits": {"effort": robot.effort_limit.tolist(), "velocity": robot.velocity_limit.tolist(),
+                       "position_lower": robot.lower_position_limit.tolist(),
+                       "position_upper": robot.upper_position_limit.tolist()},
+            "rate": ctrl.rate, "dt": 1.0 / ctrl.rate,
+            "stack": {"source": self.source, "metric": ctrl.metric.name, "solver": ctrl.solver,
+                      "cascade": ctrl.cascade, "torque_limits": ctrl.torque_limits,
+                      "fallback_damping": ctrl.fallback_damping,
+                      "levels": [levels[k] for k in sorted(levels)], **self.tasks()},
+        }
