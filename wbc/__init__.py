@@ -16,7 +16,19 @@ from wbc.robots import load_robot, shipped_robots
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str) -> object:
+    """``wbc.Client`` (the control service's client, :mod:`wbc.service`) on first use, so that
+    ``import wbc`` does not import ZeroMQ."""
+    if name == "Client":
+        from wbc.service.client import Client
+
+        return Client
+    raise AttributeError(f"module 'wbc' has no attribute {name!r}")
+
+
 __all__ = [
+    "Client",
     "Controller",
     "Hierarchy",
     "Level",

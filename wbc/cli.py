@@ -1,6 +1,7 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks | experiment``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment | serve | replay``; ``wbc COMMAND --help``
+for each.
 Exit codes: 0 done, 1 the run failed (the plant diverged, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -97,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     push_recovery.add_arguments(experiments.add_parser(
         "push", help="push recovery on talos_stand (MuJoCo): the largest horizontal impulse on the pelvis "
         "[N s] it survives, by bisection; writes push_<direction>.png"))
+    from wbc.service import commands as service
+
+    service.add_serve_arguments(sub.add_parser(
+        "serve", help="serve a stack over ZeroMQ at the client's rate (docs/protocol.md): wbc serve STACK "
+        "[--bind ADDR] [--telemetry ADDR] [--deadline-us N] [--watchdog-ms N] [--log FILE]"))
+    service.add_replay_arguments(sub.add_parser(
+        "replay", help="rerun a session logged by wbc serve --log offline and check its torques bit for bit"))
     return parser
 
 
@@ -304,6 +312,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``wbc serve``: see :mod:`wbc.service.server`."""
+    from wbc.service import commands
+
+    return commands.serve(args)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``wbc replay``: see :mod:`wbc.service.log` (exit 1 if a command differs from the log)."""
+    from wbc.service import commands
+
+    return commands.replay(args)
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
     """``wbc experiment table1``: see :mod:`wbc.experiments.table1` (exit 1 if a run diverged);
     ``wbc experiment push``: see :mod:`wbc.experiments.push_recovery` (exit 1 if no push was survived)."""
@@ -315,7 +337,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
-            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment}
+            "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "serve": cmd_serve,
+            "replay": cmd_replay}
 
 
 if __name__ == "__main__":
