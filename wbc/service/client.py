@@ -240,13 +240,13 @@ class Client:
     def _send(self, frames: list[Any]) -> None:
         """Send once the connection is up (within the timeout): nothing is queued for a server that is not there."""
         try:
-            self._socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+            self._socket.send_multipart(frames, flags=zmq.NOBLOCK)
             return
         except zmq.Again:
             pass
         if self._socket.poll(max(1, math.ceil(self.timeout * 1e3)), zmq.POLLOUT):
             try:
-                self._socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+                self._socket.send_multipart(frames, flags=zmq.NOBLOCK)
                 return
             except zmq.Again:
                 pass
@@ -260,7 +260,7 @@ class Client:
                 if time.perf_counter() >= deadline:
                     self._timed_out(f"no reply to {what} within {self.timeout * 1e3:g} ms")
                 continue
-            frames = self._socket.recv_multipart(copy=False)
+            frames = self._socket.recv_multipart()
             try:
                 reply = decode_reply(frames)
             except ProtocolError:

@@ -200,12 +200,11 @@ def ack_header(op: str, request_id: int | None, error: ProtocolError | None, eff
 def unpack_header(frame: Any) -> dict[str, Any]:
     """The header map of a frame; ``bad_message`` if it is not one msgpack map of at most
     :data:`MAX_HEADER_BYTES` bytes."""
-    data = memoryview(frame)
-    if data.nbytes > MAX_HEADER_BYTES:
-        raise ProtocolError("bad_message", f"the header frame has {data.nbytes} bytes; at most {MAX_HEADER_BYTES} "
-                            "are read")
+    size = len(frame) if isinstance(frame, bytes) else memoryview(frame).nbytes
+    if size > MAX_HEADER_BYTES:
+        raise ProtocolError("bad_message", f"the header frame has {size} bytes; at most {MAX_HEADER_BYTES} are read")
     try:
-        header = msgpack.unpackb(data, raw=False, strict_map_key=True)
+        header = msgpack.unpackb(frame, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several kinds (ExtraData, FormatError, ValueError, ...)
         raise ProtocolError("bad_message", f"the header frame is not valid msgpack ({type(exc).__name__}: "
                             f"{str(exc)[:80]}); a request is a msgpack map then raw float64 frames "
@@ -220,6 +219,15 @@ def decode_request(frames: Sequence[Any]) -> Step | Request:
     if not frames:
         raise ProtocolError("bad_message", "an empty message; a request is a msgpack header frame then arrays")
     header = unpack_header(frames[0])
+    if len(header) == 4 and header.get("op") == "step" and header.get("v") == PROTOCOL_VERSION:
+        # the per-tick message: its checks without the general path's loops (the same rules)
+        seq, t = header.get("seq"), header.get("t")
+        if type(seq) is int and 0 <= seq <= MAX_SEQ and type(t) is float and math.isfinite(t):
+            try:
+                return _step(header, frames[1:])
+            except ProtocolError as exc:
+                exc.seq = seq
+                raise
     seq = _int_or_none(header.get("seq"))
     request_id = _int_or_none(header.get("id"))
     op = header.get("op")
@@ -291,11 +299,11 @@ def _step(header: dict[str, Any], frames: Sequence[Any]) -> Step:
         raise ProtocolError("bad_message", f"a step carries 2 or 3 array frames (q, qd[, f_ext]), got {len(frames)}")
     arrays: list[Array] = []
     for name, frame in zip(STEP_ARRAYS, frames, strict=False):
-        data = memoryview(frame)
-        if data.nbytes % WIRE_DTYPE.itemsize:
-            raise ProtocolError("bad_state", f"{name}: a frame of {data.nbytes} bytes is not float64 values "
+        size = len(frame) if isinstance(frame, bytes) else memoryview(frame).nbytes
+        if size % 8:
+            raise ProtocolError("bad_state", f"{name}: a frame of {size} bytes is not float64 values "
                                 "(8 bytes each, little-endian)")
-        array = np.frombuffer(data, dtype=WIRE_DTYPE)
+        array = np.frombuffer(frame, dtype=WIRE_DTYPE)
         arrays.append(array if array.flags.aligned else array.copy())
     return Step(int(header["seq"]), float(header["t"]), arrays[0], arrays[1], arrays[2] if len(arrays) > 2 else None)
 

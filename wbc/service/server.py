@@ -1,8 +1,8 @@
 """``wbc serve``: one thread around the tick, a ZeroMQ ROUTER socket, the client's clock driving it.
 
-The loop polls the ROUTER socket (and the telemetry and watchdog deadlines: ``zmq.Poller.poll``
-with a timeout, never a sleep), takes every waiting message off the socket, answers each, then
-does its housekeeping (telemetry, log flush) while the client is busy with its reply.
+The loop waits for the ROUTER socket with a timeout (the telemetry and watchdog deadlines, never a
+sleep), takes every waiting message off the socket, answers each, then does its housekeeping
+(telemetry, log flush) while the client is busy with its reply.
 
 **Who drives.** The first ``step`` after the server starts or after a ``reset`` makes its client
 the *driver*; steps from any other client are refused (``not_driver``) until a ``reset``. Other
@@ -20,7 +20,8 @@ took the step off the socket) is a *deadline miss*, counted in ``status`` and te
 ``--deadline-us`` it is answered with the hold command and status ``deadline`` instead of the late
 command (``Controller.deadline`` is set too, for the controller to keep its own budget).
 
-**Watchdog.** With no step from the driver for ``--watchdog-ms`` the server goes *idle*: the stack
+**Watchdog.** With no step from the driver for ``--watchdog-ms`` (the time the server itself spends
+on operations does not count) the server goes *idle*: the stack
 stops (no task continues on stale commands), ``status`` and telemetry say ``idle`` with the time it
 tripped, and every step is answered, until a ``reset``, with status ``idle`` and the hold command
 ``G(q) - d M qd``: gravity compensation and inertia-scaled joint damping within the torque limits
@@ -39,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import math
+import select
 import signal
 import sys
 import time
@@ -188,10 +190,8 @@ class Server:
         except zmq.ZMQError as exc:
             self._close_sockets()
             raise ConfigurationError(f"cannot bind {telemetry if self._pub is not None else bind}: {exc}") from None
-        self._poller = zmq.Poller()
-        self._poller.register(self._router, zmq.POLLIN)
-        if self._zap is not None:
-            self._poller.register(self._zap.socket, zmq.POLLIN)
+        self._sockets = [self._router] if self._zap is None else [self._router, self._zap.socket]
+        self._fds = [int(socket.getsockopt(zmq.FD)) for socket in self._sockets]
         self.options = {"bind": self.endpoint, "telemetry": self.telemetry_endpoint, "telemetry_hz": telemetry_hz,
                         "deadline_us": deadline_us, "watchdog_ms": watchdog_ms, "curve": curve is not None}
         self._log = LogWriter(log, session, self.options) if log is not None else None
@@ -203,6 +203,7 @@ class Server:
         self.last_t: float | None = None
         self._last_state: tuple[Array, Array, float] | None = None
         self.last_step_at: float | None = None
+        self._silent_since: float | None = None  # the watchdog's start: the last step, plus time spent on operations
         self.idle_since: float | None = None
         self.idle_after: float | None = None
         # counts
@@ -221,7 +222,7 @@ class Server:
         self._next_flush = self.started + LOG_FLUSH_S
         self._stopping = False
         self._handling_since = self.started
-        self._arrived_late: list[list[zmq.Frame]] = []
+        self._arrived_late: list[list[bytes]] = []
 
     def _socket(self, kind: int, curve: CurveServerKeys | None) -> zmq.Socket[Any]:
         socket: zmq.Socket[Any] = self._context.socket(kind)
@@ -251,34 +252,48 @@ class Server:
 
     def serve_once(self) -> None:
         """One turn of the loop: wait for messages or the next deadline, answer, housekeeping."""
-        events = self._poller.poll(self._timeout_ms())
+        ready = self._wait(self._timeout())
         self._check_watchdog(time.perf_counter())
-        for socket, _ in events:
-            if self._zap is not None and socket is self._zap.socket:
-                self._zap.handle()
-            elif socket is self._router:
-                self._answer(self._drain())
+        if self._zap is not None and self._zap.socket in ready:
+            self._zap.handle()
+        if self._router in ready:
+            self._answer(self._drain())
         self._housekeeping(time.perf_counter())
 
-    def _timeout_ms(self) -> int:
-        now = time.perf_counter()
-        wake = now + MAX_POLL_S
-        if self.state is State.RUNNING and self.last_step_at is not None:
-            wake = min(wake, self.last_step_at + self.watchdog)
+    def _timeout(self) -> float:
+        """How long the loop may wait [s]: until the watchdog's time, the next telemetry message, or
+        at most :data:`MAX_POLL_S`."""
+        wake = time.perf_counter() + MAX_POLL_S
         if self._pub is not None:
             wake = min(wake, self._next_telemetry)
-        return max(0, math.ceil((wake - now) * 1e3))
+        if self.state is State.RUNNING and self._silent_since is not None:
+            wake = min(wake, self._silent_since + self.watchdog)
+        return max(0.0, wake - time.perf_counter())
 
-    def _drain(self) -> list[list[zmq.Frame]]:
-        batch: list[list[zmq.Frame]] = []
-        while len(batch) < MAX_BATCH:
-            try:
-                batch.append(self._router.recv_multipart(zmq.NOBLOCK, copy=False))
-            except zmq.Again:
-                break
+    def _wait(self, timeout: float) -> list[zmq.Socket[Any]]:
+        """The sockets with a message waiting, after waiting at most ``timeout`` [s] for one.
+
+        ``zmq.Poller.poll`` counts in whole milliseconds, which would let the watchdog trip up to 1 ms
+        late; so the loop waits with ``select`` (microseconds) on the sockets' ZeroMQ file descriptors,
+        which signal that the sockets' events may have changed: they are read, as ZeroMQ requires,
+        before every wait and after it."""
+        ready = [socket for socket in self._sockets if int(socket.getsockopt(zmq.EVENTS)) & zmq.POLLIN]
+        if ready or timeout <= 0:
+            return ready
+        select.select(self._fds, [], [], timeout)
+        return [socket for socket in self._sockets if int(socket.getsockopt(zmq.EVENTS)) & zmq.POLLIN]
+
+    def _drain(self) -> list[list[bytes]]:
+        """Every message waiting (at most :data:`MAX_BATCH`). Frames are received as bytes: for frames of
+        this size ZeroMQ's copy is cheaper than a zero-copy ``zmq.Frame``; the arrays are then read in
+        place with ``np.frombuffer``."""
+        router = self._router
+        batch: list[list[bytes]] = []
+        while len(batch) < MAX_BATCH and int(router.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+            batch.append(router.recv_multipart(zmq.NOBLOCK))
         return batch
 
-    def _answer(self, batch: list[list[zmq.Frame]]) -> None:
+    def _answer(self, batch: list[list[bytes]]) -> None:
         """Answer a batch, then what arrived while a reply of it was over budget (its steps refused as
         stale: they waited while the server was busy; see :meth:`_send`)."""
         stale: str | None = None
@@ -289,16 +304,15 @@ class Server:
             stale = (f"this step arrived while the server was busy past its budget of {self.budget * 1e6:.0f} us "
                      "(a slow tick or operation): send a fresh state")
 
-    def _answer_batch(self, batch: list[list[zmq.Frame]], drained: float, stale: str | None) -> None:
+    def _answer_batch(self, batch: list[list[bytes]], drained: float, stale: str | None) -> None:
         decoded: list[tuple[bytes, Step | Request | ProtocolError, int]] = []
         for frames in batch:
-            identity = frames[0].bytes
-            size = sum(len(f) for f in frames[1:])
             try:
-                decoded.append((identity, decode_request(frames[1:]), size))
+                decoded.append((frames[0], decode_request(frames[1:]), 0))
             except ProtocolError as exc:
-                decoded.append((identity, exc, size))
+                decoded.append((frames[0], exc, sum(len(f) for f in frames[1:])))
         newest = {identity: i for i, (identity, msg, _) in enumerate(decoded) if isinstance(msg, Step)}
+        decoded_at = time.perf_counter()  # from here a message waits only for the ones before it
         for i, (identity, msg, size) in enumerate(decoded):
             self._handling_since = time.perf_counter()
             if isinstance(msg, ProtocolError):
@@ -310,7 +324,7 @@ class Server:
             elif newest[identity] != i:
                 self._refuse(identity, ProtocolError("superseded", f"step {msg.seq} was overtaken by a newer step "
                                                      "of the same client waiting behind it", seq=msg.seq), "step", size)
-            elif (waited := time.perf_counter() - drained) > self.budget:
+            elif (waited := self._handling_since - decoded_at) > self.budget:
                 self._refuse(identity, ProtocolError("stale", f"this step waited {waited * 1e3:.2f} ms behind other "
                                                      f"messages, over the budget of {self.budget * 1e6:.0f} us: send "
                                                      "a fresh state", seq=msg.seq), "step", size)
@@ -343,6 +357,7 @@ class Server:
         if self.state is State.READY:
             self.state, self.driver = State.RUNNING, identity
         self.last_seq, self.last_t, self.last_step_at = step.seq, step.t, received
+        self._silent_since = received
         self._last_state = (step.q, step.qd, step.t)
         outcome = session.tick(step.q, step.qd, step.t)
         self.ticks += 1
@@ -408,12 +423,20 @@ class Server:
             self._arrived_late.extend(self._drain())
         try:
             frames: list[Any] = [identity, header, *arrays]
-            self._router.send_multipart(frames, flags=zmq.NOBLOCK, copy=False)
+            self._router.send_multipart(frames, flags=zmq.NOBLOCK)
         except zmq.Again:  # the client's queue is full (it stopped reading): its reply is dropped
             self.dropped_replies += 1
 
     # -- operations -------------------------------------------------------------------------------
     def _request(self, identity: bytes, request: Request) -> None:
+        start = time.perf_counter()
+        try:
+            self._operation(identity, request)
+        finally:
+            if self._silent_since is not None:  # the server's own time on operations is no silence of the driver
+                self._silent_since += time.perf_counter() - start
+
+    def _operation(self, identity: bytes, request: Request) -> None:
         op = request.op
         result: dict[str, Any] = {}
         error: ProtocolError | None = None
@@ -473,12 +496,14 @@ class Server:
     def _reset(self, identity: bytes) -> None:
         self.state, self.driver, self.last_seq = State.READY, None, -1
         self.last_step_at, self.idle_since, self.idle_after = None, None, None
+        self._silent_since = None
         if self._log is not None:
             self._log.write({"k": "event", "event": "reset", "client": identity})
 
     def _check_watchdog(self, now: float) -> None:
-        if self.state is State.RUNNING and self.last_step_at is not None and now - self.last_step_at >= self.watchdog:
-            self.state, self.idle_since, self.idle_after = State.IDLE, now, now - self.last_step_at
+        silent = self._silent_since
+        if self.state is State.RUNNING and silent is not None and now - silent >= self.watchdog:
+            self.state, self.idle_since, self.idle_after = State.IDLE, now, now - silent
             self.last_error = (f"watchdog: no step for {self.idle_after * 1e3:.1f} ms (watchdog "
                                f"{self.watchdog * 1e3:g} ms): idle until a reset")
             if self._log is not None:
