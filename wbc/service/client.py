@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -29,7 +30,13 @@ import numpy.typing as npt
 import zmq
 
 from wbc.errors import ConfigurationError, ProtocolError, RemoteError, ServiceTimeout
-from wbc.service.protocol import decode_reply, plain, request_message, step_message, unpack_header
+from wbc.service.protocol import (
+    WIRE_DTYPE,
+    plain,
+    request_message,
+    step_message,
+    unpack_header,
+)
 from wbc.service.security import load_client_keys
 
 Array = npt.NDArray[np.float64]
@@ -112,6 +119,7 @@ class Client:
         socket.setsockopt(zmq.LINGER, 0)
         socket.setsockopt(zmq.ROUTING_ID, self.identity)
         socket.setsockopt(zmq.IMMEDIATE, 1)  # queue nothing for a connection that is not up
+        socket.setsockopt(zmq.RCVTIMEO, max(1, math.ceil(self.timeout * 1e3)))
         if self._curve is not None:
             server_public, public, secret = self._curve
             socket.curve_serverkey = server_public
@@ -152,16 +160,32 @@ class Client:
         frames = step_message(seq, t, q, qd, f_ext)
         start = time.perf_counter()
         self._send(frames)
-        reply = self._receive(lambda h: h.get("seq") == seq and h.get("op") in ("cmd", "error"), f"step {seq}")
+        header: dict[str, Any] | None = None
+        arrays: list[bytes] = []
+        try:  # the usual case first: the next reply is this step's (one blocking receive, no poll)
+            frames = self._socket.recv_multipart()
+            header, arrays = unpack_header(frames[0]), frames[1:]
+        except zmq.Again:  # nothing within the timeout: _receive below raises ServiceTimeout
+            pass
+        except ProtocolError:
+            self.dropped += 1
+
+        def mine(h: dict[str, Any]) -> bool:
+            return bool(h.get("seq") == seq and h.get("op") in ("cmd", "error"))
+
+        if header is not None and mine(header):
+            self._timeouts_in_a_row = 0
+        else:
+            self.dropped += header is not None
+            header, arrays = self._receive(mine, f"step {seq}", self.timeout - (time.perf_counter() - start))
         rtt_us = (time.perf_counter() - start) * 1e6
-        header = reply.header
         if header["op"] == "error":
             raise _remote(header)
-        if len(reply.arrays) != 1:
-            raise ProtocolError("bad_message", f"a cmd reply carries one array frame (u), got {len(reply.arrays)}")
-        return Command(seq, reply.arrays[0], str(header["status"]), float(header["solve_us"]),
-                       float(header["server_us"]), int(header["stack_epoch"]), int(header["tick"]),
-                       str(header.get("message", "")), rtt_us)
+        if len(arrays) != 1 or len(arrays[0]) % 8:
+            raise ProtocolError("bad_message", "a cmd reply carries one array frame of float64 values (u)")
+        return Command(seq, np.frombuffer(arrays[0], dtype=WIRE_DTYPE), str(header["status"]),
+                       float(header["solve_us"]), float(header["server_us"]), int(header["stack_epoch"]),
+                       int(header["tick"]), str(header.get("message", "")), rtt_us)
 
     def request(self, op: str, **fields: Any) -> Ack:
         """Send the operation ``op`` with ``fields`` and return its ack (:class:`RemoteError` if it
@@ -169,9 +193,8 @@ class Client:
         self._request_id += 1
         request_id = self._request_id
         self._send(request_message(op, request_id, **fields))
-        reply = self._receive(lambda h: h.get("id") == request_id and h.get("op") in ("ack", "welcome", "error"),
-                              f"{op} (id {request_id})")
-        header = reply.header
+        header, _ = self._receive(lambda h: h.get("id") == request_id and h.get("op") in ("ack", "welcome", "error"),
+                                  f"{op} (id {request_id})")
         if header["op"] == "welcome":
             return Ack(op, int(header["server"]["last_seq"]) + 1, int(header["server"]["stack_epoch"]), header)
         if header["op"] == "error" or not header.get("ok"):
@@ -252,8 +275,11 @@ class Client:
                 pass
         self._timed_out(f"no connection to the server within {self.timeout * 1e3:g} ms")
 
-    def _receive(self, match: Any, what: str) -> Any:
-        deadline = time.perf_counter() + self.timeout
+    def _receive(self, match: Callable[[dict[str, Any]], bool], what: str,
+                 timeout: float | None = None) -> tuple[dict[str, Any], list[bytes]]:
+        """The header and array frames of the first reply that ``match`` accepts; the others are
+        dropped (counted in :attr:`dropped`). :class:`ServiceTimeout` after ``timeout`` [s]."""
+        deadline = time.perf_counter() + (self.timeout if timeout is None else timeout)
         while True:
             remaining = deadline - time.perf_counter()
             if remaining <= 0 or not self._socket.poll(max(1, math.ceil(remaining * 1e3)), zmq.POLLIN):
@@ -262,13 +288,13 @@ class Client:
                 continue
             frames = self._socket.recv_multipart()
             try:
-                reply = decode_reply(frames)
+                header = unpack_header(frames[0])
             except ProtocolError:
                 self.dropped += 1
                 continue
-            if match(reply.header):
+            if match(header):
                 self._timeouts_in_a_row = 0
-                return reply
+                return header, frames[1:]
             self.dropped += 1
 
     def _timed_out(self, message: str) -> None:
@@ -296,8 +322,8 @@ class TelemetrySubscriber:
         self._socket.connect(address)
 
     def receive(self, timeout: float = 1.0) -> dict[str, Any] | None:
-        """The next telemetry map, or None after ``timeout`` [s]."""
-        if not self._socket.poll(max(1, math.ceil(timeout * 1e3)), zmq.POLLIN):
+        """The next telemetry map, or None after ``timeout`` [s] (0: only what has arrived)."""
+        if not self._socket.poll(0 if timeout <= 0 else max(1, math.ceil(timeout * 1e3)), zmq.POLLIN):
             return None
         _topic, payload = self._socket.recv_multipart()
         return unpack_header(payload)

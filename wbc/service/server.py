@@ -529,7 +529,6 @@ class Server:
             "dropped_replies": self.dropped_replies, "last_error": self.last_error,
             "stack_epoch": self.session.epoch, "uptime_s": now - self.started,
             "solve_us": self._solve.summary(), "server_us": self._server.summary(),
-            "server_time": now - self.started,
         }
 
     # -- housekeeping -----------------------------------------------------------------------------
