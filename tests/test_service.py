@@ -131,7 +131,8 @@ def test_a_logged_session_replays_bit_for_bit_and_a_changed_log_does_not(tmp_pat
             if k == 500:
                 client.load_stack((wbc.config.tasks_dir() / "panda_eight_M-2.yaml").read_text())
             seq += 1
-            cmd = client.step(arm.q, arm.qd, k * 1e-3, seq=seq)
+            f_ext = np.full(7, 0.5) if 100 <= k < 110 else None  # checked and logged (the controller has no use for it)
+            cmd = client.step(arm.q, arm.qd, k * 1e-3, f_ext, seq=seq)
             assert cmd.ok, cmd
             received.append((seq, cmd.u.tobytes()))
             arm.step(cmd.u)
@@ -140,8 +141,9 @@ def test_a_logged_session_replays_bit_for_bit_and_a_changed_log_does_not(tmp_pat
     assert "600 ticks, 3 hold commands, 3 operations replayed (1 refused steps" in out.stdout
     assert "every command equal bit for bit" in out.stdout
     _, records = read_log(log)
-    logged = [(r["seq"], r["u"]) for r in records if r["k"] == "step" and r["action"] != "refused"]
-    assert logged == received
+    steps = [r for r in records if r["k"] == "step" and r["action"] != "refused"]
+    assert [(r["seq"], r["u"]) for r in steps] == received
+    assert [vector(r["f_ext"]).tolist() for r in steps if r["f_ext"] is not None] == [[0.5] * 7] * 10
     # one bit of one logged command changed: replay finds it
     data = log.read_bytes()
     _, records = read_log(log)
@@ -604,3 +606,45 @@ def test_the_wbc_command_lists_serve_and_replay() -> None:
     assert out.returncode == 0 and "serve" in out.stdout and "replay" in out.stdout
     out = wbc_cli("replay", "--help")
     assert out.returncode == 0 and "wbc serve --log" in out.stdout
+
+
+def test_a_deadline_status_of_the_controller_is_answered_as_a_fallback() -> None:
+    """When the controller itself reports ``TickStatus.DEADLINE`` (its own budget, the core's), the
+    reply carries its fallback command with status ``deadline`` and counts as a deadline miss."""
+    folder = short_dir()
+    session = Session.from_stack("panda_eight_M-1")
+    ctrl = session.ctrl
+    solve = ctrl.solve
+
+    def over_budget(q: np.ndarray, qd: np.ndarray, t: float) -> wbc.TickResult:
+        result = solve(q, qd, t)
+        fallback = ctrl.fallback_command(ctrl.robot.terms(q, qd))
+        return result._replace(u=fallback, status=wbc.TickStatus.DEADLINE, message="over the controller's budget")
+
+    ctrl.solve = over_budget  # type: ignore[method-assign]
+    server = Server(session, f"ipc://{folder}/wbc.ipc", deadline_us=500.0)
+    raw = Raw(server.endpoint)
+    q, qd = wbc.load_robot("panda").q_rest + 0.1, np.full(7, 0.2)
+    try:
+        assert ctrl.deadline == 500e-6  # the server hands its budget to the controller
+        raw.send(header("step", seq=1, t=0.0), q, qd)
+        server.serve_once()
+        reply, (u,) = raw.receive()
+        assert reply["status"] == "deadline" and reply["message"] == "over the controller's budget"
+        np.testing.assert_array_equal(u, ctrl.fallback_command(ctrl.robot.terms(q, qd)))
+        status = server.status()
+        assert status["deadline_misses"] == 1 and status["fallbacks"] == 1
+    finally:
+        raw.close()
+        server.close()
+
+
+def test_the_serve_mujoco_example_runs() -> None:
+    example = Path(__file__).parents[1] / "examples" / "serve_mujoco.py"
+    out = subprocess.run([sys.executable, str(example), "--duration", "0.6", "--replay", "--out", str(short_dir())],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    for case in ("panda", "talos"):
+        assert f"{case}: " in out.stdout
+    assert out.stdout.count("every command equal bit for bit") == 2
+    assert out.stdout.count("ack effective_seq 301, stack epoch 1") == 2
