@@ -70,7 +70,8 @@ def import_proxsuite() -> Any:
     Talos Example 2 tick). Set ``WBC_PROXSUITE_BUILD=native`` to keep proxsuite's own choice. If
     something imported proxsuite before wbc, its choice stands.
     """
-    if "proxsuite" not in sys.modules and os.environ.get(PROXSUITE_BUILD_VARIABLE, "") != "native":
+    native = os.environ.get(PROXSUITE_BUILD_VARIABLE, "") == "native"
+    if "proxsuite" not in sys.modules and not native:
         machine = platform.machine
         # proxsuite/__init__.py loads the vector builds unless platform.machine() names a CPU without
         # x86 vector instructions ("arm", ...): say so for the time of that import only
@@ -81,7 +82,18 @@ def import_proxsuite() -> Any:
             platform.machine = machine
     import proxsuite
 
+    build = getattr(getattr(proxsuite, "_submodule", None), "__name__", "")
+    global _WARNED
+    if not native and build.endswith(("_avx2", "_avx512")) and not _WARNED:
+        _WARNED = True
+        warnings.warn(f"wbc: proxsuite was imported before wbc (e.g. by qpsolvers) and loaded its vector build "
+                      f"{build}, whose answers depend on memory alignment: identical controllers may differ in the "
+                      "last bits. Import wbc first (or set WBC_PROXSUITE_BUILD=native to accept this).",
+                      RuntimeWarning, stacklevel=3)
     return proxsuite
+
+
+_WARNED = False
 
 
 def _require(module: str, install: str) -> None:
