@@ -11,10 +11,7 @@ import pytest
 from hypothesis import settings
 
 import wbc
-from wbc.qp.backends import import_proxsuite
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
-
-import_proxsuite()  # before a test module imports qpsolvers (which imports proxsuite): its portable build
 
 SHIPPED = ("panda", "talos_arm")
 

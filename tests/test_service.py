@@ -4,11 +4,11 @@ replies equal ``Controller.solve`` bit for bit, operations at tick boundaries, t
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +33,24 @@ def recorded_states(stack: str, n: int) -> list[tuple[np.ndarray, np.ndarray, fl
         return [(ref["q"][k], ref["qd"][k], float(ref["t"][k])) for k in range(n)]
 
 
-def apply_locally(ctrl: wbc.Controller, op: str, **fields: Any) -> None:
-    """What the service does for ``op``, on an in-process controller (through the same Session code)."""
-    session = Session.__new__(Session)
-    session.ctrl, session.epoch, session.base, session.deadline, session.text = ctrl, 0, None, None, ""
-    session.apply(op, fields)
+def reference_solves(stack: str, states: list[tuple[np.ndarray, np.ndarray, float]],
+                     operations: dict[int, tuple[str, dict[str, Any]]] | None = None) -> tuple[np.ndarray, list[str]]:
+    """``Controller.solve`` on ``states`` in order (``operations[k]`` applied before state ``k``, as the
+    server applies them), in a process of its own with proxsuite's portable build, the build of
+    ``wbc serve`` (this test process may have loaded another one): ``u`` (n, nu) and the statuses."""
+    folder = short_dir()
+    np.savez(folder / "states.npz", q=np.array([s[0] for s in states]), qd=np.array([s[1] for s in states]),
+             t=np.array([s[2] for s in states]))
+    spec = {"stack": stack, "states": str(folder / "states.npz"),
+            "operations": {str(k): list(v) for k, v in (operations or {}).items()}}
+    (folder / "spec.json").write_text(json.dumps(spec))
+    script = Path(__file__).parent / "service_reference.py"
+    out = subprocess.run([sys.executable, str(script), str(folder / "spec.json"), str(folder / "out.npz")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    with np.load(folder / "out.npz") as result:
+        assert str(result["build"]) == "proxsuite.proxsuite_pywrap"
+        return result["u"], [str(s) for s in result["status"]]
 
 
 # -- the same torques ------------------------------------------------------------------------------
@@ -66,29 +79,31 @@ def test_replies_equal_controller_solve_bit_for_bit(stack: str, ticks: int) -> N
     """Every command the service sends equals ``Controller.solve`` of an in-process controller on the
     same states, bit for bit, status included; each operation takes effect exactly from the
     ``effective_seq`` its ack names (the reference applies it just before that step)."""
-    reference = wbc.load_stack(stack)
     operations = OPERATIONS[stack]
+    states = recorded_states(stack, ticks)
+    commands, statuses = [], []
     with serve(stack, "--watchdog-ms", "5000") as server, wbc.Client(server.endpoint, timeout=10) as client:
         info = client.hello()
-        assert info["robot"]["joints"] == list(reference.robot.joint_names) and info["dt"] == 1e-3
+        assert info["robot"]["joints"] == list(wbc.load_robot(info["robot"]["name"]).joint_names)
+        assert info["dt"] == 1e-3 and info["server"]["proxsuite"] == "proxsuite.proxsuite_pywrap"
         client.reset()
         epoch = 0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for k, (q, qd, t) in enumerate(recorded_states(stack, ticks)):
-                if k in operations:
-                    op, fields = operations[k]
-                    ack = client.request(op, **fields)
-                    assert ack.effective_seq == k + 1 and ack.stack_epoch == epoch + 1  # applies from seq k + 1
-                    apply_locally(reference, op, **fields)
-                    epoch += 1
-                cmd = client.step(q, qd, t, seq=k + 1)
-                expected = reference.solve(q, qd, t)
-                assert cmd.seq == k + 1 and cmd.stack_epoch == epoch
-                assert cmd.status == expected.status.value, f"step {k}"
-                np.testing.assert_array_equal(cmd.u, expected.u, err_msg=f"step {k}")
+        for k, (q, qd, t) in enumerate(states):
+            if k in operations:
+                op, fields = operations[k]
+                ack = client.request(op, **fields)
+                assert ack.effective_seq == k + 1 and ack.stack_epoch == epoch + 1  # applies from seq k + 1
+                epoch += 1
+            cmd = client.step(q, qd, t, seq=k + 1)
+            assert cmd.seq == k + 1 and cmd.stack_epoch == epoch
+            commands.append(cmd.u.copy())
+            statuses.append(cmd.status)
         status = client.status()
         assert status["ticks"] == ticks and status["errors"] == 0 and status["state"] == "running"
+    expected_u, expected_status = reference_solves(stack, states, operations)
+    assert statuses == expected_status
+    for k in range(ticks):
+        np.testing.assert_array_equal(commands[k], expected_u[k], err_msg=f"step {k}")
 
 
 # -- the log and wbc replay ------------------------------------------------------------------------
@@ -234,8 +249,8 @@ def test_the_bad_input_corpus_is_answered_and_changes_nothing() -> None:
     """Every message of the corpus gets exactly one reply, an error with its code; then the next good
     step's command equals that of a controller that never saw the corpus, bit for bit."""
     stack = "panda_eight_M-1"
-    reference = wbc.load_stack(stack)
     states = recorded_states(stack, 60)
+    commands = []
     with serve(stack, "--watchdog-ms", "5000") as server:
         raw = Raw(server.endpoint)
         try:
@@ -243,7 +258,7 @@ def test_the_bad_input_corpus_is_answered_and_changes_nothing() -> None:
                 raw.send(header("step", seq=k + 1, t=t), q, qd)
                 reply, (u,) = raw.receive()
                 assert reply["op"] == "cmd" and reply["seq"] == k + 1
-                np.testing.assert_array_equal(u, reference.solve(q, qd, t).u)
+                commands.append(u)
             q, qd, _ = states[50]
             corpus = _corpus(q, qd, last_seq=50)
             for name, frames, code in corpus:
@@ -264,9 +279,11 @@ def test_the_bad_input_corpus_is_answered_and_changes_nothing() -> None:
                 raw.send(header("step", seq=k + 1, t=t), q, qd)
                 reply, (u,) = raw.receive()
                 assert reply["op"] == "cmd" and reply["status"] == "solved" and reply["stack_epoch"] == 0
-                np.testing.assert_array_equal(u, reference.solve(q, qd, t).u)
+                commands.append(u)
         finally:
             raw.close()
+    expected, _ = reference_solves(stack, states)  # a controller that never saw the corpus
+    np.testing.assert_array_equal(np.array(commands), expected)
 
 
 def test_error_messages_name_what_is_valid() -> None:
@@ -424,7 +441,7 @@ def test_superseded_and_stale_steps_are_refused() -> None:
 def test_steps_that_arrive_during_a_slow_operation_are_refused_as_stale() -> None:
     text = (wbc.config.tasks_dir() / "talos_balance.yaml").read_text()
     q0 = wbc.load_robot("talos").q_rest
-    with thread_server("talos_balance", watchdog_ms=10_000.0) as server:
+    with serve("talos_balance", "--watchdog-ms", "10000") as server:
         raw = Raw(server.endpoint)
         try:
             raw.send(header("load_stack", id=1, yaml=text))  # builds a Talos stack: tens of ms

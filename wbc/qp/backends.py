@@ -54,46 +54,51 @@ GUESSED = "solved on the previous active set"
 
 
 PROXSUITE_BUILD_VARIABLE = "WBC_PROXSUITE_BUILD"
-"""The environment variable that, set to ``native``, lets proxsuite load its AVX2 / AVX-512 build."""
+"""The environment variable that, set to ``portable``, makes wbc load proxsuite's portable build
+(:func:`use_portable_proxsuite`); unset (or ``native``) proxsuite chooses its own."""
 
 
-def import_proxsuite() -> Any:
-    """The ``proxsuite`` module, with its portable build where this process loads proxsuite first.
+def use_portable_proxsuite() -> bool:
+    """Load proxsuite's portable build, unless this process has loaded proxsuite already; True if
+    the portable build is the one loaded. Call it before anything imports proxsuite (qpsolvers does).
 
     proxsuite's package loader picks its AVX2 or AVX-512 build on a CPU that has them. Their answers
     depend on the heap alignment of the QP object's buffers: two QP objects given the same problem
     differ in the last bits (on ``panda_eight_M-1``, 4 of 5 identical controllers built one after the
-    other in one process gave torques differing by 1 ulp from the first). Identical controllers, or
-    the control service and its replay, would then not give the same torques bit for bit. The
-    portable build has no such dependence (0 of 5), at the same speed on wbc's QPs (measured within
-    this VM's noise: 248-259 against 264-268 µs a panda tick, 1259-1329 against 1226-1232 µs a
-    Talos Example 2 tick). Set ``WBC_PROXSUITE_BUILD=native`` to keep proxsuite's own choice. If
-    something imported proxsuite before wbc, its choice stands.
+    other in one process gave torques differing by 1 ulp from the first), so two processes, e.g. the
+    control service and its replay, do not give the same torques bit for bit. The portable build has
+    no such dependence (0 of 5), at the same speed on wbc's QPs within this VM's noise (248-259
+    against 264-268 µs a panda tick, 1259-1329 against 1226-1232 µs a Talos Example 2 tick). Its
+    answers differ from the AVX2 build's within proxsuite's tolerance (up to 1.3e-11 relative on
+    ``talos_arm_eight_I``), so it is not the default: ``tests/reference`` was recorded with AVX2.
+    ``wbc serve`` and ``wbc replay`` use it; ``WBC_PROXSUITE_BUILD=portable`` makes any process do.
     """
-    native = os.environ.get(PROXSUITE_BUILD_VARIABLE, "") == "native"
-    if "proxsuite" not in sys.modules and not native:
+    if "proxsuite" not in sys.modules:
         machine = platform.machine
         # proxsuite/__init__.py loads the vector builds unless platform.machine() names a CPU without
         # x86 vector instructions ("arm", ...): say so for the time of that import only
         platform.machine = lambda: "arm (wbc: proxsuite's portable build)"
         try:
-            import proxsuite
+            import proxsuite  # noqa: F401 -- loaded for its side effect, the build choice
         finally:
             platform.machine = machine
+    return proxsuite_build() == "proxsuite.proxsuite_pywrap"
+
+
+def proxsuite_build() -> str:
+    """The proxsuite build this process has loaded (``proxsuite.proxsuite_pywrap`` is the portable
+    one), or ``""`` if none yet."""
+    module = sys.modules.get("proxsuite")
+    return str(getattr(getattr(module, "_submodule", None), "__name__", "")) if module is not None else ""
+
+
+def import_proxsuite() -> Any:
+    """The ``proxsuite`` module (its portable build first if ``WBC_PROXSUITE_BUILD=portable``)."""
+    if os.environ.get(PROXSUITE_BUILD_VARIABLE, "") == "portable":
+        use_portable_proxsuite()
     import proxsuite
 
-    build = getattr(getattr(proxsuite, "_submodule", None), "__name__", "")
-    global _WARNED
-    if not native and build.endswith(("_avx2", "_avx512")) and not _WARNED:
-        _WARNED = True
-        warnings.warn(f"wbc: proxsuite was imported before wbc (e.g. by qpsolvers) and loaded its vector build "
-                      f"{build}, whose answers depend on memory alignment: identical controllers may differ in the "
-                      "last bits. Import wbc first (or set WBC_PROXSUITE_BUILD=native to accept this).",
-                      RuntimeWarning, stacklevel=3)
     return proxsuite
-
-
-_WARNED = False
 
 
 def _require(module: str, install: str) -> None:
@@ -341,7 +346,7 @@ class QpsolversBackend(Backend):
     def __init__(self, solver: str, **options: Any) -> None:
         _require("qpsolvers", INSTALL_HINTS["qpsolvers"])
         if importlib.util.find_spec("proxsuite") is not None:
-            import_proxsuite()  # before qpsolvers imports it (see import_proxsuite)
+            import_proxsuite()  # before qpsolvers imports it (see use_portable_proxsuite)
         import qpsolvers
 
         self._qpsolvers = qpsolvers

@@ -55,9 +55,14 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
 
 def serve(args: argparse.Namespace) -> int:
     """Run the service until SIGINT or SIGTERM; exit 0 (2 for bad input, before anything is bound)."""
+    from wbc.qp.backends import proxsuite_build, use_portable_proxsuite
     from wbc.service.operations import Session
     from wbc.service.security import CurveServerKeys, check_bind
     from wbc.service.server import Server
+
+    if not use_portable_proxsuite():  # a replay must solve as the server did, bit for bit
+        print(f"wbc serve: warning: proxsuite's {proxsuite_build()} is loaded, not its portable build: a replay "
+              "may differ in the last bits", file=sys.stderr)
 
     curve = None
     if (args.curve_secret is None) != (args.curve_clients is None):
@@ -90,13 +95,15 @@ def serve(args: argparse.Namespace) -> int:
 
 def replay(args: argparse.Namespace) -> int:
     """Rerun a logged session; exit 0 if every command is equal bit for bit, 1 if not, 2 if no log."""
+    from wbc.qp.backends import use_portable_proxsuite
     from wbc.service.log import replay as run
 
+    use_portable_proxsuite()  # the build wbc serve uses (the report notes any difference)
     report = run(args.log)
     if args.json:
         print(json.dumps({"ticks": report.ticks, "holds": report.holds, "operations": report.operations,
                           "refused": report.refused, "late": report.late, "truncated": report.truncated,
-                          "equal": report.equal, "largest_difference": report.largest_difference,
+                          "equal": report.equal, "largest_difference": report.largest_difference, "note": report.note,
                           "mismatches": [m.__dict__ for m in report.mismatches]}, indent=2))
     else:
         print(f"wbc replay {args.log}: {report.summary()}")

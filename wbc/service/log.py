@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, ProtocolError, WbcError
+from wbc.qp.backends import proxsuite_build
 from wbc.service.operations import Session
 from wbc.service.protocol import MUTATIONS, PROTOCOL_VERSION, WIRE_DTYPE
 
@@ -52,6 +53,7 @@ class LogWriter:
         from wbc import __version__
 
         self.write({"log": LOG_MAGIC, "format": LOG_FORMAT, "protocol": PROTOCOL_VERSION, "wbc": __version__,
+                    "proxsuite": proxsuite_build(),
                     "stack": {"yaml": session.text, "source": session.source,
                               "base": None if session.base is None else str(session.base)},
                     "options": options})
@@ -127,6 +129,7 @@ class ReplayReport:
     mismatches: list[Mismatch] = field(default_factory=list)
     largest_difference: float = 0.0
     """the largest ``|u_replayed - u_logged|`` over every compared command [N m]"""
+    note: str = ""
 
     @property
     def equal(self) -> bool:
@@ -137,6 +140,8 @@ class ReplayReport:
                  f"({self.refused} refused steps, {self.late} late ticks answered by the hold command)"]
         if self.truncated:
             lines.append("the log ends in a truncated record (the server was killed): replayed up to it")
+        if self.note:
+            lines.append(self.note)
         if self.equal:
             lines.append("every command equal bit for bit")
         else:
@@ -155,6 +160,7 @@ def replay(path: str | Path) -> ReplayReport:
     except WbcError as exc:
         raise ConfigurationError(f"{path}: the logged stack does not build here: {exc}") from None
     report = ReplayReport()
+    logged_build = header.get("proxsuite") or ""
     for record in records:
         kind = record.get("k")
         if kind == "truncated":
@@ -163,6 +169,9 @@ def replay(path: str | Path) -> ReplayReport:
             _replay_step(session, record, report)
         elif kind == "op":
             _replay_op(session, record, report)
+    if logged_build and proxsuite_build() and logged_build != proxsuite_build():
+        report.note = (f"the session ran with {logged_build}, this replay with {proxsuite_build()}: their answers "
+                       "differ in the last bits (wbc.qp.backends.use_portable_proxsuite)")
     return report
 
 

@@ -53,6 +53,7 @@ import numpy.typing as npt
 import zmq
 
 from wbc.errors import ConfigurationError, ProtocolError
+from wbc.qp.backends import proxsuite_build
 from wbc.service.log import LogWriter
 from wbc.service.operations import Session
 from wbc.service.protocol import (
@@ -486,7 +487,8 @@ class Server:
                              "deadline_us": None if self.deadline is None else self.deadline * 1e6,
                              "budget_us": self.budget * 1e6, "telemetry": self.telemetry_endpoint,
                              "telemetry_hz": 1.0 / self.telemetry_period, "last_seq": self.last_seq,
-                             "stack_epoch": self.session.epoch, "log": self.log_path is not None},
+                             "stack_epoch": self.session.epoch, "log": self.log_path is not None,
+                             "proxsuite": proxsuite_build()},
                   "ops": ["step", *OPERATIONS], "statuses": list(STATUSES), "errors": list(ERROR_CODES)}
         from wbc import __version__
 
