@@ -665,3 +665,36 @@ def test_the_serve_mujoco_example_runs() -> None:
         assert f"{case}: " in out.stdout
     assert out.stdout.count("every command equal bit for bit") == 2
     assert out.stdout.count("ack effective_seq 301, stack epoch 1") == 2
+
+
+def test_a_solve_that_raises_is_answered_with_the_hold_command_and_the_server_keeps_serving() -> None:
+    folder = short_dir()
+    session = Session.from_stack("panda_eight_M-1")
+    ctrl = session.ctrl
+    solve = ctrl.solve
+    calls = {"n": 0}
+
+    def broken(q: np.ndarray, qd: np.ndarray, t: float) -> wbc.TickResult:
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("a bug in a task")
+        return solve(q, qd, t)
+
+    ctrl.solve = broken  # type: ignore[method-assign]
+    server = Server(session, f"ipc://{folder}/wbc.ipc")
+    raw = Raw(server.endpoint)
+    q, qd = wbc.load_robot("panda").q_rest, np.zeros(7)
+    try:
+        replies = []
+        for seq in (1, 2, 3):
+            raw.send(header("step", seq=seq, t=0.001 * seq), q, qd)
+            server.serve_once()
+            replies.append(raw.receive())
+        assert [r[0]["status"] for r in replies] == ["solved", "fallback", "solved"]
+        assert replies[1][0]["message"] == "the solve raised RuntimeError: a bug in a task"
+        np.testing.assert_array_equal(replies[1][1][0], ctrl.fallback_command(ctrl.robot.terms(q, qd)))
+        status = server.status()
+        assert status["fallbacks"] == 1 and "a bug in a task" in status["last_error"]
+    finally:
+        raw.close()
+        server.close()
