@@ -19,7 +19,12 @@ def test_load_stack_text_builds_what_the_file_builds() -> None:
     a, b = load_stack_text(text, "live"), wbc.load_stack("panda_eight_M-1")
     assert a.to_dict() == b.to_dict()
     q, qd = a.robot.q_rest + 0.1, np.zeros(7)
-    np.testing.assert_array_equal(a.tick(q, qd, 0.3), b.tick(q, qd, 0.3))
+    pa, pb = a.build(q, qd, 0.3), b.build(q, qd, 0.3)  # the same problem, bit for bit (its solve is proxsuite's)
+    for (A, b_), (B, c) in zip(pa.task_levels, pb.task_levels, strict=True):
+        np.testing.assert_array_equal(A, B)
+        np.testing.assert_array_equal(b_, c)
+    np.testing.assert_array_equal(pa.u1, pb.u1)
+    np.testing.assert_array_equal(pa.metric, pb.metric)
 
 
 def test_load_stack_text_errors_name_the_source_and_line() -> None:
