@@ -20,8 +20,10 @@ sleeping until then, as the floor script does), the server in a process of its o
     ``wbc serve talos_balance`` (Example 2), the client closing the loop on MuJoCo (38 DOF).
 
 Columns, in µs: median, p99 and max of the round trip (client send to reply); ``> 1 ms``: round trips
-over the period; ``missed``: replies that came after their tick's period had ended (a late tick
-makes the next ones start late too); the server's own deadline misses. ``overhead`` is the round
+over the period (the deadline misses of a 1 kHz loop); ``behind``: replies that came after their
+tick's slot in the absolute schedule had ended (a loop that falls behind, e.g. after one slow tick
+or because its ticks take more than 1 ms, stays behind until it has caught up: every tick then
+counts); ``srv miss``: the server's own count of replies not ready within its budget. ``overhead`` is the round
 trip minus the in-process tick, ``rtt - solve_us`` with ``solve_us`` the server's time for
 ``Controller.solve`` on that tick, split into the server's part (``server_us - solve_us``) and the
 rest (transport, wake-ups, the client's own code: ``rtt - server_us``). This shared 2-core VM moves
@@ -31,6 +33,7 @@ medians by 30 %: compare the cases of one run, not runs.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import multiprocessing as mp
 import re
@@ -91,6 +94,8 @@ def echo_server(address: str, ready: Any) -> None:
     session = EchoSession.from_stack("panda_eight_M-1")
     session._zero = np.zeros(session.ctrl.robot.nu)  # type: ignore[attr-defined]
     server = Server(session, address, watchdog_ms=10_000.0)
+    gc.collect()
+    gc.freeze()  # as wbc serve does
     ready.set()
     try:
         server.serve_forever()
@@ -135,7 +140,7 @@ class ArmPlant:
 def drive(address: str, robot: wbc.Robot, ticks: int, plant: Any, q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
     """The client at 1 kHz by absolute deadlines: round trips, server times, misses."""
     rtt, solve, server = np.empty(ticks), np.empty(ticks), np.empty(ticks)
-    missed = 0
+    behind = 0
     statuses: dict[str, int] = {}
     with wbc.Client(address, timeout=5.0) as client:
         client.hello()
@@ -148,14 +153,14 @@ def drive(address: str, robot: wbc.Robot, ticks: int, plant: Any, q: np.ndarray,
                 time.sleep(wait)
             cmd = client.step(q, qd, k * 1e-3)
             if time.perf_counter() > due + 1e-3:
-                missed += k >= WARMUP
+                behind += k >= WARMUP
             rtt[k], solve[k], server[k] = cmd.rtt_us, cmd.solve_us, cmd.server_us
             statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
             q, qd = plant.step(cmd.u)
         wall = time.perf_counter() - start
         status = client.status()
     rtt, solve, server = rtt[WARMUP:], solve[WARMUP:], server[WARMUP:]
-    return {"n": int(rtt.size), "rtt": stats(rtt), "over_1ms": int(np.sum(rtt > 1000.0)), "missed": missed,
+    return {"n": int(rtt.size), "rtt": stats(rtt), "over_1ms": int(np.sum(rtt > 1000.0)), "behind": behind,
             "server_deadline_misses": status["deadline_misses"], "statuses": statuses,
             "solve": stats(solve), "overhead": stats(rtt - solve), "server_part": stats(server - solve),
             "transport_part": stats(rtt - server), "real_time_factor": ticks * 1e-3 / wall}
@@ -215,12 +220,12 @@ def main() -> None:
         else:
             results[case] = run_case(case, ticks)
     print(f"1 kHz over tcp://127.0.0.1, {args.duration:g} s per case, round trips in us (first {WARMUP} left out)")
-    print(f"{'case':<8} {'n':>6} {'median':>7} {'p99':>7} {'max':>7} {'> 1 ms':>7} {'missed':>7} {'srv miss':>8}  "
+    print(f"{'case':<8} {'n':>6} {'median':>7} {'p99':>7} {'max':>7} {'> 1 ms':>7} {'behind':>7} {'srv miss':>8}  "
           "statuses")
     for case, r in results.items():
         rtt = r["rtt"]
         extra = ("" if case == "floor" else
-                 f"{r['over_1ms']:>7} {r['missed']:>7} {r['server_deadline_misses']:>8}  "
+                 f"{r['over_1ms']:>7} {r['behind']:>7} {r['server_deadline_misses']:>8}  "
                  + ", ".join(f"{k} {v}" for k, v in r["statuses"].items())
                  + f"  ({r['real_time_factor']:.2f} x real time)")
         print(f"{case:<8} {r['n']:>6} {rtt['median']:>7.0f} {rtt['p99']:>7.0f} {rtt['max']:>7.0f} {extra}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 from collections.abc import Callable
@@ -82,6 +83,8 @@ def serve(args: argparse.Namespace) -> int:
     print(f"wbc serve: {args.stack} ({robot.name}, {robot.nv} DOF, {session.ctrl.rate:g} Hz) on {server.endpoint}"
           f"{' (CURVE)' if curve else ''}; telemetry {server.telemetry_endpoint or 'off'}; watchdog "
           f"{args.watchdog_ms:g} ms; deadline {budget}; log {args.log or 'off'}", flush=True)
+    gc.collect()
+    gc.freeze()  # the stack's objects, built once, are left out of every garbage collection from here on
     try:
         server.serve_forever()
     finally:
