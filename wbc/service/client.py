@@ -45,7 +45,8 @@ OK_STATUSES = ("solved", "least_squares")
 
 
 class Command(NamedTuple):
-    """The reply to a step: the command ``u`` (nu,) [N m or N] for the state of step ``seq``, its
+    """The reply to a step: the command ``u`` (nu,) [N m or N] for the state of step ``seq`` (read
+    only: a view of the reply's frame), its
     ``status`` (``solved``, ``least_squares``, or the hold command: ``fallback``, ``deadline``,
     ``idle``), the server's ``solve_us`` and ``server_us`` [µs], the ``stack_epoch`` and server
     ``tick`` it was computed at, a ``message`` (why the hold command, if it is one) and the
