@@ -357,11 +357,22 @@ def test_a_client_killed_mid_stream_then_a_new_client_is_served() -> None:
             assert client.dropped == 0 and client.timeouts == 0
 
 
+def realtime_allowed() -> bool:
+    """Whether this machine lets a process run under SCHED_FIFO (``wbc serve --realtime``)."""
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60).returncode == 0
+
+
 def test_the_watchdog_trips_within_one_tick() -> None:
     """No step for --watchdog-ms 50: the server goes idle 50 ms +- 1 tick (1 ms) after the last step,
-    as it measures them; a status just before says running, just after idle."""
+    as it measures them; a status just before says running, just after idle. The server runs under
+    SCHED_FIFO where the machine allows it, as a deployment should (docs/protocol.md): without it, a
+    loaded machine can leave it waiting for a CPU for a few ms (53.1-53.5 ms seen, 2 of ~45 trips at
+    load average 2.5 on this 2-core VM)."""
     robot = wbc.load_robot("panda")
-    with serve("panda_eight_M-1", "--watchdog-ms", "50") as server, wbc.Client(server.endpoint, timeout=5) as client:
+    realtime = ("--realtime", "10") if realtime_allowed() else ()
+    with serve("panda_eight_M-1", "--watchdog-ms", "50", *realtime) as server, \
+            wbc.Client(server.endpoint, timeout=5) as client:
         trips = []
         for _ in range(3):
             client.reset()
@@ -532,6 +543,11 @@ def test_telemetry_at_its_rate_with_task_errors_and_contacts() -> None:
 
 def wbc_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "wbc.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_realtime_priority_is_checked() -> None:
+    out = wbc_cli("serve", "panda_eight_M-1", "--realtime", "0")
+    assert out.returncode == 2 and "must be 1-99 (a SCHED_FIFO priority), got 0" in out.stderr
 
 
 def test_a_non_loopback_bind_is_refused_without_allow_remote() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +26,26 @@ def _number(low: float, what: str) -> Callable[[str], float]:
     return parse
 
 
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number 1-99, got {text!r}") from None
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 1-99 (a SCHED_FIFO priority), got {value}")
+    return value
+
+
+def set_realtime(priority: int) -> None:
+    """Run this process under ``SCHED_FIFO`` at ``priority`` (threads made afterwards, as ZeroMQ's I/O
+    thread, inherit it); :class:`ConfigurationError` saying why if the system refuses."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        raise ConfigurationError(f"--realtime {priority}: the system refused SCHED_FIFO ({exc.strerror}); it needs "
+                                 "root, CAP_SYS_NICE or an rtprio limit (ulimit -r); run without --realtime") from None
+
+
 def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     from wbc.service.server import DEFAULT_BIND, DEFAULT_TELEMETRY_HZ, DEFAULT_WATCHDOG_MS
 
@@ -42,6 +63,9 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_WATCHDOG_MS:g})")
     parser.add_argument("--log", type=Path, metavar="FILE", help="log every state in and every command and "
                         "operation out (wbc replay FILE reruns it)")
+    parser.add_argument("--realtime", type=_priority, metavar="PRIORITY",
+                        help="run the server under SCHED_FIFO at this priority (1-99; needs root, CAP_SYS_NICE or "
+                        "an rtprio limit): woken at once, not after other processes' time slices")
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --bind (needs CURVE keys)")
     parser.add_argument("--curve-secret", type=Path, metavar="FILE", help="the server's CURVE secret key file "
                         "(*.key_secret, made by zmq.auth.create_certificates)")
@@ -66,6 +90,8 @@ def serve(args: argparse.Namespace) -> int:
               "may differ in the last bits", file=sys.stderr)
 
     curve = None
+    if args.realtime is not None:
+        set_realtime(args.realtime)  # before ZeroMQ starts its I/O thread, which inherits it
     if (args.curve_secret is None) != (args.curve_clients is None):
         raise ConfigurationError("CURVE needs both --curve-secret FILE and --curve-clients DIR")
     if args.curve_secret is not None:
@@ -82,7 +108,8 @@ def serve(args: argparse.Namespace) -> int:
     budget = "none" if deadline_us is None else f"{deadline_us:g} us"
     print(f"wbc serve: {args.stack} ({robot.name}, {robot.nv} DOF, {session.ctrl.rate:g} Hz) on {server.endpoint}"
           f"{' (CURVE)' if curve else ''}; telemetry {server.telemetry_endpoint or 'off'}; watchdog "
-          f"{args.watchdog_ms:g} ms; deadline {budget}; log {args.log or 'off'}", flush=True)
+          f"{args.watchdog_ms:g} ms; deadline {budget}; log {args.log or 'off'}"
+          f"{f'; SCHED_FIFO {args.realtime}' if args.realtime else ''}", flush=True)
     gc.collect()
     gc.freeze()  # the stack's objects, built once, are left out of every garbage collection from here on
     try:
