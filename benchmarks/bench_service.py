@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/bench_service.py [--duration 60] [--only echo --only panda ...] [--json out.json]
+                                       [--realtime PRIORITY]
 
 Every case paces its client by absolute deadlines at 1 kHz (tick ``k`` is sent at ``start + k ms``,
 sleeping until then, as the floor script does), the server in a process of its own, over
@@ -49,6 +50,7 @@ import pinocchio as pin
 
 import wbc
 from wbc.experiments.balance import standing_start
+from wbc.service.commands import set_realtime
 from wbc.service.operations import Session, TickOutcome
 from wbc.service.server import Server
 from wbc.sim import make_plant
@@ -90,7 +92,9 @@ class EchoSession(Session):
         return TickOutcome(self._zero, "solved", "", 0.0)
 
 
-def echo_server(address: str, ready: Any) -> None:
+def echo_server(address: str, ready: Any, realtime: int | None) -> None:
+    if realtime is not None:
+        set_realtime(realtime)
     session = EchoSession.from_stack("panda_eight_M-1")
     session._zero = np.zeros(session.ctrl.robot.nu)  # type: ignore[attr-defined]
     server = Server(session, address, watchdog_ms=10_000.0)
@@ -103,19 +107,20 @@ def echo_server(address: str, ready: Any) -> None:
         server.close()
 
 
-def start_echo() -> tuple[Any, str]:
+def start_echo(realtime: int | None) -> tuple[Any, str]:
     address = f"tcp://127.0.0.1:{free_port()}"
     ready = mp.Event()
-    proc = mp.Process(target=echo_server, args=(address, ready), daemon=True)
+    proc = mp.Process(target=echo_server, args=(address, ready, realtime), daemon=True)
     proc.start()
     if not ready.wait(120):
         raise SystemExit("the echo server did not start")
     return proc, address
 
 
-def start_serve(stack: str) -> tuple[subprocess.Popen[str], str]:
+def start_serve(stack: str, realtime: int | None) -> tuple[subprocess.Popen[str], str]:
+    extra = [] if realtime is None else ["--realtime", str(realtime)]
     proc = subprocess.Popen([sys.executable, "-m", "wbc.cli", "serve", stack, "--bind", "tcp://127.0.0.1:*",
-                             "--watchdog-ms", "10000"], stdout=subprocess.PIPE, text=True)
+                             "--watchdog-ms", "10000", *extra], stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     match = re.search(r" on (\S+);", proc.stdout.readline())
     if match is None:
@@ -166,9 +171,9 @@ def drive(address: str, robot: wbc.Robot, ticks: int, plant: Any, q: np.ndarray,
             "transport_part": stats(rtt - server), "real_time_factor": ticks * 1e-3 / wall}
 
 
-def run_case(case: str, ticks: int) -> dict[str, Any]:
+def run_case(case: str, ticks: int, realtime: int | None) -> dict[str, Any]:
     if case == "echo":
-        proc, address = start_echo()
+        proc, address = start_echo(realtime)
         robot = wbc.load_robot("panda")
         try:
             return drive(address, robot, ticks, _Still(robot), robot.q_rest.copy(), np.zeros(robot.nv))
@@ -176,7 +181,7 @@ def run_case(case: str, ticks: int) -> dict[str, Any]:
             proc.terminate()
             proc.join(30)
     stack = {"panda": "panda_eight_M-1", "talos": "talos_balance"}[case]
-    serve, address = start_serve(stack)
+    serve, address = start_serve(stack, realtime)
     try:
         robot = wbc.load_robot("panda" if case == "panda" else "talos")
         if case == "panda":
@@ -207,6 +212,8 @@ def main() -> None:
     parser.add_argument("--only", action="append", choices=CASES, help="run these cases (repeatable)")
     parser.add_argument("--anchor", type=Path, default=ANCHOR, help=f"the floor script (default {ANCHOR})")
     parser.add_argument("--json", type=Path, help="also write every figure to this JSON file")
+    parser.add_argument("--realtime", type=int, metavar="PRIORITY", help="run the service's servers under "
+                        "SCHED_FIFO (wbc serve --realtime); the floor script runs as it is")
     args = parser.parse_args()
     ticks = round(args.duration * 1000) + WARMUP
     results: dict[str, dict[str, Any]] = {}
@@ -218,8 +225,9 @@ def main() -> None:
                 continue
             results[case] = run_floor(args.anchor, ticks)
         else:
-            results[case] = run_case(case, ticks)
-    print(f"1 kHz over tcp://127.0.0.1, {args.duration:g} s per case, round trips in us (first {WARMUP} left out)")
+            results[case] = run_case(case, ticks, args.realtime)
+    rt = "" if args.realtime is None else f"; the service's servers under SCHED_FIFO {args.realtime}"
+    print(f"1 kHz over tcp://127.0.0.1, {args.duration:g} s per case, round trips in us (first {WARMUP} left out){rt}")
     print(f"{'case':<8} {'n':>6} {'median':>7} {'p99':>7} {'max':>7} {'> 1 ms':>7} {'behind':>7} {'srv miss':>8}  "
           "statuses")
     for case, r in results.items():
