@@ -72,10 +72,11 @@ def stats(values: np.ndarray) -> dict[str, float]:
 
 # -- the floor ---------------------------------------------------------------------------------------------------
 
-def run_floor(anchor: Path, ticks: int) -> dict[str, Any]:
+def run_floor(anchor: Path, ticks: int, realtime: int | None) -> dict[str, Any]:
     address = f"tcp://127.0.0.1:{free_port()}"
-    out = subprocess.run([sys.executable, str(anchor), str(ticks), "sleep", address], cwd="/", capture_output=True,
-                         text=True, timeout=ticks / 100 + 120)
+    prefix = [] if realtime is None else ["chrt", "-f", str(realtime)]  # the script as it is, under SCHED_FIFO
+    out = subprocess.run([*prefix, sys.executable, str(anchor), str(ticks), "sleep", address], cwd="/",
+                         capture_output=True, text=True, timeout=ticks / 100 + 120)
     match = re.search(r"p50 (\d+) us p99 (\d+) us max (\d+) us \(n=(\d+)\)", out.stdout)
     if out.returncode != 0 or match is None:
         raise SystemExit(f"the floor script failed: {out.stdout}{out.stderr}")
@@ -212,10 +213,12 @@ def main() -> None:
     parser.add_argument("--only", action="append", choices=CASES, help="run these cases (repeatable)")
     parser.add_argument("--anchor", type=Path, default=ANCHOR, help=f"the floor script (default {ANCHOR})")
     parser.add_argument("--json", type=Path, help="also write every figure to this JSON file")
-    parser.add_argument("--realtime", type=int, metavar="PRIORITY", help="run the service's servers under "
-                        "SCHED_FIFO (wbc serve --realtime); the floor script runs as it is")
+    parser.add_argument("--realtime", type=int, metavar="PRIORITY", help="run every process under SCHED_FIFO: "
+                        "the client, the service's servers (wbc serve --realtime), the floor script (chrt -f)")
     args = parser.parse_args()
     ticks = round(args.duration * 1000) + WARMUP
+    if args.realtime is not None:
+        set_realtime(args.realtime)  # the client too (the servers set it themselves; the floor runs under chrt)
     results: dict[str, dict[str, Any]] = {}
     for case in args.only or CASES:
         print(f"{case} ...", file=sys.stderr, flush=True)
@@ -223,10 +226,10 @@ def main() -> None:
             if not args.anchor.is_file():
                 print(f"  no floor script at {args.anchor}: skipped", file=sys.stderr)
                 continue
-            results[case] = run_floor(args.anchor, ticks)
+            results[case] = run_floor(args.anchor, ticks, args.realtime)
         else:
             results[case] = run_case(case, ticks, args.realtime)
-    rt = "" if args.realtime is None else f"; the service's servers under SCHED_FIFO {args.realtime}"
+    rt = "" if args.realtime is None else f"; every process under SCHED_FIFO {args.realtime}"
     print(f"1 kHz over tcp://127.0.0.1, {args.duration:g} s per case, round trips in us (first {WARMUP} left out){rt}")
     print(f"{'case':<8} {'n':>6} {'median':>7} {'p99':>7} {'max':>7} {'> 1 ms':>7} {'behind':>7} {'srv miss':>8}  "
           "statuses")
