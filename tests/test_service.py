@@ -461,7 +461,11 @@ def test_steps_that_arrive_during_a_slow_operation_are_refused_as_stale() -> Non
             ack, _ = raw.receive()
             assert ack["ok"] and ack["result"]["build_ms"] > 5.0
             reply, _ = raw.receive()
-            assert reply["error"]["code"] == "stale" and "busy past its budget" in reply["error"]["message"]
+            # refused either way: it arrived while the server built the stack, or (the server not yet
+            # scheduled when it came) it was taken off the socket with the load_stack and waited behind it
+            message = reply["error"]["message"]
+            assert reply["error"]["code"] == "stale" and ("busy past its budget" in message
+                                                           or "behind other messages" in message), message
         finally:
             raw.close()
 

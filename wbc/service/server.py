@@ -325,7 +325,7 @@ class Server:
             elif newest[identity] != i:
                 self._refuse(identity, ProtocolError("superseded", f"step {msg.seq} was overtaken by a newer step "
                                                      "of the same client waiting behind it", seq=msg.seq), "step", size)
-            elif (waited := self._handling_since - decoded_at) > self.budget:
+            elif i > 0 and (waited := self._handling_since - decoded_at) > self.budget:  # behind messages ahead
                 self._refuse(identity, ProtocolError("stale", f"this step waited {waited * 1e3:.2f} ms behind other "
                                                      f"messages, over the budget of {self.budget * 1e6:.0f} us: send "
                                                      "a fresh state", seq=msg.seq), "step", size)
