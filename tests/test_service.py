@@ -610,8 +610,8 @@ def test_client_timeout_drops_the_late_reply_and_reconnects() -> None:
         return thread
 
     try:
-        with wbc.Client(server.endpoint, timeout=0.2, reconnect_after=2) as client:
-            with pytest.raises(wbc.errors.ServiceTimeout, match="no reply to step 1 within 200 ms"):
+        with wbc.Client(server.endpoint, timeout=0.5, reconnect_after=2) as client:
+            with pytest.raises(wbc.errors.ServiceTimeout, match="no reply to step 1 within 500 ms"):
                 client.step(q, qd, 0.0)  # nobody serves: the step waits in the server's socket
             server.serve_once()  # now step 1 is answered, late
             thread = serve_a_while()
