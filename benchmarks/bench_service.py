@@ -49,7 +49,6 @@ import numpy as np
 import pinocchio as pin
 
 import wbc
-from wbc.experiments.balance import standing_start
 from wbc.service.commands import set_realtime
 from wbc.service.operations import Session, TickOutcome
 from wbc.service.server import Server
@@ -89,7 +88,7 @@ def run_floor(anchor: Path, ticks: int, realtime: int | None) -> dict[str, Any]:
 class EchoSession(Session):
     """The service's session with the solve taken out: every step gets a zero command."""
 
-    def tick(self, q: np.ndarray, qd: np.ndarray, t: float) -> TickOutcome:
+    def tick(self, q: np.ndarray, qd: np.ndarray, t: float, start: float | None = None) -> TickOutcome:
         return TickOutcome(self._zero, "solved", "", 0.0)
 
 
@@ -189,7 +188,7 @@ def run_case(case: str, ticks: int, realtime: int | None) -> dict[str, Any]:
             arm = ArmPlant(robot)
             return drive(address, robot, ticks, arm, arm.q, arm.qd)
         plant = make_plant("mujoco", robot, dt=1e-3)
-        q0 = standing_start(robot)
+        q0 = robot.standing_start()
         plant.reset(q0, np.zeros(robot.nv))
         return drive(address, robot, ticks, plant, q0, np.zeros(robot.nv))
     finally:

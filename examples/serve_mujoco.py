@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 import wbc
-from wbc.experiments.balance import standing_start
 from wbc.service import TelemetrySubscriber
 from wbc.sim import make_plant
 from wbc.trajectories import FigureEight, MinimumJerk
@@ -98,7 +97,7 @@ def run_case(case: str, duration: float, out: Path, replay: bool) -> bool:
             dt = float(info["dt"])
             robot = wbc.load_robot(info["robot"]["name"])
             plant = make_plant("mujoco", robot, dt=dt)
-            q0 = standing_start(robot) if robot.floating_base else robot.q_rest.copy()
+            q0 = robot.standing_start()
             plant.reset(q0, np.zeros(robot.nv))
             q, qd = q0, np.zeros(robot.nv)
             n = round(duration / dt)

@@ -1,5 +1,6 @@
-"""The stack-file forms outside a file: ``load_stack_text``, ``target_from_spec``, ``contact_from_spec``
-(what the control service's ``load_stack``, ``set_target`` and ``add_contact`` read)."""
+"""The stack-file forms outside a file: ``load_stack_text``, ``StackTask.set_target_from_spec`` and
+``read_contact`` (what the control service's ``load_stack``, ``set_target`` and ``add_contact`` read),
+through wbc.spec and the registries as a stack file is read."""
 
 from __future__ import annotations
 
@@ -9,22 +10,19 @@ import numpy as np
 import pytest
 
 import wbc
-from wbc.config import StackError, contact_from_spec, load_stack_text, target_from_spec, tasks_dir
+from wbc.config import StackError, build_context, dump_stack, load_stack_text, read_contact, tasks_dir
 from wbc.contacts import Contact6D, PointContact
+from wbc.errors import ConfigurationError
+from wbc.spec import Node, Source
 from wbc.trajectories import Constant, MinimumJerk
 
 
 def test_load_stack_text_builds_what_the_file_builds() -> None:
     text = (tasks_dir() / "panda_eight_M-1.yaml").read_text()
     a, b = load_stack_text(text, "live"), wbc.load_stack("panda_eight_M-1")
-    assert a.to_dict() == b.to_dict()
+    assert dump_stack(a) == dump_stack(b)
     q, qd = a.robot.q_rest + 0.1, np.zeros(7)
-    pa, pb = a.build(q, qd, 0.3), b.build(q, qd, 0.3)  # the same problem, bit for bit (its solve is proxsuite's)
-    for (A, b_), (B, c) in zip(pa.task_levels, pb.task_levels, strict=True):
-        np.testing.assert_array_equal(A, B)
-        np.testing.assert_array_equal(b_, c)
-    np.testing.assert_array_equal(pa.u1, pb.u1)
-    np.testing.assert_array_equal(pa.metric, pb.metric)
+    np.testing.assert_array_equal(a.solve(q, qd, 0.3).u, b.solve(q, qd, 0.3).u)
 
 
 def test_load_stack_text_errors_name_the_source_and_line() -> None:
@@ -35,20 +33,41 @@ def test_load_stack_text_errors_name_the_source_and_line() -> None:
         load_stack_text("robot: panda\nstack: [[\n", "live")
 
 
-def test_targets_of_every_kind() -> None:
+def target(spec: object) -> Node:
+    return Source("<target>", Path.cwd()).root({"target": spec}, ["target"])
+
+
+def test_every_task_of_the_shipped_stacks_reads_its_own_target_back() -> None:
+    """``set_target_from_spec`` of each task's own ``to_spec()`` target leaves the stack as it was."""
+    for name in ("panda_three_levels", "panda_joint_trajectory", "talos_balance_M-1", "g1_balance"):
+        ctrl = wbc.load_stack(name)
+        before = dump_stack(ctrl)
+        context = build_context(ctrl.robot)
+        for entry in ctrl.entries:
+            entry.task.set_target_from_spec(target(entry.task.to_spec()["target"]), context)
+        assert dump_stack(ctrl) == before, name
+
+
+def test_targets_of_every_form() -> None:
     ctrl = wbc.load_stack("panda_three_levels")
+    context = build_context(ctrl.robot)
     kinds = {e.task.type_name: e.task for e in ctrl.entries}
     hand = kinds["frame_position"]
-    target = target_from_spec(hand, [0.4, 0.1, 0.5])
-    assert isinstance(target, Constant) and target.value.tolist() == [0.4, 0.1, 0.5]
-    jerk = target_from_spec(hand, {"type": "minimum_jerk", "start": "initial", "goal": [0.4, 0.1, 0.5],
-                                   "duration": 1.0, "t0": 2.0})
-    assert isinstance(jerk, MinimumJerk) and jerk.goal.tolist() == [0.4, 0.1, 0.5]
-    hand.set_target(jerk)
-    rotation = target_from_spec(kinds["frame_orientation"], {"rpy": [0.0, 0.0, 0.1]})
-    assert abs(rotation.rotation[0, 1] + np.sin(0.1)) < 1e-15
-    posture = next(e.task for e in ctrl.entries if e.task.type_name == "posture")
-    assert target_from_spec(posture, "rest").dim == posture.dim
+    hand.set_target_from_spec(target([0.4, 0.1, 0.5]), context)
+    assert isinstance(hand.target, Constant) and hand.target.value.tolist() == [0.4, 0.1, 0.5]
+    hand.set_target_from_spec(target({"type": "minimum_jerk", "start": "initial", "goal": [0.4, 0.1, 0.5],
+                                      "duration": 1.0, "t0": 2.0}), context)
+    assert isinstance(hand.target, MinimumJerk) and hand.target.goal.tolist() == [0.4, 0.1, 0.5]
+    orientation = kinds["frame_orientation"]
+    orientation.set_target_from_spec(target({"rpy": [0.0, 0.0, 0.1]}), context)
+    assert abs(orientation.target.rotation[0, 1] + np.sin(0.1)) < 1e-15
+    posture = kinds["posture"]
+    posture.set_target_from_spec(target([0.5]), context)
+    assert posture.trajectory.sample(0.0).position.tolist() == [0.5]
+    posture.set_target_from_spec(target("rest"), context)
+    robot = ctrl.robot
+    rest = robot.q_rest[robot.configuration_indices(list(posture.joints))]
+    np.testing.assert_array_equal(posture.trajectory.sample(0.0).position, rest)
 
 
 @pytest.mark.parametrize(("spec", "match"), [
@@ -64,19 +83,38 @@ def test_a_bad_target_raises_and_the_task_keeps_its_own(spec: object, match: str
     hand = ctrl.task("hand")
     before = hand.target
     with pytest.raises(StackError, match=match):
-        target_from_spec(hand, spec)
+        hand.set_target_from_spec(target(spec), build_context(ctrl.robot))
     assert hand.target is before
 
 
-def test_contact_specs() -> None:
-    sole, name = contact_from_spec({"type": "contact_6d", "frame": "left_sole_link", "lx": 0.1, "ly": 0.05,
-                                    "name": "left"})
+def test_a_contact_force_target_must_fit_its_contact() -> None:
+    """A wrench of the wrong size is refused when set, and in a stack file where the task joins the stack
+    (not at the first tick)."""
+    ctrl = wbc.load_stack("talos_balance_M-1")
+    force = next(e.task for e in ctrl.entries if e.task.type_name == "contact_force")
+    with pytest.raises(ConfigurationError, match="has 6 force components; the target has 3"):
+        force.set_target_from_spec(target([0.0, 0.0, 400.0]), build_context(ctrl.robot))
+    assert force.target is None
+    spec = dump_stack(ctrl)
+    spec["stack"][2][1]["target"] = [0.0, 0.0, 400.0]
+    with pytest.raises(StackError, match=r"stack\[2\]\[1\]\.target: contact 'left_foot' has 6 force components"):
+        wbc.load_stack(spec)
+
+
+def read(spec: object) -> tuple[object, str | None]:
+    return read_contact(Source("add_contact", Path.cwd()), ("contact",), spec, build_context(wbc.load_robot("talos")))
+
+
+def test_contacts_by_the_registry() -> None:
+    sole, name = read({"type": "contact_6d", "frame": "left_sole_link", "lx": 0.1, "ly": 0.05, "name": "left"})
     assert isinstance(sole, Contact6D) and name == "left"
-    point, name = contact_from_spec({"type": "point", "frame": "hand", "mu": 0.5})
+    point, name = read({"type": "point", "frame": "hand", "mu": 0.5})
     assert isinstance(point, PointContact) and name is None and point.mu == 0.5
-    with pytest.raises(StackError, match="a 6D contact needs the sole's half sizes lx and ly"):
-        contact_from_spec({"type": "contact_6d", "frame": "left_sole_link"})
+    with pytest.raises(StackError, match=r"contact.lx: a 6D contact needs the sole's half sizes lx and ly"):
+        read({"type": "contact_6d", "frame": "left_sole_link"})
     with pytest.raises(StackError, match="unknown key 'size'"):
-        contact_from_spec({"type": "point", "frame": "x", "size": 1})
-    with pytest.raises(StackError, match=r"mu: must be > 0"):
-        contact_from_spec({"type": "point", "frame": "x", "mu": -1})
+        read({"type": "point", "frame": "x", "size": 1})
+    with pytest.raises(StackError, match=r"contact\.mu: must be > 0"):
+        read({"type": "point", "frame": "x", "mu": -1})
+    with pytest.raises(StackError, match=r"unknown contact type 'wheel'; valid types are 'point', 'contact_6d'"):
+        read({"type": "wheel", "frame": "x"})

@@ -1,5 +1,6 @@
 """Live weights and gains: ``Controller.set_weight`` and ``Controller.set_gains`` change the command,
-and a rejected call (unknown task, bad value) raises a wbc error and changes nothing."""
+and a rejected call (unknown task, a gain the task has not, a bad value) raises a wbc error and changes
+nothing."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from conftest import shipped_robot
 
 import wbc
 from wbc.errors import ConfigurationError, TaskError
-from wbc.tasks import FramePosition, Posture, RestPosture
+from wbc.registry import TASKS
+from wbc.tasks import AngularMomentum, FramePosition, Posture, RestPosture
 
 
 @pytest.fixture
@@ -81,14 +83,30 @@ def test_bad_gains_are_rejected_and_change_nothing(ctrl: wbc.Controller, kp: obj
     np.testing.assert_array_equal(hand.kd, kd0)
 
 
-def test_contact_force_tasks_have_no_gains() -> None:
-    ctrl = wbc.load_stack("talos_balance_M-1")
-    force = next(e.name for e in ctrl.entries if e.task.type_name == "contact_force")
-    with pytest.raises(ConfigurationError, match="has no gains"):
-        ctrl.set_gains(force, kp=1.0)
-
-
-def test_deadline_placeholder() -> None:
-    """The budget attribute exists (the core enforces it) and its status has a value of its own."""
-    assert wbc.TickStatus("deadline") is wbc.TickStatus.DEADLINE
-    assert wbc.Controller(shipped_robot("panda")).deadline is None
+def test_gains_through_the_task_interface_on_every_shipped_task_type() -> None:
+    """``set_gains`` asks the task (StackTask.set_gains): motion tasks take the gains their attractor uses,
+    a force task has none, and a refused call leaves both gains as they were."""
+    seen = set()
+    for stack in ("panda_three_levels", "panda_joint_trajectory", "talos_balance_M-1", "g1_balance", "talos_stand"):
+        ctrl = wbc.load_stack(stack)
+        if stack == "talos_stand":
+            ctrl.add_task(AngularMomentum(kd=5.0), level=1, name="spin")
+        for entry in ctrl.entries:
+            task, name = entry.task, entry.name
+            seen.add(task.type_name)
+            if task.type_name == "contact_force":
+                with pytest.raises(ConfigurationError, match="ContactForce has no gains"):
+                    ctrl.set_gains(name, kp=1.0)
+                continue
+            kp0, kd0 = task.kp.copy(), task.kd.copy()
+            with pytest.raises(ConfigurationError, match="gain kd must be finite and >= 0"):
+                ctrl.set_gains(name, kd=-1.0)
+            if "kp" in task.gains:
+                ctrl.set_gains(name, kp=kp0 + 1.0)
+                np.testing.assert_array_equal(task.kp, kp0 + 1.0)
+            else:
+                with pytest.raises(ConfigurationError, match=r"AngularMomentum has no gain kp; its gains: kd"):
+                    ctrl.set_gains(name, kp=1.0, kd=2.0)
+                np.testing.assert_array_equal(task.kp, kp0)
+            np.testing.assert_array_equal(task.kd, kd0)
+    assert seen == set(TASKS.names())

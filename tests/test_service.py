@@ -4,11 +4,11 @@ replies equal ``Controller.solve`` bit for bit, operations at tick boundaries, t
 
 from __future__ import annotations
 
-import json
 import math
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -35,22 +35,21 @@ def recorded_states(stack: str, n: int) -> list[tuple[np.ndarray, np.ndarray, fl
 
 def reference_solves(stack: str, states: list[tuple[np.ndarray, np.ndarray, float]],
                      operations: dict[int, tuple[str, dict[str, Any]]] | None = None) -> tuple[np.ndarray, list[str]]:
-    """``Controller.solve`` on ``states`` in order (``operations[k]`` applied before state ``k``, as the
-    server applies them), in a process of its own with proxsuite's portable build, the build of
-    ``wbc serve`` (this test process may have loaded another one): ``u`` (n, nu) and the statuses."""
-    folder = short_dir()
-    np.savez(folder / "states.npz", q=np.array([s[0] for s in states]), qd=np.array([s[1] for s in states]),
-             t=np.array([s[2] for s in states]))
-    spec = {"stack": stack, "states": str(folder / "states.npz"),
-            "operations": {str(k): list(v) for k, v in (operations or {}).items()}}
-    (folder / "spec.json").write_text(json.dumps(spec))
-    script = Path(__file__).parent / "service_reference.py"
-    out = subprocess.run([sys.executable, str(script), str(folder / "spec.json"), str(folder / "out.npz")],
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    with np.load(folder / "out.npz") as result:
-        assert str(result["build"]) == "proxsuite.proxsuite_pywrap"
-        return result["u"], [str(s) for s in result["status"]]
+    """``Controller.solve`` of a controller in this process on ``states`` in order (``operations[k]``
+    applied before state ``k`` through the service's own ``Session.apply``, as the server applies them):
+    ``u`` (n, nu) and the statuses. (The shipped stacks solve with DAQP: the same bits in every process.)"""
+    session = Session.from_stack(stack)
+    u, status = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, (q, qd, t) in enumerate(states):
+            if k in (operations or {}):
+                op, fields = (operations or {})[k]
+                session.apply(op, dict(fields))
+            result = session.ctrl.solve(q, qd, t)
+            u.append(result.u)
+            status.append(result.status.value)
+    return np.array(u), status
 
 
 # -- the same torques ------------------------------------------------------------------------------
@@ -85,7 +84,7 @@ def test_replies_equal_controller_solve_bit_for_bit(stack: str, ticks: int) -> N
     with serve(stack, "--watchdog-ms", "5000") as server, wbc.Client(server.endpoint, timeout=10) as client:
         info = client.hello()
         assert info["robot"]["joints"] == list(wbc.load_robot(info["robot"]["name"]).joint_names)
-        assert info["dt"] == 1e-3 and info["server"]["proxsuite"] == "proxsuite.proxsuite_pywrap"
+        assert info["dt"] == 1e-3 and info["stack"]["solver"] == "daqp"
         client.reset()
         epoch = 0
         for k, (q, qd, t) in enumerate(states):
@@ -179,6 +178,24 @@ def test_replay_refuses_a_file_that_is_not_a_log(tmp_path: Path) -> None:
     assert out.returncode == 2 and "not a wbc service log" in out.stderr and "Traceback" not in out.stderr
     out = replay_cli(tmp_path / "missing.wbclog")
     assert out.returncode == 2 and "no such log file" in out.stderr
+
+
+def test_a_proxsuite_session_replays_bit_for_bit(tmp_path: Path) -> None:
+    """With ``solver: proxsuite``, wbc serve and wbc replay load proxsuite's portable build (the welcome says
+    so): the replay agrees bit for bit on states where its vector builds' answers scatter (tests/test_determinism)."""
+    stack, log = tmp_path / "talos_proxsuite.yaml", tmp_path / "proxsuite.wbclog"
+    stack.write_text((wbc.config.tasks_dir() / "talos_balance.yaml").read_text().replace("solver: daqp",
+                                                                                           "solver: proxsuite"))
+    rng = np.random.default_rng(0)
+    with serve(str(stack), "--watchdog-ms", "10000", "--log", str(log)) as server, \
+            wbc.Client(server.endpoint, timeout=10) as client:
+        info = client.hello()
+        assert info["stack"]["solver"] == "proxsuite" and info["server"]["proxsuite"] == "proxsuite.proxsuite_pywrap"
+        for q, qd, t in recorded_states("talos_balance", 400):
+            assert client.step(q, qd + rng.normal(size=qd.size) * 0.05, t).ok
+    out = replay_cli(log)
+    assert out.returncode == 0 and "400 ticks" in out.stdout and "every command equal bit for bit" in out.stdout, \
+        out.stdout + out.stderr
 
 
 # -- bad input -------------------------------------------------------------------------------------
@@ -308,6 +325,32 @@ def test_error_messages_name_what_is_valid() -> None:
             raw.close()
 
 
+def test_a_state_the_robot_cannot_take_is_refused_and_changes_nothing() -> None:
+    """A base quaternion of norm 2, and speeds whose dynamics overflow: both refused with bad_state before the
+    tick changes anything (seq, driver, controller); the next good step is served."""
+    folder = short_dir()
+    server = Server(Session.from_stack("talos_balance"), f"ipc://{folder}/wbc.ipc")
+    raw = Raw(server.endpoint)
+    (q, qd, t), = recorded_states("talos_balance", 1)
+    twisted = q.copy()
+    twisted[3:7] *= 2.0
+    try:
+        replies = []
+        for seq, state in ((5, (twisted, qd)), (6, (q, np.full(qd.size, 1e200))), (7, (q, qd))):
+            raw.send(header("step", seq=seq, t=t), *state)
+            server.serve_once()
+            replies.append(raw.receive()[0])
+        assert [r.get("error", {}).get("code") for r in replies[:2]] == ["bad_state", "bad_state"]
+        assert "must have unit norm" in replies[0]["error"]["message"] and replies[0]["seq"] == 5
+        assert "overflow" in replies[1]["error"]["message"] and replies[1]["error"]["kind"] == "StateOverflow"
+        assert replies[2]["op"] == "cmd" and replies[2]["seq"] == 7
+        status = server.status()
+        assert status["ticks"] == 1 and status["refused"] == {"bad_state": 2} and status["last_seq"] == 7
+    finally:
+        raw.close()
+        server.close()
+
+
 # -- clients that vanish, the watchdog -------------------------------------------------------------
 
 STEPPER = """
@@ -398,8 +441,9 @@ def test_the_watchdog_trips_within_one_tick() -> None:
 # -- the budget, freshness -------------------------------------------------------------------------
 
 def test_a_tick_over_its_budget_is_answered_with_the_hold_command(tmp_path: Path) -> None:
-    """--deadline-us 1: every tick is late; each is answered with status deadline and the hold
-    command, counted as a miss, and the replay of the session agrees bit for bit."""
+    """--deadline-us 1: the controller runs out of its budget (Controller.deadline, the server's) on every
+    tick; each is answered with status deadline and the hold command, counted as a miss, and the replay of
+    the session agrees bit for bit."""
     robot = wbc.load_robot("panda")
     reference = wbc.load_stack("panda_eight_M-1")
     log = tmp_path / "late.wbclog"
@@ -408,12 +452,24 @@ def test_a_tick_over_its_budget_is_answered_with_the_hold_command(tmp_path: Path
         assert client.hello()["server"]["deadline_us"] == 1.0
         for k, (q, qd, t) in enumerate(recorded_states("panda_eight_M-1", 100)):
             cmd = client.step(q, qd, t)
-            assert cmd.status == "deadline" and "over its budget of 1 us" in cmd.message
+            assert cmd.status == "deadline" and cmd.message == "the time budget ran out", cmd.message
             np.testing.assert_array_equal(cmd.u, reference.fallback_command(robot.terms(q, qd)), err_msg=f"{k}")
         status = client.status()
         assert status["deadline_misses"] == 100 and status["fallbacks"] == 100 and status["ticks"] == 100
     out = replay_cli(log)
     assert out.returncode == 0 and "100 late ticks answered by the hold command" in out.stdout, out.stdout
+
+
+def test_a_session_under_a_tight_budget_replays_bit_for_bit(tmp_path: Path) -> None:
+    """--deadline-us near a Talos tick's time: some ticks run out of it (part of their working sets kept),
+    others not; the replay, answering the logged deadline ticks with the hold command, agrees bit for bit."""
+    log = tmp_path / "tight.wbclog"
+    with serve("talos_balance", "--deadline-us", "1200", "--watchdog-ms", "10000", "--log", str(log)) as server, \
+            wbc.Client(server.endpoint, timeout=10) as client:
+        statuses = [client.step(q, qd, t).status for q, qd, t in recorded_states("talos_balance", 300)]
+    out = replay_cli(log)
+    print(f"budget 1200 us: {statuses.count('deadline')} of 300 ticks ran out of it")
+    assert out.returncode == 0 and "every command equal bit for bit" in out.stdout, out.stdout
 
 
 def test_superseded_and_stale_steps_are_refused() -> None:
@@ -645,32 +701,26 @@ def test_the_wbc_command_lists_serve_and_replay() -> None:
     assert out.returncode == 0 and "wbc serve --log" in out.stdout
 
 
-def test_a_deadline_status_of_the_controller_is_answered_as_a_fallback() -> None:
-    """When the controller itself reports ``TickStatus.DEADLINE`` (its own budget, the core's), the
-    reply carries its fallback command with status ``deadline`` and counts as a deadline miss."""
+def test_the_server_hands_its_budget_to_the_controller() -> None:
+    """The controller keeps the server's budget from the moment the step was taken off the socket
+    (Controller.deadline, TickStatus.DEADLINE): its fallback command is the reply, counted by both."""
     folder = short_dir()
     session = Session.from_stack("panda_eight_M-1")
-    ctrl = session.ctrl
-    solve = ctrl.solve
-
-    def over_budget(q: np.ndarray, qd: np.ndarray, t: float) -> wbc.TickResult:
-        result = solve(q, qd, t)
-        fallback = ctrl.fallback_command(ctrl.robot.terms(q, qd))
-        return result._replace(u=fallback, status=wbc.TickStatus.DEADLINE, message="over the controller's budget")
-
-    ctrl.solve = over_budget  # type: ignore[method-assign]
-    server = Server(session, f"ipc://{folder}/wbc.ipc", deadline_us=500.0)
+    server = Server(session, f"ipc://{folder}/wbc.ipc", deadline_us=1.0)
     raw = Raw(server.endpoint)
+    ctrl = session.ctrl
     q, qd = wbc.load_robot("panda").q_rest + 0.1, np.full(7, 0.2)
     try:
-        assert ctrl.deadline == 500e-6  # the server hands its budget to the controller
+        assert ctrl.deadline == 1e-6
         raw.send(header("step", seq=1, t=0.0), q, qd)
         server.serve_once()
         reply, (u,) = raw.receive()
-        assert reply["status"] == "deadline" and reply["message"] == "over the controller's budget"
+        assert reply["status"] == "deadline" and reply["message"] == "the time budget ran out"
         np.testing.assert_array_equal(u, ctrl.fallback_command(ctrl.robot.terms(q, qd)))
-        status = server.status()
-        assert status["deadline_misses"] == 1 and status["fallbacks"] == 1
+        assert server.status()["deadline_misses"] == 1 and ctrl.deadline_misses == 1
+        raw.send(header("load_stack", id=1, yaml=session.text))
+        server.serve_once()
+        assert raw.receive()[0]["ok"] and session.ctrl is not ctrl and session.ctrl.deadline == 1e-6
     finally:
         raw.close()
         server.close()
@@ -691,16 +741,16 @@ def test_a_solve_that_raises_is_answered_with_the_hold_command_and_the_server_ke
     folder = short_dir()
     session = Session.from_stack("panda_eight_M-1")
     ctrl = session.ctrl
-    solve = ctrl.solve
+    solve = ctrl.solve_problem
     calls = {"n": 0}
 
-    def broken(q: np.ndarray, qd: np.ndarray, t: float) -> wbc.TickResult:
+    def broken(problem: wbc.controller.TickProblem, start: float | None = None) -> wbc.TickResult:
         calls["n"] += 1
         if calls["n"] == 2:
             raise RuntimeError("a bug in a task")
-        return solve(q, qd, t)
+        return solve(problem, start)
 
-    ctrl.solve = broken  # type: ignore[method-assign]
+    ctrl.solve_problem = broken  # type: ignore[method-assign]
     server = Server(session, f"ipc://{folder}/wbc.ipc")
     raw = Raw(server.endpoint)
     q, qd = wbc.load_robot("panda").q_rest, np.zeros(7)

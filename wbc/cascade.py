@@ -1,71 +1,69 @@
-"""Strict priorities by a cascade of QPs, in the two semantics of DESIGN §1.
+"""Strict priorities by a cascade, in the two semantics of DESIGN §1, solved exactly.
 
-A :class:`Hierarchy` is what one tick hands to the solver: over a decision
-vector ``x`` (the motor command ``u`` on a fixed base),
+A :class:`Hierarchy` is what one tick hands to the solver: over a decision vector ``x`` (the motor command
+``u`` on a fixed base, ``(qdd, f)`` on a floating one),
 
-- ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the
-  stacked (``sqrt(weight)``-scaled) rows of the tasks of that level;
-- ``cost, reference``: the metric part ``(x - x1)^T H0 (x - x1)``;
-  ``rank_weight``, the SPD weight ``W`` of the rank checks' Gram matrices ``E W E^T``
-  (default ``H0^-1``, which the caller may pass when it has it cheaply);
-- ``equality``: hard equalities every QP keeps (e.g. floating-base dynamics);
-- ``inequality``: hard ``l <= C x <= u`` (e.g. torque limits) on the returned ``x``.
+- ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the stacked
+  (``sqrt(weight)``-scaled) rows of the tasks of that level;
+- ``cost, reference``: the metric part ``(x - x1)^T W (x - x1)``, ``W = cost`` SPD; ``cost_factor`` an ``S``
+  with ``S S^T = W^-1`` where one is known cheaply (``M`` for ``N = M^-2``, the Cholesky factor of ``M`` for
+  ``M^-1``), else it is computed from ``W``;
+- ``equality``: hard equalities every solve keeps (e.g. floating-base dynamics and contacts);
+- ``inequality``: hard ``l <= C x <= u`` (torque limits, contact forces).
 
 ``priority`` means exactly this, once, for both semantics:
 
 ``"gauss"`` -- Prop. 4 of the paper. From the lowest level to the highest,
-    ``x_sum <- argmin ||x - x_sum||_H0`` s.t. level ``i`` only. A higher level
-    enforces its own task and may disturb a lower one, even a compatible one.
-    Inequalities bound the command, so they enter the last step (level 0) only; a
-    hierarchy with ``bound_every_level`` (the floating base) imposes them at every step.
+    ``x_sum <- argmin ||x - x_sum||_W`` s.t. level ``i`` only (in the least-squares sense if it cannot be
+    met). A higher level enforces its own task and may disturb a lower one, even a compatible one.
+    Inequalities bound the command, so they enter the last step (level 0) only; a hierarchy with
+    ``bound_every_level`` (the floating base) imposes them at every step.
 
-``"lexicographic"`` -- strict hierarchical least squares. Level ``k`` minimises
-    ``||E_k x - e_k||`` among the minimisers of every higher level; what freedom
-    is left is resolved by ``min ||x - x1||_H0``. A lower level can never
-    degrade a higher one; compatible levels are all achieved.
+``"lexicographic"`` -- strict hierarchical least squares. Level ``k`` minimises ``||E_k x - e_k||`` among
+    the minimisers of every higher level; what freedom is left is resolved by ``min ||x - x1||_W``. A lower
+    level can never degrade a higher one; compatible levels are all achieved.
 
-A level that cannot be met exactly (conflict, singularity, an active
-inequality) is met in the least-squares sense: a first QP finds a minimiser
-``x*`` of its residual under the constraints kept so far, the level is then
-imposed as ``E x = E x*`` and a second QP picks the ``H0``-closest point of
-that set (skipped, without inequalities, where the set is one point). Where inequalities are imposed
-the first QP carries a vanishing ``H0`` term (:data:`STRICT_CONVEXITY`) that
-keeps it strictly convex; the second QP still makes the choice, because the
-solvers' tolerances cannot resolve that term (without it the torques of the
-same least-squares tick differed by up to 280 % between two runs of Example 2,
-with the same level residuals). When a level is full row rank and compatible with the ones kept
-before it, the first QP is skipped (checked by a Cholesky factorisation of the
-stacked rows' Gram matrix).
+**How it is solved.** Every step is the exact solve of :mod:`wbc.qp.nullspace` (the hard equality eliminated,
+the metric factored on its solutions, nested null spaces by pivoted QR; no iteration), first without the
+inequalities: when its answer meets them it is the answer (a convex problem's unconstrained optimum that is
+feasible is its optimum), and no QP runs. Where they bind, the primal active-set steps of
+:mod:`wbc.qp.active_set` (exact solves with a working set of rows held at their bounds, a ratio test, and
+each stage's multipliers, the stages proved optimal frozen) go from a feasible point to the lexicographic
+optimum, proved by the KKT conditions of every stage. The start is the exact answer with the previous tick's
+working set held, where that is feasible; else one QP of the backend (DAQP by default) of the step's levels,
+weighted and regularised, in the coordinates where the metric is the identity: a guess of the working set,
+which the steps prove or correct. The answer is thus a function of the problem alone, whatever the order of
+its rows, the start and the backend, up to round-off (the last stage, the metric, is strictly convex).
+
+The status is :attr:`CascadeStatus.SOLVED` when every level is met: under ``lexicographic`` each level's
+residual in the final answer, under ``gauss`` each step's residual of its own level, is within
+:data:`~wbc.tolerances.LEVEL_MET` of the level's size; else :attr:`CascadeStatus.LEAST_SQUARES` (a conflict,
+a singularity, an active bound that keeps a level from its target). A time budget (``deadline``, an absolute
+``time.perf_counter`` time) stops the cascade between steps: :attr:`CascadeStatus.DEADLINE`.
 """
 
 from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
-import scipy.linalg.lapack
 
-from wbc.errors import UnknownChoiceError
+from wbc.errors import check_choice
+from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
 from wbc.qp.backends import Backend
-from wbc.qp.problem import QPProblem, QPSolution
+from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, row_scale, solve_equalities
+from wbc.qp.problem import QPProblem
+from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
 
 Array = npt.NDArray[np.float64]
 
 CASCADE_NAMES = ("gauss", "lexicographic")
-
-#: a stack of rows counts as full row rank when its Gram matrix's Cholesky
-#: pivots stay above this fraction of the largest diagonal entry
-RANK_TOLERANCE = 1e-12
-
-#: relative weight of the metric term added to a least-squares stage under inequalities, or for
-#: backends that need a strictly convex QP (it biases that stage's residual by about this fraction)
-STRICT_CONVEXITY = 1e-12
 
 
 class Level(NamedTuple):
@@ -84,7 +82,7 @@ class Hierarchy:
     reference: Array
     equality: Level | None = None
     inequality: tuple[Array, Array, Array] | None = None
-    rank_weight: Array | None = None
+    cost_factor: Array | None = None
     bound_every_level: bool = False
     """``gauss``: impose the inequalities at every step, not at the last one only (a floating base:
     its contact cones are physics, and sums with impossible contact forces leave the last step a
@@ -94,11 +92,6 @@ class Hierarchy:
     def n(self) -> int:
         return int(self.reference.size)
 
-    def rank_weight_matrix(self) -> Array:
-        """The weight of the rank checks: ``rank_weight``, or ``H0^-1`` (computed once)."""
-        if self.rank_weight is None:
-            self.rank_weight = np.asarray(np.linalg.inv(self.cost))
-        return self.rank_weight
 
     def save(self, path: str | Path) -> None:
         """Write the hierarchy to ``.npz``, to replay a tick with :meth:`load`."""
@@ -109,8 +102,8 @@ class Hierarchy:
             arrays["Aeq"], arrays["beq"] = self.equality.E, self.equality.e
         if self.inequality is not None:
             arrays["C"], arrays["l"], arrays["u"] = self.inequality
-        if self.rank_weight is not None:
-            arrays["rank_weight"] = self.rank_weight
+        if self.cost_factor is not None:
+            arrays["cost_factor"] = self.cost_factor
         arrays["n_levels"] = np.array(float(len(self.levels)))
         arrays["bound_every_level"] = np.array(float(self.bound_every_level))
         np.savez(path, **arrays)  # type: ignore[arg-type]
@@ -121,24 +114,26 @@ class Hierarchy:
             levels = [Level(np.array(f[f"E{i}"]), np.array(f[f"e{i}"])) for i in range(int(f["n_levels"]))]
             eq = Level(np.array(f["Aeq"]), np.array(f["beq"])) if "Aeq" in f else None
             ineq = (np.array(f["C"]), np.array(f["l"]), np.array(f["u"])) if "C" in f else None
-            weight = np.array(f["rank_weight"]) if "rank_weight" in f else None
+            factor = np.array(f["cost_factor"]) if "cost_factor" in f else None
             every = bool(f["bound_every_level"]) if "bound_every_level" in f else False
-            return Hierarchy(levels, np.array(f["cost"]), np.array(f["reference"]), eq, ineq, weight, every)
+            return Hierarchy(levels, np.array(f["cost"]), np.array(f["reference"]), eq, ineq, factor, every)
 
 
 class CascadeStatus(enum.Enum):
     """How a tick was solved."""
 
     SOLVED = "solved"
-    """every level imposed exactly"""
+    """every level met exactly"""
     LEAST_SQUARES = "least_squares"
-    """at least one level met in the least-squares sense (conflict, singularity or active limit)"""
+    """at least one level met in the least-squares sense (conflict, singularity or active bound)"""
     FAILED = "failed"
-    """a QP failed; the caller must use its fallback"""
+    """no answer (a QP failed, the hard rows are inconsistent); the caller must use its fallback"""
+    DEADLINE = "deadline"
+    """the time budget ran out; the caller must use its fallback"""
 
 
 class CascadeResult(NamedTuple):
-    """``x``; ``status``; the residual ``||E_i x - e_i||`` of every level; QPs solved; solver message."""
+    """``x``; ``status``; the residual ``||E_i x - e_i||`` of every level; QPs solved; a message."""
 
     x: Array
     status: CascadeStatus
@@ -147,16 +142,133 @@ class CascadeResult(NamedTuple):
     message: str
 
 
-_EMPTY = np.zeros(0)
-_EMPTY_ROWS: dict[int, Array] = {}
+@dataclass
+class ActiveSets:
+    """Each step's final working set of the previous tick (by slot): the next tick's first start."""
+
+    rows: dict[str, Sides] = field(default_factory=dict)
+
+    def clear(self) -> None:
+        self.rows.clear()
 
 
-def _empty_rows(n: int) -> tuple[Array, Array]:
-    """A ``(0, n)`` block and its ``(0,)`` right-hand side (shared, never written to)."""
-    rows = _EMPTY_ROWS.get(n)
-    if rows is None:
-        rows = _EMPTY_ROWS[n] = np.zeros((0, n))
-    return rows, _EMPTY
+class _Deadline(Exception):
+    pass
+
+
+class _Failed(Exception):
+    pass
+
+
+@dataclass
+class _Run:
+    """Book-keeping of one cascade solve."""
+
+    hierarchy: Hierarchy
+    backend: Backend | None
+    memory: ActiveSets
+    deadline: float | None
+    qp_count: int = 0
+    met: bool = True
+    notes: list[str] = field(default_factory=list)
+    reducer: Reducer | None = None
+
+    def check_time(self) -> None:
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            raise _Deadline
+
+    def reduction(self, x_ref: Array) -> Reduction:
+        """The hard equality eliminated (once per tick) and the metric around ``x_ref``."""
+        if self.reducer is None:
+            h = self.hierarchy
+            hard = None if h.equality is None else (h.equality.E, h.equality.e)
+            try:
+                self.reducer = Reducer(h.cost, hard, h.cost_factor)
+            except Inconsistent as exc:
+                raise _Failed(str(exc)) from None
+        return self.reducer.around(x_ref)
+
+    def step(self, levels: list[Level], x_ref: Array, bounded: bool, slot: str) -> Array:
+        """One step of the cascade: ``levels`` (lexicographic among themselves) with the metric around ``x_ref``,
+        under the hard rows and, if ``bounded``, the inequalities (see the module docstring)."""
+        self.check_time()
+        h = self.hierarchy
+        reduction = self.reduction(x_ref)
+        rows = [(lv.E, lv.e) for lv in levels]
+        try:
+            solution = solve_equalities(reduction, rows, "lexicographic")
+        except Inconsistent as exc:
+            raise _Failed(str(exc)) from None
+        if not (bounded and h.inequality is not None) or _within(h.inequality, solution.x):
+            self.memory.rows.pop(slot, None)
+            self._note_met(levels, solution.residuals)
+            return solution.x
+        C, lo, hi = h.inequality
+        CB, cx = C @ reduction.B, C @ reduction.x0
+        lo, hi = lo - cx, hi - cx
+        z, working = self._start(reduction, rows, CB, lo, hi, slot)
+        steps = ACTIVE_SET_STEPS + 2 * lo.size
+        try:
+            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time)
+        except Inconsistent as exc:
+            raise _Failed(f"{slot}: {exc}") from None
+        self.memory.rows[slot] = polished.working
+        x = reduction.x0 + reduction.B @ polished.z
+        if not polished.optimal:
+            self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "
+                              "feasible point is kept")
+            self.met = False
+        self._note_met(levels, np.array([float(np.linalg.norm(lv.E @ x - lv.e)) for lv in levels]))
+        return x
+
+    def _start(self, reduction: Reduction, rows: list[Rows], C: Array, lo: Array, hi: Array,
+               slot: str) -> tuple[Array, Sides]:
+        """A feasible point and working set to start the active-set steps from: the exact answer with the
+        previous tick's working set held, where it is feasible (no QP at all); else the QP backend's answer
+        to the step's levels weighted ``1, 1e-3, 1e-6, ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``,
+        with the rows at a bound there. Either is a guess only: the steps prove or correct it."""
+        previous = self.memory.rows.get(slot)
+        if previous is not None and previous.shape == lo.shape:
+            try:
+                again = solve_equalities(reduction, rows, "lexicographic", held_rows(C, lo, hi, previous))
+                if _within((C, lo, hi), again.z):
+                    return again.z, previous.copy()
+            except Inconsistent:
+                pass
+        if self.backend is None:
+            raise _Failed("the inequalities bind and there is no QP backend to find a feasible point")
+        self.check_time()
+        d = reduction.B.shape[1]
+        H, g = np.zeros((d, d)), np.zeros(d)
+        for k, (E, e) in enumerate(rows):
+            D, r = reduction.rows(E, e)
+            w = 1e-3**k / max(row_scale(D) ** 2, 1e-300)
+            H += w * (D.T @ D)
+            g -= w * (D.T @ r)
+        H += START_REGULARIZATION * max(float(H.diagonal().max(initial=0.0)), 1.0) * np.eye(d)
+        problem = _normalised(QPProblem(H, g, np.zeros((0, d)), np.zeros(0), C, lo, hi))
+        solution = self.backend.solve(problem, f"{slot}:start", None)
+        self.qp_count += 1
+        if not solution.found:
+            raise _Failed(f"{slot}: {self.backend.name} returned {solution.status}")
+        return solution.x, at_bounds(C, lo, hi, solution.x)
+
+    def _note_met(self, levels: list[Level], residuals: Array) -> None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            for level, residual in zip(levels, residuals, strict=True):
+                if not residual <= LEVEL_MET * (1.0 + float(np.linalg.norm(level.e))):
+                    self.met = False
+
+
+def _normalised(problem: QPProblem) -> QPProblem:
+    """The same minimiser, with the cost scaled to a largest curvature of 1 and every constraint row to unit
+    norm (the backends' absolute tolerances then read as relative ones)."""
+    H, g, A, b, C, lo, hi = problem
+    scale = 1.0 / max(float(H.diagonal().max(initial=0.0)), 1e-300)
+    a_norm = _row_norms(A)
+    c_norm = _row_norms(C)
+    return QPProblem(scale * H, scale * g, A / a_norm[:, None], b / a_norm, C / c_norm[:, None], lo / c_norm,
+                     hi / c_norm)
 
 
 def _row_norms(E: Array) -> Array:
@@ -166,300 +278,45 @@ def _row_norms(E: Array) -> Array:
     return norms
 
 
-def _unit_rows(E: Array, e: Array) -> tuple[Array, Array]:
-    """Rows of ``E x = e`` scaled to unit norm (zero rows left as they are)."""
-    norms = _row_norms(E)
-    return E / norms[:, None], e / norms
-
-
-def independent_rows(levels: list[Level]) -> list[Level]:
-    """A maximal linearly independent subset of the rows of ``levels`` (pivoted QR of the
-    stacked ``E^T``), as one level. For a consistent system the solution set is unchanged."""
-    E = np.vstack([lv.E for lv in levels])
-    e = np.concatenate([lv.e for lv in levels])
-    if E.shape[0] == 0:
-        return []
-    _, R, piv = scipy.linalg.qr(E.T, mode="economic", pivoting=True)
-    d = np.abs(np.diag(R))
-    rank = int(np.sum(d > RANK_TOLERANCE**0.5 * d[0])) if d.size and d[0] > 0 else 0
-    keep = np.sort(piv[:rank])
-    return [Level(E[keep], e[keep])]
-
-
-def full_row_rank(E: Array, W: Array | None = None) -> bool:
-    """True when the rows of ``E`` are linearly independent (numerically): the Cholesky factor of
-    the Gram matrix ``E W E^T`` exists and its pivots stay above :data:`RANK_TOLERANCE` of its
-    largest diagonal entry.
-
-    The cascade passes ``W = H0^-1``: then ``E W E^T = D D^T`` with ``D = A M^-1 N^-1/2``, the
-    matrix the closed form pseudo-inverts, so that both judge rank on the same, best-scaled rows.
-    """
-    k = E.shape[0]
-    if k == 0:
-        return True
-    if k > E.shape[1]:
-        return False
-    G = E @ E.T if W is None else E @ W @ E.T
-    L, info = scipy.linalg.lapack.dpotrf(G, lower=1, clean=0)
-    if info != 0:
-        return False
-    d = L.diagonal()
-    return bool(d.min() ** 2 > RANK_TOLERANCE * G.diagonal().max())
-
-
-@dataclass
-class _Run:
-    """Book-keeping of one cascade solve."""
-
-    hierarchy: Hierarchy
-    backend: Backend
-    qp_count: int = 0
-    relaxed: bool = False
-    failure: str = ""
-
-    def solve(
-        self, H: Array, g: Array, eqs: list[Level], slot: str, bounded: bool = True, start: Array | None = None
-    ) -> QPSolution | None:
-        """One QP: ``min 1/2 x^T H x + g^T x`` s.t. ``eqs``, the hard equality and (if ``bounded``)
-        the inequalities; ``start`` a feasible point near the answer, for the backend.
-
-        The problem is normalised before the backend sees it (the cost by its largest diagonal
-        entry or gradient entry, every constraint row to unit norm), which leaves the solution
-        unchanged and makes the backend's absolute tolerances relative: ``M^-2`` on an arm spans
-        six decades, and a far reference makes ``g`` much larger than ``H``.
-        """
-        h = self.hierarchy
-        all_eqs = eqs if h.equality is None else [*eqs, h.equality]
-        if len(all_eqs) == 1:
-            A, b = _unit_rows(*all_eqs[0])
-        elif all_eqs:
-            A, b = _unit_rows(np.vstack([lv.E for lv in all_eqs]), np.concatenate([lv.e for lv in all_eqs]))
-        else:
-            A, b = _empty_rows(h.n)
-        if h.inequality is not None and bounded:
-            C, lo, hi = h.inequality
-            norms = _row_norms(C)
-            C, lo, hi = C / norms[:, None], lo / norms, hi / norms
-        else:
-            C, lo, hi = (*_empty_rows(h.n), _EMPTY)
-        # one scalar for the objective: its largest curvature or slope becomes 1 (never <= 0: H is PSD)
-        scale = 1.0 / max(float(H.diagonal().max()), float(np.abs(g).max()), 1e-300)
-        qp = QPProblem(scale * H, scale * g, A, b, C, lo, hi)
-        if start is not None and self.backend.accepts_start:
-            sol = self.backend.solve(qp, slot, start=start)  # type: ignore[call-arg]
-        else:
-            sol = self.backend.solve(qp, slot)
-        self.qp_count += 1
-        if not sol.found:
-            self.failure = f"{slot}: {self.backend.name} returned {sol.status}"
-            return None
-        return sol
-
-    def bounded(self, bounded: bool) -> bool:
-        """Whether a QP asked to be ``bounded`` really has inequalities."""
-        return bounded and self.hierarchy.inequality is not None
-
-    def closest(self, x_ref: Array, eqs: list[Level], slot: str, bounded: bool = True) -> Array | None:
-        """``argmin ||x - x_ref||_H0`` subject to ``eqs`` and the hierarchy's hard constraints.
-
-        When the equalities (checked independent by the caller) number ``n``, their one
-        solution is the answer and a linear solve replaces the QP; with inequalities it must
-        also satisfy them, or there is no answer.
-        """
-        h = self.hierarchy
-        all_eqs = eqs if h.equality is None else [*eqs, h.equality]
-        if sum(lv.e.size for lv in all_eqs) == h.n:
-            A = np.vstack([lv.E for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].E
-            b = np.concatenate([lv.e for lv in all_eqs]) if len(all_eqs) > 1 else all_eqs[0].e
-            try:
-                x: Array = np.linalg.solve(A, b)
-            except np.linalg.LinAlgError:  # independent to the rank test's tolerance, yet singular
-                self.failure = f"{slot}: the equalities are singular"
-                return None
-            if bounded and not _within(h.inequality, x):
-                self.failure = f"{slot}: the only point of the equalities violates the inequalities"
-                return None
-            return x
-        H0 = h.cost
-        sol = self.solve(H0, H0 @ -x_ref, eqs, slot, bounded)
-        return None if sol is None else sol.x
-
-    def least_squares(
-        self, level: Level, eqs: list[Level], slot: str, x_ref: Array, bounded: bool = True
-    ) -> tuple[list[Level], Array] | None:
-        """Meet ``level`` as well as possible under ``eqs``: ``min ||E x - e||^2``.
-
-        Where inequalities are imposed, or the backend needs a strictly convex QP, the cost
-        gains ``eps ||x - x_ref||_H0^2`` with ``eps`` :data:`STRICT_CONVEXITY` relative, which
-        makes ``x*`` unique and, in exact arithmetic, the ``H0``-closest minimiser; at a relative
-        weight of 1e-12 the solvers' tolerances do not resolve that choice, which is why
-        :func:`_closest_or_unique` makes it by a QP of its own.
-
-        Returns ``eqs + [level]`` re-targeted at the minimiser ``x*`` (``E_j x = E_j x*``),
-        stacked as they are: consistent by construction, so that :func:`independent_rows` may
-        drop their dependent rows where a QP needs them independent; and ``x*``.
-        """
-        self.relaxed = True
-        E, e = level
-        H, g = E.T @ E, -E.T @ e
-        if self.bounded(bounded) or self.backend.needs_strictly_convex:
-            H0 = self.hierarchy.cost
-            eps = STRICT_CONVEXITY * float(np.trace(H)) / float(np.trace(H0))
-            H, g = H + eps * H0, g - eps * H0 @ x_ref
-        sol = self.solve(H, g, eqs, slot + ":ls", bounded)
-        if sol is None:
-            return None
-        return [Level(lv.E, lv.E @ sol.x) for lv in [*eqs, level]], sol.x
-
-
-def _level_fits(hierarchy: Hierarchy, level: Level, kept: list[Level]) -> bool:
-    """Can ``level`` be imposed exactly beside ``kept`` (and the hard equality)? Yes when the
-    stacked rows are independent; that needs no QP, only a small Cholesky factorisation."""
-    equality = hierarchy.equality
-    if not kept and equality is None:
-        return full_row_rank(level.E, hierarchy.rank_weight_matrix())
-    rows = [lv.E for lv in kept] + [level.E] + ([equality.E] if equality is not None else [])
-    return full_row_rank(np.vstack(rows), hierarchy.rank_weight_matrix())
-
-
-def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend) -> CascadeResult:
-    """Solve ``hierarchy`` by the cascade ``semantics`` (``"gauss"`` or ``"lexicographic"``)."""
-    if semantics not in CASCADE_NAMES:
-        raise UnknownChoiceError("cascade", semantics, CASCADE_NAMES)
-    run = _Run(hierarchy, backend)
-    x = _gauss(run) if semantics == "gauss" else _lexicographic(run)
-    if x is None or not np.all(np.isfinite(x)):
-        return CascadeResult(
-            np.full(hierarchy.n, np.nan), CascadeStatus.FAILED, np.full(len(hierarchy.levels), np.nan),
-            run.qp_count, run.failure or "non-finite solution",
-        )
-    residuals = _residual_norms(hierarchy.levels, x)
-    status = CascadeStatus.LEAST_SQUARES if run.relaxed else CascadeStatus.SOLVED
-    return CascadeResult(x, status, residuals, run.qp_count, "")
-
-
-def _residual_norms(levels: list[Level], x: Array) -> Array:
-    """``||E_i x - e_i||`` of every level (inf, without an overflow warning, for a diverged ``x``)."""
-    residuals = [lv.E @ x - lv.e for lv in levels]
-    if all(float(np.abs(r).max(initial=0.0)) < 1e150 for r in residuals):
-        return np.array([math.sqrt(r @ r) for r in residuals])
-    with np.errstate(over="ignore"):
-        return np.array([math.sqrt(r @ r) for r in residuals])
-
-
-def _gauss(run: _Run) -> Array | None:
-    """Prop. 4, lowest level first. The inequalities bound the command, so they are imposed on the
-    last step (the top level) only: the intermediate sums are not commands, and bounding them
-    would make the result differ from Prop. 4 even where the final command is within bounds.
-    A hierarchy with ``bound_every_level`` (a floating base) imposes them at every step."""
-    h = run.hierarchy
-    x = h.reference
-    for i in reversed(range(len(h.levels))):
-        level, slot, bounded = h.levels[i], f"gauss{i}", i == 0 or h.bound_every_level
-        fits = _level_fits(h, level, [])
-        x_new = run.closest(x, [level], slot, bounded) if fits else None
-        if x_new is None:  # rank-deficient, or in conflict with the hard constraints: least squares
-            met = run.least_squares(level, [], slot, x, bounded)
-            x_new = None if met is None else _closest_or_unique(run, x, *met, slot, bounded)
-        if x_new is None:
-            return None
-        x = x_new
-    if not h.levels and h.inequality is not None:
-        return run.closest(x, [], "gauss", True)
-    return x
-
-
-def _closest_or_unique(
-    run: _Run, x_ref: Array, met: list[Level], x_kept: Array, slot: str, bounded: bool = True
-) -> Array | None:
-    """``argmin ||x - x_ref||_H0`` on ``met``, the levels re-targeted at ``x_kept`` (stacked, see
-    :meth:`_Run.least_squares`): the tie-break among the least-squares minimisers.
-
-    Without inequalities the rows are reduced to independent ones first, and no QP is needed when
-    ``n`` remain (``x_kept`` is the only point). With inequalities the QP keeps the stacked rows
-    (the active-set guess takes consistent dependent rows by its regularised KKT matrix) and starts
-    from the previous tick's active set, or from the bounds active at ``x_kept``, a feasible point
-    of it. Its answer is kept only if it meets the re-targeted levels, the hard equality and the
-    inequalities as well as ``x_kept`` does (:func:`_keeps`). Should that QP fail (proxsuite calls
-    some of these degenerate QPs infeasible: ~5 % of the gauss Example 2 ticks, after ~3 ms), or its
-    answer not be kept, ``x_kept`` is still an answer that meets every level as well as possible;
-    only the ``H0`` tie-break among its minimisers is lost.
-    """
-    if run.bounded(bounded):
-        h = run.hierarchy
-        sol = run.solve(h.cost, h.cost @ -x_ref, met, slot + ":tie", bounded, start=x_kept)
-        return sol.x if sol is not None and _keeps(run, met, x_kept, sol.x) else x_kept
-    kept = independent_rows(met)
-    if sum(lv.E.shape[0] for lv in kept) >= run.hierarchy.n:
-        return x_kept
-    x = run.closest(x_ref, kept, slot, bounded)
-    return x_kept if x is None else x
-
-
-def _keeps(run: _Run, met: list[Level], x_kept: Array, x: Array) -> bool:
-    """``x`` meets the re-targeted levels ``met`` to 1e-9 of their size, and the hard equality and
-    the inequalities no worse than ``x_kept`` (plus 1e-9 of their size): the tie-break QP moved
-    along the minimisers, not off them (a rescue's answer may break them by ~4e-9)."""
-    h = run.hierarchy
-
-    def off(E: Array, e: Array, y: Array) -> float:
-        return float(np.max(np.abs(E @ y - e), initial=0.0))
-
-    for lv in met:
-        if off(lv.E, lv.e, x) > 1e-9 * (1.0 + float(np.max(np.abs(lv.e), initial=0.0))):
-            return False
-    if h.equality is not None:
-        E, e = h.equality
-        if off(E, e, x) > off(E, e, x_kept) + 1e-9 * (1.0 + float(np.max(np.abs(e), initial=0.0))):
-            return False
-    return _within(h.inequality, x)
-
-
 def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
-    """``l <= C x <= u`` to 1e-9 of ``|C x|`` (True without inequalities)."""
+    """``l <= C x <= u`` to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|`` (True without
+    inequalities)."""
     if inequality is None:
         return True
     C, lo, hi = inequality
     cx = C @ x
-    tol = 1e-9 * (1.0 + np.abs(cx))
+    tol = FEASIBILITY * (1.0 + np.sqrt(np.einsum("ij,ij->i", C, C)) * float(np.linalg.norm(x)))
     return not bool(np.any(cx < lo - tol) or np.any(cx > hi + tol))
 
 
-def _lexicographic_least_squares(run: _Run, kept: list[Level], first: int) -> Array | None:
-    """Levels ``first, first+1, ...`` met in the least-squares sense after the exact ones in ``kept``.
+def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
+                  memory: ActiveSets | None = None, deadline: float | None = None) -> CascadeResult:
+    """Solve ``hierarchy`` by the cascade ``semantics`` (``"gauss"`` or ``"lexicographic"``); ``backend``
+    finds a feasible start where the inequalities bind (None: none may bind); ``memory`` keeps each step's
+    working set from tick to tick; ``deadline`` an absolute ``time.perf_counter()`` time."""
+    check_choice("cascade", semantics, CASCADE_NAMES)
+    run = _Run(hierarchy, backend, memory if memory is not None else ActiveSets(), deadline)
+    h = hierarchy
+    try:
+        if semantics == "lexicographic":
+            x = run.step(list(h.levels), h.reference, True, "lex")
+        else:
+            x = h.reference
+            for i in reversed(range(len(h.levels))):
+                x = run.step([h.levels[i]], x, i == 0 or h.bound_every_level, f"gauss{i}")
+            if not h.levels:
+                x = run.step([], x, True, "gauss")
+    except _Deadline:
+        return _failed(h, CascadeStatus.DEADLINE, run, "the time budget ran out")
+    except _Failed as exc:
+        return _failed(h, CascadeStatus.FAILED, run, str(exc))
+    if not np.all(np.isfinite(x)) or float(np.max(np.abs(x), initial=0.0)) > DIVERGED:
+        return _failed(h, CascadeStatus.FAILED, run, "non-finite solution")
+    with np.errstate(over="ignore", invalid="ignore"):
+        residuals = np.array([math.sqrt(float(r @ r)) for r in (lv.E @ x - lv.e for lv in h.levels)])
+    status = CascadeStatus.SOLVED if run.met else CascadeStatus.LEAST_SQUARES
+    return CascadeResult(x, status, residuals, run.qp_count, "; ".join(run.notes))
 
-    Should a lower level's QP fail, the answer of the levels above it is returned: the
-    hierarchy is kept, the lower levels are given up (the status says least squares)."""
-    h = run.hierarchy
-    x_kept: Array | None = None
-    stacked: list[Level] = []
-    for i in range(first, len(h.levels)):
-        if stacked:  # the next level's QP keeps the ones above exactly, on independent rows
-            kept = independent_rows(stacked)
-        met = run.least_squares(h.levels[i], kept, f"lex{i}", h.reference)
-        if met is None:
-            if x_kept is None and kept:  # the exact levels above still hold
-                x = run.closest(h.reference, kept, "lex:kept")
-                if x is None and first > 0 and h.inequality is not None:
-                    # the levels kept exact are incompatible with the inequalities: all in least squares
-                    return _lexicographic_least_squares(run, [], 0)
-                return x
-            return x_kept
-        stacked, x_kept = met
-    if x_kept is None:
-        return run.closest(h.reference, kept, "lex")
-    return _closest_or_unique(run, h.reference, stacked, x_kept, "lex")
 
-
-def _lexicographic(run: _Run) -> Array | None:
-    h = run.hierarchy
-    kept: list[Level] = []
-    for i, level in enumerate(h.levels):
-        if not _level_fits(h, level, kept):
-            return _lexicographic_least_squares(run, kept, i)
-        kept.append(level)
-    x = run.closest(h.reference, kept, "lex")
-    if x is None and h.inequality is not None:
-        # independent levels, made incompatible by the inequalities: every level in least squares
-        return _lexicographic_least_squares(run, [], 0)
-    return x
+def _failed(h: Hierarchy, status: CascadeStatus, run: _Run, message: str) -> CascadeResult:
+    return CascadeResult(np.full(h.n, np.nan), status, np.full(len(h.levels), np.nan), run.qp_count, message)

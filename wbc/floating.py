@@ -38,8 +38,8 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -48,12 +48,22 @@ import scipy.linalg.lapack
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
 from wbc.robot import Terms
-from wbc.tasks.force import ContactForce
+from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
-#: weight of ``||qdd||^2 + ||f - f_0||^2`` in the cost, relative to the largest diagonal entry of ``T^T N T``
-REGULARIZATION = 1e-8
+
+class ForceTarget(Protocol):
+    """What the assembly reads of a force task (:class:`wbc.tasks.ForceTask`): its contact's name and its
+    reference force given the contact's static share."""
+
+    contact: str
+
+    def reference(self, static: Array) -> Array: ...
+
+
+ForceRows = tuple[ForceTarget, float]
+"""a force task of a level and its weight"""
 
 
 @dataclass(frozen=True)
@@ -86,14 +96,6 @@ class Layout:
         raise KeyError(name)
 
 
-@functools.cache
-def _identity(n: int) -> Array:
-    """``I_n``, shared and read-only (the rank checks' weight)."""
-    eye = np.eye(n)
-    eye.setflags(write=False)
-    return eye
-
-
 def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     """``f_0 = argmin sum_j f_j^2 / w_j`` s.t. ``J_{c,b}^T f = h_b``: ``f_0 = D^1/2 (J_{c,b}^T D^1/2)^+ h_b``,
     ``D = diag(w)``. A support that cannot produce ``h_b`` (one point contact) gets the least-squares share."""
@@ -106,7 +108,7 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     if info == 0:
         f = B.T @ y
         r = B @ f - h_base
-        if r @ r <= 1e-18 * (1.0 + h_base @ h_base):
+        if r @ r <= STATIC_SHARE_RESIDUAL * (1.0 + h_base @ h_base):
             return np.asarray(root * f)
     sol, *_ = np.linalg.lstsq(B, h_base, rcond=1e-12)
     return np.asarray(root * sol)
@@ -120,7 +122,7 @@ def floating_hierarchy(
     tau1: Array,
     torque_limit: Array | None,
     carry_weight: bool = False,
-    force_levels: list[list[tuple[ContactForce, float]]] | None = None,
+    force_levels: list[list[ForceRows]] | None = None,
 ) -> tuple[Hierarchy, Layout]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
 
@@ -202,6 +204,5 @@ def floating_hierarchy(
         lows.append(-torque_limit - t0)
         highs.append(torque_limit - t0)
     inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
-    # rank checks: the rows' own geometry (the cost is nearly singular in some directions of x)
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, _identity(n), bound_every_level=True)
+    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, bound_every_level=True)
     return hierarchy, layout

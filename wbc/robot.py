@@ -12,6 +12,7 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,11 +20,15 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import FrameNotFound, InvalidState, JointNotFound
+from wbc.errors import FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
+from wbc.tolerances import UNIT_QUATERNION
 
 Array = npt.NDArray[np.float64]
 
 FREE_FLYER = "JointModelFreeFlyer"
+
+HalfSizes = tuple[float, float, float]
+"""half sizes ``(hx, hy, hz)`` of a box [m]"""
 
 
 def is_floating_base(model: pin.Model) -> bool:
@@ -36,11 +41,16 @@ def is_floating_base(model: pin.Model) -> bool:
 
 @dataclass(frozen=True)
 class RobotInfo:
-    """What a robot file says beyond the model: a description and the usual end-effector frame."""
+    """What a robot file says beyond the model: a description, the usual end-effector frame, the sole frames
+    a floating base stands on (``feet``), the simulator's contact boxes under frames (None: not
+    declared), and the URDF the model was built from (its meshes are the replay's, :mod:`wbc.replay`)."""
 
     description: str = ""
     end_effector: str | None = None
     source: Path | None = None
+    feet: tuple[str, ...] = ()
+    contact_boxes: dict[str, HalfSizes] | None = None
+    urdf: Path | None = None
 
 
 class Robot:
@@ -133,10 +143,35 @@ class Robot:
 
     # -- validation ------------------------------------------------------
     def check_q(self, q: npt.ArrayLike, name: str = "q") -> Array:
-        return _check_state_vector(name, q, self.nq)
+        """``q`` as a float vector of ``nq`` finite numbers; on a floating base its quaternion ``q[3:7]`` must
+        have unit norm to :data:`~wbc.tolerances.UNIT_QUATERNION` (a state estimator's round-off passes; a
+        quaternion of norm 0 or 2 is a bug upstream, not a rotation), and is normalised to 1 (a copy).
+        Raises :class:`~wbc.errors.InvalidState`."""
+        arr = _check_state_vector(name, q, self.nq)
+        if self.floating_base:
+            norm = float(np.linalg.norm(arr[3:7]))
+            if not abs(norm - 1.0) <= UNIT_QUATERNION:
+                raise InvalidState(f"{name}[3:7], the base quaternion (x, y, z, w), must have unit norm (to "
+                                   f"{UNIT_QUATERNION:g}); its norm is {norm:.6g}")
+            if norm != 1.0:
+                arr = arr.copy()
+                arr[3:7] /= norm
+        return arr
 
     def check_v(self, v: npt.ArrayLike, name: str = "qd") -> Array:
         return _check_state_vector(name, v, self.nv)
+
+    def standing_start(self) -> Array:
+        """``q_rest`` with a floating base moved up or down so that the lowest of its ``feet`` (the robot file's
+        sole frames) is at ``z = 0``, on the floor; ``q_rest`` itself otherwise (computed on a pinocchio data of
+        its own)."""
+        q = self.q_rest.copy()
+        if not (self.floating_base and self.info.feet):
+            return q
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, q)
+        q[2] -= min(float(data.oMf[self.frame_id(f)].translation[2]) for f in self.info.feet)
+        return q
 
     def random_state(self, rng: np.random.Generator, speed: float = 1.0) -> tuple[Array, Array]:
         """A random configuration within the joint limits and a random velocity [rad/s]."""
@@ -169,6 +204,11 @@ class Robot:
         qd = self.check_v(qd)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = math.isfinite(float(data.nle @ data.nle)) and math.isfinite(float(np.sum(data.M)))
+        if not finite:
+            raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
+                               "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
         return Terms(robot=self, q=q, qd=qd, M=data.M, h=data.nle, g=data.g)
@@ -180,7 +220,7 @@ class Robot:
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
-    arr = np.asarray(value, dtype=float)
+    arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
     if not np.isfinite(arr).all():
@@ -236,10 +276,6 @@ class Terms:
             jac = pin.getFrameJacobian(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
             self._jacobians[frame] = jac
         return jac
-
-    def frame_velocity(self, frame: int) -> Array:
-        """``J qd`` of the frame: linear [m/s] then angular [rad/s] velocity, world axes."""
-        return self.frame_jacobian(frame) @ self.qd
 
     def frame_drift(self, frame: int) -> Array:
         """``Jdot qd`` of the frame (classical acceleration at ``qdd = 0``), shape ``(6,)``.

@@ -1,214 +1,202 @@
-"""A QP's minimiser from a guess of its active set, kept only when the KKT conditions prove it.
+"""Primal active-set steps on the exact hierarchy: from a feasible point to the lexicographic optimum.
 
-For the convex QP of :class:`~wbc.qp.problem.QPProblem`,
-``min 1/2 x^T H x + g^T x`` s.t. ``A x = b``, ``l <= C x <= u``, and a guess of the rows of
-``C`` held at their upper bound (``upper``) and at their lower bound (``lower``), one linear
-solve gives the point and multipliers of that active set ``W``:
+The inequalities of a step, ``lo <= C z <= hi`` in the coordinates ``z`` of :mod:`wbc.qp.nullspace` (where the
+metric is ``||z||``), sit above every level. The stages of the step are its levels ``||D_j z - r_j||``, highest
+first, and last the metric ``||z||``. On the polyhedron ``P`` of the inequalities, stage ``j``'s minimisers
+among those of the stages above are ``{z in P : D_i z = D_i z*, i < j}`` (a least-squares objective has one
+optimal value of ``D_i z``), so a stage once proved optimal is *frozen*: the orthogonal complement ``F`` of
+the null space its level and those above leave joins the hard rows, ``F z = F z_now`` (orthonormal rows, the
+rank the exact solve gives the levels), and the later steps improve the stages below it only.
 
-.. math:: \\begin{bmatrix} H & A^T & C_W^T \\\\ A & 0 & 0 \\\\ C_W & 0 & 0 \\end{bmatrix}
-          \\begin{bmatrix} x \\\\ y \\\\ z_W \\end{bmatrix} =
-          \\begin{bmatrix} -g \\\\ b \\\\ d_W \\end{bmatrix}, \\qquad d_W = (u_{upper}, l_{lower}),
+Given a feasible ``z`` and a working set ``W`` (rows held at a bound), each step solves the stages not frozen
+exactly with ``W`` and the frozen rows held (:func:`~wbc.qp.nullspace.solve_equalities`), and moves towards
+that answer ``z_W``:
 
-with the multipliers' sign convention ``H x + g + A^T y + C^T z = 0`` (``z = 0`` off ``W``).
-Complementarity then holds by construction, and ``x`` is a minimiser of the QP exactly when
+- if a row outside ``W`` blocks the way (the ratio test; a row that the step crosses by round-off only, one
+  dependent on the held rows, does not block), ``z`` stops on it and the row joins ``W``;
+  A row released and blocking at once (a move of round-off) is *settled*: its multiplier was round-off, and it is
+  not released again until ``z`` moves;
+- else ``z = z_W``, and the multipliers of the held rows are read stage by stage from the first stage not
+  frozen: stage ``j``'s gradient ``g_j`` (``D_j^T (D_j z - r_j)``, or ``z`` for the metric) is
+  ``-H^T mu - D_<j^T nu`` (``H`` the held rows, ``D_<j`` the stages above). Projected on the null space ``N``
+  of ``D_<j``, ``mu`` is the minimum-norm solution of ``N^T H^T mu = -N^T g_j``. If a held row's ``mu``
+  pulls it off its bound (``< 0`` at an upper bound, ``> 0`` at a lower one, beyond
+  :data:`~wbc.tolerances.DUAL_TOLERANCE` of the gradient), the stages above ``j`` are optimal and are frozen,
+  and that row leaves ``W`` (releasing it improves stage ``j``). Else stage ``j`` is optimal too, and the
+  next stage is read.
 
-- stationarity and the equalities hold to round-off (the solve was accurate). The matrix is
-  factorised with a tiny ``-delta I`` in its lower right block (:data:`DUAL_REGULARIZATION`),
-  so that dependent but consistent rows in ``A, C_W`` are solved, not refused, and refined
-  iteratively on the system without it; inconsistent rows, or ``H`` singular on the
-  constraints' null space, fail this check;
-- every row of ``C`` is within its bounds (primal feasibility);
-- ``z >= 0`` on the upper bounds and ``z <= 0`` on the lower ones (dual feasibility),
-
-which are the KKT conditions, sufficient for a convex QP. On a problem normalised as the cascade
-hands it over (unit constraint rows, the cost's largest entry 1; see :meth:`wbc.cascade._Run.solve`)
-stationarity and the multiplier signs are checked to :data:`TOLERANCE` (absolute), the bounds to
-:data:`TOLERANCE` relative to each bound's size, the equalities and active bounds of the KKT system
-to :data:`CONSTRAINT_TOLERANCE` relative to the largest right-hand side. An infinite bound is never
-active. A control loop's active set seldom changes
-from one tick to the next, so that the previous tick's set, or one a row or two away from it
-(:func:`solve_from`), is usually the answer: a solve or two of the ``(n + m) x (n + m)`` KKT
-matrix, at round-off, in place of an iterative QP solve.
+When no stage has a row pulling away, ``z`` meets the KKT conditions of every stage: it is the lexicographic
+optimum, unique because the last stage is the strictly convex ``||z||`` (the answer of the cascade, at
+round-off, whatever the start and the order of the rows). The steps stop after ``max_steps`` (the answer is
+then the last feasible point, which :func:`polish` says is not proved).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg.lapack
+from scipy.linalg import lapack
 
-from wbc.qp.problem import Array, QPProblem
+from wbc.qp.nullspace import Reduction, Rows, min_norm, row_scale, solve_equalities
+from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
 
-Mask = npt.NDArray[np.bool_]
-
-#: tolerance of the stationarity, feasibility and multiplier-sign checks (normalised problem)
-TOLERANCE = 1e-9
-
-#: tolerance of the KKT point's equalities (and active bounds), relative to the largest right-hand
-#: side: tighter than :data:`TOLERANCE`, since a later QP may hold a least-squares level at this point
-CONSTRAINT_TOLERANCE = 1e-12
-
-#: ``delta`` of the factorised KKT matrix's ``-delta I`` block: dependent but consistent constraint
-#: rows (the levels a least-squares stage re-targets, an active bound that repeats them) leave it
-#: regular. Its bias, ``delta |z|`` on the constraints, is taken out by :data:`REFINEMENT_STEPS`
-#: steps of iterative refinement on the system without it, whose residual is then checked
-DUAL_REGULARIZATION = 1e-12
-REFINEMENT_STEPS = 1
+Array = npt.NDArray[np.float64]
+Sides = npt.NDArray[np.int8]
 
 
-class ActiveSet(NamedTuple):
-    """Masks over the rows of ``C``: those held at ``u`` (``upper``) and at ``l`` (``lower``)."""
+class Polished(NamedTuple):
+    """The last point ``z``, its working set, whether it is proved optimal, and the exact solves it took."""
 
-    upper: Mask
-    lower: Mask
-
-    @staticmethod
-    def at_point(problem: QPProblem, x: Array) -> ActiveSet:
-        """The rows at a bound at ``x`` (to :data:`TOLERANCE`, relative to the bound's size)."""
-        cx = problem.C @ x
-        at_upper, at_lower = _at_bounds(problem, cx)
-        return ActiveSet(at_upper, at_lower & ~at_upper)
-
-    @staticmethod
-    def of_solution(problem: QPProblem, x: Array, z: Array) -> ActiveSet:
-        """The rows at a bound at a solver's ``x`` (to :data:`TOLERANCE`, relative to the bound's
-        size) whose multiplier ``z`` pushes against it: ``z > 0`` upper, ``z < 0`` lower. The sign
-        alone is not enough: an iterative solver leaves multipliers of ~1e-77 on inactive rows."""
-        cx = problem.C @ x
-        at_upper, at_lower = _at_bounds(problem, cx)
-        return ActiveSet(at_upper & (z > 0.0), at_lower & (z < 0.0))
-
-
-def _at_bounds(problem: QPProblem, cx: Array) -> tuple[Mask, Mask]:
-    """The rows of ``C x`` (given) at their finite upper and lower bounds, to :data:`TOLERANCE`
-    relative to the bound's size (an infinite side is never active)."""
-    with np.errstate(invalid="ignore"):  # inf - inf on an infinite side, masked below
-        at_upper = (problem.u - cx <= TOLERANCE * (1.0 + np.abs(problem.u))) & np.isfinite(problem.u)
-        at_lower = (cx - problem.l <= TOLERANCE * (1.0 + np.abs(problem.l))) & np.isfinite(problem.l)
-    return at_upper, at_lower
-
-
-class KktPoint(NamedTuple):
-    """``x`` and the inequality multipliers ``z`` (zero off the active set) of one KKT solve."""
-
-    x: Array
     z: Array
+    working: Sides
+    optimal: bool
+    solves: int
 
 
-def solve_on(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
-    """The KKT point of ``active`` (the module docstring's system), or None when the solve is not
-    accurate (a singular or nearly singular matrix) or not finite."""
-    H, A, C = problem.H, problem.A, problem.C
-    up, lo = active.upper, active.lower
-    n_up, n_lo = int(np.count_nonzero(up)), int(np.count_nonzero(lo))
-    if n_up or n_lo:
-        K = np.vstack([A, C[up], C[lo]])
-        d = np.concatenate([problem.b, problem.u[up], problem.l[lo]])
-    else:
-        K, d = A, problem.b
-    n, m = problem.n, K.shape[0]
-    kkt = np.empty((n + m, n + m))
-    kkt[:n, :n] = H
-    kkt[:n, n:] = K.T
-    kkt[n:, :n] = K
-    kkt[n:, n:] = 0.0
-    kkt.flat[n * (n + m) + n :: n + m + 1] = -DUAL_REGULARIZATION  # the (2, 2) block: -delta I
-    rhs = np.concatenate([-problem.g, d])
-    lu, piv, info = scipy.linalg.lapack.dgetrf(kkt)
-    if info != 0:
-        return None
-    solution, info = scipy.linalg.lapack.dgetrs(lu, piv, rhs)
-    for _ in range(REFINEMENT_STEPS):  # iterative refinement towards the system without delta
-        residual = rhs - kkt @ solution
-        residual[n:] -= DUAL_REGULARIZATION * solution[n:]
-        step, info = scipy.linalg.lapack.dgetrs(lu, piv, residual)
-        solution += step
-    residual = kkt @ solution - rhs
-    residual[n:] += DUAL_REGULARIZATION * solution[n:]  # that of the system without delta
-    if info != 0 or not np.isfinite(solution).all():
-        return None
-    # stationarity to TOLERANCE of the gradient's size, the constraints to CONSTRAINT_TOLERANCE of theirs
-    if float(np.abs(residual[:n]).max()) > TOLERANCE * (1.0 + float(np.abs(problem.g).max(initial=0.0))):
-        return None
-    if m and float(np.abs(residual[n:]).max()) > CONSTRAINT_TOLERANCE * (1.0 + float(np.abs(d).max())):
-        return None
-    z = np.zeros(C.shape[0])
-    if n_up or n_lo:
-        start = n + A.shape[0]
-        z[up] = solution[start : start + n_up]
-        z[lo] = solution[start + n_up :]
-    return KktPoint(solution[:n], z)
+def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
+    """The rows of ``working`` as equalities at their bounds."""
+    held = working != 0
+    return C[held], np.where(working > 0, hi, lo)[held]
 
 
-def _bound_violations(problem: QPProblem, x: Array) -> tuple[Array, Array]:
-    """How far ``C x`` is over ``u`` and under ``l``, relative to each bound's size (``-inf`` on an
-    infinite side: it is never violated)."""
-    cx = problem.C @ x
-    with np.errstate(invalid="ignore"):  # inf / inf on an infinite side, replaced below
-        over = np.where(np.isfinite(problem.u), (cx - problem.u) / (1.0 + np.abs(problem.u)), -np.inf)
-        under = np.where(np.isfinite(problem.l), (problem.l - cx) / (1.0 + np.abs(problem.l)), -np.inf)
-    return over, under
+def at_bounds(C: Array, lo: Array, hi: Array, z: Array) -> Sides:
+    """The rows of ``C z`` at (or past) a finite bound, to 10 :data:`~wbc.tolerances.FEASIBILITY` of
+    ``1 + |C z|``: +1 upper, -1 lower."""
+    cz = C @ z
+    tol = 10 * FEASIBILITY * (1.0 + np.abs(cz))
+    upper = (hi - cz <= tol) & (np.abs(hi) < INF)
+    lower = (cz - lo <= tol) & (np.abs(lo) < INF) & ~upper
+    return np.asarray(upper.astype(np.int8) - lower.astype(np.int8))
 
 
-def _wrong_signs(point: KktPoint, active: ActiveSet) -> Array:
-    """How far each active row's multiplier has the wrong sign (``-z`` at ``u``, ``z`` at ``l``; 0 off ``W``)."""
-    return np.where(active.upper, -point.z, 0.0) + np.where(active.lower, point.z, 0.0)
+def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
+    """``working`` without the rows that depend on the others, or on the frozen rows whose null space is ``N``
+    (pivoted QR of the held rows projected on ``N``, each scaled by its own norm): the multipliers of the rows
+    left are then unique. A dropped row is held at its bound by the others, and never blocks a step."""
+    held = np.flatnonzero(working)
+    if not held.size:
+        return working
+    rows = C[held] if N is None else C[held] @ N
+    rows = rows / np.maximum(np.linalg.norm(C[held], axis=1), 1e-300)[:, None]
+    if not rows.shape[1]:
+        return np.zeros_like(working)
+    qr, jpvt, _, _, _ = lapack.dgeqp3(np.array(rows.T, order="F"))
+    rank = int(np.count_nonzero(np.abs(np.diagonal(qr)[: min(qr.shape)]) > PINV_RCOND))
+    kept = working.copy()
+    kept[held[jpvt[rank:] - 1]] = 0
+    return kept
 
 
-def feasible(problem: QPProblem, x: Array) -> bool:
-    """Every inequality holds at ``x`` to :data:`TOLERANCE` (relative to the bound's size)."""
-    if not problem.C.shape[0]:
-        return True
-    over, under = _bound_violations(problem, x)
-    return max(float(over.max()), float(under.max())) <= TOLERANCE
+def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array,
+           free: npt.NDArray[np.bool_]) -> tuple[float, int, int]:
+    """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the free rows' bounds, the blocking row and its
+    side (``-1`` row when nothing blocks). A row whose change along the whole step is round-off does not block:
+    ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
+    ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade)."""
+    cz, cd = C @ z, C @ step
+    moves = (np.abs(cd) > PINV_RCOND * np.sqrt(np.einsum("ij,ij->i", C, C)) * float(np.linalg.norm(step))) & (
+        np.abs(cd) > FEASIBILITY * (1.0 + np.abs(cz)))
+    alpha, row, side = 1.0, -1, 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(free & moves & (cd > 0) & (np.abs(hi) < INF), np.maximum(hi - cz, 0.0) / cd, np.inf)
+        down = np.where(free & moves & (cd < 0) & (np.abs(lo) < INF), np.maximum(cz - lo, 0.0) / -cd, np.inf)
+    i, j = int(np.argmin(up)), int(np.argmin(down))
+    if up[i] < alpha:
+        alpha, row, side = float(up[i]), i, 1
+    if down[j] < alpha:
+        alpha, row, side = float(down[j]), j, -1
+    return alpha, row, side
 
 
-def optimal(problem: QPProblem, point: KktPoint, active: ActiveSet) -> bool:
-    """The KKT conditions at a point of :func:`solve_on`: primal and dual feasibility."""
-    wrong = _wrong_signs(point, active)
-    return (not wrong.size or float(wrong.max()) <= TOLERANCE) and feasible(problem, point.x)
+def _null_space(D: Array, N: Array) -> Array:
+    """``N`` times an orthonormal basis of the null space of ``D N`` (a level's rank, as the exact solve
+    decides it)."""
+    if not D.shape[0] or not N.shape[1]:
+        return N
+    _, _, space = min_norm(D @ N, np.zeros(D.shape[0]), row_scale(D))
+    assert space is not None
+    return N @ space
 
 
-def solve_if_optimal(problem: QPProblem, active: ActiveSet) -> KktPoint | None:
-    """The QP's minimiser when ``active`` is its active set (proved by the KKT conditions), else None."""
-    point = solve_on(problem, active)
-    return point if point is not None and optimal(problem, point, active) else None
+def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Array,
+             settled: npt.NDArray[np.bool_]) -> tuple[int, int, Array]:
+    """The first stage from ``first`` on whose multipliers pull a held row off its bound, the index (into the
+    held rows) of the row that pulls hardest, and the null space of the stages above it; ``(-1, -1, N)`` when
+    none does. A ``settled`` row is not released (its multiplier proved to be round-off)."""
+    N = np.eye(z.size)
+    for D, _ in stages[:first]:
+        N = _null_space(D, N)
+    if not H.shape[0]:
+        return -1, -1, N
+    for j in range(first, len(stages) + 1):
+        if not N.shape[1]:
+            break
+        if j < len(stages):
+            D, r = stages[j]
+            g = D.T @ (D @ z - r)
+        else:
+            g = z
+        A = (H @ N).T  # (dim N, held)
+        mu, _, _ = min_norm(A, -(N.T @ g), row_scale(A.T), null=False)
+        pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
+        tol = DUAL_TOLERANCE * (1.0 + float(np.linalg.norm(g)) + float(np.abs(mu).max(initial=0.0)))
+        k = int(np.argmax(pull))
+        if pull[k] > tol:
+            return j, k, N
+        if j < len(stages):
+            N = _null_space(stages[j][0], N)
+    return -1, -1, N
 
 
-def solve_from(problem: QPProblem, guess: ActiveSet, solves: int = 3) -> tuple[KktPoint, ActiveSet] | None:
-    """The QP's minimiser and active set, searched from ``guess`` by single-row changes, breadth
-    first, in at most ``solves`` KKT solves: a set whose KKT point violates a bound is followed by
-    the set with the most violated row added; one with a multiplier of the wrong sign, by the set
-    with the worst such row removed (both, when both happen). With the default 3, every set one
-    row away from ``guess`` whose two checks point at that row is found. None when no set met is
-    proved optimal; every point returned satisfies the KKT conditions."""
-    queue = [ActiveSet(guess.upper.copy(), guess.lower.copy())]
-    for _ in range(solves):
-        if not queue:
-            return None
-        active = queue.pop(0)
-        point = solve_on(problem, active)
-        if point is None:
+def _complement(N: Array) -> Array:
+    """Orthonormal rows spanning the orthogonal complement of ``N``'s (orthonormal) columns."""
+    d, k = N.shape
+    if k == 0:
+        return np.eye(d)
+    Q, _ = np.linalg.qr(N, mode="complete")
+    return np.asarray(Q[:, k:].T)
+
+
+def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
+           working: Sides, max_steps: int, check_time: Callable[[], None]) -> Polished:
+    """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
+    independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them."""
+    working = independent(C, working)
+    stages = [reduction.rows(E, e) for E, e in levels]
+    first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
+    F, f = np.zeros((0, z.size)), np.zeros(0)
+    released = -1
+    settled = np.zeros(working.size, dtype=bool)
+    for solves in range(1, max_steps + 1):
+        check_time()
+        H, h = held_rows(C, lo, hi, working)
+        hard = np.vstack([H, F]), np.concatenate([h, f])
+        z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
+        step = z_w - z
+        alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
+        moved = alpha * float(np.linalg.norm(step)) > PINV_RCOND * (1.0 + float(np.linalg.norm(z)))
+        if moved:
+            settled[:] = False
+        if row >= 0:
+            z = z + alpha * step
+            working[row] = side
+            if row == released and not moved:
+                settled[row] = True  # released and straight back: its multiplier was round-off
+            released = -1
             continue
-        if not problem.C.shape[0]:
-            return point, active
-        over, under = _bound_violations(problem, point.x)
-        wrong = _wrong_signs(point, active)
-        i, j, k = int(np.argmax(over)), int(np.argmax(under)), int(np.argmax(wrong))
-        infeasible, misdirected = max(over[i], under[j]) > TOLERANCE, wrong[k] > TOLERANCE
-        if not (infeasible or misdirected):  # the KKT conditions of optimal(), from the same numbers
-            return point, active
-        if infeasible:  # the most violated row joins
-            joined = ActiveSet(active.upper.copy(), active.lower.copy())
-            if over[i] >= under[j]:
-                joined.upper[i] = True
-            else:
-                joined.lower[j] = True
-            queue.append(joined)
-        if misdirected:  # the row of the worst multiplier leaves
-            left = ActiveSet(active.upper.copy(), active.lower.copy())
-            left.upper[k] = left.lower[k] = False
-            queue.append(left)
-    return None
+        z = z_w
+        held = np.flatnonzero(working)
+        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held])
+        if stage < 0:
+            return Polished(z, working, True, solves)
+        released = int(held[k])
+        working[released] = 0
+        if stage > first:
+            first = stage
+            F = _complement(N)
+            f = F @ z
+            working = independent(C, working, N)
+    return Polished(z, working, False, max_steps)

@@ -16,7 +16,8 @@ acted, each with ``"k"`` its kind:
 
 :func:`replay` rebuilds the controller from the logged text and feeds it the logged states and
 operations in the same order: every logged command must come out equal bit for bit. Timing
-decisions (a late tick, the watchdog) are inputs, read from the log.
+decisions (a late tick, a tick the controller's budget cut short, the watchdog) are inputs, read from
+the log: such a tick is replayed as the hold command it was answered with, without a solve.
 """
 
 from __future__ import annotations
@@ -186,6 +187,10 @@ def _replay_step(session: Session, record: dict[str, Any], report: ReplayReport)
     logged = vector(record.get("u"))
     if action == "hold":
         report.holds += 1
+        u = session.hold(q, qd)
+    elif record.get("ctrl_status") == "deadline":  # the controller's budget ran out: a timing input, as late is
+        report.ticks += 1
+        report.late += 1
         u = session.hold(q, qd)
     else:
         report.ticks += 1

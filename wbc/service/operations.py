@@ -20,17 +20,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from wbc.config import (
-    StackError,
-    contact_from_spec,
-    dump_stack,
-    load_stack_text,
-    resolve_stack,
-    target_from_spec,
-)
-from wbc.controller import Controller, TickStatus
-from wbc.errors import ConfigurationError, ProtocolError, WbcError
+from wbc.config import StackError, build_context, dump_stack, load_stack_text, read_contact, resolve_stack
+from wbc.controller import Controller, TickProblem, TickResult, TickStatus
+from wbc.errors import ConfigurationError, InvalidState, ProtocolError, WbcError
 from wbc.service.protocol import MUTATIONS, plain
+from wbc.spec import Source
 
 Array = npt.NDArray[np.float64]
 
@@ -70,6 +64,7 @@ class Session:
         self.ctrl = self._build(text, source)
         self.text = text
         self.epoch = 0
+        self._last: tuple[Controller, TickProblem, TickResult, float] | None = None
 
     @classmethod
     def from_stack(cls, stack: str | Path, deadline: float | None = None) -> Session:
@@ -82,17 +77,29 @@ class Session:
         ctrl.deadline = self.deadline
         return ctrl
 
+    def set_deadline(self, deadline: float | None) -> None:
+        """The per-tick budget [s] of this controller and of those ``load_stack`` builds (None: none)."""
+        self.deadline = self.ctrl.deadline = deadline
+
     # -- ticks ------------------------------------------------------------------------------------
-    def tick(self, q: Array, qd: Array, t: float) -> TickOutcome:
-        """``Controller.solve`` on a checked state; a solve that raises (a bug) is answered with the
-        hold command and status ``fallback``, never with an exception."""
-        start = time.perf_counter()
+    def tick(self, q: Array, qd: Array, t: float, start: float | None = None) -> TickOutcome:
+        """``Controller.solve`` (as its two steps, build and solve) on a checked state. A state whose dynamics
+        overflow raises :class:`ProtocolError` (``bad_state``) before anything changes; a solve that raises (a
+        bug) is answered with the hold command and status ``fallback``, never with an exception. ``start``
+        (``time.perf_counter()``, default now) is where the controller's budget starts."""
+        ctrl = self.ctrl
+        begin = time.perf_counter()
+        self._last = None
         try:
-            result = self.ctrl.solve(q, qd, t)
+            problem = ctrl.build(q, qd, t)
+            result = ctrl.solve_problem(problem, begin if start is None else start)
+        except InvalidState as exc:  # raised by the state's dynamics, before the tick changes anything
+            raise ProtocolError("bad_state", str(exc), type(exc).__name__) from None
         except Exception as exc:  # the tick must answer; the message says what broke
-            solve_us = (time.perf_counter() - start) * 1e6
+            solve_us = (time.perf_counter() - begin) * 1e6
             return TickOutcome(self.hold(q, qd), "fallback", f"the solve raised {type(exc).__name__}: {exc}", solve_us)
-        solve_us = (time.perf_counter() - start) * 1e6
+        solve_us = (time.perf_counter() - begin) * 1e6
+        self._last = (ctrl, problem, result, t)
         status = STATUS[result.status]
         return TickOutcome(result.u, status, result.message if status in ("fallback", "deadline") else "", solve_us)
 
@@ -101,16 +108,14 @@ class Session:
         damping, within the torque limits: :meth:`Controller.fallback_command`) for a checked state."""
         return self.ctrl.fallback_command(self.ctrl.robot.terms(q, qd))
 
-    def task_errors(self, q: Array, qd: Array, t: float) -> dict[str, float]:
-        """The error norm of every enabled task at a state [task units: m, rad] (NaN where a task
-        has none of its own, e.g. a contact force)."""
-        terms = self.ctrl.robot.terms(q, qd)
-        out = {}
-        for entry in self.ctrl.entries:
-            if entry.enabled:
-                with np.errstate(invalid="ignore"):
-                    out[entry.name] = float(np.linalg.norm(entry.task.error(terms, t)))
-        return out
+    def task_errors(self) -> dict[str, float]:
+        """The error norm of every enabled task at the last tick (:meth:`Controller.task_errors`) [task units:
+        m, rad, N], NaN where it is not known; empty before a tick. Valid right after the tick only: the tick's
+        terms are the robot's data, which the next computation on it (a hold command, a target) overwrites."""
+        if self._last is None or self._last[0] is not self.ctrl:
+            return {}
+        ctrl, problem, result, t = self._last
+        return ctrl.task_errors(problem, result, t)
 
     # -- operations -------------------------------------------------------------------------------
     def apply(self, op: str, args: dict[str, Any]) -> dict[str, Any]:
@@ -132,9 +137,8 @@ class Session:
                 else:
                     name = self._task_name(args["task"])
                     if op == "set_target":
-                        task = ctrl.task(name)
-                        target = target_from_spec(task, args["target"], f"set_target {name!r}")
-                        task.set_target(target)  # type: ignore[attr-defined]  # every task with a target form has it
+                        node = Source(f"set_target {name!r}", Path.cwd()).root({"target": args["target"]}, ["target"])
+                        ctrl.task(name).set_target_from_spec(node, build_context(ctrl.robot))
                     elif op == "set_gain":
                         ctrl.set_gains(name, kp=args.get("kp"), kd=args.get("kd"))
                     elif op == "set_weight":
@@ -170,7 +174,8 @@ class Session:
         if duration > 0 and t is None:
             raise ProtocolError("bad_field", f"{op}: a ramp (duration > 0) needs its start 't' [s]")
         if op == "add_contact":
-            contact, name = contact_from_spec(args["contact"], "add_contact")
+            source = Source("add_contact", Path.cwd())
+            contact, name = read_contact(source, ("contact",), args["contact"], build_context(ctrl.robot))
             ctrl.add_contact(contact, name=name, t=t, duration=duration)
             return
         name = args["contact"]
@@ -193,18 +198,18 @@ class Session:
 
     # -- queries ----------------------------------------------------------------------------------
     def tasks(self, t: float | None = None) -> dict[str, Any]:
-        """The stack's tasks (name, type, level, weight, enabled, rows, gains) and contacts (``t`` [s]:
-        with their ramp factor ``alpha`` at that time)."""
+        """The stack's tasks (name, type, level, weight, enabled, the unit of its error, and those of rows,
+        gains, frame, joints, contact and axes it has) and contacts (``t`` [s]: with their ramp factor
+        ``alpha`` at that time)."""
         tasks = []
         for entry in self.ctrl.entries:
             task = entry.task
             info: dict[str, Any] = {"name": entry.name, "type": task.type_name, "level": entry.level,
-                                    "weight": entry.weight, "enabled": entry.enabled, "rows": task.dim,
-                                    "kp": task.kp.tolist(), "kd": task.kd.tolist()}
-            for key in ("frame", "joints", "contact", "axes"):
+                                    "weight": entry.weight, "enabled": entry.enabled, "unit": task.unit}
+            for key in ("dim", "kp", "kd", "frame", "joints", "contact", "axes"):
                 value = getattr(task, key, None)
                 if value is not None:
-                    info[key] = list(value) if isinstance(value, tuple) else value
+                    info["rows" if key == "dim" else key] = plain(value)
             tasks.append(info)
         active = {} if t is None else {name: alpha for name, _, alpha in self.ctrl.active_contacts(t)}
         contacts = [{"name": name, "frame": c.frame, "type": type(c).__name__, "alpha": active.get(name)}

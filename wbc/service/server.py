@@ -17,8 +17,10 @@ clients may send operations (an operator retargeting tasks) at any time.
 
 **Time budget.** A tick whose reply is not ready within the budget (from the moment the server
 took the step off the socket) is a *deadline miss*, counted in ``status`` and telemetry. With
-``--deadline-us`` it is answered with the hold command and status ``deadline`` instead of the late
-command (``Controller.deadline`` is set too, for the controller to keep its own budget).
+``--deadline-us`` the controller keeps that budget itself (``Controller.deadline``, counted from the
+same moment: a tick that runs out of it returns the fallback command with status ``deadline``), and
+a reply that is late all the same (the controller checks its clock between the steps of a solve) is
+answered with the hold command and status ``deadline`` instead of the late command.
 
 **Watchdog.** With no step from the driver for ``--watchdog-ms`` (the time the server itself spends
 on operations does not count) the server goes *idle*: the stack
@@ -167,8 +169,7 @@ class Server:
             check_bind(telemetry, allow_remote, curve, "--telemetry")
         self.session = session
         self.deadline = None if deadline_us is None else deadline_us * 1e-6
-        session.deadline = self.deadline
-        session.ctrl.deadline = self.deadline
+        session.set_deadline(self.deadline)
         self.watchdog = watchdog_ms * 1e-3
         self.telemetry_period = 1.0 / telemetry_hz
         self._context: zmq.Context[Any] = zmq.Context()
@@ -202,7 +203,6 @@ class Server:
         self.driver: bytes | None = None
         self.last_seq = -1
         self.last_t: float | None = None
-        self._last_state: tuple[Array, Array, float] | None = None
         self.last_step_at: float | None = None
         self._silent_since: float | None = None  # the watchdog's start: the last step, plus time spent on operations
         self.idle_since: float | None = None
@@ -216,6 +216,7 @@ class Server:
         self.refused: dict[str, int] = {}
         self.last_error: str | None = None
         self.dropped_replies = 0
+        self._task_errors: dict[str, float] = {}  # at the last tick before a telemetry message
         self._solve = _Window()
         self._server = _Window()
         self.started = time.perf_counter()
@@ -355,12 +356,16 @@ class Server:
                 "stale_seq", f"seq {step.seq} is not above the last step's {self.last_seq}: a step's seq must "
                 "increase (a reset starts it over)", seq=step.seq), "step", 0)
             return
+        try:
+            outcome = session.tick(step.q, step.qd, step.t, received)
+        except ProtocolError as exc:  # a state whose dynamics overflow: refused, nothing changed
+            exc.seq = step.seq
+            self._refuse(identity, exc, "step", 0)
+            return
         if self.state is State.READY:
             self.state, self.driver = State.RUNNING, identity
         self.last_seq, self.last_t, self.last_step_at = step.seq, step.t, received
         self._silent_since = received
-        self._last_state = (step.q, step.qd, step.t)
-        outcome = session.tick(step.q, step.qd, step.t)
         self.ticks += 1
         u, status, message = outcome.u, outcome.status, outcome.message
         server_s = time.perf_counter() - received
@@ -380,6 +385,8 @@ class Server:
         server_us = (time.perf_counter() - received) * 1e6
         self._send(identity, cmd_header(step.seq, status, outcome.solve_us, server_us, session.epoch, self.ticks,
                                         message), wire(u))
+        if self._pub is not None and time.perf_counter() >= self._next_telemetry:
+            self._task_errors = session.task_errors()  # now, while the tick's terms are the robot's
         self._solve.add(outcome.solve_us)
         self._server.add(server_us)
         if self._log is not None:
@@ -547,13 +554,9 @@ class Server:
             return
         task_errors: dict[str, float] = {}
         contacts: list[dict[str, Any]] = []
-        if self._last_state is not None and self.state is State.RUNNING:
-            q, qd, t = self._last_state
-            try:
-                task_errors = self.session.task_errors(q, qd, t)
-                contacts = [{"name": n, "alpha": a} for n, _, a in self.session.ctrl.active_contacts(t)]
-            except Exception as exc:  # telemetry never stops the service
-                self.last_error = f"telemetry: {type(exc).__name__}: {exc}"
+        if self.last_t is not None and self.state is State.RUNNING:
+            task_errors = self._task_errors
+            contacts = [{"name": n, "alpha": a} for n, _, a in self.session.ctrl.active_contacts(self.last_t)]
         message = {"v": PROTOCOL_VERSION, "op": "telemetry", "time": now - self.started, "state": self.state.value,
                    "ticks": self.ticks, "deadline_misses": self.deadline_misses, "fallbacks": self.fallbacks,
                    "holds": self.holds, "errors": self.errors, "solve_us": self._solve.summary(),

@@ -8,7 +8,8 @@ name           plant                                        notes
 =============  ===========================================  =========================
 
 :func:`make_plant` builds one by name; :func:`run_closed_loop` closes the loop
-and returns a :class:`Record`. MuJoCo is imported only when a MuJoCo plant is made.
+and returns a :class:`Record` (:mod:`wbc.sim.failure` says when a run fails).
+MuJoCo is imported only when a MuJoCo plant is made.
 """
 
 from __future__ import annotations
@@ -18,10 +19,13 @@ from typing import TYPE_CHECKING, Any
 
 from wbc.errors import ConfigurationError, UnknownChoiceError
 from wbc.robot import Robot
+from wbc.sim.failure import PlantDiverged, Reason, RobotFell, RunFailure, RunInterrupted, RunStopped
 from wbc.sim.plant import PinocchioPlant, Plant, perturbed_model
-from wbc.sim.runner import PlantDiverged, Record, run_closed_loop
+from wbc.sim.record import Record
+from wbc.sim.runner import Event, Tick, run_closed_loop
 
 if TYPE_CHECKING:
+    from wbc.replay import write_replay
     from wbc.sim.mujoco_plant import MujocoPlant
 
 PLANT_NAMES = ("pinocchio", "mujoco")
@@ -54,22 +58,35 @@ def make_plant(name: str, robot: Robot, dt: float = 1e-3, **options: Any) -> Pla
 
 
 def __getattr__(attr: str) -> Any:
-    """``wbc.sim.MujocoPlant`` on first use, so that importing wbc.sim does not import mujoco."""
+    """``wbc.sim.MujocoPlant`` and ``wbc.sim.write_replay`` (:mod:`wbc.replay`) on first use, so that importing
+    wbc.sim imports neither mujoco nor the replay."""
     if attr == "MujocoPlant":
         from wbc.sim.mujoco_plant import MujocoPlant
 
         return MujocoPlant
+    if attr == "write_replay":
+        from wbc.replay import write_replay
+
+        return write_replay
     raise AttributeError(f"module 'wbc.sim' has no attribute {attr!r}")
 
 
 __all__ = [
     "PLANT_NAMES",
+    "Event",
     "MujocoPlant",
     "PinocchioPlant",
     "Plant",
     "PlantDiverged",
+    "Reason",
     "Record",
+    "RobotFell",
+    "RunFailure",
+    "RunInterrupted",
+    "RunStopped",
+    "Tick",
     "make_plant",
     "perturbed_model",
     "run_closed_loop",
+    "write_replay",
 ]
