@@ -241,6 +241,6 @@ class Session:
             "rate": ctrl.rate, "dt": 1.0 / ctrl.rate,
             "stack": {"source": self.source, "metric": ctrl.metric.name, "solver": ctrl.solver,
                       "cascade": ctrl.cascade, "torque_limits": ctrl.torque_limits,
-                      "fallback_damping": ctrl.fallback_damping,
+                      "joint_limits": ctrl.joint_limits, "fallback_damping": ctrl.fallback_damping,
                       "levels": [levels[k] for k in sorted(levels)], **self.tasks()},
         }
