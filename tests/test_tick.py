@@ -114,6 +114,17 @@ def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves()
     assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
 
 
+def test_a_direct_tick_past_its_deadline_is_not_sent() -> None:
+    """The direct path keeps the budget too: with 1 us every tick ends past it and returns the fallback."""
+    ctrl = wbc.load_stack("panda_eight_M-1")
+    q, qd = ctrl.robot.q_rest + 0.1, np.full(7, 0.2)
+    assert ctrl._direct(ctrl.build(q, qd, 0.0)) is not None  # the direct path answers this tick
+    ctrl.deadline = 1e-6
+    result = ctrl.solve(q, qd, 0.0)
+    assert result.status is wbc.TickStatus.DEADLINE and result.message == "the time budget ran out"
+    np.testing.assert_array_equal(result.u, ctrl.fallback_command(ctrl.robot.terms(q, qd)))
+
+
 def test_a_deadline_in_a_stack_file() -> None:
     hand = {"name": "hand", "type": "frame_position", "frame": "panda_hand", "kp": 100, "kd": 20, "target": "initial"}
     ctrl = wbc.load_stack({"robot": "panda", "deadline_us": 800, "stack": [[hand]]})

@@ -470,6 +470,8 @@ class Controller:
         elif (direct := self._direct(problem)) is not None:
             self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
             x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
+            if deadline is not None and time.perf_counter() > deadline:  # a command late is not sent
+                status, message = TickStatus.DEADLINE, "the time budget ran out"
         else:
             if deadline is not None and isinstance(self.backend, DaqpBackend):
                 self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)
