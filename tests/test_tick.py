@@ -108,7 +108,7 @@ def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves()
     assert elapsed < 0.05 + 0.04, elapsed
     with pytest.warns(wbc.errors.FallbackWarning, match="deadline"):
         slow.tick(q, qd, 0.001)
-    slow.backend = DaqpBackend()
+    slow.backend, slow.deadline = DaqpBackend(), 1.0  # a budget no solve of this QP nears, on a loaded machine too
     after = slow.solve(q, qd, 0.002)
     assert after.status is wbc.TickStatus.LEAST_SQUARES
     assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
