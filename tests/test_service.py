@@ -359,11 +359,12 @@ client = wbc.Client(sys.argv[1], timeout=5)
 info = client.hello()
 q, qd = np.array(info["robot"]["q_rest"]), np.zeros(info["robot"]["nv"])
 client.reset()
-print("stepping", flush=True)
 k = 0
 while True:
     client.step(q, qd, k * 1e-3)
     k += 1
+    if k == 60:
+        print("stepping", flush=True)
 """
 
 
@@ -372,8 +373,8 @@ def test_a_client_killed_mid_stream_then_a_new_client_is_served() -> None:
     reference = wbc.load_stack("panda_eight_M-1")
     with serve("panda_eight_M-1", "--watchdog-ms", "400") as server:
         stepper = subprocess.Popen([sys.executable, "-c", STEPPER, server.endpoint], stdout=subprocess.PIPE, text=True)
-        assert stepper.stdout is not None and stepper.stdout.readline().strip() == "stepping"
-        time.sleep(0.3)
+        assert stepper.stdout is not None and stepper.stdout.readline().strip() == "stepping"  # 60 steps done
+        time.sleep(0.05)
         stepper.kill()
         stepper.wait()
         with wbc.Client(server.endpoint, timeout=5) as client:
@@ -724,6 +725,24 @@ def test_the_server_hands_its_budget_to_the_controller() -> None:
     finally:
         raw.close()
         server.close()
+
+
+def test_a_stack_files_deadline_is_the_budget_unless_the_server_sets_one() -> None:
+    """A stack's ``deadline_us`` is the served controller's budget; ``--deadline-us`` overrides it; a replay
+    (``timed=False``) keeps none."""
+    text = "robot: panda\ndeadline_us: 700\nstack:\n  - - {name: hand, type: frame_position, frame: panda_hand, " \
+           "kp: 100, kd: 20, target: initial}\n"
+    folder = short_dir()
+    own = Server(Session(text), f"ipc://{folder}/own.ipc")
+    over = Server(Session(text), f"ipc://{folder}/over.ipc", deadline_us=300.0)
+    try:
+        assert own.session.ctrl.deadline == pytest.approx(7e-4) and own.budget == pytest.approx(7e-4)
+        assert own.status()["deadline_us"] == pytest.approx(700.0)
+        assert over.session.ctrl.deadline == pytest.approx(3e-4) and over.budget == pytest.approx(3e-4)
+    finally:
+        own.close()
+        over.close()
+    assert Session(text, timed=False).ctrl.deadline is None
 
 
 def test_the_serve_mujoco_example_runs() -> None:

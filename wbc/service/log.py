@@ -157,7 +157,7 @@ def replay(path: str | Path) -> ReplayReport:
     stack = header["stack"]
     base = None if stack.get("base") is None else Path(stack["base"])
     try:
-        session = Session(stack["yaml"], stack.get("source", "<log>"), base, deadline=None)
+        session = Session(stack["yaml"], stack.get("source", "<log>"), base, timed=False)
     except WbcError as exc:
         raise ConfigurationError(f"{path}: the logged stack does not build here: {exc}") from None
     report = ReplayReport()

@@ -52,15 +52,16 @@ def read_stack_source(stack: str | Path) -> tuple[str, str, Path]:
 
 class Session:
     """The served controller, built from YAML ``text`` (``source`` names it, ``base`` resolves its
-    relative robot paths), with the per-tick budget ``deadline`` [s] or None.
+    relative robot paths), with the per-tick budget ``deadline`` [s] (None: the stack's own ``deadline_us``,
+    if any); ``timed=False`` runs it with no budget at all (a replay, whose clock is not the session's).
 
     ``epoch`` counts the operations applied to the stack (:data:`~wbc.service.protocol.MUTATIONS`):
     a command computed at epoch ``e`` saw exactly the first ``e`` of them.
     """
 
     def __init__(self, text: str, source: str = "<stack>", base: Path | None = None,
-                 deadline: float | None = None) -> None:
-        self.source, self.base, self.deadline = source, base, deadline
+                 deadline: float | None = None, timed: bool = True) -> None:
+        self.source, self.base, self.deadline, self.timed = source, base, deadline, timed
         self.ctrl = self._build(text, source)
         self.text = text
         self.epoch = 0
@@ -74,12 +75,18 @@ class Session:
 
     def _build(self, text: str, source: str) -> Controller:
         ctrl = load_stack_text(text, source, self.base)
-        ctrl.deadline = self.deadline
+        if not self.timed:
+            ctrl.deadline = None
+        elif self.deadline is not None:
+            ctrl.deadline = self.deadline
         return ctrl
 
     def set_deadline(self, deadline: float | None) -> None:
-        """The per-tick budget [s] of this controller and of those ``load_stack`` builds (None: none)."""
-        self.deadline = self.ctrl.deadline = deadline
+        """The per-tick budget [s] of this controller and of those ``load_stack`` builds, over their stack
+        files' ``deadline_us`` (None: each stack's own)."""
+        self.deadline = deadline
+        if deadline is not None and self.timed:
+            self.ctrl.deadline = deadline
 
     # -- ticks ------------------------------------------------------------------------------------
     def tick(self, q: Array, qd: Array, t: float, start: float | None = None) -> TickOutcome:

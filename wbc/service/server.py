@@ -135,8 +135,8 @@ class Server:
         The endpoint of a PUB socket for telemetry at ``telemetry_hz`` [Hz, 1-100], or None.
     deadline_us:
         The per-tick budget [µs]: a reply not ready within it is answered with the hold command and
-        status ``deadline``. None: the budget for counting misses and stale steps is the stack's
-        period, and late commands are sent (and counted).
+        status ``deadline``. None: the stack file's ``deadline_us`` if it has one, else the budget for
+        counting misses and stale steps is the stack's period, and late commands are sent (and counted).
     watchdog_ms:
         Idle after this long [ms] without a step from the driver.
     log:
@@ -168,8 +168,7 @@ class Server:
         if telemetry is not None:
             check_bind(telemetry, allow_remote, curve, "--telemetry")
         self.session = session
-        self.deadline = None if deadline_us is None else deadline_us * 1e-6
-        session.set_deadline(self.deadline)
+        session.set_deadline(None if deadline_us is None else deadline_us * 1e-6)
         self.watchdog = watchdog_ms * 1e-3
         self.telemetry_period = 1.0 / telemetry_hz
         self._context: zmq.Context[Any] = zmq.Context()
@@ -232,6 +231,11 @@ class Server:
         if curve is not None:
             make_curve_server(socket, curve)
         return socket
+
+    @property
+    def deadline(self) -> float | None:
+        """The per-tick budget [s] the controller keeps: ``--deadline-us``, else the stack's ``deadline_us``."""
+        return self.session.ctrl.deadline
 
     @property
     def budget(self) -> float:
