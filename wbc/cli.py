@@ -1,6 +1,7 @@
 """The ``wbc`` command line.
 
-``wbc run | validate | compare | bench | robots | tasks | experiment | view | sweep``; ``wbc COMMAND --help`` for each.
+``wbc run | validate | compare | bench | robots | tasks | experiment | view | sweep | serve | replay``;
+``wbc COMMAND --help`` for each.
 Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
 """
@@ -144,6 +145,14 @@ def build_parser() -> argparse.ArgumentParser:
                            "one table; 'wbc sweep report DIR' plots it ('wbc sweep --help')", add_help=False,
                            prefix_chars="+")
     sweep.add_argument("args", nargs=argparse.REMAINDER, help="a sweep file and options, or 'report DIR'")
+    from wbc.service import commands as service
+
+    service.add_serve_arguments(sub.add_parser(
+        "serve", help="serve a stack over ZeroMQ at the client's rate (docs/protocol.md): wbc serve STACK "
+        "[--bind ADDR] [--telemetry ADDR] [--deadline-us N] [--watchdog-ms N] [--log FILE]"))
+    service.add_replay_arguments(sub.add_parser(
+        "replay", help="rerun a session logged by wbc serve --log offline and check its torques bit for bit (the "
+        "3D replay of a run is 'wbc view')"))
     return parser
 
 
@@ -366,6 +375,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``wbc serve``: see :mod:`wbc.service.server`."""
+    from wbc.service import commands
+
+    return commands.serve(args)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``wbc replay``: see :mod:`wbc.service.log` (exit 1 if a command differs from the log)."""
+    from wbc.service import commands
+
+    return commands.replay(args)
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
     """``wbc experiment NAME ARGS``: the experiment's module (imported now, not before) parses its own options."""
     module = importlib.import_module(EXPERIMENTS[args.name][0])
@@ -408,7 +431,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 COMMANDS = {"run": cmd_run, "validate": cmd_validate, "compare": cmd_compare, "bench": cmd_bench,
             "robots": cmd_robots, "tasks": cmd_tasks, "experiment": cmd_experiment, "view": cmd_view,
-            "sweep": cmd_sweep}
+            "sweep": cmd_sweep, "serve": cmd_serve, "replay": cmd_replay}
 
 
 if __name__ == "__main__":

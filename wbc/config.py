@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from wbc.cascade import CASCADE_NAMES
+from wbc.contacts import Contact
 from wbc.controller import Controller
 from wbc.errors import (
     BackendNotInstalled,
@@ -52,7 +53,7 @@ from wbc.qp.backends import SOLVER_NAMES, check_solver
 from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, BuildContext, Param, Registry, parameter_names
 from wbc.robot import Robot
 from wbc.robots import load_robot, robots_dir
-from wbc.spec import KeyPath, Node, Source, SpecError, keys_text, kind_text, read_file
+from wbc.spec import KeyPath, Node, Source, SpecError, keys_text, kind_text, read_file, read_text
 
 StackError = SpecError
 """A stack definition is not valid; the message names the file, key path, line and fix."""
@@ -109,6 +110,15 @@ def load_stack(source: str | Path | Mapping[str, Any], overrides: Mapping[str, A
     """
     if isinstance(source, Mapping):
         return _build(Source("<dict>", Path.cwd()), {**source, **(overrides or {})})
+    origin, data = read_file(resolve_stack(source))
+    if overrides and isinstance(data, Mapping):
+        data = {**data, **overrides}
+    return _build(origin, data)
+
+
+def resolve_stack(source: str | Path) -> Path:
+    """The file of a stack: ``source`` itself, or the shipped stack of that name (``tasks/*.yaml``);
+    :class:`StackError` listing the shipped stacks if there is neither."""
     path = Path(source)
     if not path.suffix and not path.exists():
         shipped = tasks_dir() / f"{path}.yaml"
@@ -116,10 +126,20 @@ def load_stack(source: str | Path | Mapping[str, Any], overrides: Mapping[str, A
             raise StackError(str(source), (), None, f"no such file, and not a shipped stack; shipped stacks are: "
                              f"{', '.join(shipped_stacks())}")
         path = shipped
-    origin, data = read_file(path)
-    if overrides and isinstance(data, Mapping):
-        data = {**data, **overrides}
-    return _build(origin, data)
+    return path
+
+
+def load_stack_text(text: str, name: str = "<text>", base: str | Path | None = None) -> Controller:
+    """Build a :class:`Controller` from the YAML text of a stack, as :func:`load_stack` builds it from a file;
+    ``name`` stands for the file in error messages, and relative robot paths start from ``base`` (default:
+    the current folder)."""
+    return _build(*read_text(text, name, Path.cwd() if base is None else Path(base)))
+
+
+def build_context(robot: Robot) -> BuildContext:
+    """What tasks and contacts read besides their own keys: ``robot`` and its terms at ``q_rest`` at rest (their
+    ``initial`` targets). The terms are the robot's data: valid until its next tick."""
+    return BuildContext(robot, robot.terms(robot.q_rest, np.zeros(robot.nv)))
 
 
 def _build(source: Source, data: object) -> Controller:
@@ -148,14 +168,13 @@ def _build(source: Source, data: object) -> Controller:
         raise top.error("solver", str(exc)) from None
     except ConfigurationError as exc:
         raise top.error("limits" if torque or joints else "robot", str(exc)) from None
-    context = BuildContext(robot, robot.terms(robot.q_rest, np.zeros(robot.nv)))
+    context = build_context(robot)
     if top.has("joint_space"):
         _joint_space(source, top, ctrl, context)
     for path, spec in top.items("contacts", what="list of contacts"):
-        contact = _make(CONTACTS, source, path, spec, CONTACT_KEYS, context)
-        node = Node(source, spec, path, ("type", "name", *parameter_names(type(contact))))
+        contact, name = read_contact(source, path, spec, context)
         try:
-            ctrl.add_contact(contact, name=node.string("name") if node.has("name") else None)
+            ctrl.add_contact(contact, name=name)
         except WbcError as exc:
             raise source.error(path, str(exc)) from None
     levels = top.items("stack", required=True, non_empty=True,
@@ -214,6 +233,14 @@ def _make(registry: Registry, source: Source, path: KeyPath, spec: object, extra
     except WbcError as exc:
         key = _BLAME.get(type(exc))
         raise (node.error(key, str(exc)) if key and node.has(key) else source.error(path, str(exc))) from None
+
+
+def read_contact(source: Source, path: KeyPath, spec: object, context: BuildContext) -> tuple[Contact, str | None]:
+    """The contact of a ``contacts`` entry ``spec`` (at ``path`` of ``source``), by the class its ``type`` names in
+    :data:`~wbc.registry.CONTACTS`, and its ``name`` (None: the frame's); its frame is checked where it is added."""
+    contact: Contact = _make(CONTACTS, source, path, spec, CONTACT_KEYS, context)
+    node = Node(source, spec, path, (*CONTACT_KEYS, *parameter_names(type(contact))))
+    return contact, node.string("name") if node.has("name") else None
 
 
 def _joint_space(source: Source, top: Node, ctrl: Controller, context: BuildContext) -> None:

@@ -292,6 +292,21 @@ class Controller:
         """Leave the task in the stack but out of the solve until :meth:`enable`."""
         self._entry(name).enabled = False
 
+    def set_weight(self, name: str, weight: float) -> None:
+        """Set the weight (a finite number > 0) of task ``name`` inside its level; a rejected call (unknown
+        task, bad weight) raises and changes nothing."""
+        entry = self._entry(name)
+        entry.weight = check_number(f"the weight of task {name!r}", weight)
+
+    def set_gains(self, name: str, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """Set the gains ``kp`` [1/s^2] and/or ``kd`` [1/s] of task ``name`` (:meth:`StackTask.set_gains`): each a
+        number >= 0 or one per task row, None keeps it. A rejected call (unknown task, a task without that gain,
+        a bad gain) raises and changes neither gain."""
+        task = self._entry(name).task
+        if kp is None and kd is None:
+            raise ConfigurationError(f"set_gains({name!r}): give kp, kd or both")
+        task.set_gains(kp, kd)
+
     @property
     def entries(self) -> list[StackEntry]:
         """The stack entries, by level then insertion order."""

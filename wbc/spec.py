@@ -1,8 +1,9 @@
 """The one reader of wbc's YAML files (stacks, robots, experiment configurations): line-numbered errors.
 
-:func:`read_file` parses a file with PyYAML's safe loader and records the line of every key and list
-item; :class:`Node` is a mapping being read, with typed getters that raise :class:`SpecError` naming the
-file, the key path, the line and what would be valid, and a check that no unknown key is present.
+:func:`read_file` parses a file (:func:`read_text` a text) with PyYAML's safe loader and records the line
+of every key and list item; :class:`Node` is a mapping being read, with typed getters that raise
+:class:`SpecError` naming the file, the key path, the line and what would be valid, and a check that no
+unknown key is present.
 Nothing here knows about robots or tasks: the domain classes declare their keys and read themselves
 through a :class:`Node` (see :mod:`wbc.registry`).
 """
@@ -116,15 +117,21 @@ def read_file(path: str | Path) -> tuple[Source, Any]:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(str(path), (), None, f"cannot be read as text: {exc}") from None
+    return read_text(text, str(path), path.parent)
+
+
+def read_text(text: str, name: str, base: Path) -> tuple[Source, Any]:
+    """Parse YAML ``text`` (a file's, or one sent over a socket) as :func:`read_file` does: its :class:`Source`,
+    named ``name`` in messages with relative paths resolved against ``base``, and its data."""
     try:
         lines = _line_map(text)
         data = yaml.load(text, Loader=_Loader)  # a SafeLoader
     except _DuplicateKey as dup:
-        raise SpecError(str(path), dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
+        raise SpecError(name, dup.path, dup.line, f"duplicate key {dup.path[-1]!r}") from None
     except yaml.reader.ReaderError as exc:  # a character YAML does not allow
         line = text[: exc.position].count("\n") + 1
-        raise SpecError(str(path), (), line, f"not valid YAML: character #x{exc.character:04x} is not allowed "
-                                             "(a control character)") from None
+        raise SpecError(name, (), line, f"not valid YAML: character #x{exc.character:04x} is not allowed "
+                                        "(a control character)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at: int | None = mark.line + 1 if mark is not None else None
@@ -132,8 +139,8 @@ def read_file(path: str | Path) -> tuple[Source, Any]:
         context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
         if context and context_mark is not None:
             problem += f" ({context} that starts on line {context_mark.line + 1})"
-        raise SpecError(str(path), (), at, f"not valid YAML: {problem}") from None
-    return Source(str(path), path.parent, lines), data
+        raise SpecError(name, (), at, f"not valid YAML: {problem}") from None
+    return Source(name, base, lines), data
 
 
 def keys_text(keys: Sequence[str]) -> str:

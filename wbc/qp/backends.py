@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import importlib.util
 import inspect
+import platform
+import sys
 import warnings
 from abc import ABC, abstractmethod
 from typing import Any
@@ -36,6 +38,37 @@ INSTALL_HINTS = {
     "osqp": "pip install osqp",
     "qpsolvers": "pip install qpsolvers",
 }
+
+
+def use_portable_proxsuite() -> bool:
+    """Load proxsuite's portable build, unless this process has loaded proxsuite already; True if the portable
+    build is the one loaded. Call it before anything imports proxsuite (``wbc serve`` and ``wbc replay`` do).
+
+    proxsuite's package loader picks its AVX2 or AVX-512 build on a CPU that has them, and their answers depend
+    on where the QP object's buffers lie on the heap. Where proxsuite is the backend (``solver: proxsuite``) that
+    reaches the torques: on the 2000 states of ``talos_balance``'s recorded loop with the joint speeds perturbed
+    (0.05 rad/s), 3 identical controllers in one process gave different torques on 45-49 of them (by up to
+    1.1e-7 relative), so a session and its replay would not agree bit for bit; with the portable build, on none.
+    The default backend, DAQP, does not depend on the build; the library keeps proxsuite's own choice: only the
+    service's processes load this one.
+    """
+    if "proxsuite" not in sys.modules:
+        machine = platform.machine
+        # proxsuite/__init__.py loads the vector builds unless platform.machine() names a CPU without x86
+        # vector instructions ("arm", ...): say so for the time of that import only
+        platform.machine = lambda: "arm (wbc: proxsuite's portable build)"
+        try:
+            import proxsuite  # noqa: F401 -- imported for its side effect, the build's choice
+        finally:
+            platform.machine = machine
+    return proxsuite_build() == "proxsuite.proxsuite_pywrap"
+
+
+def proxsuite_build() -> str:
+    """The proxsuite build this process has loaded (``proxsuite.proxsuite_pywrap`` is the portable one), or
+    ``""`` if none yet."""
+    module = sys.modules.get("proxsuite")
+    return str(getattr(getattr(module, "_submodule", None), "__name__", "")) if module is not None else ""
 
 
 def _require(module: str, install: str) -> None:

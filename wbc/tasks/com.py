@@ -67,8 +67,11 @@ class CoM(Task):
     def from_spec(cls, node: Node, context: BuildContext) -> CoM:
         axes = node.choice("axes", AXES_CHOICES, "xyz")
         task = cls(node.gain("kp", len(axes)), node.gain("kd", len(axes)), axes)
-        task.set_target(read_target(node, "target", TargetContext(3, context.initial.com().copy())))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        self.set_target(read_target(node, "target", TargetContext(3, context.initial.com().copy())))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd), "axes": self.axes,

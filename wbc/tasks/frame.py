@@ -52,10 +52,9 @@ class FrameTask(Task):
     def _no_target(self) -> TaskError:
         return TaskError(f"{type(self).__name__}({self.frame!r}) has no target; call set_target first")
 
-
-def _placement(node: Node, context: BuildContext) -> pin.SE3:
-    """The placement of the node's ``frame`` at ``q_rest`` (its ``initial`` target)."""
-    return context.initial.frame_placement(context.robot.frame_id(node.string("frame", required=True)))
+    def _initial(self, context: BuildContext) -> pin.SE3:
+        """The frame's placement at ``q_rest`` (its ``initial`` target)."""
+        return context.initial.frame_placement(context.robot.frame_id(self.frame))
 
 
 @TASKS.register
@@ -89,10 +88,13 @@ class FramePosition(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FramePosition:
-        placement = _placement(node, context)
         task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
-        task.set_target(read_target(node, "target", TargetContext(3, np.array(placement.translation))))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        initial = np.array(self._initial(context).translation)
+        self.set_target(read_target(node, "target", TargetContext(3, initial)))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
@@ -153,10 +155,12 @@ class FrameOrientation(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
-        placement = _placement(node, context)
         task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
-        task.set_target(read_rotation(node, "target", np.array(placement.rotation)))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        self.set_target(read_rotation(node, "target", np.array(self._initial(context).rotation)))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
@@ -233,12 +237,15 @@ class FramePose(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FramePose:
-        placement = _placement(node, context)
         task = cls(node.string("frame"), node.gain("kp", 6), node.gain("kd", 6))
-        target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
-        task.set_target((read_target(target, "position", TargetContext(3, np.array(placement.translation))),
-                         read_rotation(target, "rotation", np.array(placement.rotation)).rotation))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        placement = self._initial(context)
+        target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
+        self.set_target((read_target(target, "position", TargetContext(3, np.array(placement.translation))),
+                         read_rotation(target, "rotation", np.array(placement.rotation)).rotation))
 
     def to_spec(self) -> dict[str, object]:
         position, rotation = self.target

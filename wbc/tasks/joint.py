@@ -22,11 +22,21 @@ JOINTS = Param("joints", "list of joint names", "", "every actuated joint")
 def _joint_rest(node: Node, context: BuildContext) -> tuple[list[str] | None, Array]:
     """The node's ``joints`` (None: all) and ``q_rest`` on them (their ``rest`` target)."""
     joints = node.strings("joints")
-    names = joints if joints is not None else list(context.robot.joint_names)
     try:
-        return joints, context.robot.q_rest[context.robot.configuration_indices(names)]
+        return joints, _rest(context.robot, joints)
     except WbcError as exc:
         raise node.error("joints", str(exc)) from None
+
+
+def _rest(robot: Robot, joints: Sequence[str] | None) -> Array:
+    """``q_rest`` on ``joints`` (None: every actuated joint)."""
+    rest: Array = robot.q_rest[robot.configuration_indices(list(robot.joint_names if joints is None else joints))]
+    return rest
+
+
+def _posture(node: Node, rest: Array) -> Array:
+    """A posture target: ``rest``, or one value per joint."""
+    return rest if node.raw("target", "rest") == "rest" else node.vector("target", rest.size)
 
 
 @TASKS.register
@@ -111,6 +121,10 @@ class JointTrajectory(Task):
         return JointTrajectory(read_target(node, "target", TargetContext(rest.size, rest, "rest"), required=True),
                                kp, kd, joints)
 
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        rest = _rest(context.robot, self.joints)
+        self.set_target(read_target(node, "target", TargetContext(rest.size, rest, "rest"), required=True))
+
     def to_spec(self) -> dict[str, object]:
         spec: dict[str, object] = {"type": self.type_name, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd)}
         if self.joints is not None:
@@ -141,8 +155,10 @@ class Posture(JointTrajectory):
     def from_spec(cls, node: Node, context: BuildContext) -> Posture:
         joints, rest = _joint_rest(node, context)
         kp, kd = node.gain("kp", rest.size), node.gain("kd", rest.size)
-        target = node.raw("target", "rest")
-        return cls(rest if target == "rest" else node.vector("target", rest.size), kp, kd, joints)
+        return cls(_posture(node, rest), kp, kd, joints)
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        self.set_target(_posture(node, _rest(context.robot, self.joints)))
 
     def to_spec(self) -> dict[str, object]:
         spec = super().to_spec()
