@@ -73,6 +73,22 @@ def test_a_stack_changed_between_ticks_is_solved_as_a_fresh_one() -> None:
         assert a.status is b.status
 
 
+def test_a_contact_switched_between_ticks_is_solved_as_a_fresh_stack() -> None:
+    """Talos standing: remove a sole's contact, then add it back, between ticks (the working sets of the
+    previous ticks are then stale): each tick equals a fresh controller's on the changed stack."""
+    ctrl = wbc.load_stack("talos_stand")
+    q, qd = ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv)
+    for k in range(3):
+        ctrl.solve(q, qd, k * 1e-3)
+    left = ctrl.contacts["left_foot"]
+    for change in (lambda c: c.remove_contact("left_foot"), lambda c: c.add_contact(left, name="left_foot")):
+        change(ctrl)
+        fresh = wbc.load_stack(wbc.dump_stack(ctrl))
+        a, b = ctrl.solve(q, qd, 0.01), fresh.solve(q, qd, 0.01)
+        assert a.status is b.status
+        assert relative_gap(a.u, b.u) <= 1e-9
+
+
 class SlowBackend(DaqpBackend):
     """DAQP that first sleeps ``delay`` seconds (a QP that takes too long)."""
 

@@ -1,0 +1,138 @@
+"""wbc and TSID side by side on the same two works, in turns (A B A B), with the ratios (issue #9).
+
+Usage::
+
+    python benchmarks/bench_vs_tsid.py [--rounds 3] [--tsid-python PATH] [--json out.json]
+
+Works (each side a script of its own, run in a process of its own, from ``/``):
+
+``panda``
+    the hand position on a 0.2 x 0.1 m figure eight (4 s), kp 400 / kd 40, 8000 ticks at 1 kHz.
+    TSID: ``tsid_panda.py`` (the posture a 1e-3-weighted task on the same level, no limits).
+    wbc: ``vs_tsid/wbc_panda.py`` (the rest posture as the joint-space command, ``M^-1``, torque and joint
+    limits on); ``--levels 3`` (three strict levels, lexicographic) is run too, for the cost of levels.
+``talos``
+    both soles 6D, one level: CoM on a 5 cm lateral sinusoid at 0.5 Hz (weight 1, kp 20) + posture
+    (weight 1e-3, kp 10), actuation bounds, each side integrating its own ``qdd``, 3000 ticks.
+    TSID: ``tsid_talos.py``; wbc: ``vs_tsid/wbc_talos.py`` under both cascades.
+
+Each side times the task references and the solve of every tick (``time.perf_counter``) and prints its
+median and p99 after 100 ticks of warm-up. TSID lives in its own venv (its pinocchio differs from ours):
+``../shared/anchors/setup_tsid.sh DIR`` builds it; this script looks for ``DIR/bin/python`` at
+``--tsid-python`` (default ``$WBC_TSID_PYTHON``, else ``/tmp/tsidenv/bin/python``) and the anchors at
+``--anchors`` (default ``$WBC_TSID_ANCHORS``, else ``../shared/anchors`` next to the checkout). Without
+them it says so and runs the wbc sides only. A benchmark, not a test: nothing is asserted. The machine is
+shared: only the ratios of one run, taken in turns, mean much.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import describe_environment, environment, print_table
+
+HERE = Path(__file__).resolve().parent
+LINE = re.compile(r"median (?P<median>[\d.]+) us\s+p99 (?P<p99>[\d.]+) us")
+
+
+@dataclass(frozen=True)
+class Side:
+    """One script of a work: ``python`` runs ``script ARGS`` from ``/``."""
+
+    work: str
+    label: str
+    python: str
+    script: Path
+    args: tuple[str, ...] = ()
+
+    def run(self) -> tuple[float, float, str]:
+        """Median and p99 [µs] of the script's ticks, and its output line."""
+        out = subprocess.run([self.python, str(self.script), *self.args], cwd="/", capture_output=True, text=True,
+                             timeout=1800)
+        lines = [line for line in out.stdout.splitlines() if "tick:" in line]
+        match = LINE.search(lines[-1]) if lines else None
+        if out.returncode != 0 or match is None:
+            raise RuntimeError(f"{self.label} failed (exit {out.returncode}): {out.stdout[-500:]} {out.stderr[-1500:]}")
+        return float(match["median"]), float(match["p99"]), lines[-1]
+
+
+def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
+    wbc_python = sys.executable
+    found = [Side("panda", "wbc panda", wbc_python, HERE / "vs_tsid" / "wbc_panda.py", ("8000",)),
+             Side("panda", "wbc panda 3 levels", wbc_python, HERE / "vs_tsid" / "wbc_panda.py",
+                  ("8000", "--levels", "3")),
+             Side("talos", "wbc talos gauss", wbc_python, HERE / "vs_tsid" / "wbc_talos.py", ("3000",)),
+             Side("talos", "wbc talos lexicographic", wbc_python, HERE / "vs_tsid" / "wbc_talos.py",
+                  ("3000", "--cascade", "lexicographic"))]
+    if tsid_python is not None:
+        found.insert(0, Side("panda", "TSID panda", tsid_python, anchors / "tsid_panda.py", ("8000",)))
+        found.insert(3, Side("talos", "TSID talos", tsid_python, anchors / "tsid_talos.py", ("3000",)))
+    return found
+
+
+def find_tsid(python: str | None, anchors: Path) -> str | None:
+    """The TSID venv's python if it and the anchors are there, else None (and why, on stdout)."""
+    path = python or os.environ.get("WBC_TSID_PYTHON") or "/tmp/tsidenv/bin/python"
+    missing = [str(p) for p in (Path(path), anchors / "tsid_panda.py", anchors / "tsid_talos.py") if not p.exists()]
+    if missing:
+        print(f"TSID is not here ({', '.join(missing)} missing): build it with ../shared/anchors/setup_tsid.sh DIR "
+              "and pass --tsid-python DIR/bin/python; running the wbc sides only.")
+        return None
+    check = subprocess.run([path, "-c", "import tsid; print(tsid.__version__)"], cwd="/", capture_output=True,
+                           text=True, timeout=120)
+    if check.returncode != 0:
+        print(f"{path} cannot import tsid ({check.stderr.strip()[-200:]}); running the wbc sides only.")
+        return None
+    print(f"TSID {check.stdout.strip()} from {path}")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rounds", type=int, default=3, help="turns of every side (A B A B ...)")
+    parser.add_argument("--tsid-python", default=None, help="the python of the TSID venv")
+    default_anchors = os.environ.get("WBC_TSID_ANCHORS") or str(HERE.parent.parent / "shared" / "anchors")
+    parser.add_argument("--anchors", default=default_anchors, help="the folder of tsid_panda.py and tsid_talos.py")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    env = environment()
+    print(describe_environment(env))
+    anchors = Path(args.anchors)
+    order = sides(find_tsid(args.tsid_python, anchors), anchors)
+    figures: dict[str, list[tuple[float, float]]] = {side.label: [] for side in order}
+    for round_ in range(args.rounds):
+        for side in order:
+            median, p99, line = side.run()
+            figures[side.label].append((median, p99))
+            print(f"round {round_ + 1}/{args.rounds}: {line}", flush=True)
+    rows = []
+    for side in order:
+        runs = np.array(figures[side.label])
+        tsid = figures.get(f"TSID {side.work}")
+        ratio = ratio_p99 = ""
+        if tsid is not None and not side.label.startswith("TSID"):
+            per_round = runs / np.array(tsid)  # each round against the TSID run next to it
+            ratio = f"{per_round[:, 0].min():.2f}-{per_round[:, 0].max():.2f}"
+            ratio_p99 = f"{per_round[:, 1].min():.2f}-{per_round[:, 1].max():.2f}"
+        rows.append((side.label, " ".join(f"{m:.0f}" for m in runs[:, 0]), " ".join(f"{p:.0f}" for p in runs[:, 1]),
+                     ratio, ratio_p99))
+    print_table(f"per tick [µs], {args.rounds} rounds in turns; ratios per round against TSID",
+                ("side", "median per round", "p99 per round", "median / TSID", "p99 / TSID"), rows)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"environment": env, "rounds": args.rounds, "figures": figures}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
