@@ -192,9 +192,11 @@ class Controller:
         step at ``dt = 1 / rate``.
     deadline:
         A time budget per tick [s], or None. A tick that would pass it returns the fallback command with
-        status ``deadline`` instead of running on (the cascade checks the clock between its steps, and
-        DAQP is given the time left: a tick ends within about one exact solve of the budget); the
-        count is :attr:`deadline_misses`.
+        status ``deadline`` instead of running on. The clock is read after the build, before a direct
+        answer is returned and between the cascade's steps, and DAQP is given the time left: a tick ends
+        within the budget plus the one step that was running (an exact solve, or the build of the
+        tick's QP matrices) plus the fallback command; ``benchmarks/bench_balance.py --deadline-us``
+        measures it. The count is :attr:`deadline_misses`.
     """
 
     def __init__(
@@ -474,7 +476,9 @@ class Controller:
         if self.deadline is not None:
             deadline = (time.perf_counter() if start is None else start) + self.deadline
         direct: DirectSolution | None = None
-        if self.backend is None:
+        if deadline is not None and time.perf_counter() > deadline:  # the build took the budget already
+            x, status, qp_count, message, residuals = terms.h, TickStatus.DEADLINE, 0, "the time budget ran out", None
+        elif self.backend is None:
             x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
             with np.errstate(over="ignore", invalid="ignore"):
