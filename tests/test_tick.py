@@ -148,3 +148,19 @@ def test_a_deadline_in_a_stack_file() -> None:
     assert wbc.dump_stack(ctrl)["deadline_us"] == pytest.approx(800)
     with pytest.raises(wbc.StackError, match="deadline_us"):
         wbc.load_stack({"robot": "panda", "deadline_us": -1, "stack": []})
+
+
+def test_a_controller_runs_blas_on_one_thread_unless_told_not_to() -> None:
+    """Building a controller sets the process's BLAS to one thread (wbc.blas); blas_threads=None leaves it."""
+    from wbc.blas import blas_threads, limit_blas_threads
+
+    robot = wbc.load_robot("panda")
+    limit_blas_threads(2)
+    before = blas_threads()
+    assert before  # numpy's and scipy's OpenBLAS are loaded
+    wbc.Controller(robot, blas_threads=None)
+    assert blas_threads() == before
+    wbc.Controller(robot)
+    assert set(blas_threads()) == {1}
+    with pytest.raises(wbc.errors.ConfigurationError, match="blas_threads must be an integer >= 1"):
+        wbc.Controller(robot, blas_threads=0)

@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc import oracle as closed_form
+from wbc.blas import limit_blas_threads
 from wbc.cascade import CASCADE_NAMES, ActiveSets, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
 from wbc.errors import (
@@ -197,6 +198,10 @@ class Controller:
         within the budget plus the one step that was running (an exact solve, or the build of the
         tick's QP matrices) plus the fallback command; ``benchmarks/bench_balance.py --deadline-us``
         measures it. The count is :attr:`deadline_misses`.
+    blas_threads:
+        The BLAS threads of the process, set when the controller is built (:mod:`wbc.blas`): one by
+        default, as a tick's small matrices only lose time to threads (milliseconds of p99 on a loaded
+        machine); None leaves the process's setting alone.
     """
 
     def __init__(
@@ -210,6 +215,7 @@ class Controller:
         rate: float = 1000.0,
         deadline: float | None = None,
         joint_limits: bool = False,
+        blas_threads: int | None = 1,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
         check_solver(solver)
@@ -236,6 +242,8 @@ class Controller:
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
         self.deadline_misses = 0
         """ticks that ran out of their time budget"""
+        if blas_threads is not None:
+            limit_blas_threads(blas_threads)
         self._active_sets = ActiveSets()
         self._backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
