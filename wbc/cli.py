@@ -1,8 +1,9 @@
 """The ``wbc`` command line.
 
 ``wbc run | validate | compare | bench | robots | tasks | experiment | view | sweep``; ``wbc COMMAND --help`` for each.
-Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted, a tick fell back), 2 bad input.
-Bad input never prints a traceback: one paragraph naming the problem and what would be valid.
+Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted by Ctrl-C, a tick fell back), 2 bad input.
+Bad input never prints a traceback: one paragraph naming the problem and what would be valid; Ctrl-C ends a
+command with one line (a run keeps the ticks done: its ``--log`` and ``--plot`` are written).
 """
 
 from __future__ import annotations
@@ -15,18 +16,19 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from wbc import config
 from wbc.cascade import CASCADE_NAMES
 from wbc.controller import Controller, TickStatus
-from wbc.errors import FallbackWarning, UnknownChoiceError, WbcError
+from wbc.errors import EffortLimitWarning, FallbackWarning, UnknownChoiceError, WbcError
 from wbc.metrics import METRIC_NAMES
 from wbc.qp.backends import SOLVER_NAMES, check_solver
 from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, TRAJECTORIES, Param, Registry
 from wbc.robots import load_robot, shipped_robots
+from wbc.tolerances import FEASIBILITY
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -38,9 +40,15 @@ EXPERIMENTS = {
 }
 """``wbc experiment NAME``: the module (imported only when it runs) and what it does"""
 
-LEAST_SQUARES_NOTE = ("least_squares: a level could not be met exactly (levels in conflict, a level of weighted "
-                      "tasks such as a posture beside others, a singularity, or an active limit); its residual was "
-                      "minimised under the levels above it. Expected where a stack has such a level.")
+LEAST_SQUARES_NOTE = ("least_squares: at those ticks a level was not met to 1e-9 of its size (levels in conflict, "
+                      "a level of weighted tasks such as a posture beside others, a singularity, or a torque, joint "
+                      "or contact limit that held the command back); its residual was minimised under the levels "
+                      "above it. Expected where a stack has such a level.")
+
+
+ROTATION_TARGETS = ("the target of frame_orientation, and frame_pose's rotation: initial, {rpy: [r, p, y]} [rad] "
+                    "or a 3x3 matrix (in Python a 3x3 matrix or a ConstantRotation)")
+"""what ``wbc tasks`` says of rotation targets, which are no trajectory type of their own"""
 
 
 class RunFailed(Exception):
@@ -90,7 +98,8 @@ def _plant_option(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wbc", description="Whole-body control by Gauss' principle, as a QP. "
-                                     "Exit codes: 0 done, 1 the run failed, 2 bad input.")
+                                     "Exit codes: 0 done, 1 the run failed (diverged, fell, a tick fell back, "
+                                     "Ctrl-C), 2 bad input.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a stack in closed loop on a simulator and print a summary")
@@ -158,6 +167,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunFailed as exc:
         print(f"wbc {args.command}: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except KeyboardInterrupt:  # Ctrl-C outside a closed loop (a run's own turns into RunFailed, its ticks kept)
+        print(f"wbc {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def _emit(args: argparse.Namespace, data: dict[str, Any], text: list[str]) -> None:
@@ -175,33 +187,83 @@ def _load(args: argparse.Namespace) -> Controller:
 
 
 def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
-    """``--plant``, or the default for the robot; a floating base on pinocchio is refused (it has no floor)."""
+    """``--plant``, or the default for the robot (:func:`wbc.sim.default_plant`); a floating base on pinocchio is
+    refused (it has no floor)."""
+    from wbc.sim import default_plant
+
     name: str | None = getattr(args, "plant", None)
-    if ctrl.robot.floating_base:
-        if name == "pinocchio":
-            raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
-                                     f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
-        return "mujoco"
-    return name or "pinocchio"
+    if ctrl.robot.floating_base and name == "pinocchio":
+        raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
+                                 f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
+    return name or default_plant(ctrl.robot)
+
+
+def _limits_text(ctrl: Controller) -> list[str]:
+    """What ``limits`` does for this controller: the torque bound and the joints whose range and speed are kept."""
+    from wbc.joint_limits import JointLimits
+
+    robot = ctrl.robot
+    torque = ("on: |u| <= the URDF effort limit (" + _span(robot.effort_limit, "N m") + ")" if ctrl.torque_limits
+              else "off (a command past the URDF effort limit is warned of once per run)")
+    lines = [f"  torque limits {torque}"]
+    bounded = JointLimits.of(robot) if ctrl.joint_limits else None
+    if not ctrl.joint_limits:
+        lines.append("  joint limits off (the joints may leave their URDF ranges)")
+    elif bounded is None:
+        lines.append("  joint limits on, but no joint of the URDF has both a range and a velocity limit")
+    else:
+        lines.append(f"  joint limits on: position and velocity of {bounded.v.size} of {robot.nu} joints, as bounds "
+                     f"on each tick's qdd (velocity {_span(bounded.v_max, 'rad/s')}, braking a_max "
+                     f"{_span(bounded.a_max, 'rad/s^2')}; wbc.joint_limits)")
+    return lines
+
+
+def _span(values: np.ndarray[Any, Any], unit: str) -> str:
+    """``10 rad/s^2`` or ``2.6-3.0 rad/s`` of the finite values."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return "none"
+    low, high = float(finite.min()), float(finite.max())
+    return f"{low:.3g} {unit}" if math.isclose(low, high) else f"{low:.3g}-{high:.3g} {unit}"
+
+
+def _joint_space_text(ctrl: Controller) -> str:
+    """The joint-space command and its settings (a vector shown by its size, or as ``rest``)."""
+    command = ctrl.joint_space
+    if command is None:
+        return "  joint space: none (u1 = 0" + (", plus C + G compensation)" if ctrl.compensate else ")")
+    settings = []
+    for key, value in command.to_spec().items():
+        if key == "type":
+            continue
+        if isinstance(value, list):
+            rest = np.asarray(value, dtype=float)
+            q_rest = ctrl.robot.q_rest
+            value = "rest" if rest.shape == q_rest.shape and np.allclose(rest, q_rest) else f"{rest.size} numbers"
+        settings.append(f"{key} {value:g}" if isinstance(value, float) else f"{key} {value}")
+    text = ", ".join(settings)
+    return (f"  joint space: {command.type_name}{f' ({text})' if text else ''} on the {ctrl.robot.nu} actuated joints"
+            f"{', with C + G compensation' if ctrl.compensate else ''}")
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
     ctrl = config.load_stack(args.stack)
     levels = sorted({e.level for e in ctrl.entries})
     robot = ctrl.robot
-    print(f"ok: {args.stack}: robot {robot.name} ({robot.nv} DOF, {'floating' if robot.floating_base else 'fixed'} "
-          f"base), metric {ctrl.metric.name}, solver {ctrl.solver}, cascade {ctrl.cascade}, {ctrl.rate:g} Hz, "
-          f"torque limits {'on' if ctrl.torque_limits else 'off'}, {len(levels)} level(s), {len(ctrl.entries)} task(s)")
-    command = ctrl.joint_space
-    space = "none (u1 = 0)" if command is None else command.type_name
-    print(f"  joint space: {space}{', with C + G compensation' if ctrl.compensate else ''}")
+    base = (f"floating base: {robot.nv} DOF = 6 of the base + {robot.nu} joints" if robot.floating_base
+            else f"fixed base, {robot.nv} DOF")
+    print(f"ok: {args.stack}: robot {robot.name} ({base}), metric {ctrl.metric.name}, "
+          f"solver {ctrl.solver}, cascade {ctrl.cascade}, {ctrl.rate:g} Hz, {len(levels)} level(s), "
+          f"{len(ctrl.entries)} task(s)")
+    print("\n".join(_limits_text(ctrl)))
+    print(_joint_space_text(ctrl))
     for name, contact in ctrl.contacts.items():
         print(f"  contact {name}: {contact.type_name} on {contact.frame}, mu {contact.mu:g}, "
               f"f_z in [{contact.f_min:g}, {contact.f_max:g}] N")
     for entry in ctrl.entries:
         state = "" if entry.enabled else " (disabled)"
         rows = getattr(entry.task, "dim", None)
-        size = f"{rows} rows, " if rows is not None else ""
+        size = f"{rows} row{'' if rows == 1 else 's'}, " if rows is not None else ""
         print(f"  level {levels.index(entry.level)}: {entry.name} ({entry.task.type_name}, {size}"
               f"weight {entry.weight:g}){state}")
     return EXIT_OK
@@ -243,53 +305,80 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         text.append(title + ":")
         for name, cls in registry.items():
             unit = getattr(cls, "unit", "")
-            text.append(f"  {name:<20} {cls.summary}" + (f" (error in {unit})" if unit else ""))
+            text.append(f"  {name:<20} {cls.__name__}: {cls.summary}" + (f" (error in {unit})" if unit else ""))
             text.append(f"  {'':<20}   {_parameters_text(cls.parameters)}")
+        if registry is TRAJECTORIES:
+            data["rotation targets"] = ROTATION_TARGETS
+            text.append(f"  {'(rotations)':<20} ConstantRotation: {ROTATION_TARGETS}")
     data["stacks"] = config.shipped_stacks()
     text += ["shipped stacks (wbc run NAME):", "  " + ", ".join(config.shipped_stacks())]
     _emit(args, data, text)
     return EXIT_OK
 
 
-def _run(ctrl: Controller, plant_name: str, duration: float, log: Path | None, progress: bool,
-         **options: Any) -> tuple[Any, str | None]:
-    """A closed loop of ``ctrl`` on a fresh plant: the record and, for a run that ended early,
-    why (its record is then the ticks done). It starts at ``q_rest``, a floating base on its feet."""
+class Run(NamedTuple):
+    """A closed loop as the commands see it: its record, why it ended early (None: it ran to the end), and the
+    warnings it gave (:class:`~wbc.errors.EffortLimitWarning`), one line each."""
+
+    record: Any
+    failure: str | None
+    warnings: list[str]
+    ended: str | None = None
+    """a run that ended early: why and when, in a few words (``diverged at t = 0.3 s``)"""
+
+
+def _run(ctrl: Controller, plant_name: str, duration: float, log: Path | None, progress: bool, **options: Any) -> Run:
+    """A closed loop of ``ctrl`` on a fresh plant, from ``q_rest`` (a floating base on its feet). A run that ends
+    early (diverged, fell, Ctrl-C) keeps the ticks done: its record, saved to ``log``."""
     from wbc.sim import RunFailure, make_plant, run_closed_loop
 
     plant = make_plant(plant_name, ctrl.robot, dt=1.0 / ctrl.rate)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FallbackWarning)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("ignore", FallbackWarning)  # counted in the statuses instead
+        warnings.simplefilter("always", EffortLimitWarning)
+        ended = None
         try:
-            return run_closed_loop(ctrl, plant, duration, ctrl.robot.standing_start(), progress=progress, log_path=log,
-                                   **options), None
+            record, failure = run_closed_loop(ctrl, plant, duration, ctrl.robot.standing_start(), progress=progress,
+                                              log_path=log, **options), None
         except RunFailure as exc:
-            return exc.record, str(exc)
+            record, failure, ended = exc.record, str(exc), f"ended early: {exc.reason.value} at t = {exc.t:.4g} s"
+    notes = [str(w.message).removeprefix("wbc: ") for w in caught if issubclass(w.category, EffortLimitWarning)]
+    for w in caught:  # anything else, as Python would have shown it
+        if not issubclass(w.category, EffortLimitWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return Run(record, failure, notes, ended)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     ctrl = _load(args)
     plant = _plant_name(args, ctrl)
-    meta = {"stack": str(args.stack)}
-    record, failure = _run(ctrl, plant, args.duration, args.log, not args.json, meta=meta)
+    meta = {"stack": str(args.stack), "plant": plant}
+    record, failure, notes, ended = _run(ctrl, plant, args.duration, args.log, not args.json, meta=meta)
     summary: dict[str, Any] = record.figures()
-    summary["plant"], summary["failure"] = plant, failure
+    summary.update(plant=plant, metric=ctrl.metric.name, cascade=ctrl.cascade, solver=ctrl.solver, rate=ctrl.rate,
+                   failure=failure, warnings=notes)
     if args.plot and len(record):
         from wbc.plots import plot_record
 
-        plot_record(record, args.plot, ctrl.robot)
+        plot_record(record, args.plot, ctrl.robot, note=ended)
     text = [f"{args.stack} on {plant}: {summary['ticks']} ticks, {summary['ticks'] / ctrl.rate:g} s of "
-            f"{args.duration:g} s (metric {ctrl.metric.name}, cascade {ctrl.cascade}, solver {ctrl.solver})"]
+            f"{args.duration:g} s (metric {ctrl.metric.name}, cascade {ctrl.cascade}, solver {ctrl.solver}, "
+            f"{ctrl.rate:g} Hz)"]
     for name, rms in summary["rms_error"].items():
         unit = record.units.get(name, "")
         text.append(f"  {name:<24} RMS error " + ("n/a (never measured: disabled, or its contact was never in force)"
                                                   if rms is None else f"{rms:.4g} {unit}"))
+    if summary["ticks"] and summary["torque_peak"] is not None:
+        joint = summary["torque_peak_joint"]
+        limit = float(ctrl.robot.effort_limit[record.joint_names.index(joint)])
+        past = f", past its effort limit {limit:.4g} N m" if summary["torque_peak"] > limit else ""
+        text.append(f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {joint}{past})")
     if summary["ticks"]:
-        text += [f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {summary['torque_peak_joint']})",
-                 f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
+        text += [f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
                  "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
     if summary["status"].get(TickStatus.LEAST_SQUARES.value):
         text.append("  " + LEAST_SQUARES_NOTE)
+    text += [f"  warning: {note}" for note in notes]
     if args.plot and len(record):
         text.append(f"  plot: {args.plot}")
     if args.html and len(record):
@@ -313,7 +402,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     rounds = []
     for _ in range(args.rounds):
         ctrl = _load(args)
-        record, failure = _run(ctrl, _plant_name(args, ctrl), (200 + args.ticks) / ctrl.rate, None, False)
+        record, failure, *_ = _run(ctrl, _plant_name(args, ctrl), (200 + args.ticks) / ctrl.rate, None, False)
         if failure:
             raise RunFailed(f"the benchmark's closed loop ended early: {failure}")
         us = record.tick_us[200:]
@@ -332,37 +421,55 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _breaks_a_bound(problem: Any, cascade: str) -> bool:
+    """The closed form of the tick's hierarchy breaks one of its inequalities (torque, joint or contact limits)
+    by more than :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|``: the QP had to differ from it."""
+    from wbc.oracle import hierarchy_closed_form
+
+    h = problem.hierarchy
+    if h.inequality is None:
+        return False
+    eq = None if h.equality is None else (h.equality.E, h.equality.e)
+    x = hierarchy_closed_form(h.cost, h.reference, eq, h.levels, cascade)
+    C, lo, hi = h.inequality
+    slack = FEASIBILITY * (1.0 + np.linalg.norm(C, axis=1) * float(np.linalg.norm(x)))
+    cx = C @ x
+    return bool(np.any(cx < lo - slack) or np.any(cx > hi + slack))
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Closed loop on the QP; at every tick also the oracle, on the same state."""
+    """Closed loop on the QP; at every tick also the oracle, on the same state. The ticks where the closed form
+    breaks a bound of the tick (which it cannot express) are counted apart: there the QP must differ."""
     from wbc.sim import Tick
 
     ctrl = _load(args)
     if ctrl.solver == "oracle":
         raise RunFailed("the stack's solver is already 'oracle'; set a QP solver to compare")
-    robot = ctrl.robot
-    worst = {"gap": 0.0, "t": 0.0, "limited": 0}
+    gaps: dict[str, list[float]] = {"free": [0.0, 0.0, 0], "bound": [0.0, 0.0, 0]}  # largest gap, its t, ticks
 
     def against_oracle(tick: Tick) -> None:
+        if tick.result.status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
+            return
         u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t)
-        if tick.result.status is TickStatus.FALLBACK:
-            return
-        if ctrl.torque_limits and np.any(np.abs(u_ref) > robot.effort_limit):
-            worst["limited"] += 1  # the oracle cannot honour the limits: not a like-for-like tick
-            return
         gap = float(np.max(np.abs(u - u_ref)) / max(1.0, float(np.max(np.abs(u_ref)))))
-        if gap > worst["gap"]:
-            worst["gap"], worst["t"] = gap, tick.t
+        kind = gaps["bound" if _breaks_a_bound(tick.problem, ctrl.cascade) else "free"]
+        kind[2] += 1
+        if gap > kind[0]:
+            kind[0], kind[1] = gap, tick.t
 
-    record, failure = _run(ctrl, _plant_name(args, ctrl), args.duration, None, False, observers=[against_oracle])
+    record, failure, *_ = _run(ctrl, _plant_name(args, ctrl), args.duration, None, False, observers=[against_oracle])
     if failure:
         raise RunFailed(failure)
-    steps, limited = len(record), int(worst["limited"])
-    data_out = {"stack": args.stack, "ticks": steps, "max_relative_gap": worst["gap"], "at_t": worst["t"],
-                "ticks_with_active_limits": limited}
-    _emit(args, data_out, [
-        f"{args.stack}: {ctrl.solver} vs oracle over {steps} ticks: largest |u_qp - u_oracle| / max(1, |u_oracle|) = "
-        f"{worst['gap']:.3e} at t = {worst['t']:.3f} s" + (f" ({limited} ticks with active torque limits left out)"
-                                                            if limited else "")])
+    (gap, at, free), (bound_gap, bound_at, bound) = gaps["free"], gaps["bound"]
+    data_out = {"stack": args.stack, "ticks": len(record), "max_relative_gap": gap, "at_t": at,
+                "ticks_compared": int(free), "ticks_with_active_limits": int(bound),
+                "max_relative_gap_at_limits": bound_gap if bound else None}
+    text = [f"{args.stack}: {ctrl.solver} vs oracle over {int(free)} of {len(record)} ticks: largest "
+            f"|u_qp - u_oracle| / max(1, |u_oracle|) = {gap:.3e} at t = {at:.3f} s"]
+    if bound:
+        text.append(f"  {int(bound)} tick(s) left out, where the closed form breaks a torque, joint or contact limit "
+                    f"that the QP keeps (largest gap there {bound_gap:.3e}, at t = {bound_at:.3f} s)")
+    _emit(args, data_out, text)
     return EXIT_OK
 
 

@@ -69,7 +69,8 @@ TOP_PARAMETERS = (
     Param("rate", "number > 0", "Hz", 1000.0),
     Param("joint_space", "mapping with a joint_space type", "", "none (u1 = 0)"),
     Param("limits", "{torque: bool, joints: bool}", "",
-          "on (off with solver 'oracle'; torque: where the URDF has effort limits)"),
+          "both on (torque where the URDF has effort limits, joints where it has ranges and velocity limits; "
+          "both off with solver 'oracle')"),
     Param("contacts", "list of contacts (floating base)", "", []),
     Param("stack", "list of levels, highest priority first; each a list of tasks"),
 )

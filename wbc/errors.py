@@ -97,6 +97,11 @@ class FallbackWarning(UserWarning):
     """A tick could not be solved and the documented fallback command was returned."""
 
 
+class EffortLimitWarning(UserWarning):
+    """A closed loop with torque limits off commanded a joint past its URDF effort limit (once per run:
+    :func:`wbc.sim.run_closed_loop`); ``torque_limits=True`` (a stack file's default) keeps ``|u|`` within it."""
+
+
 class ContactGoneWarning(UserWarning):
     """A contact left the controller while contact-force tasks act on it: they are left out of the
     solve (kept in the stack) until a contact of that name is added again."""

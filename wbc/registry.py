@@ -121,8 +121,9 @@ class Registry:
         return list(self._classes.items())
 
     def describe(self) -> list[dict[str, Any]]:
-        """Every type with its summary and parameters (name, kind, unit, default), for ``wbc tasks``."""
-        return [{"type": name, "summary": cls.summary,
+        """Every type with its Python class (and module), summary and parameters (name, kind, unit, default),
+        for ``wbc tasks``."""
+        return [{"type": name, "class": cls.__name__, "module": cls.__module__, "summary": cls.summary,
                  "parameters": [{"name": p.name, "kind": p.kind, "unit": p.unit,
                                  "default": None if p.required else p.default, "required": p.required}
                                 for p in cls.parameters]}

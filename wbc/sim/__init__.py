@@ -31,6 +31,12 @@ if TYPE_CHECKING:
 PLANT_NAMES = ("pinocchio", "mujoco")
 
 
+def default_plant(robot: Robot) -> str:
+    """The plant a run of ``robot`` takes unless told otherwise: ``"mujoco"`` for a floating base (it has a floor
+    and contacts; pinocchio's ABA has neither, so a humanoid would free-fall), ``"pinocchio"`` for a fixed one."""
+    return "mujoco" if robot.floating_base else "pinocchio"
+
+
 def make_plant(name: str, robot: Robot, dt: float = 1e-3, **options: Any) -> Plant:
     """The plant called ``name`` (``"pinocchio"`` or ``"mujoco"``) for ``robot`` at period ``dt`` [s].
 
@@ -85,6 +91,7 @@ __all__ = [
     "RunInterrupted",
     "RunStopped",
     "Tick",
+    "default_plant",
     "make_plant",
     "perturbed_model",
     "run_closed_loop",

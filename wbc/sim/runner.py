@@ -10,6 +10,9 @@ clock) it
    (:class:`~wbc.sim.record.Record`);
 4. steps the plant with ``u_k`` and calls the observers, then the stop predicates, with a :class:`Tick`.
 
+With the controller's torque limits off, the first tick that commands a joint past its URDF effort limit
+gives one :class:`~wbc.errors.EffortLimitWarning` (one per run, however many ticks follow).
+
 A run ends early with a :class:`~wbc.sim.failure.RunFailure` that carries the record so far (saved to
 ``log_path`` as well) for one of the reasons of :mod:`wbc.sim.failure`: the plant diverged, the controller
 rejected its state, a floating base fell, a stop predicate said so, or Ctrl-C.
@@ -20,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,11 +32,12 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.controller import Controller, TickProblem, TickResult
-from wbc.errors import ConfigurationError, InvalidState, StateOverflow, check_number
+from wbc.errors import ConfigurationError, EffortLimitWarning, InvalidState, StateOverflow, check_number
 from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged, fell
 from wbc.sim.plant import Array, Plant
 from wbc.sim.progress import Progress, ProgressCallback
-from wbc.sim.record import SAVE_FORMATS, Record
+from wbc.sim.record import SAVE_FORMATS, Record, coordinate_names
+from wbc.tolerances import FEASIBILITY
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,7 @@ def run_closed_loop(
     drop = fall_drop if robot.floating_base else None
     start_height = float(q[2]) if robot.floating_base else math.nan
     report = Progress(progress, n, "wbc.sim")
+    effort = _EffortWatch(controller)
     plant.reset(q, qd)
     perf = time.perf_counter
 
@@ -172,6 +178,7 @@ def run_closed_loop(
             except InvalidState as exc:
                 raise end(Reason.REJECTED, k, t, f"the controller rejected the state: {exc}") from exc
             solved = perf()
+            effort.check(result.u, t)
             _record(record, k, t, q, qd, controller, problem, result)
             record.build_us[k] = (built - begin) * 1e6
             record.solve_us[k] = (solved - built) * 1e6
@@ -197,6 +204,38 @@ def run_closed_loop(
     if log_path is not None:
         record.save(log_path)
     return record
+
+
+class _EffortWatch:
+    """Warns (:class:`~wbc.errors.EffortLimitWarning`) at the first command past a joint's URDF effort limit in a
+    run whose controller has its torque limits off, and never again in that run. Past means beyond the limit by
+    more than :data:`~wbc.tolerances.FEASIBILITY` of ``1 +`` the limit; joints without a finite positive limit
+    are not watched."""
+
+    def __init__(self, controller: Controller) -> None:
+        robot = controller.robot
+        limit = robot.effort_limit
+        watched = np.isfinite(limit) & (limit > 0)
+        self.armed = not controller.torque_limits and bool(np.any(watched))
+        self.joints = coordinate_names(robot).joints if self.armed else ()
+        self.limit = np.where(watched, limit, np.inf)
+        self.margin = self.limit + FEASIBILITY * (1.0 + np.where(watched, limit, 0.0))
+
+    def check(self, u: Array, t: float) -> None:
+        if not self.armed:
+            return
+        past = np.abs(u) > self.margin
+        if not np.any(past):
+            return
+        self.armed = False
+        i = int(np.argmax(np.where(past, np.abs(u) / self.limit, 0.0)))
+        others = int(np.count_nonzero(past)) - 1
+        warnings.warn(f"wbc: at t = {t:.6g} s the command of {self.joints[i]} is {u[i]:.4g} N m, past its URDF "
+                      f"effort limit {self.limit[i]:.4g} N m"
+                      + (f" ({others} other joint(s) past theirs too)" if others else "")
+                      + ", with torque limits off (this run warns once; Controller(torque_limits=True), or "
+                      "'limits: {torque: true}', a stack file's default, keeps |u| within them)",
+                      EffortLimitWarning, stacklevel=3)
 
 
 def _record(record: Record, k: int, t: float, q: Array, qd: Array, controller: Controller, problem: TickProblem,
