@@ -322,6 +322,13 @@ def test_readme_yaml_validates_as_wbc_validate_shows(tmp_path: Path) -> None:
     assert "joint space: rest_posture" in out.stdout
 
 
+def test_readme_yaml_names_every_top_level_key() -> None:
+    """The README's stack file shows every top-level key the loader takes (the optional ones as comments)."""
+    block = readme_block("yaml", "## Stacks in YAML")
+    shown = re.findall(r"^(?:# )?([a-z_]+):", block, re.M)
+    assert shown == list(config.TOP_KEYS)
+
+
 def test_readme_use_block_runs_as_written_and_its_elbow_stops_at_the_limit() -> None:
     """The "Use" block, executed as is; then its closed loop, as the text below it says: the hand reaches its
     target within 3 s, every joint stays in its range, the elbow (target 0.3 rad, out of range) stops near
