@@ -63,14 +63,24 @@ def test_run_on_mujoco() -> None:
 
 
 def test_compare_prints_the_largest_gap() -> None:
-    """panda_eight_M-1 never touches a limit: the QP is the closed form. panda_eight_I drives the wrist into its
-    velocity limit within 10 ms, which the closed form does not know of."""
+    """panda_eight_M-1 never touches a limit: the QP is the closed form at every tick. panda_eight_I drives the
+    wrist into its velocity limit within 10 ms, which the closed form does not know of: those ticks are counted
+    apart, with their (large) gap, and the QP is the closed form at every other tick."""
     out = wbc("compare", "panda_eight_M-1", "--duration", "0.3", "--json")
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout)["max_relative_gap"] < 1e-8
+    free = json.loads(out.stdout)
+    assert free["max_relative_gap"] < 1e-8
+    assert free["ticks_compared"] == 300 and free["ticks_with_active_limits"] == 0
+    assert free["max_relative_gap_at_limits"] is None
     out = wbc("compare", "panda_eight_I", "--duration", "0.3", "--json")
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout)["max_relative_gap"] > 1e-3
+    bound = json.loads(out.stdout)
+    assert bound["ticks_with_active_limits"] > 0
+    assert bound["ticks_compared"] + bound["ticks_with_active_limits"] == bound["ticks"] == 300
+    assert bound["max_relative_gap_at_limits"] > 1e-3
+    assert bound["max_relative_gap"] < 1e-8
+    text = wbc("compare", "panda_eight_I", "--duration", "0.3")
+    assert f"{bound['ticks_with_active_limits']} tick(s) left out" in text.stdout
 
 
 def test_bench_prints_tick_times() -> None:
