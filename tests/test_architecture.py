@@ -175,7 +175,7 @@ def test_a_toy_task_type_works_from_yaml_dump_tasks_and_validate(
     listing = capsys.readouterr().out
     assert "toy_brake" in listing and "joint (joint name, required)" in listing
     assert main(["validate", str(path)]) == 0
-    assert "brake (toy_brake, 1 rows, weight 1)" in capsys.readouterr().out
+    assert "brake (toy_brake, 1 row, weight 1)" in capsys.readouterr().out
     path.write_text(TOY_STACK.replace("kd: 3", "kd: 3, stiffness: 2"))
     assert main(["validate", str(path)]) == 2
     assert "unknown key 'stiffness'; valid keys are 'name', 'type', 'weight', 'enabled', 'joint', 'kd'" in \
