@@ -350,3 +350,38 @@ def test_readme_use_block_runs_as_written_and_its_elbow_stops_at_the_limit() -> 
     assert record.q[-1, 3] < -0.07 and abs(record.q[-1, 3] - (-1.78)) < 0.01
     assert abs(record.q[-1, 1] - hi[1]) < 5e-3
     assert "-1.78 rad" in code and f"{hi[1]:.2f}" in code
+
+
+# -- what a tick's status means --------------------------------------------------------------------------------------
+
+
+def test_solved_means_every_level_met_and_an_active_bound_alone_does_not_make_least_squares() -> None:
+    """The README's definition, under lexicographic, tick by tick in a closed loop with both limits: ``solved``
+    exactly where every level's residual in the command returned is within LEVEL_MET of ``1 + |e|``; ticks of
+    both kinds occur, and some ``solved`` ticks have a torque or joint bound active (it changed no level)."""
+    from wbc.tolerances import LEVEL_MET
+
+    ctrl = wbc.Controller(PANDA, metric="M^-1", solver="daqp", cascade="lexicographic", torque_limits=True,
+                          joint_limits=True)
+    hand = wbc.tasks.FramePosition("panda_hand", kp=400.0, kd=40.0)
+    hand.set_target(wbc.trajectories.Constant(np.array([0.4, 0.0, 0.5])))
+    ctrl.add_task(hand, level=0)
+    ctrl.add_task(wbc.tasks.Posture([-1.5], kp=20, kd=9, joints=["panda_joint4"]), level=1, name="elbow")
+    ctrl.set_joint_space(wbc.tasks.RestPosture(PANDA.q_rest, kp=10.0, kd=6.0), compensate=True)
+    seen: dict[tuple[str, bool], int] = {}
+
+    def check(tick: wbc.sim.Tick) -> None:
+        hierarchy, result = tick.problem.hierarchy, tick.result
+        met = all(np.linalg.norm(level.E @ result.u - level.e) <= LEVEL_MET * (1 + np.linalg.norm(level.e))
+                  for level in hierarchy.levels)
+        assert (result.status is wbc.TickStatus.SOLVED) == met, (tick.k, result.status)
+        assert hierarchy.inequality is not None
+        C, lo, hi = hierarchy.inequality
+        cx = C @ result.u
+        active = bool(np.any((cx - lo <= 1e-9 * (1 + np.abs(lo))) | (hi - cx <= 1e-9 * (1 + np.abs(hi)))))
+        key = (result.status.value, active)
+        seen[key] = seen.get(key, 0) + 1
+
+    run_closed_loop(ctrl, make_plant("pinocchio", PANDA), 0.25, progress=None, observers=[check])
+    assert seen.get(("least_squares", True), 0) > 0 and seen.get(("solved", False), 0) > 0
+    assert seen.get(("solved", True), 0) > 0, seen
