@@ -75,6 +75,22 @@ def test_a_stack_changed_between_ticks_is_solved_as_a_fresh_one() -> None:
         assert a.status is b.status
 
 
+def test_a_contact_switched_between_ticks_is_solved_as_a_fresh_stack() -> None:
+    """Talos standing: remove a sole's contact, then add it back, between ticks (the working sets of the
+    previous ticks are then stale): each tick equals a fresh controller's on the changed stack."""
+    ctrl = wbc.load_stack("talos_stand")
+    q, qd = ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv)
+    for k in range(3):
+        ctrl.solve(q, qd, k * 1e-3)
+    left = ctrl.contacts["left_foot"]
+    for change in (lambda c: c.remove_contact("left_foot"), lambda c: c.add_contact(left, name="left_foot")):
+        change(ctrl)
+        fresh = wbc.load_stack(wbc.dump_stack(ctrl))
+        a, b = ctrl.solve(q, qd, 0.01), fresh.solve(q, qd, 0.01)
+        assert a.status is b.status
+        assert relative_gap(a.u, b.u) <= 1e-9
+
+
 class SlowBackend(DaqpBackend):
     """DAQP that first sleeps ``delay`` seconds (a QP that takes too long)."""
 
@@ -110,10 +126,21 @@ def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves()
     assert elapsed < 0.05 + 0.04, elapsed
     with pytest.warns(wbc.errors.FallbackWarning, match="deadline"):
         slow.tick(q, qd, 0.001)
-    slow.backend = DaqpBackend()
+    slow.backend, slow.deadline = DaqpBackend(), 1.0  # a budget no solve of this QP nears, on a loaded machine too
     after = slow.solve(q, qd, 0.002)
     assert after.status is wbc.TickStatus.LEAST_SQUARES
     assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
+
+
+def test_a_direct_tick_past_its_deadline_is_not_sent() -> None:
+    """The direct path keeps the budget too: with 1 us every tick ends past it and returns the fallback."""
+    ctrl = wbc.load_stack("panda_eight_M-1")
+    q, qd = ctrl.robot.q_rest + 0.1, np.full(7, 0.2)
+    assert ctrl._direct(ctrl.build(q, qd, 0.0)) is not None  # the direct path answers this tick
+    ctrl.deadline = 1e-6
+    result = ctrl.solve(q, qd, 0.0)
+    assert result.status is wbc.TickStatus.DEADLINE and result.message == "the time budget ran out"
+    np.testing.assert_array_equal(result.u, ctrl.fallback_command(ctrl.robot.terms(q, qd)))
 
 
 def test_a_deadline_in_a_stack_file() -> None:
@@ -123,3 +150,19 @@ def test_a_deadline_in_a_stack_file() -> None:
     assert wbc.dump_stack(ctrl)["deadline_us"] == pytest.approx(800)
     with pytest.raises(wbc.StackError, match="deadline_us"):
         wbc.load_stack({"robot": "panda", "deadline_us": -1, "stack": []})
+
+
+def test_a_controller_runs_blas_on_one_thread_unless_told_not_to() -> None:
+    """Building a controller sets the process's BLAS to one thread (wbc.blas); blas_threads=None leaves it."""
+    from wbc.blas import blas_threads, limit_blas_threads
+
+    robot = wbc.load_robot("panda")
+    limit_blas_threads(2)
+    before = blas_threads()
+    assert before  # numpy's and scipy's OpenBLAS are loaded
+    wbc.Controller(robot, blas_threads=None)
+    assert blas_threads() == before
+    wbc.Controller(robot)
+    assert set(blas_threads()) == {1}
+    with pytest.raises(wbc.errors.ConfigurationError, match="blas_threads must be an integer >= 1"):
+        wbc.Controller(robot, blas_threads=0)

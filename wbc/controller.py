@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc import oracle as closed_form
+from wbc.blas import limit_blas_threads
 from wbc.cascade import CASCADE_NAMES, ActiveSets, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
 from wbc.errors import (
@@ -215,9 +216,15 @@ class Controller:
         step at ``dt = 1 / rate``.
     deadline:
         A time budget per tick [s], or None. A tick that would pass it returns the fallback command with
-        status ``deadline`` instead of running on (the cascade checks the clock between its steps, and
-        DAQP is given the time left: a tick ends within about one exact solve of the budget); the
-        count is :attr:`deadline_misses`.
+        status ``deadline`` instead of running on. The clock is read after the build, before a direct
+        answer is returned and between the cascade's steps, and DAQP is given the time left: a tick ends
+        within the budget plus the one step that was running (an exact solve, or the build of the
+        tick's QP matrices) plus the fallback command; ``benchmarks/bench_balance.py --deadline-us``
+        measures it. The count is :attr:`deadline_misses`.
+    blas_threads:
+        The BLAS threads of the process, set when the controller is built (:mod:`wbc.blas`): one by
+        default, as a tick's small matrices only lose time to threads (milliseconds of p99 on a loaded
+        machine); None leaves the process's setting alone.
     tone:
         A muscle robot's tone [N], one number or one per muscle (>= 0): the co-contraction the metric pulls
         the muscle forces toward, projected on the null space of ``D`` (it makes no torque; see
@@ -241,6 +248,7 @@ class Controller:
         rate: float = 1000.0,
         deadline: float | None = None,
         joint_limits: bool = False,
+        blas_threads: int | None = 1,
         tone: npt.ArrayLike | None = None,
     ) -> None:
         check_choice("cascade", cascade, CASCADE_NAMES)
@@ -276,6 +284,8 @@ class Controller:
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
         self.deadline_misses = 0
         """ticks that ran out of their time budget"""
+        if blas_threads is not None:
+            limit_blas_threads(blas_threads)
         self.tone = _check_tone(robot, tone)
         """a muscle robot's tone [N], one per muscle (empty for joint motors)"""
         self.simulation: object | None = None
@@ -351,6 +361,21 @@ class Controller:
             if entry.enabled:
                 frames += [f for f in entry.task.sensed_frames() if f not in frames]
         return tuple(frames)
+
+    def set_weight(self, name: str, weight: float) -> None:
+        """Set the weight (a finite number > 0) of task ``name`` inside its level; a rejected call (unknown
+        task, bad weight) raises and changes nothing."""
+        entry = self._entry(name)
+        entry.weight = check_number(f"the weight of task {name!r}", weight)
+
+    def set_gains(self, name: str, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """Set the gains ``kp`` [1/s^2] and/or ``kd`` [1/s] of task ``name`` (:meth:`StackTask.set_gains`): each a
+        number >= 0 or one per task row, None keeps it. A rejected call (unknown task, a task without that gain,
+        a bad gain) raises and changes neither gain."""
+        task = self._entry(name).task
+        if kp is None and kd is None:
+            raise ConfigurationError(f"set_gains({name!r}): give kp, kd or both")
+        task.set_gains(kp, kd)
 
     @property
     def entries(self) -> list[StackEntry]:
@@ -556,7 +581,9 @@ class Controller:
         if self.deadline is not None:
             deadline = (time.perf_counter() if start is None else start) + self.deadline
         direct: DirectSolution | None = None
-        if self.backend is None:
+        if deadline is not None and time.perf_counter() > deadline:  # the build took the budget already
+            x, status, qp_count, message, residuals = terms.h, TickStatus.DEADLINE, 0, "the time budget ran out", None
+        elif self.backend is None:
             x = self._closed_form(problem)
             status, qp_count, message = TickStatus.SOLVED, 0, ""
             with np.errstate(over="ignore", invalid="ignore"):
@@ -567,6 +594,8 @@ class Controller:
         elif (direct := self._direct(problem)) is not None:
             self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
             x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
+            if deadline is not None and time.perf_counter() > deadline:  # a command late is not sent
+                status, message = TickStatus.DEADLINE, "the time budget ran out"
         else:
             if deadline is not None and isinstance(self.backend, DaqpBackend):
                 self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)

@@ -102,6 +102,11 @@ class FallbackWarning(UserWarning):
     """A tick could not be solved and the documented fallback command was returned."""
 
 
+class EffortLimitWarning(UserWarning):
+    """A closed loop with torque limits off commanded a joint past its URDF effort limit (once per run:
+    :func:`wbc.sim.run_closed_loop`); ``torque_limits=True`` (a stack file's default) keeps ``|u|`` within it."""
+
+
 class ContactGoneWarning(UserWarning):
     """A contact left the controller while contact-force tasks act on it: they are left out of the
     solve (kept in the stack) until a contact of that name is added again."""
@@ -201,3 +206,32 @@ def check_gain(name: str, value: object, size: int) -> npt.NDArray[np.float64]:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ConfigurationError(f"gain {name} must be finite and >= 0, got {arr}")
     return arr
+
+
+class ServiceError(WbcError):
+    """Base class of the control service's errors (:mod:`wbc.service`, ``docs/protocol.md``)."""
+
+
+class ProtocolError(ServiceError, ValueError):
+    """A message to the control service is not valid; ``code`` is the error code of the reply
+    (``bad_message``, ``bad_field``, ``bad_state``, ...: see ``docs/protocol.md``), ``kind`` the
+    name of the library error behind it, if any; ``seq`` and ``request_id`` are the message's own
+    when it carried them."""
+
+    def __init__(self, code: str, message: str, kind: str = "", seq: int | None = None,
+                 request_id: int | None = None) -> None:
+        self.code, self.kind, self.seq, self.request_id = code, kind or type(self).__name__, seq, request_id
+        super().__init__(message)
+
+
+class RemoteError(ServiceError, RuntimeError):
+    """The control service answered a request with an error: ``code`` (see ``docs/protocol.md``),
+    ``kind`` (the server's error class) and the server's message."""
+
+    def __init__(self, code: str, message: str, kind: str = "") -> None:
+        self.code, self.kind = code, kind
+        super().__init__(f"{code}: {message}")
+
+
+class ServiceTimeout(ServiceError, TimeoutError):
+    """The control service did not answer in time."""

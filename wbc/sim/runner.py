@@ -13,6 +13,9 @@ clock) it
    tick status (:class:`~wbc.sim.record.Record`);
 4. steps the plant with ``u_k`` and calls the observers, then the stop predicates, with a :class:`Tick`.
 
+With the controller's torque limits off, the first tick that commands a joint past its URDF effort limit
+gives one :class:`~wbc.errors.EffortLimitWarning` (one per run, however many ticks follow).
+
 A run ends early with a :class:`~wbc.sim.failure.RunFailure` that carries the record so far (saved to
 ``log_path`` as well) for one of the reasons of :mod:`wbc.sim.failure`: the plant diverged, the controller
 rejected its state (a non-finite state, or a force-controlling task started away from its surface), a
@@ -24,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,11 +36,12 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.controller import Controller, TickProblem, TickResult
-from wbc.errors import ConfigurationError, ContactNotMade, InvalidState, StateOverflow, check_number
+from wbc.errors import ConfigurationError, ContactNotMade, EffortLimitWarning, InvalidState, StateOverflow, check_number
 from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged, fell
 from wbc.sim.plant import Array, Plant, SensingPlant
 from wbc.sim.progress import Progress, ProgressCallback
-from wbc.sim.record import SAVE_FORMATS, Record
+from wbc.sim.record import SAVE_FORMATS, Record, coordinate_names
+from wbc.tolerances import FEASIBILITY
 
 
 @dataclass(frozen=True)
@@ -147,6 +152,7 @@ def run_closed_loop(
     drop = fall_drop if robot.floating_base else None
     start_height = float(q[2]) if robot.floating_base else math.nan
     report = Progress(progress, n, "wbc.sim")
+    effort = _EffortWatch(controller)
     plant.reset(q, qd)
     perf = time.perf_counter
 
@@ -178,6 +184,7 @@ def run_closed_loop(
             except (InvalidState, ContactNotMade) as exc:
                 raise end(Reason.REJECTED, k, t, f"the controller rejected the state: {exc}") from exc
             solved = perf()
+            effort.check(result.u, t)
             _record(record, k, t, q, qd, controller, problem, result)
             if f_ext:
                 _record_wrenches(record, k, f_ext)
@@ -222,6 +229,39 @@ def _record_wrenches(record: Record, k: int, f_ext: dict[str, Array]) -> None:
         if column is None:
             column = record.wrenches[frame] = np.full((len(record), 6), math.nan)
         column[k] = wrench
+
+
+class _EffortWatch:
+    """Warns (:class:`~wbc.errors.EffortLimitWarning`) at the first command past a joint's URDF effort limit in a
+    run whose controller has its torque limits off, and never again in that run. Past means beyond the limit by
+    more than :data:`~wbc.tolerances.FEASIBILITY` of ``1 +`` the limit; joints without a finite positive limit
+    are not watched."""
+
+    def __init__(self, controller: Controller) -> None:
+        robot = controller.robot
+        limit = robot.effort_limit
+        watched = np.isfinite(limit) & (limit > 0)
+        # a muscle robot's command is its forces, always within [0, f_max]: nothing to watch
+        self.armed = not controller.torque_limits and robot.muscles is None and bool(np.any(watched))
+        self.joints = coordinate_names(robot).joints if self.armed else ()
+        self.limit = np.where(watched, limit, np.inf)
+        self.margin = self.limit + FEASIBILITY * (1.0 + np.where(watched, limit, 0.0))
+
+    def check(self, u: Array, t: float) -> None:
+        if not self.armed:
+            return
+        past = np.abs(u) > self.margin
+        if not np.any(past):
+            return
+        self.armed = False
+        i = int(np.argmax(np.where(past, np.abs(u) / self.limit, 0.0)))
+        others = int(np.count_nonzero(past)) - 1
+        warnings.warn(f"wbc: at t = {t:.6g} s the command of {self.joints[i]} is {u[i]:.4g} N m, past its URDF "
+                      f"effort limit {self.limit[i]:.4g} N m"
+                      + (f" ({others} other joint(s) past theirs too)" if others else "")
+                      + ", with torque limits off (this run warns once; Controller(torque_limits=True), or "
+                      "'limits: {torque: true}', a stack file's default, keeps |u| within them)",
+                      EffortLimitWarning, stacklevel=3)
 
 
 def _record(record: Record, k: int, t: float, q: Array, qd: Array, controller: Controller, problem: TickProblem,

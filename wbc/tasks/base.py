@@ -121,6 +121,16 @@ class StackTask(ABC):
         """Build the task from its YAML mapping (see :mod:`wbc.registry`)."""
         raise ConfigurationError(f"task {cls.__name__} has no stack-file form")
 
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        """Retarget the task from the ``target`` key of ``node``, in the form its YAML mapping gives it (the one
+        :meth:`from_spec` reads: ``initial`` is the task's value at ``q_rest``). A target that is not valid raises
+        (:class:`~wbc.spec.SpecError` naming the key) and leaves the task's own."""
+        raise ConfigurationError(f"task {type(self).__name__} has no target of a stack-file form")
+
+    def set_gains(self, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """Change the task's gains ``kp`` [1/s^2] and ``kd`` [1/s] (None keeps one); a task without gains raises."""
+        raise ConfigurationError(f"task {type(self).__name__} has no gains")
+
     def to_spec(self) -> dict[str, object]:
         """The YAML mapping :meth:`from_spec` reads back (``type`` included)."""
         raise ConfigurationError(f"task {type(self).__name__} has no stack-file form")
@@ -131,6 +141,8 @@ class Task(StackTask):
 
     #: number of rows of ``A``
     dim: int
+    #: the gains the task's attractor uses (the ones :meth:`set_gains` changes)
+    gains: ClassVar[tuple[str, ...]] = ("kp", "kd")
 
     def __init__(self, kp: npt.ArrayLike, kd: npt.ArrayLike, dim: int) -> None:
         self.dim = dim
@@ -157,6 +169,17 @@ class Task(StackTask):
     @abstractmethod
     def error(self, terms: Terms, t: float) -> Array:
         """The task error ``x_d(t) - x`` (on the task's manifold), shape ``(dim,)``, in task units."""
+
+    def set_gains(self, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """``kp`` [1/s^2] and ``kd`` [1/s], each a number >= 0 or one per row (None keeps it); both are checked
+        before either changes, and a gain the task does not use (:attr:`gains`) is refused."""
+        unused = [name for name, gain in (("kp", kp), ("kd", kd)) if gain is not None and name not in self.gains]
+        if unused:
+            raise ConfigurationError(f"{type(self).__name__} has no gain {unused[0]}; its gains: "
+                                     f"{', '.join(self.gains)}")
+        new_kp = self.kp if kp is None else check_gain("kp", kp, self.dim)
+        new_kd = self.kd if kd is None else check_gain("kd", kd, self.dim)
+        self.kp, self.kd = new_kp, new_kd
 
     def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array) -> Array:
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""

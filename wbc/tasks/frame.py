@@ -57,9 +57,9 @@ def pose_target(target: PoseTarget) -> tuple[Trajectory, ConstantRotation]:
     return trajectory, orientation
 
 
-def read_pose_target(node: Node, context: BuildContext) -> tuple[Trajectory, ConstantRotation]:
-    """A task's ``target: {position, rotation}`` (each ``initial`` by default: the frame's pose at ``q_rest``)."""
-    placement = _placement(node, context)
+def read_pose_target(node: Node, placement: pin.SE3) -> tuple[Trajectory, ConstantRotation]:
+    """A task's ``target: {position, rotation}`` (each ``initial`` by default: ``placement``, the frame's pose at
+    ``q_rest``)."""
     target = node.child("target", ("position", "rotation"), {"position": "initial", "rotation": "initial"})
     return (read_target(target, "position", TargetContext(3, np.array(placement.translation))),
             read_rotation(target, "rotation", np.array(placement.rotation)))
@@ -90,10 +90,9 @@ class FrameTask(Task):
     def _no_target(self) -> TaskError:
         return TaskError(f"{type(self).__name__}({self.frame!r}) has no target; call set_target first")
 
-
-def _placement(node: Node, context: BuildContext) -> pin.SE3:
-    """The placement of the node's ``frame`` at ``q_rest`` (its ``initial`` target)."""
-    return context.initial.frame_placement(context.robot.frame_id(node.string("frame", required=True)))
+    def _initial(self, context: BuildContext) -> pin.SE3:
+        """The frame's placement at ``q_rest`` (its ``initial`` target)."""
+        return context.initial.frame_placement(context.robot.frame_id(self.frame))
 
 
 @TASKS.register
@@ -127,10 +126,13 @@ class FramePosition(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FramePosition:
-        placement = _placement(node, context)
         task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
-        task.set_target(read_target(node, "target", TargetContext(3, np.array(placement.translation))))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        initial = np.array(self._initial(context).translation)
+        self.set_target(read_target(node, "target", TargetContext(3, initial)))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
@@ -191,10 +193,12 @@ class FrameOrientation(FrameTask):
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
-        placement = _placement(node, context)
         task = cls(node.string("frame"), node.gain("kp", 3), node.gain("kd", 3))
-        task.set_target(read_rotation(node, "target", np.array(placement.rotation)))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        self.set_target(read_rotation(node, "target", np.array(self._initial(context).rotation)))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),
@@ -260,8 +264,12 @@ class FramePose(FrameTask):
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FramePose:
         task = cls(node.string("frame", required=True), node.gain("kp", 6), node.gain("kd", 6))
-        task.set_target(read_pose_target(node, context))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        position, rotation = read_pose_target(node, self._initial(context))
+        self.set_target((position, rotation.rotation))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "kp": gain_spec(self.kp), "kd": gain_spec(self.kd),

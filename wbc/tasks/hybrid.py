@@ -193,8 +193,12 @@ class HybridForce(StackTask):
                    node.number("kd_normal", 10.0, nonnegative=True),
                    node.number("force_gain", 0.0, nonnegative=True), node.number("max_distance", 0.01, positive=True),
                    node.boolean("reaction", True))
-        task.set_target(read_target(node, "target", TargetContext(3, initial)))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        initial = np.array(context.initial.frame_placement(context.robot.frame_id(self.frame)).translation)
+        self.set_target(read_target(node, "target", TargetContext(3, initial)))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "surface": self.surface.to_spec(), "force": self.force,

@@ -184,8 +184,12 @@ class Impedance(StackTask):
             except (ShapeError, ConfigurationError) as exc:
                 raise node.error(key, f"{exc} (given: {kind_text(raw)})") from None
         task = cls(node.string("frame", required=True), *matrices)
-        task.set_target(read_pose_target(node, context))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        placement = context.initial.frame_placement(context.robot.frame_id(self.frame))
+        self.set_target(read_pose_target(node, placement))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "frame": self.frame, "mass": matrix_spec(self.mass),

@@ -25,6 +25,7 @@ class AngularMomentum(Task):
     type_name = "angular_momentum"
     summary = "the angular momentum about the CoM follows a target (first order; default zero)"
     unit = "kg m^2/s"
+    gains = ("kd",)
     parameters = (Param("kd", "gain, 1 or 3 numbers", "1/s"),
                   Param("target", "trajectory, 3D (its velocity is the rate)", "kg m^2/s", [0.0, 0.0, 0.0]))
 
@@ -39,9 +40,11 @@ class AngularMomentum(Task):
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> AngularMomentum:
         task = cls(node.gain("kd", 3))
-        if node.has("target"):
-            task.set_target(read_target(node, "target", TargetContext(3, np.zeros(3))))
+        task.set_target_from_spec(node, context)
         return task
+
+    def set_target_from_spec(self, node: Node, context: BuildContext) -> None:
+        self.set_target(read_target(node, "target", TargetContext(3, np.zeros(3))))
 
     def to_spec(self) -> dict[str, object]:
         return {"type": self.type_name, "kd": gain_spec(self.kd), "target": target_spec(self.target)}
