@@ -296,7 +296,8 @@ def test_readme_wbc_commands_parse_and_name_shipped_stacks() -> None:
     README itself writes; ``--plant pinocchio`` is never shown on a floating-base stack."""
     parser = cli.build_parser()
     stacks = set(config.shipped_stacks())
-    shown = [line.split("#")[0].strip() for line in README.splitlines() if line.startswith("wbc ")]
+    joined = README.replace("\\\n", " ")  # a command continued on the next line, as the shell reads it
+    shown = [line.split("#")[0].strip() for line in joined.splitlines() if line.startswith("wbc ")]
     assert len(shown) >= 15
     for line in shown:
         for command in line.split(" ; "):
