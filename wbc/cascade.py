@@ -206,10 +206,10 @@ class _Run:
         C, lo, hi = h.inequality
         CB, cx = C @ reduction.B, C @ reduction.x0
         lo, hi = lo - cx, hi - cx
-        z, working = self._start(reduction, rows, CB, lo, hi, slot)
+        z, working, exact = self._start(reduction, rows, CB, lo, hi, slot)
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
-            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time)
+            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time, exact)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         self.memory.rows[slot] = polished.working
@@ -222,17 +222,18 @@ class _Run:
         return x
 
     def _start(self, reduction: Reduction, rows: list[Rows], C: Array, lo: Array, hi: Array,
-               slot: str) -> tuple[Array, Sides]:
-        """A feasible point and working set to start the active-set steps from: the exact answer with the
-        previous tick's working set held, where it is feasible (no QP at all); else the QP backend's answer
-        to the step's levels weighted ``1, 1e-3, 1e-6, ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``,
-        with the rows at a bound there. Either is a guess only: the steps prove or correct it."""
+               slot: str) -> tuple[Array, Sides, bool]:
+        """A feasible point and working set to start the active-set steps from, and whether the point is the
+        exact answer with that set held: the exact answer with the previous tick's working set held, where it is
+        feasible (no QP at all); else the QP backend's answer to the step's levels weighted ``1, 1e-3, 1e-6,
+        ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``, with the rows at a bound there. Either is a guess
+        only: the steps prove or correct it."""
         previous = self.memory.rows.get(slot)
         if previous is not None and previous.shape == lo.shape:
             try:
                 again = solve_equalities(reduction, rows, "lexicographic", held_rows(C, lo, hi, previous))
                 if _within((C, lo, hi), again.z):
-                    return again.z, previous.copy()
+                    return again.z, previous.copy(), True
             except Inconsistent:
                 pass
         if self.backend is None:
@@ -251,7 +252,7 @@ class _Run:
         self.qp_count += 1
         if not solution.found:
             raise _Failed(f"{slot}: {self.backend.name} returned {solution.status}")
-        return solution.x, at_bounds(C, lo, hi, solution.x)
+        return solution.x, at_bounds(C, lo, hi, solution.x), False
 
     def _note_met(self, levels: list[Level], residuals: Array) -> None:
         with np.errstate(over="ignore", invalid="ignore"):

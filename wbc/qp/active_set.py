@@ -161,10 +161,14 @@ def _complement(N: Array) -> Array:
 
 
 def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
-           working: Sides, max_steps: int, check_time: Callable[[], None]) -> Polished:
+           working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
-    independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them."""
-    working = independent(C, working)
+    independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them.
+    ``exact``: ``z`` is already that solve's answer with ``working`` held (the first step then reads the
+    multipliers at once, unless dependent rows had to leave ``working``)."""
+    kept = independent(C, working)
+    exact = exact and bool(np.array_equal(kept, working))
+    working = kept
     stages = [reduction.rows(E, e) for E, e in levels]
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
     F, f = np.zeros((0, z.size)), np.zeros(0)
@@ -172,9 +176,12 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
     settled = np.zeros(working.size, dtype=bool)
     for solves in range(1, max_steps + 1):
         check_time()
-        H, h = held_rows(C, lo, hi, working)
-        hard = np.vstack([H, F]), np.concatenate([h, f])
-        z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
+        if exact and solves == 1:
+            z_w = z
+        else:
+            H, h = held_rows(C, lo, hi, working)
+            hard = np.vstack([H, F]), np.concatenate([h, f])
+            z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
         step = z_w - z
         alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
         moved = alpha * float(np.linalg.norm(step)) > PINV_RCOND * (1.0 + float(np.linalg.norm(z)))
