@@ -87,7 +87,8 @@ def test_gains_through_the_task_interface_on_every_shipped_task_type() -> None:
     """``set_gains`` asks the task (StackTask.set_gains): motion tasks take the gains their attractor uses,
     a force task has none, and a refused call leaves both gains as they were."""
     seen = set()
-    for stack in ("panda_three_levels", "panda_joint_trajectory", "talos_balance_M-1", "g1_balance", "talos_stand"):
+    for stack in ("panda_three_levels", "panda_joint_trajectory", "talos_balance_M-1", "g1_balance", "talos_stand",
+                  "panda_wipe", "panda_impedance_M-1"):
         ctrl = wbc.load_stack(stack)
         if stack == "talos_stand":
             ctrl.add_task(AngularMomentum(kd=5.0), level=1, name="spin")
@@ -98,7 +99,11 @@ def test_gains_through_the_task_interface_on_every_shipped_task_type() -> None:
                 with pytest.raises(ConfigurationError, match="ContactForce has no gains"):
                     ctrl.set_gains(name, kp=1.0)
                 continue
-            kp0, kd0 = task.kp.copy(), task.kd.copy()
+            if task.type_name == "impedance":  # its law is M_d, D_d, P_d: set_impedance
+                with pytest.raises(ConfigurationError, match="Impedance has no gains kp, kd"):
+                    ctrl.set_gains(name, kp=1.0)
+                continue
+            kp0, kd0 = np.copy(task.kp), np.copy(task.kd)  # hybrid_force's are numbers
             with pytest.raises(ConfigurationError, match="gain kd must be finite and >= 0"):
                 ctrl.set_gains(name, kd=-1.0)
             if "kp" in task.gains:

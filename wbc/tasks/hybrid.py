@@ -33,7 +33,7 @@ from typing import ClassVar
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ContactNotMade, TaskError, check_number
+from wbc.errors import ContactNotMade, TaskError, check_gain, check_number
 from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -65,6 +65,8 @@ class HybridForce(StackTask):
         Param("reaction", "true: the model expects the surface's reaction; false: eq. 42 as printed", "", True),
     )
     dim = 3
+    #: the gains :meth:`set_gains` changes (along the surface)
+    gains: ClassVar[tuple[str, ...]] = ("kp", "kd")
 
     def __init__(self, frame: str, surface: Surface, force: float, kp: float, kd: float, kp_normal: float = 0.0,
                  kd_normal: float = 10.0, force_gain: float = 0.0, max_distance: float = 0.01,
@@ -91,6 +93,13 @@ class HybridForce(StackTask):
         if trajectory.dim != 3:
             raise TaskError(f"hybrid_force: the target must be a 3D position, got {trajectory.dim} values")
         self.target = trajectory
+
+    def set_gains(self, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """The gains along the surface, ``kp`` [1/s^2] and ``kd`` [1/s], each a number >= 0 (None keeps it); both
+        are checked before either changes. The normal ones are :attr:`kp_normal` and :attr:`kd_normal`."""
+        new_kp = self.kp if kp is None else float(check_gain("kp", kp, 1)[0])
+        new_kd = self.kd if kd is None else float(check_gain("kd", kd, 1)[0])
+        self.kp, self.kd = new_kp, new_kd
 
     def set_force(self, force: float) -> None:
         """A new force [N] to press into the surface (>= 0)."""

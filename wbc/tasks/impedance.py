@@ -123,6 +123,11 @@ class Impedance(StackTask):
             self.mass if mass is None else mass, self.damping if damping is None else damping,
             self.stiffness if stiffness is None else stiffness)
 
+    def set_gains(self, kp: npt.ArrayLike | None = None, kd: npt.ArrayLike | None = None) -> None:
+        """An impedance has no gains ``kp``, ``kd``: its law is ``M_d``, ``D_d``, ``P_d`` (:meth:`set_impedance`)."""
+        raise ConfigurationError("Impedance has no gains kp, kd: its law is the mass M_d, damping D_d and stiffness "
+                                 "P_d; change them with set_impedance(mass, damping, stiffness)")
+
     def set_target(self, target: PoseTarget) -> None:
         """The equilibrium pose ``x_d``: a ``pin.SE3``, a 4x4 matrix, or ``(position trajectory or vector, 3x3
         rotation)``; checked before it changes."""
