@@ -499,7 +499,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     text = [f"{args.stack}: {ctrl.solver} vs oracle over {int(free)} of {len(record)} ticks: largest "
             f"|u_qp - u_oracle| / max(1, |u_oracle|) = {gap:.3e} at t = {at:.3f} s"]
     if bound:
-        text.append(f"  {int(bound)} tick(s) left out, where the closed form breaks a torque, joint or contact limit "
+        limits = ("a muscle's 0 <= f <= f_max or a joint limit" if ctrl.robot.muscles is not None
+                  else "a torque, joint or contact limit")
+        text.append(f"  {int(bound)} tick(s) left out, where the closed form breaks {limits} "
                     f"that the QP keeps (largest gap there {bound_gap:.3e}, at t = {bound_at:.3f} s)")
     _emit(args, data_out, text)
     return EXIT_OK
