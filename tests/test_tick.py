@@ -18,7 +18,9 @@ from wbc.qp.direct import solve_direct
 from wbc.qp.problem import QPProblem, QPSolution
 
 REFERENCE = Path(__file__).parent / "reference"
-FIXED = [name for name in shipped_stacks() if not wbc.load_stack(name).robot.floating_base]
+FIXED = [name for name in shipped_stacks()
+         if not (robot := wbc.load_stack(name).robot).floating_base and robot.muscles is None]
+"""fixed-base stacks on joint motors (a muscle robot's tick is over its muscle forces: never the direct solve)"""
 
 
 def relative_gap(a: np.ndarray, b: np.ndarray) -> float:
@@ -44,8 +46,8 @@ def test_the_direct_solve_is_the_cascade(name: str) -> None:
             assert relative_gap(answered.u, general.x) <= 1e-10, (name, t[k])
             continue
         terms = problem.terms
-        unbounded = solve_direct(terms.M, terms.h, problem.u1, problem.task_levels, ctrl.metric.factor(terms),
-                                 ctrl.metric.name, ctrl.cascade)
+        unbounded = solve_direct(terms.M, -problem.model_force, problem.u1, problem.task_levels,
+                                 ctrl.metric.factor(terms), ctrl.metric.name, ctrl.cascade)
         assert unbounded is not None, (name, t[k])  # the shipped stacks are all of full rank
         assert relative_gap(unbounded.u, general.x) > 1e-8, (name, t[k])
     assert answered_ticks > 0

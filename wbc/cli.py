@@ -27,8 +27,9 @@ from wbc.controller import Controller, TickStatus
 from wbc.errors import EffortLimitWarning, FallbackWarning, UnknownChoiceError, WbcError
 from wbc.metrics import METRIC_NAMES
 from wbc.qp.backends import SOLVER_NAMES, check_solver
-from wbc.registry import CONTACTS, JOINT_SPACES, TASKS, TRAJECTORIES, Param, Registry
+from wbc.registry import CONTACTS, JOINT_SPACES, SURFACES, TASKS, TRAJECTORIES, Param, Registry
 from wbc.robots import load_robot, shipped_robots
+from wbc.sim.setup import Simulation
 from wbc.tolerances import FEASIBILITY
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -195,16 +196,19 @@ def _load(args: argparse.Namespace) -> Controller:
     return config.load_stack(args.stack, overrides=overrides)
 
 
-def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
-    """``--plant``, or the default for the robot (:func:`wbc.sim.default_plant`); a floating base on pinocchio is
-    refused (it has no floor)."""
-    from wbc.sim import default_plant
+def _simulation(ctrl: Controller) -> Simulation:
+    """The stack file's ``simulation`` key (the defaults when it has none)."""
+    return ctrl.simulation if isinstance(ctrl.simulation, Simulation) else Simulation()
 
+
+def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
+    """``--plant``, or the stack file's plant (its ``simulation`` key), or the default for the robot
+    (:func:`wbc.sim.default_plant`); a floating base on pinocchio is refused (it has no floor)."""
     name: str | None = getattr(args, "plant", None)
     if ctrl.robot.floating_base and name == "pinocchio":
         raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
                                  f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
-    return name or default_plant(ctrl.robot)
+    return _simulation(ctrl).plant_name(ctrl.robot, name)
 
 
 def _limits_text(ctrl: Controller) -> list[str]:
@@ -214,14 +218,15 @@ def _limits_text(ctrl: Controller) -> list[str]:
     robot = ctrl.robot
     torque = ("on: |u| <= the URDF effort limit (" + _span(robot.effort_limit, "N m") + ")" if ctrl.torque_limits
               else "off (a command past the URDF effort limit is warned of once per run)")
-    lines = [f"  torque limits {torque}"]
+    lines = [f"  torque limits {torque}" if robot.muscles is None else
+             f"  muscle forces 0 <= f <= f_max ({_span(robot.effort_limit, 'N')}), always"]
     bounded = JointLimits.of(robot) if ctrl.joint_limits else None
     if not ctrl.joint_limits:
         lines.append("  joint limits off (the joints may leave their URDF ranges)")
     elif bounded is None:
         lines.append("  joint limits on, but no joint of the URDF has both a range and a velocity limit")
     else:
-        lines.append(f"  joint limits on: position and velocity of {bounded.v.size} of {robot.nu} joints, as bounds "
+        lines.append(f"  joint limits on: position and velocity of {bounded.v.size} of {robot.nj} joints, as bounds "
                      f"on each tick's qdd (velocity {_span(bounded.v_max, 'rad/s')}, braking a_max "
                      f"{_span(bounded.a_max, 'rad/s^2')}; wbc.joint_limits)")
     return lines
@@ -251,7 +256,7 @@ def _joint_space_text(ctrl: Controller) -> str:
             value = "rest" if rest.shape == q_rest.shape and np.allclose(rest, q_rest) else f"{rest.size} numbers"
         settings.append(f"{key} {value:g}" if isinstance(value, float) else f"{key} {value}")
     text = ", ".join(settings)
-    return (f"  joint space: {command.type_name}{f' ({text})' if text else ''} on the {ctrl.robot.nu} actuated joints"
+    return (f"  joint space: {command.type_name}{f' ({text})' if text else ''} on the {ctrl.robot.nj} actuated joints"
             f"{', with C + G compensation' if ctrl.compensate else ''}")
 
 
@@ -266,6 +271,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
           f"{len(ctrl.entries)} task(s)")
     print("\n".join(_limits_text(ctrl)))
     print(_joint_space_text(ctrl))
+    if robot.muscles is not None:
+        print(f"  actuation: {robot.muscles.count} muscles ({', '.join(robot.muscles.names)}), command = muscle forces "
+              f"[N], 0 <= f <= f_max, tone {ctrl.tone.tolist()} N")
+    simulation = _simulation(ctrl)
+    if ctrl.simulation is not None:
+        print(f"  simulation: plant {simulation.plant_name(robot)}, options {simulation.options or 'none'}, "
+              f"{len(simulation.pushes)} push(es)")
+    if ctrl.sensed_frames:
+        print(f"  reads the external wrench (f_ext) at: {', '.join(ctrl.sensed_frames)}")
     for name, contact in ctrl.contacts.items():
         print(f"  contact {name}: {contact.type_name} on {contact.frame}, mu {contact.mu:g}, "
               f"f_z in [{contact.f_min:g}, {contact.f_max:g}] N")
@@ -302,6 +316,7 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         ("trajectories", TRAJECTORIES, "trajectory types (a target may also be a plain vector, or 'initial' / 'rest')"),
         ("contacts", CONTACTS, "contact types (each also takes: name)"),
         ("joint_space", JOINT_SPACES, "joint_space types (each also takes: compensate, default true)"),
+        ("surfaces", SURFACES, "surface types (a hybrid_force task's surface)"),
     ]
     data: dict[str, Any] = {"top-level keys": [{"name": p.name, "kind": p.kind, "unit": p.unit,
                                                 "default": None if p.required else p.default}
@@ -339,9 +354,11 @@ class Run(NamedTuple):
 def _run(ctrl: Controller, plant_name: str, duration: float, log: Path | None, progress: bool, **options: Any) -> Run:
     """A closed loop of ``ctrl`` on a fresh plant, from ``q_rest`` (a floating base on its feet). A run that ends
     early (diverged, fell, Ctrl-C) keeps the ticks done: its record, saved to ``log``."""
-    from wbc.sim import RunFailure, make_plant, run_closed_loop
+    from wbc.sim import RunFailure, run_closed_loop
 
-    plant = make_plant(plant_name, ctrl.robot, dt=1.0 / ctrl.rate)
+    simulation = _simulation(ctrl)  # the stack file's plant options (for its own plant) and pushes
+    plant = simulation.make_plant(ctrl.robot, 1.0 / ctrl.rate, plant_name)
+    options.setdefault("events", simulation.events())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("ignore", FallbackWarning)  # counted in the statuses instead
         warnings.simplefilter("always", EffortLimitWarning)
@@ -379,9 +396,12 @@ def cmd_run(args: argparse.Namespace) -> int:
                                                   if rms is None else f"{rms:.4g} {unit}"))
     if summary["ticks"] and summary["torque_peak"] is not None:
         joint = summary["torque_peak_joint"]
-        limit = float(ctrl.robot.effort_limit[record.joint_names.index(joint)])
-        past = f", past its effort limit {limit:.4g} N m" if summary["torque_peak"] > limit else ""
-        text.append(f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {joint}{past})")
+        if ctrl.robot.muscles is not None:  # the command is muscle forces [N], within [0, f_max] by the QP
+            text.append(f"  muscle force peak |u| {summary['torque_peak']:.4g} N ({joint})")
+        else:
+            limit = float(ctrl.robot.effort_limit[record.joint_names.index(joint)])
+            past = f", past its effort limit {limit:.4g} N m" if summary["torque_peak"] > limit else ""
+            text.append(f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {joint}{past})")
     if summary["ticks"]:
         text += [f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",
                  "  status: " + ", ".join(f"{k}={v}" for k, v in summary["status"].items())]
@@ -459,7 +479,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def against_oracle(tick: Tick) -> None:
         if tick.result.status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
             return
-        u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t)
+        robot = ctrl.robot
+        f_ext = {frame: tick.problem.terms.wrenches[robot.frame_id(frame)] for frame in ctrl.sensed_frames
+                 if robot.frame_id(frame) in tick.problem.terms.wrenches}  # what the tick measured
+        u, u_ref = tick.result.u, ctrl.oracle(tick.q, tick.qd, tick.t, f_ext)
         gap = float(np.max(np.abs(u - u_ref)) / max(1.0, float(np.max(np.abs(u_ref)))))
         kind = gaps["bound" if _breaks_a_bound(tick.problem, ctrl.cascade) else "free"]
         kind[2] += 1
@@ -476,7 +499,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     text = [f"{args.stack}: {ctrl.solver} vs oracle over {int(free)} of {len(record)} ticks: largest "
             f"|u_qp - u_oracle| / max(1, |u_oracle|) = {gap:.3e} at t = {at:.3f} s"]
     if bound:
-        text.append(f"  {int(bound)} tick(s) left out, where the closed form breaks a torque, joint or contact limit "
+        limits = ("a muscle's 0 <= f <= f_max or a joint limit" if ctrl.robot.muscles is not None
+                  else "a torque, joint or contact limit")
+        text.append(f"  {int(bound)} tick(s) left out, where the closed form breaks {limits} "
                     f"that the QP keeps (largest gap there {bound_gap:.3e}, at t = {bound_at:.3f} s)")
     _emit(args, data_out, text)
     return EXIT_OK

@@ -55,7 +55,7 @@ class JointLimits:
         model = robot.model
         k = robot.n_unactuated
         a = robot.info.acceleration_limit if acceleration is None else acceleration
-        a_all = np.broadcast_to(np.asarray(DEFAULT_ACCELERATION if a is None else a, dtype=float), (robot.nu,))
+        a_all = np.broadcast_to(np.asarray(DEFAULT_ACCELERATION if a is None else a, dtype=float), (robot.nj,))
         for value in a_all:
             check_number("acceleration_limit (rad/s^2)", float(value))
         v_idx, q_idx, v_pos = [], [], []

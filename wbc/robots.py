@@ -15,6 +15,8 @@ A robot YAML file says which URDF to load and how::
     frames:                                   # optional, frames added to the model (OP_FRAME)
       left_sole_link: {parent: left_ankle_roll_link, translation: [0.035, 0.0, -0.035]}  # [m], rpy [rad] optional
     contact_boxes: {left_sole_link: [0.085, 0.025, 0.005]}  # optional, MuJoCo sole boxes (hx, hy, hz) [m]
+    muscles:                                  # optional (fixed base): the actuators are muscles, not the joints
+      - {name: shoulder_flexor, f_max: 800, moment_arms: {shoulder: 0.04}}   # [N], {joint: arm [m]}
     acceleration_limit: 10                    # optional, [rad/s^2]: a number, or {joint: number} (others 10)
     armature: srdf                            # optional, [kg m^2]: srdf (rotor_params), a number or {joint: number}
 
@@ -47,15 +49,16 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from wbc.errors import FrameNotFound, JointNotFound, RobotNotFound
+from wbc.errors import ConfigurationError, FrameNotFound, JointNotFound, RobotNotFound
 from wbc.joint_limits import DEFAULT_ACCELERATION
+from wbc.muscles import muscles_spec, read_muscles
 from wbc.robot import HalfSizes, Robot, RobotInfo
 from wbc.spec import Node, is_number, kind_text, read_file
 from wbc.tolerances import UNIT_QUATERNION
 
 ROBOT_KEYS = (
     "name", "description", "urdf", "base", "joints", "srdf", "reference", "q_rest", "end_effector", "feet",
-    "frames", "contact_boxes", "acceleration_limit", "armature",
+    "frames", "contact_boxes", "muscles", "acceleration_limit", "armature",
 )
 FRAME_KEYS = ("parent", "translation", "rpy")
 """Keys of an entry of a robot file's ``frames``: ``parent`` and ``translation`` required, ``rpy`` optional."""
@@ -139,13 +142,15 @@ def robot_from_yaml(path: Path) -> Robot:
     except (RuntimeError, ValueError) as exc:
         raise spec.error("urdf", f"pinocchio cannot read {urdf}: {exc}") from None
     q_ref = pin.neutral(full)
+    srdf, reference = None, None
     if spec.has("srdf"):
-        pin.loadReferenceConfigurations(full, str(_resolve(spec, "srdf")), False)
+        srdf = _resolve(spec, "srdf")
+        pin.loadReferenceConfigurations(full, str(srdf), False)
         if spec.has("reference"):
             refs = {e.key(): np.array(e.data()) for e in full.referenceConfigurations}
-            q_ref = refs[spec.choice("reference", sorted(refs), what="SRDF reference configuration")]
-    if spec.has("frames"):
-        _add_frames(full, spec)
+            reference = spec.choice("reference", sorted(refs), what="SRDF reference configuration")
+            q_ref = refs[reference]
+    frames = _add_frames(full, spec) if spec.has("frames") else {}
     model = full
     first = 2 if base == "floating" else 1
     all_joints = [str(full.names[i]) for i in range(first, full.njoints)]
@@ -157,7 +162,13 @@ def robot_from_yaml(path: Path) -> Robot:
         lock = [full.getJointId(j) for j in all_joints if j not in keep]
         model = pin.buildReducedModel(full, lock, q_ref)
         q_ref = _restrict(full, model, q_ref)
-    robot = Robot(model, name=spec.string("name", path.stem), q_rest=q_ref)
+    name = spec.string("name", path.stem)
+    muscles = None
+    if spec.has("muscles"):
+        if base == "floating":
+            raise spec.error("muscles", "muscles act on a fixed-base robot's joints; this robot has base: floating")
+        muscles = read_muscles(spec, [str(model.names[j]) for j in range(1, model.njoints)], model.nv)
+    robot = Robot(model, name=name, q_rest=q_ref, muscles=muscles)
     _apply_q_rest(robot, spec)
     if spec.has("armature"):
         _apply_armature(robot, spec)
@@ -168,6 +179,10 @@ def robot_from_yaml(path: Path) -> Robot:
         urdf=urdf,
         feet=tuple(_frame(spec, "feet", robot, name) for name in spec.strings("feet") or ()),
         contact_boxes=_contact_boxes(spec, robot) if spec.has("contact_boxes") else None,
+        joints=tuple(keep) if keep is not None else None,
+        srdf=srdf,
+        reference=reference,
+        frames=frames,
         acceleration_limit=_acceleration_limit(spec, robot) if spec.has("acceleration_limit") else None,
     )
     robot.info = info
@@ -196,8 +211,10 @@ def _numbers(node: Node, key: str, value: object, size: int, what: str) -> npt.N
     return np.atleast_1d(np.asarray(value, dtype=float))
 
 
-def _add_frames(model: pin.Model, spec: Node) -> None:
-    """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring)."""
+def _add_frames(model: pin.Model, spec: Node) -> dict[str, dict[str, object]]:
+    """Add the robot file's ``frames`` to ``model`` as operational frames (format in the module docstring);
+    returns them, ``{name: {parent, translation, rpy}}``."""
+    added: dict[str, dict[str, object]] = {}
     frames = spec.raw("frames")
     if not isinstance(frames, dict):
         raise spec.error("frames", f"must be a mapping {{name: {{parent: frame, translation: [x, y, z]}}}}, got "
@@ -217,6 +234,8 @@ def _add_frames(model: pin.Model, spec: Node) -> None:
         placement = model.frames[parent_id].placement * pin.SE3(pin.rpy.rpyToMatrix(rpy), translation)
         model.addFrame(pin.Frame(str(name), model.frames[parent_id].parentJoint, parent_id, placement,
                                  pin.FrameType.OP_FRAME))
+        added[str(name)] = {"parent": parent, "translation": translation.tolist(), "rpy": rpy.tolist()}
+    return added
 
 
 def _apply_armature(robot: Robot, spec: Node) -> None:
@@ -237,7 +256,7 @@ def _apply_armature(robot: Robot, spec: Node) -> None:
                 raise node.error(str(name), str(JointNotFound(str(name), robot.joint_names)))
             armature[robot.joint_names.index(name)] = node.number(str(name), nonnegative=True)
     else:
-        armature = np.full(robot.nu, spec.number("armature", nonnegative=True))
+        armature = np.full(robot.nj, spec.number("armature", nonnegative=True))
     model.armature[k:] = armature
 
 
@@ -268,9 +287,9 @@ def _acceleration_limit(spec: Node, robot: Robot) -> npt.NDArray[np.float64]:
     ``{joint: number}`` (the others :data:`~wbc.joint_limits.DEFAULT_ACCELERATION`)."""
     value = spec.raw("acceleration_limit")
     if not isinstance(value, dict):
-        return np.full(robot.nu, spec.number("acceleration_limit", positive=True))
+        return np.full(robot.nj, spec.number("acceleration_limit", positive=True))
     node = Node(spec.source, value, ("acceleration_limit",), tuple(str(k) for k in value))
-    out = np.full(robot.nu, DEFAULT_ACCELERATION)
+    out = np.full(robot.nj, DEFAULT_ACCELERATION)
     joints = robot.joint_names
     for name in value:
         if name not in joints:
@@ -303,3 +322,48 @@ def _restrict(full: pin.Model, reduced: pin.Model, q_full: npt.NDArray[np.float6
         i, k = reduced.idx_qs[j], full.idx_qs[jf]
         q[i : i + reduced.nqs[j]] = q_full[k : k + full.nqs[jf]]
     return np.asarray(q, dtype=float)
+
+
+def dump_robot(robot: Robot) -> dict[str, object]:
+    """The robot file of ``robot`` as a mapping (the format of the module docstring) that :func:`load_robot` of
+    a file of it reads back into the same model, rest posture, frames, contact boxes, muscles, braking accelerations
+    and armature. Paths are
+    absolute. Only a robot loaded from a robot file can be written (:attr:`RobotInfo.urdf` and the rest)."""
+    info = robot.info
+    if info.urdf is None or info.source is None:
+        raise ConfigurationError(f"robot {robot.name!r} was not loaded from a robot file; only those can be written "
+                                 "back to one")
+    out: dict[str, object] = {"name": robot.name}
+    if info.description:
+        out["description"] = info.description
+    out["urdf"] = str(info.urdf)
+    out["base"] = "floating" if robot.floating_base else "fixed"
+    if info.joints is not None:
+        out["joints"] = list(info.joints)
+    if info.srdf is not None:
+        out["srdf"] = str(info.srdf)
+        if info.reference is not None:
+            out["reference"] = info.reference
+    if info.frames:
+        out["frames"] = {name: dict(frame) for name, frame in info.frames.items()}
+    model = robot.model
+    q_rest: dict[str, object] = {}
+    for j in range(1, model.njoints):
+        i, n = int(model.idx_qs[j]), int(model.nqs[j])
+        values = [float(v) for v in robot.q_rest[i : i + n]]
+        q_rest[str(model.names[j])] = values[0] if n == 1 else values
+    out["q_rest"] = q_rest
+    if info.end_effector is not None:
+        out["end_effector"] = info.end_effector
+    if info.feet:
+        out["feet"] = list(info.feet)
+    if info.contact_boxes is not None:
+        out["contact_boxes"] = {name: list(sizes) for name, sizes in info.contact_boxes.items()}
+    if robot.muscles is not None:
+        out["muscles"] = muscles_spec(robot.muscles, robot.joint_names)
+    if info.acceleration_limit is not None:
+        out["acceleration_limit"] = dict(zip(robot.joint_names, info.acceleration_limit.tolist(), strict=True))
+    armature = np.asarray(model.armature, dtype=float)[robot.n_unactuated:]
+    if np.any(armature != 0.0):  # as loaded (srdf, a number or per joint): written per joint [kg m^2]
+        out["armature"] = dict(zip(robot.joint_names, armature.tolist(), strict=True))
+    return out
