@@ -88,7 +88,8 @@ def run_floor(anchor: Path, ticks: int, realtime: int | None) -> dict[str, Any]:
 class EchoSession(Session):
     """The service's session with the solve taken out: every step gets a zero command."""
 
-    def tick(self, q: np.ndarray, qd: np.ndarray, t: float, start: float | None = None) -> TickOutcome:
+    def tick(self, q: np.ndarray, qd: np.ndarray, t: float, f_ext: Any = None,
+             start: float | None = None) -> TickOutcome:
         return TickOutcome(self._zero, "solved", "", 0.0)
 
 

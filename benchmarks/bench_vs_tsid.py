@@ -88,8 +88,8 @@ def find_tsid(python: str | None, anchors: Path) -> str | None:
         print(f"TSID is not here ({', '.join(missing)} missing): build it with ../shared/anchors/setup_tsid.sh DIR "
               "and pass --tsid-python DIR/bin/python; running the wbc sides only.")
         return None
-    check = subprocess.run([path, "-c", "import tsid; print(tsid.__version__)"], cwd="/", capture_output=True,
-                           text=True, timeout=120)
+    code = "import tsid; from importlib.metadata import version; print(version('tsid'))"
+    check = subprocess.run([path, "-c", code], cwd="/", capture_output=True, text=True, timeout=120)
     if check.returncode != 0:
         print(f"{path} cannot import tsid ({check.stderr.strip()[-200:]}); running the wbc sides only.")
         return None

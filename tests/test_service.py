@@ -34,10 +34,12 @@ def recorded_states(stack: str, n: int) -> list[tuple[np.ndarray, np.ndarray, fl
 
 
 def reference_solves(stack: str, states: list[tuple[np.ndarray, np.ndarray, float]],
-                     operations: dict[int, tuple[str, dict[str, Any]]] | None = None) -> tuple[np.ndarray, list[str]]:
-    """``Controller.solve`` of a controller in this process on ``states`` in order (``operations[k]``
-    applied before state ``k`` through the service's own ``Session.apply``, as the server applies them):
-    ``u`` (n, nu) and the statuses. (The shipped stacks solve with DAQP: the same bits in every process.)"""
+                     operations: dict[int, tuple[str, dict[str, Any]]] | None = None,
+                     wrenches: list[dict[str, np.ndarray] | None] | None = None) -> tuple[np.ndarray, list[str]]:
+    """``Controller.solve(q, qd, t, f_ext)`` of a controller in this process on ``states`` in order (``f_ext`` the
+    measured wrenches ``wrenches[k]``, none without; ``operations[k]`` applied before state ``k`` through the
+    service's own ``Session.apply``, as the server applies them): ``u`` (n, nu) and the statuses. (The shipped
+    stacks solve with DAQP: the same bits in every process.)"""
     session = Session.from_stack(stack)
     u, status = [], []
     with warnings.catch_warnings():
@@ -46,7 +48,7 @@ def reference_solves(stack: str, states: list[tuple[np.ndarray, np.ndarray, floa
             if k in (operations or {}):
                 op, fields = (operations or {})[k]
                 session.apply(op, dict(fields))
-            result = session.ctrl.solve(q, qd, t)
+            result = session.ctrl.solve(q, qd, t, None if wrenches is None else wrenches[k])
             u.append(result.u)
             status.append(result.status.value)
     return np.array(u), status
@@ -145,7 +147,8 @@ def test_a_logged_session_replays_bit_for_bit_and_a_changed_log_does_not(tmp_pat
             if k == 500:
                 client.load_stack((wbc.config.tasks_dir() / "panda_eight_M-2.yaml").read_text())
             seq += 1
-            f_ext = np.full(7, 0.5) if 100 <= k < 110 else None  # checked and logged (the controller has no use for it)
+            # a wrench at the hand: no task of the eight reads it, but it enters the model force of the law (eq. 32)
+            f_ext = {"panda_hand": np.full(6, 0.5)} if 100 <= k < 110 else None
             cmd = client.step(arm.q, arm.qd, k * 1e-3, f_ext, seq=seq)
             assert cmd.ok, cmd
             received.append((seq, cmd.u.tobytes()))
@@ -157,7 +160,8 @@ def test_a_logged_session_replays_bit_for_bit_and_a_changed_log_does_not(tmp_pat
     _, records = read_log(log)
     steps = [r for r in records if r["k"] == "step" and r["action"] != "refused"]
     assert [(r["seq"], r["u"]) for r in steps] == received
-    assert [vector(r["f_ext"]).tolist() for r in steps if r["f_ext"] is not None] == [[0.5] * 7] * 10
+    assert [(r["wrenches"], vector(r["f_ext"]).tolist()) for r in steps if r["f_ext"] is not None] == \
+        [(["panda_hand"], [0.5] * 6)] * 10
     # one bit of one logged command changed: replay finds it
     data = log.read_bytes()
     _, records = read_log(log)
@@ -231,7 +235,9 @@ def _corpus(q: np.ndarray, qd: np.ndarray, last_seq: int) -> list[tuple[str, lis
         ("a huge q (8 MB)", [step, np.zeros(1_000_000), qd], "bad_state"),
         ("NaN in q", [step, nan_q, qd], "bad_state"),
         ("inf in qd", [step, q, inf_qd], "bad_state"),
-        ("f_ext of 3 values", [step, q, qd, np.zeros(3)], "bad_state"),
+        ("an f_ext frame without wrenches", [step, q, qd, np.zeros(6)], "bad_message"),
+        ("a wrench at an unknown frame", [header("step", seq=last_seq + 1, t=0.5, wrenches=["elbow"]), q, qd,
+                                          np.zeros(6)], "bad_state"),
         ("a replayed seq", [header("step", seq=last_seq, t=0.5), q, qd], "stale_seq"),
         ("an older seq", [header("step", seq=last_seq - 3, t=0.5), q, qd], "stale_seq"),
         ("a step with an id", [header("step", seq=last_seq + 1, t=0.5, id=4), q, qd], "bad_field"),
@@ -349,6 +355,193 @@ def test_a_state_the_robot_cannot_take_is_refused_and_changes_nothing() -> None:
     finally:
         raw.close()
         server.close()
+
+
+# -- measured wrenches -----------------------------------------------------------------------------
+
+FORCE_STACKS = {"panda_impedance_M-1": "panda_hand", "panda_wipe": "panda_pad"}
+"""Force stacks and the frame each reads (``Controller.sensed_frames``)."""
+
+
+def wrench_states(stack: str, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, float,
+                                                                   dict[str, np.ndarray] | None]]:
+    """The first ``n`` recorded states of ``stack``, each with a measured wrench at the frame it reads (forces ~10 N,
+    moments ~1 N m): every 7th also one at ``panda_link4``, given first (a frame no task reads: the wrench enters
+    the model force, eq. 32), and every 11th with no wrench at all (the stack then sees zero)."""
+    rng = np.random.default_rng(seed)
+    frame = FORCE_STACKS[stack]
+    out: list[tuple[np.ndarray, np.ndarray, float, dict[str, np.ndarray] | None]] = []
+    for k, (q, qd, t) in enumerate(recorded_states(stack, n)):
+        f_ext: dict[str, np.ndarray] | None = None
+        if k % 11 != 5:
+            f_ext = {} if k % 7 != 3 else {"panda_link4": np.concatenate([rng.normal(0, 5, 3), rng.normal(0, 0.5, 3)])}
+            f_ext[frame] = np.concatenate([rng.normal(0, 10, 3), rng.normal(0, 1, 3)])
+        out.append((q, qd, t, f_ext))
+    return out
+
+
+@pytest.mark.parametrize("stack", sorted(FORCE_STACKS))
+def test_measured_wrenches_reach_the_controller_bit_for_bit(stack: str) -> None:
+    """On a force stack, every command equals ``Controller.solve(q, qd, t, f_ext)`` on the same states and wrenches,
+    bit for bit, status included; each command with a wrench differs (by more than 1 mN m) from the command of the
+    same controller without it, which a server that drops the wrenches would send; a step without any is served
+    as the controller's zero wrench, and counted in ``status.unsensed_ticks``."""
+    frame = FORCE_STACKS[stack]
+    states = wrench_states(stack, 300)
+    commands, statuses = [], []
+    with serve(stack, "--watchdog-ms", "5000") as server, wbc.Client(server.endpoint, timeout=10) as client:
+        info = client.hello()
+        assert info["stack"]["sensed_frames"] == [frame] and client.list_tasks()["sensed_frames"] == [frame]
+        assert {frame, "panda_link4"} <= set(info["robot"]["frames"])
+        client.reset()
+        for k, (q, qd, t, f_ext) in enumerate(states):
+            cmd = client.step(q, qd, t, f_ext, seq=k + 1)
+            assert cmd.seq == k + 1
+            commands.append(cmd.u.copy())
+            statuses.append(cmd.status)
+        status = client.status()
+        assert status["ticks"] == len(states) and status["errors"] == 0
+        assert status["sensed_frames"] == [frame] and status["last_wrenches"] == list(states[-1][3] or {})
+        assert status["unsensed_ticks"] == sum(f_ext is None for *_, f_ext in states) == 27
+    plain_states = [(q, qd, t) for q, qd, t, _ in states]
+    expected, expected_status = reference_solves(stack, plain_states, wrenches=[f for *_, f in states])
+    unmeasured, _ = reference_solves(stack, plain_states)  # what a server that ignores f_ext answers
+    assert statuses == expected_status
+    for k, (*_, f_ext) in enumerate(states):
+        np.testing.assert_array_equal(commands[k], expected[k], err_msg=f"step {k}")
+        if f_ext is None:
+            np.testing.assert_array_equal(commands[k], unmeasured[k], err_msg=f"step {k}: no wrench is a zero wrench")
+        else:
+            assert np.max(np.abs(commands[k] - unmeasured[k])) > 1e-3, f"step {k}: the wrench made no difference"
+
+
+def _wrench_corpus(q: np.ndarray, qd: np.ndarray, seq: int) -> list[tuple[str, list[Any], str, str]]:
+    """Steps that would be served but for their wrenches (the seq is the next one): name, frames, code, message."""
+    def step(**fields: Any) -> bytes:
+        return header("step", seq=seq, t=0.5, **fields)
+
+    hand = step(wrenches=["panda_hand"])
+    w = np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
+    nan_w, inf_w = w.copy(), w.copy()
+    nan_w[1], inf_w[5] = np.nan, -np.inf
+    return [
+        ("wrenches a string", [step(wrenches="panda_hand"), q, qd, w], "bad_field",
+         "'wrenches' must be a list of distinct frame names (strings), one per 6 values of the f_ext frame, got str"),
+        ("wrenches a map", [step(wrenches={"panda_hand": 1}), q, qd, w], "bad_field", "got dict"),
+        ("a name not a string", [step(wrenches=[7]), q, qd, w], "bad_field", "entry 0 is int 7"),
+        ("a name as bytes", [step(wrenches=[b"panda_hand"]), q, qd, w], "bad_field", "entry 0 is bytes"),
+        ("a frame named twice", [step(wrenches=["panda_hand", "panda_hand"]), q, qd, np.tile(w, 2)], "bad_field",
+         "names the frame 'panda_hand' more than once"),
+        ("an unknown frame", [step(wrenches=["panda_palm"]), q, qd, w], "bad_state",
+         "wrenches: frame 'panda_palm' not found; this stack reads the wrench at 'panda_hand' (the welcome's "
+         "stack.sensed_frames), and a step may give one at any frame of the robot (robot.frames): 'universe'"),
+        ("wrenches without f_ext", [hand, q, qd], "bad_message",
+         "a step with 'wrenches' carries 3 array frames (q, qd, f_ext), got 2"),
+        ("f_ext without wrenches", [step(), q, qd, w], "bad_message",
+         "a third, f_ext, needs the header field 'wrenches' naming its frames"),
+        ("the draft's generalized force", [hand, q, qd, np.zeros(7)], "bad_state",
+         "f_ext must have 6 float64 values per frame of 'wrenches' (1 frames: 6 values, 48 bytes), got 7"),
+        ("f_ext of 5 values", [hand, q, qd, w[:5]], "bad_state", "got 5"),
+        ("two names, one wrench", [step(wrenches=["panda_hand", "panda_link4"]), q, qd, w], "bad_state",
+         "(2 frames: 12 values, 96 bytes), got 6"),
+        ("no names, one wrench", [step(wrenches=[]), q, qd, w], "bad_state", "(0 frames: 0 values, 0 bytes), got 6"),
+        ("f_ext as int32", [hand, q, qd, w.astype(np.int32).tobytes()], "bad_state", "got 3"),
+        ("f_ext of 20 bytes", [hand, q, qd, b"\x00" * 20], "bad_state",
+         "f_ext: a frame of 20 bytes is not float64 values"),
+        ("NaN in f_ext", [hand, q, qd, nan_w], "bad_state", "f_ext must be finite; NaN or inf at 'panda_hand' f_y"),
+        ("inf in f_ext", [hand, q, qd, inf_w], "bad_state", "NaN or inf at 'panda_hand' tau_z"),
+        ("a huge f_ext (8 MB)", [hand, q, qd, np.zeros(1_000_000)], "bad_state", "got 1000000"),
+        ("four arrays", [hand, q, qd, w, w], "bad_message", "got 4"),
+    ]
+
+
+def test_the_bad_wrench_corpus_is_answered_and_changes_nothing() -> None:
+    """Every step of the corpus gets exactly one reply, an error with its code and a message naming what is wrong
+    and what is valid; then the next good steps' commands equal those of a controller that never saw the corpus,
+    bit for bit."""
+    stack = "panda_impedance_M-1"
+    states = wrench_states(stack, 30)
+    commands = []
+    with thread_server(stack, watchdog_ms=10_000.0) as server:
+        raw = Raw(server.endpoint)
+        try:
+            def good(k: int) -> None:
+                q, qd, t, f_ext = states[k]
+                names = list(f_ext or {})
+                frames = [q, qd] if f_ext is None else [q, qd, np.concatenate([f_ext[n] for n in names])]
+                fields = {} if f_ext is None else {"wrenches": names}
+                raw.send(header("step", seq=k + 1, t=t, **fields), *frames)
+                reply, (u,) = raw.receive()
+                assert reply["op"] == "cmd" and reply["seq"] == k + 1 and reply["status"] == "solved"
+                commands.append(u)
+
+            for k in range(20):
+                good(k)
+            q, qd, _, _ = states[20]
+            corpus = _wrench_corpus(q, qd, seq=21)
+            for name, frames, code, message in corpus:
+                raw.send(*frames)
+                reply, arrays = raw.receive()
+                assert reply["op"] == "error" and reply["re"] == "step" and reply["seq"] == 21 and not arrays, name
+                assert reply["error"]["code"] == code, f"{name}: {reply['error']}"
+                assert message in reply["error"]["message"], f"{name}: {reply['error']['message']}"
+                assert raw.nothing_pending(0.0), f"{name}: more than one reply"
+            raw.send(header("status", id=99))
+            result = raw.receive()[0]["result"]
+            assert result["ticks"] == 20 and result["errors"] == len(corpus) and result["last_seq"] == 20
+            assert sum(result["refused"].values()) == len(corpus) and result["unsensed_ticks"] == 2  # steps 5, 16
+            for k in range(20, 30):
+                good(k)
+        finally:
+            raw.close()
+    expected, _ = reference_solves(stack, [s[:3] for s in states], wrenches=[s[3] for s in states])
+    np.testing.assert_array_equal(np.array(commands), expected)
+
+
+def test_a_logged_session_with_wrenches_replays_bit_for_bit(tmp_path: Path) -> None:
+    """An impedance session with measured wrenches, a disable (the stack then reads none) and an enable: the log holds
+    each step's wrench names and values as sent; ``wbc replay`` reruns it equal bit for bit; a logged wrench changed
+    by 1 N changes that step's replayed command (the replay feeds the logged wrenches to the controller)."""
+    stack, log = "panda_impedance_M-1", tmp_path / "impedance.wbclog"
+    states = wrench_states(stack, 300, seed=1)
+    sent = []
+    with serve(stack, "--watchdog-ms", "5000", "--log", str(log)) as server, \
+            wbc.Client(server.endpoint, timeout=10) as client:
+        client.hello()
+        for k, (q, qd, t, f_ext) in enumerate(states):
+            if k == 100:
+                client.set_weight("hand", 2.0)
+            if k == 150:
+                client.disable("hand")
+                assert client.status()["sensed_frames"] == [] and client.list_tasks()["sensed_frames"] == []
+            if k == 200:
+                client.enable("hand")
+                assert client.status()["sensed_frames"] == ["panda_hand"]
+            assert client.step(q, qd, t, f_ext).ok
+            sent.append(f_ext)
+    out = replay_cli(log)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "300 ticks, 0 hold commands, 3 operations replayed" in out.stdout
+    assert "every command equal bit for bit" in out.stdout
+    _, records = read_log(log)
+    steps = [r for r in records if r["k"] == "step"]
+    assert len(steps) == 300
+    for record, f_ext in zip(steps, sent, strict=True):
+        if f_ext is None:
+            assert record["wrenches"] is None and record["f_ext"] is None
+        else:
+            assert record["wrenches"] == list(f_ext)
+            np.testing.assert_array_equal(vector(record["f_ext"]), np.concatenate(list(f_ext.values())))
+    target = steps[61]
+    assert target["seq"] == 62 and target["wrenches"] == ["panda_hand"]
+    f_ext = vector(target["f_ext"]).copy()
+    f_ext[2] += 1.0
+    changed = tmp_path / "changed.wbclog"
+    data = log.read_bytes()
+    assert data.count(target["f_ext"]) == 1
+    changed.write_bytes(data.replace(target["f_ext"], f_ext.tobytes()))
+    out = replay_cli(changed)
+    assert out.returncode == 1 and "seq 62: u: max |du|" in out.stdout, out.stdout + out.stderr
 
 
 # -- clients that vanish, the watchdog -------------------------------------------------------------

@@ -7,13 +7,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from wbc.errors import ConfigurationError, ProtocolError
+from wbc.errors import ConfigurationError, ProtocolError, ShapeError
 from wbc.service.protocol import (
     ERROR_CODES,
     OPERATIONS,
     Request,
     Step,
-    check_step_sizes,
+    check_step,
     cmd_header,
     decode_reply,
     decode_request,
@@ -32,9 +32,50 @@ def test_a_step_round_trip_reads_the_arrays_in_place() -> None:
     frames = _bytes(step_message(12, 0.25, q, qd))
     step = decode_request(frames)
     assert isinstance(step, Step) and step.seq == 12 and step.t == 0.25 and step.f_ext is None
+    assert step.wrenches == () and step.wrench_map() is None and len(frames) == 3
     np.testing.assert_array_equal(step.q, q)
     np.testing.assert_array_equal(step.qd, qd)
     assert step.q.base is frames[1] and not step.q.flags.writeable  # a view of the received frame: no copy
+
+
+def test_wrenches_round_trip_as_names_and_one_frame_in_their_order() -> None:
+    """A step's ``f_ext`` mapping goes out as the header's ``wrenches`` (the names, in the mapping's order) and one
+    frame of 6 values per name, and comes back as the same mapping (views of that frame), on the fast path."""
+    q, qd = np.linspace(-1.0, 1.0, 7), np.arange(7.0)
+    f_ext = {"panda_pad": [1.0, -2.0, 10.0, 0.1, -0.2, 0.3], "panda_link4": np.arange(6.0) - 2.5}
+    frames = _bytes(step_message(4, 0.5, q, qd, f_ext))
+    assert msgpack.unpackb(frames[0]) == {"v": 1, "op": "step", "seq": 4, "t": 0.5,
+                                          "wrenches": ["panda_pad", "panda_link4"]}
+    assert len(frames) == 4 and len(frames[3]) == 96
+    step = decode_request(frames)
+    assert isinstance(step, Step) and step.wrenches == ("panda_pad", "panda_link4")
+    np.testing.assert_array_equal(step.f_ext, np.concatenate([f_ext["panda_pad"], f_ext["panda_link4"]]))
+    wrenches = step.wrench_map()
+    assert wrenches is not None and list(wrenches) == ["panda_pad", "panda_link4"]
+    for name, value in f_ext.items():
+        np.testing.assert_array_equal(wrenches[name], value)
+        assert np.shares_memory(wrenches[name], step.f_ext) and step.f_ext.base is frames[3]  # no copy
+    check_step(step, 7, 7, ("universe", "panda_pad", "panda_link4"))
+    # {} and None send no wrenches; an empty list with an empty frame is a step without any too
+    assert len(step_message(5, 0.0, q, qd, {})) == 3
+    empty = decode_request([msgpack.packb({"v": 1, "op": "step", "seq": 6, "t": 0.0, "wrenches": []}),
+                            q.tobytes(), qd.tobytes(), b""])
+    assert isinstance(empty, Step) and empty.wrenches == () and empty.wrench_map() is None
+    check_step(empty, 7, 7, ("panda_pad",))
+
+
+@pytest.mark.parametrize(("f_ext", "message"), [
+    (np.full(7, 0.5), r"f_ext must be a mapping \{frame name: .*; got ndarray .*a generalized force \(nv,\) "
+                      "is not sent"),
+    ({"panda_pad": [0.0, 0.0, 10.0]}, r"f_ext\['panda_pad'\] must be 6 numbers .* got shape \(3,\)"),
+    ({"panda_pad": np.zeros((2, 6))}, r"got shape \(2, 6\)"),
+    ({3: np.zeros(6)}, "the keys are frame names"),
+    ({"panda_pad": "up"}, r"f_ext\['panda_pad'\] must be numbers"),
+])
+def test_the_client_refuses_wrenches_it_cannot_encode(f_ext: object, message: str) -> None:
+    """Without this check ``{a: 5 values, b: 7 values}`` would reach the server as two valid, shifted wrenches."""
+    with pytest.raises(ShapeError, match=message):
+        step_message(1, 0.0, np.zeros(7), np.zeros(7), f_ext)  # type: ignore[arg-type]
 
 
 def test_an_unaligned_frame_is_copied_aligned() -> None:
@@ -74,7 +115,21 @@ def test_operations_decode_with_their_fields() -> None:
     ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": float("inf")}), b"", b""], "bad_state",
      "'t' must be a finite number"),
     ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0}), b"", b"", b"", b""], "bad_message",
-     "a step carries 2 or 3 array frames"),
+     r"a step carries 2 array frames \(q, qd\), got 4"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0}), b"", b"", b""], "bad_message",
+     "got 3; a third, f_ext, needs the header field 'wrenches' naming its frames"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0, "wrenches": ["a"]}), b"", b""], "bad_message",
+     r"a step with 'wrenches' carries 3 array frames \(q, qd, f_ext\), got 2"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0, "wrenches": "a"}), b"", b"", b""], "bad_field",
+     r"'wrenches' must be a list of distinct frame names \(strings\), one per 6 values of the f_ext frame, got str"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0, "wrenches": ["a", 2]}), b"", b"", b""], "bad_field",
+     "entry 1 is int 2"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0, "wrenches": ["a", "b", "a"]}), b"", b"", b""],
+     "bad_field", "names the frame 'a' more than once"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0, "wrenches": {"a": 1}}), b"", b"", b""],  # general path
+     "bad_field", "'wrenches' must be a list of distinct frame names"),
+    ([msgpack.packb({"v": 1, "op": "step", "seq": 1, "t": 0.0, "wrenches": ["a"]}), b"", b"", b"\x00" * 7],
+     "bad_state", "f_ext: a frame of 7 bytes is not float64 values"),
     ([msgpack.packb({1: 2})], "bad_message", "not valid msgpack"),
     ([b"\x00" * (2 << 20)], "bad_message", "at most 1048576 are read"),
 ])
@@ -93,16 +148,39 @@ def test_errors_carry_the_seq_or_id_of_their_message() -> None:
     assert info.value.code == "bad_version" and info.value.request_id == 4
 
 
+FRAMES = ("universe", "panda_hand", "panda_pad")
+
+
 def test_state_sizes_and_finiteness() -> None:
     zero = np.zeros(7)
-    check_step_sizes(Step(1, 0.0, zero, zero, zero), 7, 7)
-    check_step_sizes(Step(1, 0.0, np.full(7, 1e200), zero, None), 7, 7)  # finite: the controller's business
-    with pytest.raises(ProtocolError, match=r"f_ext must have 7 float64 values \(56 bytes\), got 6"):
-        check_step_sizes(Step(1, 0.0, zero, zero, np.zeros(6)), 7, 7)
+    check_step(Step(1, 0.0, zero, zero), 7, 7, FRAMES)
+    check_step(Step(1, 0.0, np.full(7, 1e200), zero), 7, 7, FRAMES)  # finite: the controller's business
+    with pytest.raises(ProtocolError, match=r"qd must have 7 float64 values \(56 bytes\), got 6"):
+        check_step(Step(1, 0.0, zero, np.zeros(6)), 7, 7, FRAMES)
     bad = zero.copy()
     bad[[1, 4]] = np.nan, -np.inf
     with pytest.raises(ProtocolError, match=r"qd must be finite; entries \[1, 4\] are NaN or inf"):
-        check_step_sizes(Step(1, 0.0, zero, bad, None), 7, 7)
+        check_step(Step(1, 0.0, zero, bad), 7, 7, FRAMES)
+
+
+@pytest.mark.parametrize(("names", "f_ext", "message"), [
+    (("panda_pad",), np.zeros(5), r"f_ext must have 6 float64 values per frame of 'wrenches' \(1 frames: 6 values, "
+                                  r"48 bytes\), got 5"),
+    (("panda_pad",), np.zeros(7), "got 7"),  # the generalized force (nv,) of the draft protocol
+    (("panda_pad", "panda_hand"), np.zeros(6), r"\(2 frames: 12 values, 96 bytes\), got 6"),
+    ((), np.zeros(6), r"\(0 frames: 0 values, 0 bytes\), got 6"),
+    (("panda_hand", "panda_pad"), np.array([0, 0, 0, 0, 0, 0, 0, np.nan, 0, 0, 0, np.inf]),
+     r"f_ext must be finite; NaN or inf at 'panda_pad' f_y, 'panda_pad' tau_z"),
+    (("panda_palm",), np.zeros(6), r"wrenches: frame 'panda_palm' not found; this stack reads the wrench at "
+                                   r"'panda_pad' \(the welcome's stack.sensed_frames\), and a step may give one at any "
+                                   r"frame of the robot \(robot.frames\): 'universe', 'panda_hand', 'panda_pad'"),
+])
+def test_wrench_checks(names: tuple[str, ...], f_ext: np.ndarray, message: str) -> None:
+    zero = np.zeros(7)
+    with pytest.raises(ProtocolError, match=message) as info:
+        check_step(Step(8, 0.0, zero, zero, names, f_ext), 7, 7, FRAMES, ("panda_pad",))
+    assert info.value.code == "bad_state" and info.value.seq == 8
+    assert info.value.kind == ("FrameNotFound" if names == ("panda_palm",) else "ProtocolError")
 
 
 def test_a_reply_decodes() -> None:

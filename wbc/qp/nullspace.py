@@ -28,6 +28,7 @@ has that many directions counted as dependent, as the oracle's pseudo-inverses c
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -87,11 +88,10 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
     y = np.zeros(d)
     if rank:
-        T = np.triu(qr[:rank, :k]).T  # (k, rank), lower trapezoidal
-        if rank == k:
-            y[:rank] = lapack.dtrtrs(T[:rank], bp, lower=1)[0]
-        else:  # T has full column rank: its least-squares solution, by QR (dgels)
-            y[:rank] = lapack.dgels(T, bp)[1][:rank]
+        if rank == k:  # R^T y = P^T b (dtrtrs reads the lower triangle only: R^T's)
+            y[:rank] = lapack.dtrtrs(qr[:k, :k].T, bp, lower=1)[0]
+        else:  # T = R[:rank, :]^T (k, rank), lower trapezoidal, of full column rank: its least squares (dgels)
+            y[:rank] = lapack.dgels(np.triu(qr[:rank, :k]).T, bp)[1][:rank]
     reflectors = qr[:, : tau.size]
     lwork = max(1, 64 * d)
     w = lapack.dormqr("L", "N", reflectors, tau, y.reshape(d, 1), lwork)[0]
@@ -105,7 +105,9 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
 
 def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
-    return float(np.sqrt(np.max(np.einsum("ij,ij->i", D, D), initial=0.0)))
+    if not D.size:
+        return 0.0
+    return math.sqrt(float(np.einsum("ij,ij->i", D, D).max()))
 
 
 def _meet(A: Array, b: Array) -> tuple[Array, Array]:

@@ -6,6 +6,7 @@
         info = client.hello()                       # robot, joint order, dt, limits, stack
         client.reset()                              # this client drives from here
         cmd = client.step(q, qd, t)                 # cmd.u [N m], cmd.status, cmd.seq, ...
+        cmd = client.step(q, qd, t, f_ext={"panda_pad": [0, 0, 10.0, 0, 0, 0]})  # measured wrenches [N, N m]
         client.set_target("hand", [0.4, 0.1, 0.5])  # applied before the next step; ack.effective_seq names it
 
 Every call waits at most ``timeout`` [s] for its reply and raises :class:`~wbc.errors.ServiceTimeout`
@@ -38,6 +39,7 @@ from wbc.service.protocol import (
     unpack_header,
 )
 from wbc.service.security import load_client_keys
+from wbc.wrenches import WrenchReadings
 
 Array = npt.NDArray[np.float64]
 
@@ -149,16 +151,20 @@ class Client:
         self.close()
 
     # -- the two kinds of request -----------------------------------------------------------------
-    def step(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: npt.ArrayLike | None = None,
+    def step(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None,
              seq: int | None = None) -> Command:
-        """Send the state ``q`` (nq,), ``qd`` (nv,) at robot time ``t`` [s] (and the measured external
-        generalized force ``f_ext`` (nv,) [N, N m]) and return the command for it.
+        """Send the state ``q`` (nq,), ``qd`` (nv,) at robot time ``t`` [s], and the measured external wrenches
+        ``f_ext`` in the form of :meth:`Controller.tick <wbc.Controller.tick>`: ``{frame name: (f_x, f_y, f_z [N],
+        tau_x, tau_y, tau_z [N m])}``, the wrench the environment exerts on the robot, world axes, about the
+        frame's origin (:mod:`wbc.wrenches`); the frames the stack reads are the welcome's
+        ``stack.sensed_frames``, and one left out has zero wrench. Return the command for it.
 
-        ``seq`` defaults to one above the last one this client used. Raises :class:`RemoteError` if
-        the step is refused, :class:`ServiceTimeout` if no reply comes in time."""
+        ``seq`` defaults to one above the last one this client used. Raises :class:`~wbc.errors.ShapeError`
+        (nothing sent) if ``f_ext`` is not such a mapping, :class:`RemoteError` if the step is refused (an
+        unknown frame, NaN or inf: ``bad_state``), :class:`ServiceTimeout` if no reply comes in time."""
         seq = self.seq + 1 if seq is None else int(seq)
-        self.seq = seq
         frames = step_message(seq, t, q, qd, f_ext)
+        self.seq = seq
         start = time.perf_counter()
         self._send(frames)
         header: dict[str, Any] | None = None

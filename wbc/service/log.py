@@ -5,7 +5,9 @@ the protocol version and the YAML text of the stack the server started with (and
 relative paths resolve against). Then one record per message the server acted on, in the order it
 acted, each with ``"k"`` its kind:
 
-- ``step``: ``seq``, ``t``, ``q``, ``qd``, ``f_ext`` (raw float64 bytes), the client, and ``action``:
+- ``step``: ``seq``, ``t``, ``q``, ``qd`` (raw float64 bytes), ``wrenches`` (the frame names of the measured
+  wrenches, or None when the step carried none) and ``f_ext`` (their raw float64 bytes, 6 per name: [N], [N m]),
+  the client, and ``action``:
   ``tick`` (the stack computed the reply: ``u`` as sent, ``status``, ``ctrl_status`` the
   controller's own, ``late`` when the server replaced a command that missed its budget by the hold
   command, ``solve_us``, ``server_us``, ``stack_epoch``, ``tick``), ``hold`` (idle: the hold command
@@ -108,6 +110,20 @@ def vector(data: bytes | None) -> Array | None:
     return None if data is None else np.frombuffer(data, dtype=WIRE_DTYPE)
 
 
+def logged_wrenches(record: dict[str, Any]) -> dict[str, Array] | None:
+    """The measured wrenches of a logged step, ``{frame: (f_x, f_y, f_z [N], tau_x, tau_y, tau_z [N m])}`` (as the
+    server passed them to the controller), None if it carried none; :class:`ConfigurationError` if the names and
+    values do not match (a damaged log, or one of a draft protocol whose ``f_ext`` was a generalized force)."""
+    names, f_ext = record.get("wrenches"), vector(record.get("f_ext"))
+    if f_ext is None and names is None:
+        return None
+    if f_ext is None or not isinstance(names, list) or f_ext.size != 6 * len(names):
+        raise ConfigurationError(f"the log's step {record.get('seq')} has wrenches {names!r} and "
+                                 f"{None if f_ext is None else f_ext.size} f_ext values; a logged step has 6 values "
+                                 "per frame name: the log is damaged, or from a draft of the protocol")
+    return {str(name): f_ext[6 * i:6 * i + 6] for i, name in enumerate(names)} or None
+
+
 @dataclass
 class Mismatch:
     """A logged reply the replay did not reproduce: where, and how far apart [N m]."""
@@ -194,7 +210,7 @@ def _replay_step(session: Session, record: dict[str, Any], report: ReplayReport)
         u = session.hold(q, qd)
     else:
         report.ticks += 1
-        outcome = session.tick(q, qd, float(record["t"]))
+        outcome = session.tick(q, qd, float(record["t"]), logged_wrenches(record))
         if outcome.status != record.get("ctrl_status"):
             report.mismatches.append(Mismatch(seq, "status", f"replayed {outcome.status}, logged "
                                               f"{record.get('ctrl_status')}"))

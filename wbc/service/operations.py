@@ -25,6 +25,7 @@ from wbc.controller import Controller, TickProblem, TickResult, TickStatus
 from wbc.errors import ConfigurationError, InvalidState, ProtocolError, WbcError
 from wbc.service.protocol import MUTATIONS, plain
 from wbc.spec import Source
+from wbc.wrenches import WrenchReadings
 
 Array = npt.NDArray[np.float64]
 
@@ -65,6 +66,9 @@ class Session:
         self.ctrl = self._build(text, source)
         self.text = text
         self.epoch = 0
+        self.sensed_frames: tuple[str, ...] = self.ctrl.sensed_frames
+        """The frames whose measured wrench the enabled tasks read (:attr:`Controller.sensed_frames`), as of the
+        last operation (only operations change it)."""
         self._last: tuple[Controller, TickProblem, TickResult, float] | None = None
 
     @classmethod
@@ -89,16 +93,19 @@ class Session:
             self.ctrl.deadline = deadline
 
     # -- ticks ------------------------------------------------------------------------------------
-    def tick(self, q: Array, qd: Array, t: float, start: float | None = None) -> TickOutcome:
-        """``Controller.solve`` (as its two steps, build and solve) on a checked state. A state whose dynamics
-        overflow raises :class:`ProtocolError` (``bad_state``) before anything changes; a solve that raises (a
-        bug) is answered with the hold command and status ``fallback``, never with an exception. ``start``
+    def tick(self, q: Array, qd: Array, t: float, f_ext: WrenchReadings | None = None,
+             start: float | None = None) -> TickOutcome:
+        """``Controller.solve(q, qd, t, f_ext)`` (as its two steps, build and solve) on a checked state: ``f_ext``
+        the measured wrenches ``{frame: (f_x, f_y, f_z [N], tau_x, tau_y, tau_z [N m])}``, world axes, about the
+        frame's origin (:mod:`wbc.wrenches`; a frame left out has zero wrench). A state whose dynamics overflow
+        raises :class:`ProtocolError` (``bad_state``) before anything changes; a solve that raises (a bug) is
+        answered with the hold command and status ``fallback``, never with an exception. ``start``
         (``time.perf_counter()``, default now) is where the controller's budget starts."""
         ctrl = self.ctrl
         begin = time.perf_counter()
         self._last = None
         try:
-            problem = ctrl.build(q, qd, t)
+            problem = ctrl.build(q, qd, t, f_ext)
             result = ctrl.solve_problem(problem, begin if start is None else start)
         except InvalidState as exc:  # raised by the state's dynamics, before the tick changes anything
             raise ProtocolError("bad_state", str(exc), type(exc).__name__) from None
@@ -164,6 +171,7 @@ class Session:
         if caught:
             result["warnings"] = [str(w.message) for w in caught]
         self.epoch += 1
+        self.sensed_frames = self.ctrl.sensed_frames
         return result
 
     def _task_name(self, name: str) -> str:
@@ -206,8 +214,9 @@ class Session:
     # -- queries ----------------------------------------------------------------------------------
     def tasks(self, t: float | None = None) -> dict[str, Any]:
         """The stack's tasks (name, type, level, weight, enabled, the unit of its error, and those of rows,
-        gains, frame, joints, contact and axes it has) and contacts (``t`` [s]: with their ramp factor
-        ``alpha`` at that time)."""
+        gains, frame, joints, contact and axes it has), contacts (``t`` [s]: with their ramp factor
+        ``alpha`` at that time) and ``sensed_frames``, the frames whose measured wrench the enabled tasks read
+        (a step's ``wrenches``)."""
         tasks = []
         for entry in self.ctrl.entries:
             task = entry.task
@@ -221,7 +230,7 @@ class Session:
         active = {} if t is None else {name: alpha for name, _, alpha in self.ctrl.active_contacts(t)}
         contacts = [{"name": name, "frame": c.frame, "type": type(c).__name__, "alpha": active.get(name)}
                     for name, c in self.ctrl.contacts.items()]
-        return {"tasks": tasks, "contacts": contacts}
+        return {"tasks": tasks, "contacts": contacts, "sensed_frames": list(self.sensed_frames)}
 
     def stack(self) -> dict[str, Any]:
         """The stack in the stack-file form (:func:`wbc.dump_stack`), or only the text it was loaded
@@ -241,7 +250,7 @@ class Session:
         return {
             "robot": {"name": robot.name, "nq": robot.nq, "nv": robot.nv, "nu": robot.nu,
                       "floating_base": robot.floating_base, "joints": list(robot.joint_names),
-                      "q_rest": robot.q_rest.tolist()},
+                      "frames": list(robot.frame_names), "q_rest": robot.q_rest.tolist()},
             "limits": {"effort": robot.effort_limit.tolist(), "velocity": robot.velocity_limit.tolist(),
                        "position_lower": robot.lower_position_limit.tolist(),
                        "position_upper": robot.upper_position_limit.tolist()},

@@ -7,8 +7,10 @@ strips the client's routing id). Every request is answered with exactly one repl
 
 Requests (``docs/protocol.md`` gives every field with its units and shape):
 
-- ``step {v, op, seq, t}`` + frames ``q`` (nq), ``qd`` (nv) [, ``f_ext`` (nv)] -> ``cmd`` + frame ``u`` (nu),
-  or ``error``;
+- ``step {v, op, seq, t[, wrenches]}`` + frames ``q`` (nq), ``qd`` (nv) [, ``f_ext`` (6 k)] -> ``cmd`` + frame
+  ``u`` (nu), or ``error``: ``wrenches`` names k frames, ``f_ext`` holds their measured wrenches, 6 values each
+  in that order (:data:`~wbc.wrenches.WRENCH_FORM`: ``f_x, f_y, f_z`` [N], ``tau_x, tau_y, tau_z`` [N m], world
+  axes, about the frame's origin);
 - ``hello`` -> ``welcome``; every other operation (:data:`OPERATIONS`) -> ``ack``.
 
 This module only encodes and checks messages: which fields, which types, which sizes. What an
@@ -20,14 +22,15 @@ the reply (:data:`ERROR_CODES`) and a message naming what is wrong and what is v
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ProtocolError
+from wbc.errors import ProtocolError, ShapeError, as_array
+from wbc.wrenches import WRENCH_FORM, WrenchReadings
 
 Array = npt.NDArray[np.float64]
 
@@ -48,7 +51,11 @@ MAX_SEQ = (1 << 63) - 1
 """The largest ``seq`` (an int64)."""
 
 STEP_ARRAYS = ("q", "qd", "f_ext")
-"""The array frames of a ``step``, in order (``f_ext`` optional)."""
+"""The array frames of a ``step``, in order (``f_ext`` exactly when the header has ``wrenches``)."""
+
+WRENCH_COMPONENTS = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
+"""The 6 values of one frame's wrench in ``f_ext``, in order: force [N], moment about the frame's origin [N m],
+world axes (:mod:`wbc.wrenches`)."""
 
 OPERATIONS = (
     "hello", "set_target", "set_gain", "set_weight", "enable", "disable", "add_contact", "remove_contact",
@@ -70,8 +77,9 @@ ERROR_CODES: dict[str, str] = {
     "bad_message": "not a msgpack map, too large, or frames the request does not take",
     "bad_version": "'v' missing or not a protocol version this server speaks",
     "unknown_op": "'op' is not a request of the protocol",
-    "bad_field": "a field is missing, unknown, or of the wrong type",
-    "bad_state": "q, qd or f_ext of the wrong size or not finite, or t not finite",
+    "bad_field": "a field is missing, unknown, or of the wrong type (wrenches: not a list of distinct strings)",
+    "bad_state": "q, qd or f_ext of the wrong size or not finite, t not finite, or a wrench at a frame the robot "
+                 "does not have",
     "stale_seq": "a step whose seq is not above the last step's",
     "superseded": "a step another, newer step of the same client had already overtaken",
     "stale": "a step that waited while the server was busy for longer than its budget",
@@ -85,7 +93,7 @@ ERROR_CODES: dict[str, str] = {
 
 # the fields of each request besides v, op (and id): name -> (kind, required)
 _FIELDS: dict[str, dict[str, tuple[str, bool]]] = {
-    "step": {"seq": ("seq", True), "t": ("number", True)},
+    "step": {"seq": ("seq", True), "t": ("number", True), "wrenches": ("frames", False)},
     "hello": {"client": ("string", False)},
     "set_target": {"task": ("string", True), "target": ("any", True)},
     "set_gain": {"task": ("string", True), "kp": ("gain", False), "kd": ("gain", False)},
@@ -103,11 +111,14 @@ _FIELDS: dict[str, dict[str, tuple[str, bool]]] = {
 }
 _COMMON = ("v", "op", "id")
 _KINDS = {"seq": f"an integer in [0, {MAX_SEQ}]", "number": "a finite number", "string": "a string",
-          "gain": "a number >= 0 or a list of them", "mapping": "a map", "any": "a value", "id": "an integer"}
+          "gain": "a number >= 0 or a list of them", "mapping": "a map", "any": "a value", "id": "an integer",
+          "frames": "a list of distinct frame names (strings)"}
 
 
 class Step(NamedTuple):
-    """A decoded ``step``: ``seq``, ``t`` [s], ``q`` (nq,), ``qd`` (nv,) [rad/s, m/s], ``f_ext`` (nv,) or None.
+    """A decoded ``step``: ``seq``, ``t`` [s], ``q`` (nq,), ``qd`` (nv,) [rad/s, m/s], and the measured wrenches:
+    ``wrenches`` the k frame names of the header (``()`` without the field) and ``f_ext`` (6 k,) their values
+    (:data:`WRENCH_COMPONENTS` per frame: [N], [N m], world axes, about the frame's origin), None without the frame.
 
     The arrays are views of the received frames (read only), copied only where a frame was not
     8-byte aligned (numpy would take other, unaligned, code paths on them)."""
@@ -116,7 +127,16 @@ class Step(NamedTuple):
     t: float
     q: Array
     qd: Array
-    f_ext: Array | None
+    wrenches: tuple[str, ...] = ()
+    f_ext: Array | None = None
+
+    def wrench_map(self) -> dict[str, Array] | None:
+        """The wrenches in the form of ``Controller.build(..., f_ext=...)``: ``{frame: (6,) view of f_ext}``, None
+        when the step carries none (a frame the stack reads but the step leaves out has zero wrench)."""
+        if not self.wrenches or self.f_ext is None:
+            return None
+        f_ext = self.f_ext
+        return {name: f_ext[6 * i:6 * i + 6] for i, name in enumerate(self.wrenches)}
 
 
 class Request(NamedTuple):
@@ -150,12 +170,33 @@ def wire(array: npt.ArrayLike) -> Array:
 
 
 def step_message(seq: int, t: float, q: npt.ArrayLike, qd: npt.ArrayLike,
-                 f_ext: npt.ArrayLike | None = None) -> list[Any]:
-    """The frames of a ``step`` request."""
-    frames: list[Any] = [pack({"v": PROTOCOL_VERSION, "op": "step", "seq": seq, "t": float(t)}), wire(q), wire(qd)]
-    if f_ext is not None:
-        frames.append(wire(f_ext))
-    return frames
+                 f_ext: WrenchReadings | None = None) -> list[Any]:
+    """The frames of a ``step`` request; ``f_ext`` the measured wrenches in the form of ``Controller.tick``
+    (:data:`~wbc.wrenches.WRENCH_FORM`: ``{frame: (f_x, f_y, f_z [N], tau_x, tau_y, tau_z [N m])}``, world axes,
+    about the frame's origin), sent as the header field ``wrenches`` (the names, in the mapping's order) and the
+    frame ``f_ext`` (their 6 values each). None or ``{}``: no wrench field and no frame.
+
+    Raises :class:`~wbc.errors.ShapeError` if ``f_ext`` is not such a mapping (a key not a string, a wrench not 6
+    numbers): the values could not be told apart on the wire. Their finiteness and the frames are the server's
+    checks (``bad_state``)."""
+    header: dict[str, Any] = {"v": PROTOCOL_VERSION, "op": "step", "seq": seq, "t": float(t)}
+    if f_ext is not None and not isinstance(f_ext, Mapping):
+        raise ShapeError(f"f_ext must be {WRENCH_FORM}; got {type(f_ext).__name__} {f_ext!r:.80} (a generalized "
+                         "force (nv,) is not sent: give the wrench at the frame it was measured)")
+    if not f_ext:
+        return [pack(header), wire(q), wire(qd)]
+    names, values = [], []
+    for name, value in f_ext.items():
+        if not isinstance(name, str):
+            raise ShapeError(f"f_ext: the keys are frame names (strings), got {name!r}; f_ext must be {WRENCH_FORM}")
+        wrench = as_array(f"f_ext[{name!r}]", value, ShapeError)
+        if wrench.shape != (6,):
+            raise ShapeError(f"f_ext[{name!r}] must be 6 numbers (f_x, f_y, f_z [N], tau_x, tau_y, tau_z [N m], world "
+                             f"axes, about the frame's origin), got shape {wrench.shape}")
+        names.append(name)
+        values.append(wrench)
+    header["wrenches"] = names
+    return [pack(header), wire(q), wire(qd), wire(np.concatenate(values))]
 
 
 def request_message(op: str, request_id: int, **fields: Any) -> list[Any]:
@@ -219,7 +260,9 @@ def decode_request(frames: Sequence[Any]) -> Step | Request:
     if not frames:
         raise ProtocolError("bad_message", "an empty message; a request is a msgpack header frame then arrays")
     header = unpack_header(frames[0])
-    if len(header) == 4 and header.get("op") == "step" and header.get("v") == PROTOCOL_VERSION:
+    size = len(header)
+    if (size == 4 or (size == 5 and "wrenches" in header)) and header.get("op") == "step" \
+            and header.get("v") == PROTOCOL_VERSION:
         # the per-tick message: its checks without the general path's loops (the same rules)
         seq, t = header.get("seq"), header.get("t")
         if type(seq) is int and 0 <= seq <= MAX_SEQ and type(t) is float and math.isfinite(t):
@@ -281,6 +324,8 @@ def _check_field(op: str, name: str, kind: str, value: object) -> None:
         ok = isinstance(value, str)
     elif kind == "mapping":
         ok = isinstance(value, dict)
+    elif kind == "frames":
+        _wrench_names(value)  # its own messages (a duplicate, a name not a string)
     elif kind == "gain":
         values = value if isinstance(value, list) else [value]
         ok = bool(values) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
@@ -294,9 +339,31 @@ def _describe(value: object) -> str:
     return f"{type(value).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"
 
 
+def _wrench_names(value: object) -> tuple[str, ...]:
+    """The frame names of a step's ``wrenches`` field; ``bad_field`` unless a list of distinct strings."""
+    if not isinstance(value, list):
+        raise ProtocolError("bad_field", f"step: 'wrenches' must be {_KINDS['frames']}, one per 6 values of the "
+                            f"f_ext frame, got {_describe(value)}")
+    for i, name in enumerate(value):
+        if not isinstance(name, str):
+            raise ProtocolError("bad_field", f"step: 'wrenches' must be {_KINDS['frames']}; entry {i} is "
+                                f"{_describe(name)}")
+    if len(set(value)) != len(value):
+        twice = next(name for i, name in enumerate(value) if name in value[:i])
+        raise ProtocolError("bad_field", f"step: 'wrenches' names the frame {twice!r} more than once; each frame at "
+                            "most once (the sum of its wrenches, if several are measured there)")
+    return tuple(value)
+
+
 def _step(header: dict[str, Any], frames: Sequence[Any]) -> Step:
-    if len(frames) not in (2, 3):
-        raise ProtocolError("bad_message", f"a step carries 2 or 3 array frames (q, qd[, f_ext]), got {len(frames)}")
+    sensed = "wrenches" in header
+    names = _wrench_names(header["wrenches"]) if sensed else ()
+    if len(frames) != 2 + sensed:
+        if sensed:
+            raise ProtocolError("bad_message", f"a step with 'wrenches' carries 3 array frames (q, qd, f_ext), got "
+                                f"{len(frames)}")
+        raise ProtocolError("bad_message", f"a step carries 2 array frames (q, qd), got {len(frames)}" + (
+            "; a third, f_ext, needs the header field 'wrenches' naming its frames" if len(frames) == 3 else ""))
     arrays: list[Array] = []
     for name, frame in zip(STEP_ARRAYS, frames, strict=False):
         size = len(frame) if isinstance(frame, bytes) else memoryview(frame).nbytes
@@ -305,20 +372,39 @@ def _step(header: dict[str, Any], frames: Sequence[Any]) -> Step:
                                 "(8 bytes each, little-endian)")
         array = np.frombuffer(frame, dtype=WIRE_DTYPE)
         arrays.append(array if array.flags.aligned else array.copy())
-    return Step(int(header["seq"]), float(header["t"]), arrays[0], arrays[1], arrays[2] if len(arrays) > 2 else None)
+    return Step(int(header["seq"]), float(header["t"]), arrays[0], arrays[1], names,
+                arrays[2] if sensed else None)
 
 
-def check_step_sizes(step: Step, nq: int, nv: int) -> None:
-    """``bad_state`` unless ``q`` has ``nq`` values, ``qd`` (and ``f_ext``) ``nv``, all finite."""
-    for name, array, size in (("q", step.q, nq), ("qd", step.qd, nv), ("f_ext", step.f_ext, nv)):
-        if array is None:
-            continue
+def check_step(step: Step, nq: int, nv: int, frames: Collection[str], sensed: Sequence[str] = ()) -> None:
+    """``bad_state`` unless ``q`` has ``nq`` values and ``qd`` ``nv``, every name of ``wrenches`` is one of the
+    robot's ``frames`` (the message lists them, and ``sensed``, the frames the stack reads), ``f_ext`` has 6 values
+    per name, and all are finite."""
+    for name, array, size in (("q", step.q, nq), ("qd", step.qd, nv)):
         if array.size != size:
             raise ProtocolError("bad_state", f"{name} must have {size} float64 values ({8 * size} bytes), got "
                                 f"{array.size}", seq=step.seq)
         if not np.isfinite(array).all():
             bad = np.flatnonzero(~np.isfinite(array))[:10].tolist()
             raise ProtocolError("bad_state", f"{name} must be finite; entries {bad} are NaN or inf", seq=step.seq)
+    f_ext = step.f_ext
+    if f_ext is None:
+        return
+    for frame in step.wrenches:
+        if frame not in frames:
+            reads = ", ".join(repr(f) for f in sensed) or "no frame"
+            raise ProtocolError("bad_state", f"wrenches: frame {frame!r} not found; this stack reads the wrench at "
+                                f"{reads} (the welcome's stack.sensed_frames), and a step may give one at any frame of "
+                                f"the robot (robot.frames): {', '.join(repr(f) for f in frames)}", "FrameNotFound",
+                                seq=step.seq)
+    k = len(step.wrenches)
+    if f_ext.size != 6 * k:
+        raise ProtocolError("bad_state", f"f_ext must have 6 float64 values per frame of 'wrenches' ({k} frames: "
+                            f"{6 * k} values, {48 * k} bytes), got {f_ext.size}", seq=step.seq)
+    if not np.isfinite(f_ext).all():
+        bad = [f"{step.wrenches[i // 6]!r} {WRENCH_COMPONENTS[i % 6]}"
+               for i in np.flatnonzero(~np.isfinite(f_ext))[:10].tolist()]
+        raise ProtocolError("bad_state", f"f_ext must be finite; NaN or inf at {', '.join(bad)}", seq=step.seq)
 
 
 def decode_reply(frames: Sequence[Any]) -> Reply:

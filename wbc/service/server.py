@@ -67,7 +67,7 @@ from wbc.service.protocol import (
     Request,
     Step,
     ack_header,
-    check_step_sizes,
+    check_step,
     cmd_header,
     decode_request,
     error_header,
@@ -215,6 +215,8 @@ class Server:
         self.refused: dict[str, int] = {}
         self.last_error: str | None = None
         self.dropped_replies = 0
+        self.last_wrenches: tuple[str, ...] = ()  # the frames of the last tick's measured wrenches
+        self.unsensed_ticks = 0  # ticks whose step left out a frame the stack reads (its wrench taken as zero)
         self._task_errors: dict[str, float] = {}  # at the last tick before a telemetry message
         self._solve = _Window()
         self._server = _Window()
@@ -342,7 +344,7 @@ class Server:
         session = self.session
         robot = session.ctrl.robot
         try:
-            check_step_sizes(step, robot.nq, robot.nv)
+            check_step(step, robot.nq, robot.nv, robot.frame_names, session.sensed_frames)
         except ProtocolError as exc:
             self._refuse(identity, exc, "step", 0)
             return
@@ -361,7 +363,7 @@ class Server:
                 "increase (a reset starts it over)", seq=step.seq), "step", 0)
             return
         try:
-            outcome = session.tick(step.q, step.qd, step.t, received)
+            outcome = session.tick(step.q, step.qd, step.t, step.wrench_map(), received)
         except ProtocolError as exc:  # a state whose dynamics overflow: refused, nothing changed
             exc.seq = step.seq
             self._refuse(identity, exc, "step", 0)
@@ -393,9 +395,13 @@ class Server:
             self._task_errors = session.task_errors()  # now, while the tick's terms are the robot's
         self._solve.add(outcome.solve_us)
         self._server.add(server_us)
+        self.last_wrenches = step.wrenches
+        if session.sensed_frames and not all(frame in step.wrenches for frame in session.sensed_frames):
+            self.unsensed_ticks += 1
         if self._log is not None:
             self._log.write({"k": "step", "action": "tick", "seq": step.seq, "t": step.t, "q": step.q.tobytes(),
-                             "qd": step.qd.tobytes(), "f_ext": None if step.f_ext is None else step.f_ext.tobytes(),
+                             "qd": step.qd.tobytes(), "wrenches": None if step.f_ext is None else list(step.wrenches),
+                             "f_ext": None if step.f_ext is None else step.f_ext.tobytes(),
                              "client": identity, "u": wire(u).tobytes(), "status": status,
                              "ctrl_status": outcome.status, "late": overridden, "solve_us": outcome.solve_us,
                              "server_us": server_us, "stack_epoch": session.epoch, "tick": self.ticks})
@@ -410,7 +416,8 @@ class Server:
                    wire(u))
         if self._log is not None:
             self._log.write({"k": "step", "action": "hold", "seq": step.seq, "t": step.t, "q": step.q.tobytes(),
-                             "qd": step.qd.tobytes(), "f_ext": None if step.f_ext is None else step.f_ext.tobytes(),
+                             "qd": step.qd.tobytes(), "wrenches": None if step.f_ext is None else list(step.wrenches),
+                             "f_ext": None if step.f_ext is None else step.f_ext.tobytes(),
                              "client": identity, "u": wire(u).tobytes(), "status": "idle", "server_us": server_us})
 
     def _refuse(self, identity: bytes, error: ProtocolError, re: str | None, size: int) -> None:
@@ -540,6 +547,8 @@ class Server:
             "ticks": self.ticks, "deadline_misses": self.deadline_misses, "fallbacks": self.fallbacks,
             "holds": self.holds, "errors": self.errors, "refused": dict(self.refused),
             "dropped_replies": self.dropped_replies, "last_error": self.last_error,
+            "sensed_frames": list(self.session.sensed_frames), "last_wrenches": list(self.last_wrenches),
+            "unsensed_ticks": self.unsensed_ticks,
             "stack_epoch": self.session.epoch, "uptime_s": now - self.started,
             "solve_us": self._solve.summary(), "server_us": self._server.summary(),
         }
