@@ -209,7 +209,8 @@ class _Run:
         z, working, exact = self._start(reduction, rows, CB, lo, hi, slot)
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
-            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time, exact)
+            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time, exact,
+                              solution.nulls)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         self.memory.rows[slot] = polished.working

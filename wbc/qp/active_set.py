@@ -122,13 +122,17 @@ def _null_space(D: Array, N: Array) -> Array:
 
 
 def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Array,
-             settled: npt.NDArray[np.bool_]) -> tuple[int, int, Array]:
+             settled: npt.NDArray[np.bool_], nulls: Sequence[Array] = ()) -> tuple[int, int, Array]:
     """The first stage from ``first`` on whose multipliers pull a held row off its bound, the index (into the
     held rows) of the row that pulls hardest, and the null space of the stages above it; ``(-1, -1, N)`` when
-    none does. A ``settled`` row is not released (its multiplier proved to be round-off)."""
-    N = np.eye(z.size)
-    for D, _ in stages[:first]:
-        N = _null_space(D, N)
+    none does. A ``settled`` row is not released (its multiplier proved to be round-off). ``nulls[j]``, where
+    given, is the null space of the stages above stage ``j`` (as :func:`_null_space` makes it)."""
+    if first < len(nulls):
+        N = nulls[first]
+    else:
+        N = np.eye(z.size)
+        for D, _ in stages[:first]:
+            N = _null_space(D, N)
     if not H.shape[0]:
         return -1, -1, N
     for j in range(first, len(stages) + 1):
@@ -147,7 +151,7 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         if pull[k] > tol:
             return j, k, N
         if j < len(stages):
-            N = _null_space(stages[j][0], N)
+            N = nulls[j + 1] if j + 1 < len(nulls) else _null_space(stages[j][0], N)
     return -1, -1, N
 
 
@@ -161,11 +165,13 @@ def _complement(N: Array) -> Array:
 
 
 def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
-           working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False) -> Polished:
+           working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False,
+           nulls: Sequence[Array] = ()) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them.
     ``exact``: ``z`` is already that solve's answer with ``working`` held (the first step then reads the
-    multipliers at once, unless dependent rows had to leave ``working``)."""
+    multipliers at once, unless dependent rows had to leave ``working``). ``nulls``: the null spaces of the
+    levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known."""
     kept = independent(C, working)
     exact = exact and bool(np.array_equal(kept, working))
     working = kept
@@ -196,7 +202,7 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
             continue
         z = z_w
         held = np.flatnonzero(working)
-        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held])
+        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held], nulls)
         if stage < 0:
             return Polished(z, working, True, solves)
         released = int(held[k])

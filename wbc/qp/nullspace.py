@@ -71,6 +71,9 @@ class EqualitySolution(NamedTuple):
     prefixes: tuple[Array, ...] = ()
     z: Array = np.zeros(0)
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
+    nulls: tuple[Array, ...] = ()
+    """lexicographic without held rows: the null space (in ``z``) of the levels above each level, the first
+    the identity (for :func:`wbc.qp.active_set.polish`, whose multipliers are read in them)"""
 
 
 def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
@@ -181,7 +184,9 @@ def solve_equalities(
             z = z + N0 @ w
     else:
         last = len(blocks) - 1
+        nulls: list[Array] = []
         for i, (D, r) in enumerate(blocks):
+            nulls.append(N)
             if N.shape[1]:
                 w, ranks[i], space = min_norm(D @ N, r - D @ z, row_scale(D), null=i < last)
                 z = z + N @ w
@@ -191,4 +196,5 @@ def solve_equalities(
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([float(np.linalg.norm(D @ z - r)) for D, r in blocks])
-    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z)
+    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z,
+                            tuple(nulls) if semantics != "gauss" and held is None else ())
