@@ -195,15 +195,16 @@ class _Run:
         h = self.hierarchy
         reduction = self.reduction(x_ref)
         rows = [(lv.E, lv.e) for lv in levels]
+        inequality = h.inequality if bounded else None
         try:
-            solution = solve_equalities(reduction, rows, "lexicographic")
+            solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None)
         except Inconsistent as exc:
             raise _Failed(str(exc)) from None
-        if not (bounded and h.inequality is not None) or _within(h.inequality, solution.x):
+        if inequality is None or _within(inequality, solution.x):
             self.memory.rows.pop(slot, None)
             self._note_met(levels, solution.residuals)
             return solution.x
-        C, lo, hi = h.inequality
+        C, lo, hi = inequality
         CB, cx = C @ reduction.B, C @ reduction.x0
         lo, hi = lo - cx, hi - cx
         z, working, exact = self._start(reduction, rows, CB, lo, hi, slot)

@@ -73,7 +73,8 @@ class EqualitySolution(NamedTuple):
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
     nulls: tuple[Array, ...] = ()
     """lexicographic without held rows: the null space (in ``z``) of the levels above each level, the first
-    the identity (for :func:`wbc.qp.active_set.polish`, whose multipliers are read in them)"""
+    the identity, and (if asked) that of all the levels last (for :func:`wbc.qp.active_set.polish`, whose
+    multipliers are read in them)"""
 
 
 def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
@@ -160,11 +161,12 @@ def _inverse_factor(W: Array) -> Array:
 
 
 def solve_equalities(
-    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None
+    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None, nulls: bool = False
 ) -> EqualitySolution:
     """The cascade's answer over ``x`` for these levels (see the module docstring), with the extra hard rows
     ``held`` (in ``z``: ``D z = r``, each scaled to unit norm) met first. Raises :class:`Inconsistent` when
-    those cannot be met."""
+    those cannot be met. ``nulls`` (lexicographic, no ``held``): also the null space the last level leaves, as
+    the last of :attr:`EqualitySolution.nulls`."""
     d = reduction.B.shape[1]
     z = np.zeros(d)
     N = np.eye(d)
@@ -184,17 +186,19 @@ def solve_equalities(
             z = z + N0 @ w
     else:
         last = len(blocks) - 1
-        nulls: list[Array] = []
+        nulls_of: list[Array] = []
         for i, (D, r) in enumerate(blocks):
-            nulls.append(N)
+            nulls_of.append(N)
             if N.shape[1]:
-                w, ranks[i], space = min_norm(D @ N, r - D @ z, row_scale(D), null=i < last)
+                w, ranks[i], space = min_norm(D @ N, r - D @ z, row_scale(D), null=i < last or nulls)
                 z = z + N @ w
                 if space is not None:
                     N = N @ space
             prefixes.append(z)
+        if nulls and blocks:
+            nulls_of.append(N)
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([float(np.linalg.norm(D @ z - r)) for D, r in blocks])
     return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z,
-                            tuple(nulls) if semantics != "gauss" and held is None else ())
+                            tuple(nulls_of) if semantics != "gauss" and held is None else ())
