@@ -109,7 +109,9 @@ def serve(args: argparse.Namespace) -> int:
     print(f"wbc serve: {args.stack} ({robot.name}, {robot.nv} DOF, {session.ctrl.rate:g} Hz) on {server.endpoint}"
           f"{' (CURVE)' if curve else ''}; telemetry {server.telemetry_endpoint or 'off'}; watchdog "
           f"{args.watchdog_ms:g} ms; deadline {budget}; log {args.log or 'off'}"
-          f"{f'; SCHED_FIFO {args.realtime}' if args.realtime else ''}", flush=True)
+          f"{f'; SCHED_FIFO {args.realtime}' if args.realtime else ''}"
+          f"{f'; reads the wrench (f_ext) at {sensed}' if (sensed := ', '.join(session.sensed_frames)) else ''}",
+          flush=True)
     gc.collect()
     gc.freeze()  # the stack's objects, built once, are left out of every garbage collection from here on
     try:
@@ -118,7 +120,8 @@ def serve(args: argparse.Namespace) -> int:
         status = server.status()
         server.close()
     print(f"wbc serve: stopped after {status['ticks']} ticks: {status['deadline_misses']} deadline misses, "
-          f"{status['fallbacks']} fallbacks, {status['holds']} hold commands, {status['errors']} error replies",
+          f"{status['fallbacks']} fallbacks, {status['holds']} hold commands, {status['errors']} error replies"
+          f"{f', {n} ticks without a wrench the stack reads (zero)' if (n := status['unsensed_ticks']) else ''}",
           flush=True)
     return 0
 
