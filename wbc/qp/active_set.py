@@ -14,8 +14,10 @@ that answer ``z_W``:
 
 - if a row outside ``W`` blocks the way (the ratio test; a row that the step crosses by round-off only, one
   dependent on the held rows, does not block), ``z`` stops on it and the row joins ``W``;
-  A row released and blocking at once (a move of round-off) is *settled*: its multiplier was round-off, and it is
-  not released again until ``z`` moves;
+  A row released since ``z`` last moved that blocks again before ``z`` moves (releasing it bought a move of
+  round-off only) is *settled*: its multiplier was round-off, and it is not released again until ``z`` moves.
+  The rows of a degenerate point cannot then take turns forever (each is released at most once between two
+  moves);
 - else ``z = z_W``, and the multipliers of the held rows are read stage by stage from the first stage not
   frozen: stage ``j``'s gradient ``g_j`` (``D_j^T (D_j z - r_j)``, or ``z`` for the metric) is
   ``-H^T mu - D_<j^T nu`` (``H`` the held rows, ``D_<j`` the stages above). Projected on the null space ``N``
@@ -178,7 +180,7 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
     stages = [reduction.rows(E, e) for E, e in levels]
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
     F, f = np.zeros((0, z.size)), np.zeros(0)
-    released = -1
+    released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
     settled = np.zeros(working.size, dtype=bool)
     for solves in range(1, max_steps + 1):
         check_time()
@@ -193,20 +195,21 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
         moved = alpha * float(np.linalg.norm(step)) > PINV_RCOND * (1.0 + float(np.linalg.norm(z)))
         if moved:
             settled[:] = False
+            released[:] = False
         if row >= 0:
             z = z + alpha * step
             working[row] = side
-            if row == released and not moved:
-                settled[row] = True  # released and straight back: its multiplier was round-off
-            released = -1
+            if released[row] and not moved:
+                settled[row] = True  # released and back before z moved: its multiplier was round-off
             continue
         z = z_w
         held = np.flatnonzero(working)
         stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held], nulls)
         if stage < 0:
             return Polished(z, working, True, solves)
-        released = int(held[k])
-        working[released] = 0
+        row = int(held[k])
+        working[row] = 0
+        released[row] = True
         if stage > first:
             first = stage
             F = _complement(N)
