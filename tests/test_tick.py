@@ -166,3 +166,17 @@ def test_a_controller_runs_blas_on_one_thread_unless_told_not_to() -> None:
     assert set(blas_threads()) == {1}
     with pytest.raises(wbc.errors.ConfigurationError, match="blas_threads must be an integer >= 1"):
         wbc.Controller(robot, blas_threads=0)
+
+
+def test_the_degenerate_ticks_of_example_2_under_gauss_are_proved_optimal() -> None:
+    """Example 2 under gauss at t = 1.10-1.16 s (its recorded states, in order): the active-set steps of
+    degenerate ticks cycled through their whole step limit and returned an unproved point (ticks 1133, 1141,
+    1145, 1146, 1149, 60 ms each); a row released since the last move is not released again before the next
+    one, and every tick is proved."""
+    ctrl = wbc.load_stack("talos_balance", {"cascade": "gauss"})
+    with np.load(REFERENCE / "talos_balance.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    for k in range(1100, 1160):
+        result = ctrl.solve(q[k], qd[k], float(t[k]))
+        assert result.status is wbc.TickStatus.LEAST_SQUARES, (k, result.message)
+        assert "did not prove" not in result.message, (k, result.message)
