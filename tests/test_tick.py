@@ -180,3 +180,22 @@ def test_the_degenerate_ticks_of_example_2_under_gauss_are_proved_optimal() -> N
         result = ctrl.solve(q[k], qd[k], float(t[k]))
         assert result.status is wbc.TickStatus.LEAST_SQUARES, (k, result.message)
         assert "did not prove" not in result.message, (k, result.message)
+
+
+def test_a_wrench_that_overflows_the_model_is_rejected_not_solved() -> None:
+    """f_ext finite but so large that J^T f overflows: StateOverflow (an InvalidState), never a 'solved' inf."""
+    ctrl = wbc.load_stack("panda_eight_M-1", {"limits": {"torque": False, "joints": False}})
+    q, qd = ctrl.robot.q_rest, np.zeros(7)
+    with pytest.raises(wbc.errors.StateOverflow, match="f_ext"):
+        ctrl.solve(q, qd, 0.0, f_ext={"panda_hand": [1.7e308] * 6})
+    assert np.isfinite(ctrl.solve(q, qd, 0.0, f_ext={"panda_hand": [1.0] * 6}).u).all()
+
+
+def test_a_problem_built_before_another_build_is_still_its_own() -> None:
+    """build(s1), build(s2), solve_problem(first): the first state's answer (the tick keeps its own M, h, q, qd)."""
+    for name in ("panda_eight_M-1", "panda_eight_I"):
+        ctrl, fresh = wbc.load_stack(name), wbc.load_stack(name)
+        q, qd = ctrl.robot.q_rest, np.zeros(7)
+        first = ctrl.build(q + 0.1, qd + 0.2, 0.3)
+        ctrl.build(q - 0.2, qd - 0.3, 0.4)
+        np.testing.assert_array_equal(ctrl.solve_problem(first).u, fresh.solve(q + 0.1, qd + 0.2, 0.3).u)

@@ -38,6 +38,7 @@ from wbc.errors import (
     ConfigurationError,
     ContactGoneWarning,
     FallbackWarning,
+    StateOverflow,
     TaskError,
     as_array,
     check_choice,
@@ -565,6 +566,11 @@ class Controller:
         pushed = joint_torque(terms, [(frame, w) for frame, w, _ in presses])
         if pushed is not None:
             u1 = u1 - pushed[self.robot.n_unactuated:]
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = math.isfinite(float(h @ h)) and math.isfinite(float(u1 @ u1))
+        if not finite:
+            raise StateOverflow("the measured wrenches (f_ext) overflow the model force h - J^T f: they are far "
+                                "outside any physical range")
         return h, u1
 
     def solve(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> TickResult:
@@ -640,6 +646,9 @@ class Controller:
         if direct is None:
             return None
         u, qdd = direct.u, direct.qdd
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not (math.isfinite(float(u @ u)) and math.isfinite(float(qdd @ qdd))):
+                return None  # the general path says what overflowed
         if self.torque_limits:
             limit = self.robot.effort_limit
             if not bool((np.abs(u) <= limit + FEASIBILITY * (1.0 + float(np.sqrt(u @ u)))).all()):

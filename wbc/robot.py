@@ -257,11 +257,12 @@ class Robot:
         Jacobians, the CoM and its Jacobian; ``forwardKinematics`` with
         ``qdd = 0`` gives the bias accelerations from which every drift
         ``Jdot qd`` is read. ``M^-1`` is computed on first use
-        (:attr:`Terms.Minv`). The result refers to this robot's data and is
-        valid until the next call.
+        (:attr:`Terms.Minv`). ``q``, ``qd``, ``M``, ``h`` and ``g`` are the tick's own copies (a problem
+        built from them can be solved after a later tick); the frame quantities read through it come from
+        this robot's data and are valid until the next call.
         """
         q = self.check_q(q).copy()  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
-        qd = self.check_v(qd)
+        qd = self.check_v(qd).copy()
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
         M, h = data.M, data.nle
@@ -272,7 +273,7 @@ class Robot:
                                "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=M, h=h, g=data.g, wrenches=wrenches)
+        return Terms(robot=self, q=q, qd=qd, M=M.copy(), h=h.copy(), g=data.g.copy(), wrenches=wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of

@@ -69,7 +69,8 @@ def check_wrenches(robot: Robot, f_ext: WrenchReadings | None) -> dict[int, Arra
 def joint_torque(terms: Terms, wrenches: Iterable[tuple[int, Array]]) -> Array | None:
     """``sum_k J_k^T f_k`` [N m], shape ``(nv,)``, of ``(frame index, wrench)`` pairs; None when there is none."""
     total: Array | None = None
-    for frame, wrench in wrenches:
-        torque = terms.frame_jacobian(frame).T @ wrench
-        total = torque if total is None else total + torque
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is the caller's to report (StateOverflow)
+        for frame, wrench in wrenches:
+            torque = terms.frame_jacobian(frame).T @ wrench
+            total = torque if total is None else total + torque
     return total
