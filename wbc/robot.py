@@ -273,7 +273,8 @@ class Robot:
                                "outside any physical range")
         pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=M.copy(), h=h.copy(), g=data.g.copy(), wrenches=wrenches)
+        return Terms(robot=self, q=q, qd=qd, M=M.copy(order="K"), h=h.copy(), g=data.g.copy(),
+                     wrenches=wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
