@@ -229,7 +229,9 @@ class Controller:
     tone:
         A muscle robot's tone [N], one number or one per muscle (>= 0): the co-contraction the metric pulls
         the muscle forces toward, projected on the null space of ``D`` (it makes no torque; see
-        :mod:`wbc.muscles`). A muscle robot's forces are always bounded, ``0 <= f <= f_max``.
+        :mod:`wbc.muscles`). A muscle robot's forces are bounded, ``0 <= f <= f_max``, by every QP
+        solver; the closed form (solver ``oracle``, eq. 22) knows no bounds and may ask a muscle to push
+        (``examples/muscles.py`` shows it).
 
     **External wrenches.** ``build``, ``solve``, ``tick`` and ``oracle`` take ``f_ext``, the measured wrenches
     ``{frame: (f, tau)}`` the environment exerts on the robot (world axes, at the frame's origin, [N, N m];

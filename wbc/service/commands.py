@@ -57,7 +57,8 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"telemetry rate, 1-100 Hz (default {DEFAULT_TELEMETRY_HZ:g})")
     parser.add_argument("--deadline-us", type=_number(0, "microseconds"), metavar="N",
                         help="per-tick budget: a reply not ready within N us is the hold command, status 'deadline' "
-                        "(default: none; misses are counted against the stack's period)")
+                        "(default: the stack file's deadline_us, else none: misses are then counted against the "
+                        "stack's period)")
     parser.add_argument("--watchdog-ms", type=_number(0, "milliseconds"), default=DEFAULT_WATCHDOG_MS,
                         metavar="N", help=f"idle after N ms without a step, until a reset (default "
                         f"{DEFAULT_WATCHDOG_MS:g})")
@@ -105,7 +106,7 @@ def serve(args: argparse.Namespace) -> int:
                     deadline_us=deadline_us, watchdog_ms=args.watchdog_ms, log=args.log,
                     allow_remote=args.allow_remote, curve=curve)
     robot = session.ctrl.robot
-    budget = "none" if deadline_us is None else f"{deadline_us:g} us"
+    budget = "none" if server.deadline is None else f"{server.deadline * 1e6:g} us"
     print(f"wbc serve: {args.stack} ({robot.name}, {robot.nv} DOF, {session.ctrl.rate:g} Hz) on {server.endpoint}"
           f"{' (CURVE)' if curve else ''}; telemetry {server.telemetry_endpoint or 'off'}; watchdog "
           f"{args.watchdog_ms:g} ms; deadline {budget}; log {args.log or 'off'}"
