@@ -220,3 +220,13 @@ def test_other_endpoints_need_allow_remote_and_curve(endpoint: str) -> None:
 def test_malformed_endpoints(endpoint: str, match: str) -> None:
     with pytest.raises(ConfigurationError, match=match):
         check_bind(endpoint, allow_remote=True, curve=None)
+
+
+def test_the_welcome_says_what_u_is_and_names_its_entries() -> None:
+    """A joint robot's u is its actuated joints' torques; a muscle robot's, its muscles' forces, named in order."""
+    from wbc.service.operations import Session
+
+    for stack, space in (("panda_eight_M-1", "joint"), ("talos_stand", "joint"), ("muscle_arm_track", "muscle")):
+        robot = Session.from_stack(stack).describe()["robot"]
+        assert robot["actuator_space"] == space and len(robot["actuators"]) == robot["nu"], stack
+    assert Session.from_stack("muscle_arm_track").describe()["robot"]["actuators"][0] == "shoulder_flexor"

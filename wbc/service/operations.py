@@ -250,6 +250,8 @@ class Session:
         return {
             "robot": {"name": robot.name, "nq": robot.nq, "nv": robot.nv, "nu": robot.nu,
                       "floating_base": robot.floating_base, "joints": list(robot.joint_names),
+                      "actuator_space": robot.actuator_space.value,
+                      "actuators": list(robot.joint_names if robot.muscles is None else robot.muscles.names),
                       "frames": list(robot.frame_names), "q_rest": robot.q_rest.tolist()},
             "limits": {"effort": robot.effort_limit.tolist(), "velocity": robot.velocity_limit.tolist(),
                        "position_lower": robot.lower_position_limit.tolist(),
