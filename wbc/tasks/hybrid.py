@@ -12,7 +12,10 @@ task has three rows, ``A = [T J; g^T J]``:
 
 and the force goes through the joint space, eq. (40): the robot presses ``F`` [N] into the surface,
 ``u1 += J^T (-g F)`` (``J_phi^T lam`` with ``J_phi = g^T J``, ``lam = -F``), so that the surface pushes back
-with the reaction ``w = (g F, 0)``. With ``reaction: true`` (the default) the model expects that reaction,
+with the reaction ``w = (g F, 0)``. Where the wrench at the frame is measured, ``w`` also takes the measured
+rest of it (the friction along the surface and the moment, :meth:`HybridForce.reaction_wrench`), and
+``u1 += -J^T w`` then also holds against those: what the task does not control is taken as measured.
+With ``reaction: true`` (the default) the model expects that reaction,
 ``F_model = -(C + G) + J^T w`` (eq. 32 with the contact force the task makes): the command then meets the
 three rows with the surface pushing ``F``, and since the surface holds the normal row, its reaction is
 ``F``; the force term is not projected. With ``reaction: false`` the model has no contact and the press is
