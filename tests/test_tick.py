@@ -132,14 +132,24 @@ def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves()
     assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
 
 
-def test_a_direct_tick_past_its_deadline_is_not_sent() -> None:
-    """The direct path keeps the budget too: with 1 us every tick ends past it and returns the fallback."""
+def test_a_direct_tick_past_its_deadline_is_not_sent(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The direct path keeps the budget too: a direct solve that ends past it returns the fallback."""
+    import wbc.controller
+
     ctrl = wbc.load_stack("panda_eight_M-1")
     q, qd = ctrl.robot.q_rest + 0.1, np.full(7, 0.2)
     assert ctrl._direct(ctrl.build(q, qd, 0.0)) is not None  # the direct path answers this tick
-    ctrl.deadline = 1e-6
-    result = ctrl.solve(q, qd, 0.0)
-    assert result.status is wbc.TickStatus.DEADLINE and result.message == "the time budget ran out"
+    calls = []
+
+    def slow_direct(*args: object) -> object:
+        calls.append(1)
+        time.sleep(0.02)
+        return solve_direct(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(wbc.controller, "solve_direct", slow_direct)
+    ctrl.deadline = 0.01
+    result = ctrl.solve_problem(ctrl.build(q, qd, 0.0))  # the budget starts after the build
+    assert calls and result.status is wbc.TickStatus.DEADLINE and result.message == "the time budget ran out"
     np.testing.assert_array_equal(result.u, ctrl.fallback_command(ctrl.robot.terms(q, qd)))
 
 
