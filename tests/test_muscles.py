@@ -13,11 +13,13 @@ import pytest
 import yaml
 
 import wbc
+from wbc.cascade import solve_cascade
 from wbc.errors import ConfigurationError, MetricError, ShapeError
 from wbc.muscles import Muscles
 from wbc.robots import dump_robot
 from wbc.sim import make_plant, run_closed_loop
 from wbc.spec import SpecError
+from wbc.tolerances import FEASIBILITY
 
 L = 0.05
 EQ20 = np.array([[-L, L, 0, 0], [0, 0, -L, L]])  # the paper's eq. (20)
@@ -168,6 +170,11 @@ def test_on_mujoco_no_muscle_pushes_and_the_joints_track() -> None:
     record = run_closed_loop(ctrl, make_plant("mujoco", robot), 1.5)
     assert set(record.status_counts()) == {"solved"}
     assert np.all(record.u >= 0.0) and np.all(record.u <= robot.effort_limit)
+    for k in range(0, record.t.size, 25):  # the QP's own forces, before the command's clip to round-off
+        problem = ctrl.build(record.q[k], record.qd[k], float(record.t[k]))
+        raw = solve_cascade(problem.hierarchy, ctrl.cascade, ctrl.backend).x
+        slack = FEASIBILITY * (1.0 + float(np.abs(raw).max()))
+        assert raw.min() >= -slack and np.all(raw <= robot.effort_limit + slack), (record.t[k], raw)
     values, targets = record.traces["joints"]
     assert np.sqrt(np.mean(np.sum((targets - values) ** 2, axis=1))) < 2e-3
     closed = wbc.load_stack("muscle_arm_track", overrides={"solver": "oracle", "tone": 0.0,
