@@ -875,10 +875,11 @@ def test_client_timeout_drops_the_late_reply_and_reconnects() -> None:
             thread = serve_a_while()
             status = client.status()  # answered, whatever became of steps 3 and 4 (see below), matched by its id
             thread.join()
-            # steps 3 and 4 either went with the old connection, or were refused (superseded, stale, or
-            # not_driver: ZeroMQ gives a connection that lost its routing id to the new one an id of its
-            # own), or step 4 was answered into the closed connection: never to this client as news
-            assert status["last_seq"] in (2, 4) and set(status["refused"]) <= {"superseded", "stale", "not_driver"}
+            # steps 3 and 4 either went with the old connection (each, or only 4: a socket closed with
+            # messages queued drops them), or were refused (superseded, stale, or not_driver: ZeroMQ gives a
+            # connection that lost its routing id to the new one an id of its own), or were answered into the
+            # closed connection: never to this client as news
+            assert status["last_seq"] in (2, 3, 4) and set(status["refused"]) <= {"superseded", "stale", "not_driver"}
             assert status["driver"] == client.identity.hex()
             thread = serve_a_while()
             cmd = client.step(q, qd, 0.004)  # the same client, through its new socket, still drives
