@@ -117,6 +117,19 @@ class Constant(Trajectory):
         return {"type": self.type_name, "value": self.value.tolist()}
 
 
+def minimum_jerk_profile(elapsed: float, duration: float) -> tuple[float, float, float]:
+    """``p = 10 s^3 - 15 s^4 + 6 s^5``, ``s = elapsed / duration`` clipped to ``[0, 1]``, and its first two time
+    derivatives [1/s, 1/s^2] (zero outside the move): from 0 at rest to 1 at rest in ``duration`` seconds."""
+    if elapsed >= duration:
+        return 1.0, 0.0, 0.0
+    if elapsed <= 0.0:
+        return 0.0, 0.0, 0.0
+    T = duration
+    s = elapsed / T
+    return (10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
+            (60 * s - 180 * s**2 + 120 * s**3) / T**2)
+
+
 @TRAJECTORIES.register
 class Sinusoid(Trajectory):
     """``x(t) = center + e(t) amplitude sin(2 pi f t + phase)``, per component; ``f`` in Hz.
@@ -149,14 +162,9 @@ class Sinusoid(Trajectory):
 
     def envelope(self, t: float) -> tuple[float, float, float]:
         """``e(t)`` and its first two derivatives."""
-        if self.fade_in == 0.0 or t >= self.fade_in:
+        if self.fade_in == 0.0:
             return 1.0, 0.0, 0.0
-        if t <= 0.0:
-            return 0.0, 0.0, 0.0
-        T = self.fade_in
-        s = t / T
-        return (10 * s**3 - 15 * s**4 + 6 * s**5, (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
-                (60 * s - 180 * s**2 + 120 * s**3) / T**2)
+        return minimum_jerk_profile(t, self.fade_in)
 
     def sample(self, t: float) -> TrajectoryPoint:
         w = 2.0 * math.pi * self.frequency
@@ -205,13 +213,8 @@ class MinimumJerk(Trajectory):
         self.t0 = check_real("t0", t0, "s")
 
     def sample(self, t: float) -> TrajectoryPoint:
-        T = self.duration
-        s = min(max((t - self.t0) / T, 0.0), 1.0)
+        p, dp, ddp = minimum_jerk_profile(t - self.t0, self.duration)
         d = self.goal - self.start
-        p = 10 * s**3 - 15 * s**4 + 6 * s**5
-        inside = 0.0 < (t - self.t0) < T
-        dp = (30 * s**2 - 60 * s**3 + 30 * s**4) / T if inside else 0.0
-        ddp = (60 * s - 180 * s**2 + 120 * s**3) / T**2 if inside else 0.0
         return TrajectoryPoint(self.start + d * p, d * dp, d * ddp)
 
     @classmethod
