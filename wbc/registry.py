@@ -16,14 +16,15 @@ class and one ``@REGISTRY.register`` line, in wbc or in a user's own module.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ConfigurationError, UnknownChoiceError
+from wbc.errors import ConfigurationError, UnknownChoiceError, WbcError
+from wbc.spec import Node, SpecError
 
 if TYPE_CHECKING:
     from wbc.robot import Robot, Terms
@@ -143,3 +144,15 @@ SURFACES = Registry("surface type")
 def parameter_names(cls: Registered) -> tuple[str, ...]:
     """The keys ``cls`` declares (``type`` not included)."""
     return tuple(p.name for p in cls.parameters)
+
+
+def read_registered(cls: Registered, node: Node, key: str, raw: Mapping[str, object], context: object) -> Any:
+    """``cls.from_spec`` on the mapping ``raw`` found under ``key`` of ``node`` (keys: ``type`` and those ``cls``
+    declares); a library error it raises becomes a :class:`~wbc.spec.SpecError` at ``key``."""
+    sub = Node(node.source, raw, (*node.path, key), ("type", *parameter_names(cls)))
+    try:
+        return cls.from_spec(sub, context)
+    except SpecError:
+        raise
+    except WbcError as exc:
+        raise node.error(key, str(exc)) from None

@@ -32,9 +32,9 @@ from typing import ClassVar
 import numpy as np
 import numpy.typing as npt
 
-from wbc.errors import ConfigurationError, ShapeError, WbcError, check_number, check_real, check_vector
-from wbc.registry import SURFACES, Param, TargetContext
-from wbc.spec import Node, SpecError, keys_text, kind_text
+from wbc.errors import ConfigurationError, ShapeError, check_number, check_real, check_vector
+from wbc.registry import SURFACES, Param, TargetContext, read_registered
+from wbc.spec import Node, keys_text, kind_text
 
 Array = npt.NDArray[np.float64]
 VectorField = Callable[[Array], npt.ArrayLike]
@@ -291,12 +291,6 @@ def read_surface(node: Node, key: str, context: TargetContext) -> Surface:
         raise node.error(key, f"a surface must be a mapping with a type in {keys_text(SURFACES.names())}; got "
                          f"{kind_text(raw)}")
     cls = SURFACES.get(kind)
-    sub = Node(node.source, raw, (*node.path, key), ("type", *(p.name for p in cls.parameters)))
-    try:
-        surface: Surface = cls.from_spec(sub, context)
-    except SpecError:
-        raise
-    except WbcError as exc:
-        raise node.error(key, str(exc)) from None
+    surface: Surface = read_registered(cls, node, key, raw, context)
     return surface
 

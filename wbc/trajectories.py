@@ -31,8 +31,8 @@ from wbc.errors import (
     check_number,
     check_real,
 )
-from wbc.registry import TRAJECTORIES, Param, TargetContext
-from wbc.spec import Node, SpecError, keys_text, kind_text
+from wbc.registry import TRAJECTORIES, Param, TargetContext, read_registered
+from wbc.spec import Node, keys_text, kind_text
 
 Array = npt.NDArray[np.float64]
 
@@ -325,13 +325,7 @@ def read_target(node: Node, key: str, context: TargetContext, required: bool = F
         raise node.error(key, f"a target must be {context.word!r}, a list of {context.size} numbers, or a mapping "
                          f"with a type in {keys_text(TRAJECTORIES.names())}; got {kind_text(raw)}")
     cls = TRAJECTORIES.get(kind)
-    sub = Node(node.source, raw, (*node.path, key), ("type", *(p.name for p in cls.parameters)))
-    try:
-        trajectory: Trajectory = cls.from_spec(sub, context)
-    except SpecError:
-        raise
-    except WbcError as exc:
-        raise node.error(key, str(exc)) from None
+    trajectory: Trajectory = read_registered(cls, node, key, raw, context)
     if trajectory.dim != context.size:
         raise node.error(key, f"the target has {trajectory.dim} values; this task needs {context.size}")
     return trajectory
