@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 import wbc
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from common import stats
 
 Array = npt.NDArray[np.float64]
 
@@ -45,8 +50,8 @@ def timed_loop(ctrl: wbc.Controller, ticks: int, step: Callable[[Array, Array, A
 
 def report(label: str, times_us: Array, errors: Array, statuses: dict[str, int], warmup: int = 100) -> str:
     """The anchors' line: median and p99 of the ticks after ``warmup`` [µs], the RMS error [m], statuses."""
-    kept = times_us[warmup:]
+    kept = stats(times_us[warmup:])
     rms = float(np.sqrt(np.mean(np.square(errors)))) if errors.size else float("nan")
     counts = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
-    return (f"{label} tick: median {np.median(kept):.1f} us p99 {np.percentile(kept, 99):.1f} us "
-            f"max {kept.max():.1f} us; RMS {rms:.2e} m; {counts}")
+    return (f"{label} tick: median {kept['median_us']:.1f} us p99 {kept['p99_us']:.1f} us "
+            f"max {kept['max_us']:.1f} us; RMS {rms:.2e} m; {counts}")
