@@ -57,7 +57,7 @@ import numpy.typing as npt
 from wbc.errors import check_choice
 from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
 from wbc.qp.backends import Backend
-from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, row_scale, solve_equalities
+from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, norm, row_scale, solve_equalities
 from wbc.qp.problem import QPProblem
 from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
 
@@ -220,7 +220,7 @@ class _Run:
             self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "
                               "feasible point is kept")
             self.met = False
-        self._note_met(levels, np.array([float(np.linalg.norm(lv.E @ x - lv.e)) for lv in levels]))
+        self._note_met(levels, np.array([norm(lv.E @ x - lv.e) for lv in levels]))
         return x
 
     def _start(self, reduction: Reduction, rows: list[Rows], C: Array, lo: Array, hi: Array,
@@ -259,7 +259,7 @@ class _Run:
     def _note_met(self, levels: list[Level], residuals: Array) -> None:
         with np.errstate(over="ignore", invalid="ignore"):
             for level, residual in zip(levels, residuals, strict=True):
-                if not residual <= LEVEL_MET * (1.0 + float(np.linalg.norm(level.e))):
+                if not residual <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
 
 
@@ -288,7 +288,7 @@ def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
         return True
     C, lo, hi = inequality
     cx = C @ x
-    tol = FEASIBILITY * (1.0 + np.sqrt(np.einsum("ij,ij->i", C, C)) * float(np.linalg.norm(x)))
+    tol = FEASIBILITY * (1.0 + np.sqrt(np.einsum("ij,ij->i", C, C)) * norm(x))
     return not bool(np.any(cx < lo - tol) or np.any(cx > hi + tol))
 
 

@@ -24,7 +24,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -140,14 +140,16 @@ class TickResult(NamedTuple):
 
 @dataclass
 class TickProblem:
-    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1``, the metric matrix, the
-    joint limits' bounds on ``qdd`` and the QP hierarchy (on a fixed base built when first read: a tick that the
-    direct solve of :mod:`wbc.qp.direct` answers never needs it)."""
+    """What :meth:`Controller.build` assembles: the terms, each level's ``(A, b)``, ``u1``, the metric, the
+    joint limits' bounds on ``qdd`` and the QP hierarchy (on a fixed base the hierarchy, the metric matrix and
+    its factor are made when first read: a tick that the direct solve of :mod:`wbc.qp.direct` answers needs
+    only the factor)."""
 
     terms: Terms
     task_levels: list[tuple[Array, Array]]
     u1: Array
-    metric: Array
+    metric_of: Metric
+    """the stack's metric, evaluated at :attr:`terms` by :attr:`metric` and :attr:`factor`"""
     layout: Layout | None = None
     """floating base: where ``qdd`` and the contact forces sit in the QP's ``x = (qdd, f)``, and the map
     ``tau = T x + t0``. (``u1`` is the joint-space command before the contacts' static share is
@@ -156,10 +158,26 @@ class TickProblem:
     """the joint limits, over a tick of ``dt`` [s] (:mod:`wbc.joint_limits`)"""
     dt: float = 1e-3
     built: Hierarchy | None = None
-    make: Callable[[], Hierarchy] | None = None
+    make: Callable[[TickProblem], Hierarchy] | None = None
     F: Array | None = None
     """the model force ``F = -(C + G) + sum_k J_k^T f_k`` [N m] of eq. (32) (:mod:`wbc.wrenches`): the measured
     wrenches and the reactions the stack's presses expect; None: ``-terms.h``, no external wrench"""
+    _metric: Array | None = field(default=None, init=False, repr=False)
+    _factor: tuple[Array | None] | None = field(default=None, init=False, repr=False)
+
+    @property
+    def metric(self) -> Array:
+        """``N`` at this tick, shape ``(nu, nu)`` (:meth:`Metric.matrix <wbc.metrics.Metric.matrix>`)."""
+        if self._metric is None:
+            self._metric = self.metric_of.matrix(self.terms)
+        return self._metric
+
+    @property
+    def factor(self) -> Array | None:
+        """``S`` with ``S S^T = N^-1`` at this tick, or None (:meth:`Metric.factor <wbc.metrics.Metric.factor>`)."""
+        if self._factor is None:
+            self._factor = (self.metric_of.factor(self.terms),)
+        return self._factor[0]
 
     @property
     def model_force(self) -> Array:
@@ -179,7 +197,7 @@ class TickProblem:
         """The QP hierarchy of the tick (see :mod:`wbc.cascade`)."""
         if self.built is None:
             assert self.make is not None
-            self.built = self.make()
+            self.built = self.make(self)
         return self.built
 
 
@@ -505,7 +523,6 @@ class Controller:
         u1 = self.joint_space_command(terms, t)
         h, u1 = self._external(terms, rows, u1)
         F = None if h is terms.h else -h
-        N = self.metric.matrix(terms)
         dt = 1.0 / self.rate
         if self.robot.floating_base:
             bounds = None
@@ -514,32 +531,36 @@ class Controller:
                 bounds = (self._joint_limits.v, lo, hi)
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
+            problem = TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, F=F)
             hierarchy, layout = floating_hierarchy(
-                terms, task_levels, self.active_contacts(t), N, u1, limit, carry_weight=self.compensate,
+                terms, task_levels, self.active_contacts(t), problem.metric, u1, limit, carry_weight=self.compensate,
                 force_levels=force_rows, h=h, joint_bounds=bounds,
             )
-            return TickProblem(terms, task_levels, u1, N, layout, self._joint_limits, dt, hierarchy, F=F)
+            problem.layout, problem.built = layout, hierarchy
+            return problem
+        return TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, None,
+                           self._fixed_hierarchy, F)
 
-        def fixed_hierarchy() -> Hierarchy:
-            Minv = terms.Minv
-            bounds = problem.bounds
-            if self.robot.muscles is not None:  # over the muscle forces, 0 <= f <= f_max (wbc.muscles)
-                return muscle_hierarchy(terms, task_levels, h, N, self.metric.factor(terms), u1, self.tone, bounds)
-            levels = []
-            for A, b in task_levels:
-                E = A @ Minv
-                levels.append(Level(E, b + E @ h))
-            inequality = self._inequality
-            if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
-                v, lo, hi = bounds
-                shift = (Minv @ h)[v]
-                joint = (Minv[v], lo + shift, hi + shift)
-                inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
-                    np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
-            return Hierarchy(levels, N, u1, None, inequality, self.metric.factor(terms))
-
-        problem = TickProblem(terms, task_levels, u1, N, None, self._joint_limits, dt, None, fixed_hierarchy, F)
-        return problem
+    def _fixed_hierarchy(self, problem: TickProblem) -> Hierarchy:
+        """A fixed base's QP hierarchy over ``u`` (module docstring), or over a muscle robot's forces."""
+        terms, task_levels, u1, N = problem.terms, problem.task_levels, problem.u1, problem.metric
+        h = -problem.model_force
+        bounds = problem.bounds
+        if self.robot.muscles is not None:  # over the muscle forces, 0 <= f <= f_max (wbc.muscles)
+            return muscle_hierarchy(terms, task_levels, h, N, problem.factor, u1, self.tone, bounds)
+        Minv = terms.Minv
+        levels = []
+        for A, b in task_levels:
+            E = A @ Minv
+            levels.append(Level(E, b + E @ h))
+        inequality = self._inequality
+        if bounds is not None:  # qdd = M^-1 (u - h) within [lo, hi]
+            v, lo, hi = bounds
+            shift = (Minv @ h)[v]
+            joint = (Minv[v], lo + shift, hi + shift)
+            inequality = joint if inequality is None else tuple(  # type: ignore[assignment]
+                np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
+        return Hierarchy(levels, N, u1, None, inequality, problem.factor)
 
     def _start_entries(self, terms: Terms, t: float) -> None:
         """Run the start checks of the enabled entries that have not acted since they were added or enabled
@@ -632,7 +653,7 @@ class Controller:
             qdd = terms.Minv @ (robot.joint_torques(u) + F)
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
-                residuals = np.array([math.sqrt(r @ r) for r in (A @ qdd - b for A, b in problem.task_levels)])
+                residuals = np.array([math.sqrt(r.dot(r)) for r in (A @ qdd - b for A, b in problem.task_levels)])
         return TickResult(u, status, qdd, residuals, qp_count, message, forces, robot.actuator_space)
 
     def _direct(self, problem: TickProblem) -> DirectSolution | None:
@@ -643,18 +664,18 @@ class Controller:
         if problem.layout is not None or self.robot.muscles is not None:
             return None
         terms = problem.terms
-        direct = solve_direct(terms.M, -problem.model_force, problem.u1, problem.task_levels,
-                              self.metric.factor(terms), self.metric.name, self.cascade)
+        direct = solve_direct(terms.M, -problem.model_force, problem.u1, problem.task_levels, problem.factor,
+                              self.metric.name, self.cascade)
         if direct is None:
             return None
         u, qdd = direct.u, direct.qdd
         with np.errstate(over="ignore", invalid="ignore"):
-            if not (math.isfinite(float(u @ u)) and math.isfinite(float(qdd @ qdd))):
+            size = u.dot(u)
+            if not math.isfinite(size + qdd.dot(qdd)):
                 return None  # the general path says what overflowed
-        if self.torque_limits:
-            limit = self.robot.effort_limit
-            if not bool((np.abs(u) <= limit + FEASIBILITY * (1.0 + float(np.sqrt(u @ u)))).all()):
-                return None
+        if self.torque_limits and (  # |u| <= limit, to FEASIBILITY of 1 + |u|
+                float((np.abs(u) - self.robot.effort_limit).max()) > FEASIBILITY * (1.0 + math.sqrt(size))):
+            return None
         if problem.limits is not None and not problem.limits.admits(terms.q, terms.qd, qdd, problem.dt):
             return None
         return direct

@@ -20,6 +20,7 @@ would still cross, both are their midpoint). Units: rad, rad/s, rad/s^2 (m, m/s,
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -79,19 +80,27 @@ class JointLimits:
                            np.array(a_all[np.array(v_pos)], dtype=float))
 
     def bounds(self, q: Array, qd: Array, dt: float) -> tuple[Array, Array]:
-        """``(lo, hi)`` on ``qdd[self.v]`` for one tick of ``dt`` [s] from ``(q, qd)`` (module docstring)."""
+        """``(lo, hi)`` on ``qdd[self.v]`` for one tick of ``dt`` [s] from ``(q, qd)`` (module docstring).
+
+        Both sides in one pass: the lower side is the upper side of the mirrored joint ``(-q, -qd)`` below
+        ``-q_min`` (negation is exact, so each side is the same floating-point sum as on its own)."""
         x, v = q[self.q], qd[self.v]
-        a = self.a_max
-        hi = np.minimum((self.v_max - v) / dt, _viable(x, v, self.q_max, a, dt))
-        lo = np.maximum((-self.v_max - v) / dt, -_viable(-x, -v, -self.q_min, a, dt))
-        hi = np.maximum(hi, -a)  # never more braking than a_max: a state past saving brakes at a_max
-        lo = np.minimum(lo, a)
+        n = x.size
+        xs, vs = np.concatenate([x, -x]), np.concatenate([v, -v])
+        v_max, x_max, a = self._mirrored
+        upper = np.maximum(np.minimum((v_max - vs) / dt, _viable(xs, vs, x_max, a, dt)), -a)  # never below -a_max
+        hi, lo = upper[:n], -upper[n:]
         crossed = lo > hi
         if np.any(crossed):
             mid = 0.5 * (lo + hi)
             lo, hi = np.where(crossed, mid, lo), np.where(crossed, mid, hi)
         return lo, hi
 
+    @cached_property
+    def _mirrored(self) -> tuple[Array, Array, Array]:
+        """``v_max``, the upper position limit and ``a_max`` of the joints followed by their mirrors."""
+        return (np.concatenate([self.v_max, self.v_max]), np.concatenate([self.q_max, -self.q_min]),
+                np.concatenate([self.a_max, self.a_max]))
 
     def admits(self, q: Array, qd: Array, qdd: Array, dt: float) -> bool:
         """Whether ``qdd`` (all of it, shape ``(nv,)``) is within :meth:`bounds` at ``(q, qd)``, read off the next

@@ -254,9 +254,9 @@ class Robot:
         ``wrenches``, ``{frame index: wrench}`` as :func:`wbc.wrenches.check_wrenches` makes them).
 
         ``computeAllTerms`` gives ``M``, ``h = C + G``, ``G``, the joint
-        Jacobians, the CoM and its Jacobian; ``forwardKinematics`` with
-        ``qdd = 0`` gives the bias accelerations from which every drift
-        ``Jdot qd`` is read. ``M^-1`` is computed on first use
+        Jacobians, the CoM and its Jacobian, and the joints' bias accelerations (``qdd = 0``, the same
+        recursion as ``forwardKinematics(q, qd, 0)``) from which every drift ``Jdot qd`` is read;
+        ``updateFramePlacements`` the frames. ``M^-1`` is computed on first use
         (:attr:`Terms.Minv`). ``q``, ``qd``, ``M``, ``h`` and ``g`` are the tick's own copies (a problem
         built from them can be solved after a later tick); the frame quantities read through it come from
         this robot's data and are valid until the next call.
@@ -267,11 +267,10 @@ class Robot:
         pin.computeAllTerms(model, data, q, qd)
         M, h = data.M, data.nle
         with np.errstate(over="ignore", invalid="ignore"):
-            finite = math.isfinite(float(h @ h)) and math.isfinite(float(M.ravel() @ M.ravel()))
+            finite = math.isfinite(h.dot(h) + M.sum())
         if not finite:
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
-        pin.forwardKinematics(model, data, q, qd, self._zero_v)
         pin.updateFramePlacements(model, data)
         return Terms(robot=self, q=q, qd=qd, M=M.copy(order="K"), h=h.copy(), g=data.g.copy(),
                      wrenches=wrenches)
@@ -283,10 +282,9 @@ class Robot:
 
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
-        with np.errstate(over="ignore", invalid="ignore"):
-            if math.isfinite(float(value @ value)):  # every entry finite (and below 1e154)
-                return value
+    if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,)
+            and np.isfinite(value).all()):
+        return value
     arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")

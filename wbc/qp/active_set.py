@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import Reduction, Rows, min_norm, row_scale, solve_equalities
+from wbc.qp.nullspace import Reduction, Rows, min_norm, norm, row_scale, solve_equalities
 from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -99,7 +99,7 @@ def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array,
     ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
     ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade)."""
     cz, cd = C @ z, C @ step
-    moves = (np.abs(cd) > PINV_RCOND * np.sqrt(np.einsum("ij,ij->i", C, C)) * float(np.linalg.norm(step))) & (
+    moves = (np.abs(cd) > PINV_RCOND * np.sqrt(np.einsum("ij,ij->i", C, C)) * norm(step)) & (
         np.abs(cd) > FEASIBILITY * (1.0 + np.abs(cz)))
     alpha, row, side = 1.0, -1, 0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -148,7 +148,7 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         A = (H @ N).T  # (dim N, held)
         mu, _, _ = min_norm(A, -(N.T @ g), row_scale(A.T), null=False)
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
-        tol = DUAL_TOLERANCE * (1.0 + float(np.linalg.norm(g)) + float(np.abs(mu).max(initial=0.0)))
+        tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
         k = int(np.argmax(pull))
         if pull[k] > tol:
             return j, k, N
@@ -192,7 +192,7 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
             z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
         step = z_w - z
         alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
-        moved = alpha * float(np.linalg.norm(step)) > PINV_RCOND * (1.0 + float(np.linalg.norm(z)))
+        moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
         if moved:
             settled[:] = False
             released[:] = False

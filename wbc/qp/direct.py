@@ -19,7 +19,9 @@ cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from itertools import accumulate
 from typing import NamedTuple
 
 import numpy as np
@@ -46,15 +48,18 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
                  metric: str, semantics: str) -> DirectSolution | None:
     """The cascade's ``u`` for ``levels`` ``[(A_i, b_i)]`` (highest first) without inequalities, or None where
     the direct solve does not apply (module docstring). ``factor`` is ``S`` (``S S^T = N^-1``), ``metric`` the
-    metric's name (``M^-1`` and ``M^-2`` skip a product; ``S`` is then ``L`` and ``M``)."""
+    metric's name (``M^-1`` and ``M^-2`` skip a product; ``S`` is then ``L``, the lower Cholesky factor of ``M`` as
+    :meth:`Metric.factor <wbc.metrics.Metric.factor>` makes it, and ``M``)."""
     if factor is None:  # a metric given as a function: the general path factors it
         return None
-    L, info = lapack.dpotrf(M, lower=1, clean=1)
-    if info != 0:
-        return None
+    if metric == "M^-1":
+        L = factor  # the metric's own factor (Metric.factor: the same dpotrf of M)
+    else:
+        L, info = lapack.dpotrf(M, lower=1, clean=1)
+        if info != 0:
+            return None
     qdd1 = lapack.dpotrs(L, u1 - h, lower=1)[0]
-    nv = u1.size
-    z = np.zeros(nv)
+    z = np.zeros(u1.size)
     if levels:
         A = levels[0][0] if len(levels) == 1 else np.vstack([a for a, _ in levels])
         b = levels[0][1] if len(levels) == 1 else np.concatenate([e for _, e in levels])
@@ -65,31 +70,48 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
             DT = A.T
         else:
             DT = factor.T @ lapack.dpotrs(L, A.T, lower=1)[0]
-        sizes = [a.shape[0] for a, _ in levels]
-        bounds = np.cumsum([0, *sizes])
-        if semantics == "gauss":
-            for i in reversed(range(len(levels))):
-                s = slice(bounds[i], bounds[i + 1])
-                factored = _factor(DT[:, s])
-                if factored is None:
-                    return None
-                z += _step(factored, r[s] - DT[:, s].T @ z)
+        if len(levels) == 1:  # either cascade: the level's minimum-norm correction
+            factored = _factor(DT)
+            if factored is None:
+                return None
+            z = _step(factored, r)
         else:
-            N: Array | None = None  # the null space of the levels above (None: everything)
-            for i in range(len(levels)):
-                s = slice(bounds[i], bounds[i + 1])
-                Di = DT[:, s]
-                factored = _factor(Di if N is None else N.T @ Di)
-                if factored is None:
-                    return None
-                w = _step(factored, r[s] - Di.T @ z)
-                z += w if N is None else N @ w
-                if i < len(levels) - 1:
-                    null = _null(factored)
-                    N = null if N is None else N @ null
+            cascaded = _cascade(DT, r, [a.shape[0] for a, _ in levels], semantics)
+            if cascaded is None:
+                return None
+            z = cascaded
     u = u1 + (L @ z if metric == "M^-1" else factor @ z)
     qdd = lapack.dpotrs(L, u - h, lower=1)[0]
     return DirectSolution(u, qdd, L)
+
+
+def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | None:
+    """``z`` of several levels (``sizes`` rows each, highest first, stacked in ``D^T`` and ``r``): gauss from the
+    lowest level up, each correcting ``z`` by its minimum-norm step; lexicographic from the highest down, each
+    within the null space the levels above it leave. None where a level is not of full row rank."""
+    z = np.zeros(DT.shape[0])
+    ends = list(accumulate(sizes, initial=0))
+    if semantics == "gauss":
+        for i in reversed(range(len(sizes))):
+            s = slice(ends[i], ends[i + 1])
+            factored = _factor(DT[:, s])
+            if factored is None:
+                return None
+            z += _step(factored, r[s] - DT[:, s].T @ z)
+        return z
+    N: Array | None = None  # the null space of the levels above (None: everything)
+    for i in range(len(sizes)):
+        s = slice(ends[i], ends[i + 1])
+        Di = DT[:, s]
+        factored = _factor(Di if N is None else N.T @ Di)
+        if factored is None:
+            return None
+        w = _step(factored, r[s] - Di.T @ z)
+        z += w if N is None else N @ w
+        if i < len(sizes) - 1:
+            null = _null(factored)
+            N = null if N is None else N @ null
+    return z
 
 
 class _Factored(NamedTuple):
@@ -108,7 +130,7 @@ def _factor(DT: Array) -> _Factored | None:
     if k == 0:
         return _Factored(np.zeros((m, 0)), np.zeros(0))
     qr, tau, _, info = lapack.dgeqrf(DT)
-    scale = float(np.sqrt(np.max(np.einsum("ij,ij->j", DT, DT))))
+    scale = math.sqrt((DT * DT).sum(axis=0).max())
     if info != 0 or not scale > 0 or float(np.abs(qr.diagonal()).min()) <= DIRECT_RCOND * scale:
         return None
     return _Factored(qr, tau)

@@ -107,6 +107,11 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     return w[:, 0], rank, space
 
 
+def norm(x: Array) -> float:
+    """``|x|`` of a vector: ``np.linalg.norm(x)``'s own sum (``sqrt(x . x)``), bit for bit, without its dispatch."""
+    return math.sqrt(x.dot(x))
+
+
 def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
     if not D.size:
@@ -199,6 +204,6 @@ def solve_equalities(
             nulls_of.append(N)
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
-        residuals = np.array([float(np.linalg.norm(D @ z - r)) for D, r in blocks])
+        residuals = np.array([norm(D @ z - r) for D, r in blocks])
     return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z,
                             tuple(nulls_of) if semantics != "gauss" and held is None else ())
