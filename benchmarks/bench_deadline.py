@@ -9,8 +9,10 @@ Example 2 (``tasks/talos_balance.yaml``) under each cascade is fed the states of
 than a tick would make a closed loop fall, and the bound is about the tick, not the robot). Each tick is
 ``ctrl.solve(q, qd, t)``, timed from before the build to its return (``time.perf_counter``). For each budget:
 the ticks that ran out of it (status ``deadline``), the median, p99 and largest tick, and the largest tick
-against the budget. The budget is read after the build, before a direct answer and between the cascade's
-steps; a tick can pass it by the step that was running, the fallback command and what the OS takes. A
+against the budget. At each checkpoint (after the build, before a direct answer, a cascade step, a QP start
+or an active-set step) a tick goes on only if the work that follows, as long as the longest of its last 64
+stretches, still fits (:mod:`wbc.budget`): a tick passes its budget only where a stretch outlasts those or
+the OS preempts the process. The warmup teaches the stretches (they are measured without a budget too). A
 benchmark, not a test: nothing is asserted.
 """
 

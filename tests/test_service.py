@@ -655,14 +655,15 @@ def test_a_tick_over_its_budget_is_answered_with_the_hold_command(tmp_path: Path
 
 
 def test_a_session_under_a_tight_budget_replays_bit_for_bit(tmp_path: Path) -> None:
-    """--deadline-us near a Talos tick's time: some ticks run out of it (part of their working sets kept),
-    others not; the replay, answering the logged deadline ticks with the hold command, agrees bit for bit."""
+    """--deadline-us near a Talos tick's time (its median is 1.1 ms here; a tick stops before a step that would
+    pass the budget, wbc.budget): some ticks run out of it (part of their working sets kept), others not; the
+    replay, answering the logged deadline ticks with the hold command, agrees bit for bit."""
     log = tmp_path / "tight.wbclog"
-    with serve("talos_balance", "--deadline-us", "1200", "--watchdog-ms", "10000", "--log", str(log)) as server, \
+    with serve("talos_balance", "--deadline-us", "1800", "--watchdog-ms", "10000", "--log", str(log)) as server, \
             wbc.Client(server.endpoint, timeout=10) as client:
         statuses = [client.step(q, qd, t).status for q, qd, t in recorded_states("talos_balance", 300)]
     out = replay_cli(log)
-    print(f"budget 1200 us: {statuses.count('deadline')} of 300 ticks ran out of it")
+    print(f"budget 1800 us: {statuses.count('deadline')} of 300 ticks ran out of it")
     assert out.returncode == 0 and "every command equal bit for bit" in out.stdout, out.stdout
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import wbc
+from wbc.budget import WINDOW, WorkClock
 from wbc.cascade import solve_cascade
 from wbc.config import shipped_stacks
 from wbc.qp.backends import DaqpBackend
@@ -130,6 +131,37 @@ def test_a_tick_past_its_deadline_returns_the_fallback_and_the_next_one_solves()
     after = slow.solve(q, qd, 0.002)
     assert after.status is wbc.TickStatus.LEAST_SQUARES
     assert relative_gap(after.u, ctrl.solve(q, qd, 0.002).u) <= 1e-9
+
+
+def test_a_tick_does_not_start_a_qp_that_would_pass_its_budget() -> None:
+    """The budget holds before the fact (wbc.budget): once a QP start has been seen to take 50 ms, a tick with
+    a 20 ms budget stops at that checkpoint instead of calling the backend, and returns the fallback."""
+    ctrl, q, qd = binding_panda()
+    slow = wbc.load_stack(wbc.dump_stack(ctrl))
+    backend = SlowBackend(0.05)
+    calls: list[str] = []
+    solve = backend.solve
+    backend.solve = lambda *args: calls.append("qp") or solve(*args)  # type: ignore[method-assign]
+    slow.backend, slow.deadline = backend, 1.0
+    assert slow.solve(q, qd, 0.0).status is wbc.TickStatus.LEAST_SQUARES and calls  # seen: a QP start, 50 ms
+    slow._active_sets.clear()  # the next tick needs its QP start again
+    calls.clear()
+    slow.deadline = 0.02
+    result = slow.solve(q, qd, 0.0)
+    assert result.status is wbc.TickStatus.DEADLINE and not calls  # stopped before the backend
+    np.testing.assert_array_equal(result.u, slow.fallback_command(slow.robot.terms(q, qd)))
+
+
+def test_a_checkpoints_estimate_is_the_longest_of_its_last_stretches() -> None:
+    clock = WorkClock()
+    assert clock.estimate("step") == 0.0  # never seen: no estimate
+    for stretch in [3.0, 1.0, *([2.0] * (WINDOW - 2))]:
+        clock.record("step", stretch)
+    assert clock.estimate("step") == 3.0
+    clock.record("step", 0.5)  # the 3.0 leaves the window
+    assert clock.estimate("step") == 2.0
+    clock.record("step", 4.0)
+    assert clock.estimate("step") == 4.0 and clock.estimate("other") == 0.0
 
 
 def test_a_direct_tick_past_its_deadline_is_not_sent(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -38,8 +38,9 @@ its rows, the start and the backend, up to round-off (the last stage, the metric
 The status is :attr:`CascadeStatus.SOLVED` when every level is met: under ``lexicographic`` each level's
 residual in the final answer, under ``gauss`` each step's residual of its own level, is within
 :data:`~wbc.tolerances.LEVEL_MET` of the level's size; else :attr:`CascadeStatus.LEAST_SQUARES` (a conflict,
-a singularity, an active bound that keeps a level from its target). A time budget (``deadline``, an absolute
-``time.perf_counter`` time) stops the cascade between steps: :attr:`CascadeStatus.DEADLINE`.
+a singularity, an active bound that keeps a level from its target). A time budget (``deadline``: a tick's
+:class:`~wbc.budget.TickClock`, or an absolute ``time.perf_counter`` time) stops the cascade before a step,
+a QP start or an active-set step that would pass it (:mod:`wbc.budget`): :attr:`CascadeStatus.DEADLINE`.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
 from wbc.qp.backends import Backend
@@ -167,15 +169,19 @@ class _Run:
     hierarchy: Hierarchy
     backend: Backend | None
     memory: ActiveSets
-    deadline: float | None
+    clock: TickClock | None
     qp_count: int = 0
     met: bool = True
     notes: list[str] = field(default_factory=list)
     reducer: Reducer | None = None
 
-    def check_time(self) -> None:
-        if self.deadline is not None and time.perf_counter() > self.deadline:
+    def check_time(self, site: str) -> None:
+        """Checkpoint ``site`` of the tick's budget (:mod:`wbc.budget`): stop where the work after it would pass."""
+        if self.clock is not None and not self.clock.go_on(site):
             raise _Deadline
+
+    def _check_active_set_step(self) -> None:
+        self.check_time("active-set step")
 
     def reduction(self, x_ref: Array) -> Reduction:
         """The hard equality eliminated (once per tick) and the metric around ``x_ref``."""
@@ -191,13 +197,14 @@ class _Run:
     def step(self, levels: list[Level], x_ref: Array, bounded: bool, slot: str) -> Array:
         """One step of the cascade: ``levels`` (lexicographic among themselves) with the metric around ``x_ref``,
         under the hard rows and, if ``bounded``, the inequalities (see the module docstring)."""
-        self.check_time()
+        self.check_time("cascade step")
         h = self.hierarchy
         reduction = self.reduction(x_ref)
         rows = [(lv.E, lv.e) for lv in levels]
+        blocks = [reduction.rows(E, e) for E, e in rows]  # in z, once for every solve of the step
         inequality = h.inequality if bounded else None
         try:
-            solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None)
+            solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None, blocks=blocks)
         except Inconsistent as exc:
             raise _Failed(str(exc)) from None
         if inequality is None or _within(inequality, solution.x):
@@ -207,10 +214,10 @@ class _Run:
         C, lo, hi = inequality
         CB, cx = C @ reduction.B, C @ reduction.x0
         lo, hi = lo - cx, hi - cx
-        z, working, exact = self._start(reduction, rows, CB, lo, hi, slot)
+        z, working, exact = self._start(reduction, rows, blocks, CB, lo, hi, slot)
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
-            polished = polish(reduction, rows, CB, lo, hi, z, working, steps, self.check_time, exact,
+            polished = polish(reduction, blocks, CB, lo, hi, z, working, steps, self._check_active_set_step, exact,
                               solution.nulls)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
@@ -223,7 +230,7 @@ class _Run:
         self._note_met(levels, np.array([norm(lv.E @ x - lv.e) for lv in levels]))
         return x
 
-    def _start(self, reduction: Reduction, rows: list[Rows], C: Array, lo: Array, hi: Array,
+    def _start(self, reduction: Reduction, rows: list[Rows], blocks: list[Rows], C: Array, lo: Array, hi: Array,
                slot: str) -> tuple[Array, Sides, bool]:
         """A feasible point and working set to start the active-set steps from, and whether the point is the
         exact answer with that set held: the exact answer with the previous tick's working set held, where it is
@@ -231,20 +238,21 @@ class _Run:
         ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``, with the rows at a bound there. Either is a guess
         only: the steps prove or correct it."""
         previous = self.memory.rows.get(slot)
-        if previous is not None and previous.shape == lo.shape:
+        if previous is not None and previous.shape == lo.shape and previous.any():  # (none held: the step's
+            # own solve, already found outside the bounds)
             try:
-                again = solve_equalities(reduction, rows, "lexicographic", held_rows(C, lo, hi, previous))
+                again = solve_equalities(reduction, rows, "lexicographic", held_rows(C, lo, hi, previous),
+                                         blocks=blocks)
                 if _within((C, lo, hi), again.z):
                     return again.z, previous.copy(), True
             except Inconsistent:
                 pass
         if self.backend is None:
             raise _Failed("the inequalities bind and there is no QP backend to find a feasible point")
-        self.check_time()
+        self.check_time("QP start")
         d = reduction.B.shape[1]
         H, g = np.zeros((d, d)), np.zeros(d)
-        for k, (E, e) in enumerate(rows):
-            D, r = reduction.rows(E, e)
+        for k, (D, r) in enumerate(blocks):
             w = 1e-3**k / max(row_scale(D) ** 2, 1e-300)
             H += w * (D.T @ D)
             g -= w * (D.T @ r)
@@ -293,11 +301,15 @@ def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
-                  memory: ActiveSets | None = None, deadline: float | None = None) -> CascadeResult:
+                  memory: ActiveSets | None = None, deadline: TickClock | float | None = None) -> CascadeResult:
     """Solve ``hierarchy`` by the cascade ``semantics`` (``"gauss"`` or ``"lexicographic"``); ``backend``
     finds a feasible start where the inequalities bind (None: none may bind); ``memory`` keeps each step's
-    working set from tick to tick; ``deadline`` an absolute ``time.perf_counter()`` time."""
+    working set from tick to tick; ``deadline`` the tick's :class:`~wbc.budget.TickClock`, or an absolute
+    ``time.perf_counter()`` time (a clock without estimates: the cascade stops once it has passed)."""
     check_choice("cascade", semantics, CASCADE_NAMES)
+    if deadline is not None and not isinstance(deadline, TickClock):
+        now = time.perf_counter()
+        deadline = WorkClock().tick(now, deadline - now)
     run = _Run(hierarchy, backend, memory if memory is not None else ActiveSets(), deadline)
     h = hierarchy
     try:

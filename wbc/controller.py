@@ -32,6 +32,7 @@ import numpy.typing as npt
 
 from wbc import oracle as closed_form
 from wbc.blas import limit_blas_threads
+from wbc.budget import WorkClock
 from wbc.cascade import CASCADE_NAMES, ActiveSets, CascadeStatus, Hierarchy, Level, solve_cascade
 from wbc.contacts import Contact, Ramp
 from wbc.errors import (
@@ -235,11 +236,12 @@ class Controller:
         step at ``dt = 1 / rate``.
     deadline:
         A time budget per tick [s], or None. A tick that would pass it returns the fallback command with
-        status ``deadline`` instead of running on. The clock is read after the build, before a direct
-        answer is returned and between the cascade's steps, and DAQP is given the time left: a tick ends
-        within the budget plus the one step that was running (an exact solve, or the build of the
-        tick's QP matrices) plus the fallback command; ``benchmarks/bench_balance.py --deadline-us``
-        measures it. The count is :attr:`deadline_misses`.
+        status ``deadline`` instead of running on. At each checkpoint (after the build, before a direct
+        answer, before each cascade step, QP start and active-set step) the tick goes on only if the work
+        that follows, as long as the longest of its last 64 stretches, and the fallback still fit
+        (:mod:`wbc.budget`); DAQP is given the time left. A tick then passes its budget only where a
+        stretch outlasts those 64 or the OS preempts the process; ``benchmarks/bench_deadline.py`` measures
+        it. The count is :attr:`deadline_misses`.
     blas_threads:
         The BLAS threads of the process, set when the controller is built (:mod:`wbc.blas`): one by
         default, as a tick's small matrices only lose time to threads (milliseconds of p99 on a loaded
@@ -305,6 +307,7 @@ class Controller:
         self.deadline = None if deadline is None else check_number("deadline (seconds)", deadline)
         self.deadline_misses = 0
         """ticks that ran out of their time budget"""
+        self._work_clock = WorkClock()
         if blas_threads is not None:
             limit_blas_threads(blas_threads)
         self.tone = _check_tone(robot, tone)
@@ -606,11 +609,11 @@ class Controller:
         can be inspected, saved with ``problem.hierarchy.save`` and replayed). ``start`` is the
         ``time.perf_counter()`` at which the tick began, for :attr:`deadline` (default: now)."""
         terms, layout = problem.terms, problem.layout
-        deadline = None
-        if self.deadline is not None:
-            deadline = (time.perf_counter() if start is None else start) + self.deadline
+        # the clock runs without a budget too: a budget set later finds its stretches measured (wbc.budget)
+        clock = self._work_clock.tick(time.perf_counter() if start is None else start,
+                                      math.inf if self.deadline is None else self.deadline)
         direct: DirectSolution | None = None
-        if deadline is not None and time.perf_counter() > deadline:  # the build took the budget already
+        if not clock.go_on("build"):  # the rest of the tick would pass the budget
             x, status, qp_count, message, residuals = terms.h, TickStatus.DEADLINE, 0, "the time budget ran out", None
         elif self.backend is None:
             x = self._closed_form(problem)
@@ -623,12 +626,12 @@ class Controller:
         elif (direct := self._direct(problem)) is not None:
             self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
             x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
-            if deadline is not None and time.perf_counter() > deadline:  # a command late is not sent
+            if not clock.go_on("direct answer"):  # a command late is not sent
                 status, message = TickStatus.DEADLINE, "the time budget ran out"
         else:
-            if deadline is not None and isinstance(self.backend, DaqpBackend):
-                self.backend.time_limit = max(deadline - time.perf_counter(), 0.0)
-            result = solve_cascade(problem.hierarchy, self.cascade, self.backend, self._active_sets, deadline)
+            if isinstance(self.backend, DaqpBackend):  # (None: a budget removed since leaves no limit behind)
+                self.backend.time_limit = None if self.deadline is None else max(clock.left(), 0.0)
+            result = solve_cascade(problem.hierarchy, self.cascade, self.backend, self._active_sets, clock)
             x, qp_count, message = result.x, result.qp_count, result.message
             status = _TICK_STATUS[result.status]
             residuals = result.residuals  # E x - e of each level is A qdd - b
@@ -654,6 +657,7 @@ class Controller:
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r.dot(r)) for r in (A @ qdd - b for A, b in problem.task_levels)])
+        clock.finish()
         return TickResult(u, status, qdd, residuals, qp_count, message, forces, robot.actuator_space)
 
     def _direct(self, problem: TickProblem) -> DirectSolution | None:

@@ -166,18 +166,18 @@ def _complement(N: Array) -> Array:
     return np.asarray(Q[:, k:].T)
 
 
-def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
+def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False,
            nulls: Sequence[Array] = ()) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
-    independent rows) held; ``levels`` over ``x``, as :func:`~wbc.qp.nullspace.solve_equalities` takes them.
+    independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
+    <wbc.qp.nullspace.Reduction.rows>` of each).
     ``exact``: ``z`` is already that solve's answer with ``working`` held (the first step then reads the
     multipliers at once, unless dependent rows had to leave ``working``). ``nulls``: the null spaces of the
     levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known."""
     kept = independent(C, working)
     exact = exact and bool(np.array_equal(kept, working))
     working = kept
-    stages = [reduction.rows(E, e) for E, e in levels]
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
     F, f = np.zeros((0, z.size)), np.zeros(0)
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
@@ -189,7 +189,7 @@ def polish(reduction: Reduction, levels: Sequence[Rows], C: Array, lo: Array, hi
         else:
             H, h = held_rows(C, lo, hi, working)
             hard = np.vstack([H, F]), np.concatenate([h, f])
-            z_w = solve_equalities(reduction, levels[first:], "lexicographic", hard).z
+            z_w = solve_equalities(reduction, (), "lexicographic", hard, blocks=stages[first:]).z
         step = z_w - z
         alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
         moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))

@@ -62,13 +62,11 @@ class Reduction(NamedTuple):
 
 class EqualitySolution(NamedTuple):
     """``x``; each level's residual ``||E_i x - e_i||``; each level's rank within the null space it was solved in
-    (fewer than its rows: it was met in the least-squares sense or had dependent rows); and, lexicographic,
-    the answer after each level (that of the levels down to it alone)."""
+    (fewer than its rows: it was met in the least-squares sense or had dependent rows)."""
 
     x: Array
     residuals: Array
     ranks: tuple[int, ...]
-    prefixes: tuple[Array, ...] = ()
     z: Array = np.zeros(0)
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
     nulls: tuple[Array, ...] = ()
@@ -166,44 +164,49 @@ def _inverse_factor(W: Array) -> Array:
 
 
 def solve_equalities(
-    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None, nulls: bool = False
+    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None, nulls: bool = False,
+    blocks: Sequence[Rows] | None = None,
 ) -> EqualitySolution:
     """The cascade's answer over ``x`` for these levels (see the module docstring), with the extra hard rows
     ``held`` (in ``z``: ``D z = r``, each scaled to unit norm) met first. Raises :class:`Inconsistent` when
     those cannot be met. ``nulls`` (lexicographic, no ``held``): also the null space the last level leaves, as
-    the last of :attr:`EqualitySolution.nulls`."""
+    the last of :attr:`EqualitySolution.nulls`. ``blocks``: the levels already in ``z`` (``reduction.rows`` of
+    each), where the caller has them.
+
+    Until a level or held row is met, ``z`` is zero and the null space is everything: the products with them
+    are skipped (with finite rows they are exact: the same answer, bit for bit)."""
     d = reduction.B.shape[1]
     z = np.zeros(d)
-    N = np.eye(d)
+    N: Array | None = None  # the null space left so far, None: everything (z is then still zero)
     if held is not None and held[0].shape[0]:
         H, h = held
         norms = np.sqrt(np.einsum("ij,ij->i", H, H))
         norms[norms == 0] = 1.0
         z, N = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
-    blocks = [reduction.rows(E, e) for E, e in levels]
+    if blocks is None:
+        blocks = [reduction.rows(E, e) for E, e in levels]
     ranks = [0] * len(blocks)
-    prefixes: list[Array] = []
+    nulls_of: list[Array] = []
     if semantics == "gauss":
-        N0 = N
         for i in reversed(range(len(blocks))):
             D, r = blocks[i]
-            w, ranks[i], _ = min_norm(D @ N0, r - D @ z, row_scale(D), null=False)
-            z = z + N0 @ w
+            fresh = N is None and i == len(blocks) - 1  # z is still zero
+            w, ranks[i], _ = min_norm(D if N is None else D @ N, r if fresh else r - D @ z, row_scale(D), null=False)
+            z = w if fresh else z + (w if N is None else N @ w)
     else:
         last = len(blocks) - 1
-        nulls_of: list[Array] = []
         for i, (D, r) in enumerate(blocks):
-            nulls_of.append(N)
-            if N.shape[1]:
-                w, ranks[i], space = min_norm(D @ N, r - D @ z, row_scale(D), null=i < last or nulls)
-                z = z + N @ w
-                if space is not None:
-                    N = N @ space
-            prefixes.append(z)
+            nulls_of.append(np.eye(d) if N is None else N)
+            if N is None or N.shape[1]:
+                w, ranks[i], space = min_norm(D if N is None else D @ N, r if N is None else r - D @ z, row_scale(D),
+                                              null=i < last or nulls)
+                z = w if N is None else z + N @ w
+                if space is not None:  # (C order, as the product with the identity was: the same later sums)
+                    N = np.ascontiguousarray(space) if N is None else N @ space
         if nulls and blocks:
-            nulls_of.append(N)
+            nulls_of.append(np.eye(d) if N is None else N)
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([norm(D @ z - r) for D, r in blocks])
-    return EqualitySolution(x, residuals, tuple(ranks), tuple(reduction.x0 + reduction.B @ p for p in prefixes), z,
-                            tuple(nulls_of) if semantics != "gauss" and held is None else ())
+    return EqualitySolution(x, residuals, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
+                            else ())
