@@ -208,7 +208,8 @@ class Robot:
         Raises :class:`~wbc.errors.InvalidState`."""
         arr = _check_state_vector(name, q, self.nq)
         if self.floating_base:
-            norm = float(np.linalg.norm(arr[3:7]))
+            quaternion = arr[3:7]
+            norm = math.sqrt(quaternion.dot(quaternion))  # np.linalg.norm's own sum
             if not abs(norm - 1.0) <= UNIT_QUATERNION:
                 raise InvalidState(f"{name}[3:7], the base quaternion (x, y, z, w), must have unit norm (to "
                                    f"{UNIT_QUATERNION:g}); its norm is {norm:.6g}")

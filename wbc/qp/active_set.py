@@ -85,8 +85,8 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
     rows = rows / np.maximum(np.linalg.norm(C[held], axis=1), 1e-300)[:, None]
     if not rows.shape[1]:
         return np.zeros_like(working)
-    qr, jpvt, _, _, _ = lapack.dgeqp3(np.array(rows.T, order="F"))
-    rank = int(np.count_nonzero(np.abs(np.diagonal(qr)[: min(qr.shape)]) > PINV_RCOND))
+    qr, jpvt, _, _, _ = lapack.dgeqp3(rows.T)  # (on a copy)
+    rank = int(np.count_nonzero(np.abs(qr.diagonal()[: min(qr.shape)]) > PINV_RCOND))
     kept = working.copy()
     kept[held[jpvt[rank:] - 1]] = 0
     return kept

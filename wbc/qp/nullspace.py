@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
@@ -82,9 +83,9 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     k, d = A.shape
     if k == 0 or d == 0:
         return np.zeros(d), 0, np.eye(d) if null else None
-    qr, jpvt, tau, _, _ = lapack.dgeqp3(np.array(A.T, order="F"))  # A^T P = Q R, Q (d, d), R (d, k)
+    qr, jpvt, tau, _, _ = lapack.dgeqp3(A.T)  # A^T P = Q R, Q (d, d), R (d, k) (on a copy of A^T)
     rows = min(d, k)
-    pivots = np.abs(np.diagonal(qr)[:rows])
+    pivots = np.abs(qr.diagonal()[:rows])
     rank = int(np.count_nonzero(pivots > PINV_RCOND * scale)) if scale > 0 else 0
     bp = b[jpvt[:k] - 1]  # P^T b
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
@@ -93,16 +94,33 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         if rank == k:  # R^T y = P^T b (dtrtrs reads the lower triangle only: R^T's)
             y[:rank] = lapack.dtrtrs(qr[:k, :k].T, bp, lower=1)[0]
         else:  # T = R[:rank, :]^T (k, rank), lower trapezoidal, of full column rank: its least squares (dgels)
-            y[:rank] = lapack.dgels(np.triu(qr[:rank, :k]).T, bp)[1][:rank]
+            y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
     reflectors = qr[:, : tau.size]
     lwork = max(1, 64 * d)
     w = lapack.dormqr("L", "N", reflectors, tau, y.reshape(d, 1), lwork)[0]
     if not null:
         return w[:, 0], rank, None
     basis = np.zeros((d, d - rank), order="F")
-    basis[rank:, :] = np.eye(d - rank)
+    basis[rank:, :] = _identity(d - rank)
     space = lapack.dormqr("L", "N", reflectors, tau, basis, lwork)[0] if d > rank else basis
     return w[:, 0], rank, space
+
+
+@cache
+def _upper(rows: int, columns: int) -> npt.NDArray[np.bool_]:
+    """The mask of the upper triangle (diagonal included) of a ``(rows, columns)`` matrix: ``np.triu``'s own."""
+    mask = np.tri(rows, columns, -1, dtype=bool)
+    np.logical_not(mask, out=mask)
+    mask.flags.writeable = False
+    return mask
+
+
+@cache
+def _identity(n: int) -> Array:
+    """``np.eye(n)``, made once per size (read only)."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
 
 
 def norm(x: Array) -> float:
