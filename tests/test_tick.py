@@ -9,10 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import random_chain
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import wbc
 from wbc.budget import WINDOW, WorkClock
-from wbc.cascade import solve_cascade
+from wbc.cascade import Hierarchy, Level, solve_cascade
 from wbc.config import shipped_stacks
 from wbc.qp.backends import DaqpBackend
 from wbc.qp.direct import solve_direct
@@ -52,6 +55,33 @@ def test_the_direct_solve_is_the_cascade(name: str) -> None:
         assert unbounded is not None, (name, t[k])  # the shipped stacks are all of full rank
         assert relative_gap(unbounded.u, general.x) > 1e-8, (name, t[k])
     assert answered_ticks > 0
+
+
+@given(seed=st.integers(0, 10**6), log_eps=st.floats(-12.0, -2.0), metric=st.sampled_from(["M^-1", "M^-2", "I"]))
+@settings(max_examples=60, deadline=None)
+def test_a_level_nearly_dependent_on_the_levels_above_is_left_to_the_general_path(
+        seed: int, log_eps: float, metric: str) -> None:
+    """Lexicographic, level 1 = level 0's first two rows tilted by ``eps``: the direct solve answers only where
+    the level's projected pivot is a fair share of its own size (not of its projection, which a near-dependent
+    level makes tiny: its answer then ran to 1e3-1e9 times the cascade's), and its answer is then the
+    cascade's, up to the conditioning the tilt gives (1e-16 / eps^2)."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed)
+    terms = robot.terms(*robot.random_state(rng))
+    ctrl = wbc.Controller(robot, metric=metric, cascade="lexicographic")
+    A1, eps = rng.normal(size=(3, robot.nv)), 10.0**log_eps
+    levels = [(A1, rng.normal(size=3)), (A1[:2] + eps * rng.normal(size=(2, robot.nv)), rng.normal(size=2))]
+    u1 = rng.normal(size=robot.nv)
+    factor = ctrl.metric.factor(terms)
+    direct = solve_direct(terms.M, terms.h, u1, levels, factor, metric, "lexicographic")
+    Minv = np.linalg.inv(terms.M)
+    hierarchy = Hierarchy([Level(A @ Minv, b + A @ Minv @ terms.h) for A, b in levels], ctrl.metric.matrix(terms),
+                          u1, None, None, factor)
+    general = solve_cascade(hierarchy, "lexicographic", ctrl.backend)
+    if eps <= 1e-9:
+        assert direct is None, eps
+    if direct is not None:
+        assert relative_gap(direct.u, general.x) <= max(1e-8, 1e-14 / eps**2), (eps, general.status)
 
 
 def test_a_stack_changed_between_ticks_is_solved_as_a_fresh_one() -> None:

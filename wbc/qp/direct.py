@@ -103,7 +103,7 @@ def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | N
     for i in range(len(sizes)):
         s = slice(ends[i], ends[i + 1])
         Di = DT[:, s]
-        factored = _factor(Di if N is None else N.T @ Di)
+        factored = _factor(Di if N is None else N.T @ Di, Di)  # pivots against the level's own size
         if factored is None:
             return None
         w = _step(factored, r[s] - Di.T @ z)
@@ -121,16 +121,19 @@ class _Factored(NamedTuple):
     tau: Array
 
 
-def _factor(DT: Array) -> _Factored | None:
+def _factor(DT: Array, level: Array | None = None) -> _Factored | None:
     """The QR factorisation of ``D^T`` (``m x k``), or None if ``D`` is not of full row rank by
-    :data:`DIRECT_RCOND` (its smallest pivot against its largest row norm)."""
+    :data:`DIRECT_RCOND`: its smallest pivot against the largest row norm of ``level`` (``D^T`` itself by
+    default; under ``lexicographic``, the level before its projection on the null space of the levels above,
+    so that a level nearly dependent on them is declined, as the general path counts it dependent)."""
     m, k = DT.shape
     if k > m:
         return None
     if k == 0:
         return _Factored(np.zeros((m, 0)), np.zeros(0))
     qr, tau, _, info = lapack.dgeqrf(DT)
-    scale = math.sqrt((DT * DT).sum(axis=0).max())
+    sized = DT if level is None else level
+    scale = math.sqrt((sized * sized).sum(axis=0).max())
     if info != 0 or not scale > 0 or float(np.abs(qr.diagonal()).min()) <= DIRECT_RCOND * scale:
         return None
     return _Factored(qr, tau)
