@@ -196,29 +196,42 @@ class _Run:
 
     def step(self, levels: list[Level], x_ref: Array, bounded: bool, slot: str) -> Array:
         """One step of the cascade: ``levels`` (lexicographic among themselves) with the metric around ``x_ref``,
-        under the hard rows and, if ``bounded``, the inequalities (see the module docstring)."""
+        under the hard rows and, if ``bounded``, the inequalities (see the module docstring).
+
+        Where the previous tick left a working set, the exact answer with it held comes first: if it is within
+        the bounds it starts the active-set steps (which release what no longer binds, down to the
+        unconstrained answer); else, and without a working set, the unconstrained answer, and a QP start where
+        that is outside the bounds."""
         self.check_time("cascade step")
         h = self.hierarchy
         reduction = self.reduction(x_ref)
         rows = [(lv.E, lv.e) for lv in levels]
         blocks = [reduction.rows(E, e) for E, e in rows]  # in z, once for every solve of the step
         inequality = h.inequality if bounded else None
-        try:
-            solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None, blocks=blocks)
-        except Inconsistent as exc:
-            raise _Failed(str(exc)) from None
-        if inequality is None or _within(inequality, solution.x):
-            self.memory.rows.pop(slot, None)
-            self._note_met(levels, solution.residuals)
-            return solution.x
-        C, lo, hi = inequality
-        CB, cx = C @ reduction.B, C @ reduction.x0
-        lo, hi = lo - cx, hi - cx
-        z, working, exact = self._start(reduction, rows, blocks, CB, lo, hi, slot)
+        previous = self.memory.rows.get(slot) if inequality is not None else None
+        start: tuple[Array, Sides, bool] | None = None
+        nulls: tuple[Array, ...] = ()
+        if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
+                and previous.any():
+            C, lo, hi = _in_z(inequality, reduction)
+            start = self._held_start(reduction, blocks, C, lo, hi, previous)
+        if start is None:
+            try:
+                solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None,
+                                            blocks=blocks)
+            except Inconsistent as exc:
+                raise _Failed(str(exc)) from None
+            if inequality is None or _within(inequality, solution.x):
+                self.memory.rows.pop(slot, None)
+                self._note_met(levels, solution.residuals)
+                return solution.x
+            C, lo, hi = _in_z(inequality, reduction)
+            start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
+        z, working, exact = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
-            polished = polish(reduction, blocks, CB, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              solution.nulls)
+            polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
+                              nulls)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         self.memory.rows[slot] = polished.working
@@ -230,23 +243,22 @@ class _Run:
         self._note_met(levels, np.array([norm(lv.E @ x - lv.e) for lv in levels]))
         return x
 
-    def _start(self, reduction: Reduction, rows: list[Rows], blocks: list[Rows], C: Array, lo: Array, hi: Array,
-               slot: str) -> tuple[Array, Sides, bool]:
-        """A feasible point and working set to start the active-set steps from, and whether the point is the
-        exact answer with that set held: the exact answer with the previous tick's working set held, where it is
-        feasible (no QP at all); else the QP backend's answer to the step's levels weighted ``1, 1e-3, 1e-6,
-        ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``, with the rows at a bound there. Either is a guess
-        only: the steps prove or correct it."""
-        previous = self.memory.rows.get(slot)
-        if previous is not None and previous.shape == lo.shape and previous.any():  # (none held: the step's
-            # own solve, already found outside the bounds)
-            try:
-                again = solve_equalities(reduction, rows, "lexicographic", held_rows(C, lo, hi, previous),
-                                         blocks=blocks)
-                if _within((C, lo, hi), again.z):
-                    return again.z, previous.copy(), True
-            except Inconsistent:
-                pass
+    @staticmethod
+    def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
+                    previous: Sides) -> tuple[Array, Sides, bool] | None:
+        """The exact answer with the previous tick's working set held, where it is within the bounds (no QP at
+        all); None otherwise."""
+        try:
+            again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, previous), blocks=blocks)
+        except Inconsistent:
+            return None
+        return (again.z, previous.copy(), True) if _within((C, lo, hi), again.z) else None
+
+    def _qp_start(self, reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
+                  slot: str) -> tuple[Array, Sides, bool]:
+        """A feasible point and working set to start the active-set steps from: the QP backend's answer to the
+        step's levels weighted ``1, 1e-3, 1e-6, ...`` (each scaled to unit size) plus ``1e-9 ||z||^2``, with the
+        rows at a bound there. A guess only: the steps prove or correct it."""
         if self.backend is None:
             raise _Failed("the inequalities bind and there is no QP backend to find a feasible point")
         self.check_time("QP start")
@@ -287,6 +299,13 @@ def _row_norms(E: Array) -> Array:
     norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
     norms[norms == 0] = 1.0
     return norms
+
+
+def _in_z(inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
+    """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0``."""
+    C, lo, hi = inequality
+    cx = C @ reduction.x0
+    return C @ reduction.B, lo - cx, hi - cx
 
 
 def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:

@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import Reduction, Rows, min_norm, norm, row_scale, solve_equalities
+from wbc.qp.nullspace import Reduction, Rows, min_norm, norm, null_space, row_scale, solve_equalities
 from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -81,6 +81,8 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
     held = np.flatnonzero(working)
     if not held.size:
         return working
+    if held.size == 1 and N is None:  # one row, scaled to unit norm: independent unless it is zero
+        return working if bool(C[held[0]].any()) else np.zeros_like(working)
     rows = C[held] if N is None else C[held] @ N
     rows = rows / np.maximum(np.linalg.norm(C[held], axis=1), 1e-300)[:, None]
     if not rows.shape[1]:
@@ -118,9 +120,7 @@ def _null_space(D: Array, N: Array) -> Array:
     decides it)."""
     if not D.shape[0] or not N.shape[1]:
         return N
-    _, _, space = min_norm(D @ N, np.zeros(D.shape[0]), row_scale(D))
-    assert space is not None
-    return N @ space
+    return N @ null_space(D @ N, row_scale(D))
 
 
 def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Array,
@@ -191,8 +191,11 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             hard = np.vstack([H, F]), np.concatenate([h, f])
             z_w = solve_equalities(reduction, (), "lexicographic", hard, blocks=stages[first:]).z
         step = z_w - z
-        alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
-        moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
+        if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
+            alpha, row, side, moved = 1.0, -1, 0, False
+        else:
+            alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
+            moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
         if moved:
             settled[:] = False
             released[:] = False

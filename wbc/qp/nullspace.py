@@ -83,10 +83,7 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     k, d = A.shape
     if k == 0 or d == 0:
         return np.zeros(d), 0, np.eye(d) if null else None
-    qr, jpvt, tau, _, _ = lapack.dgeqp3(A.T)  # A^T P = Q R, Q (d, d), R (d, k) (on a copy of A^T)
-    rows = min(d, k)
-    pivots = np.abs(qr.diagonal()[:rows])
-    rank = int(np.count_nonzero(pivots > PINV_RCOND * scale)) if scale > 0 else 0
+    qr, jpvt, tau, rank = _pivoted_qr(A, scale)
     bp = b[jpvt[:k] - 1]  # P^T b
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
     y = np.zeros(d)
@@ -95,15 +92,36 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
             y[:rank] = lapack.dtrtrs(qr[:k, :k].T, bp, lower=1)[0]
         else:  # T = R[:rank, :]^T (k, rank), lower trapezoidal, of full column rank: its least squares (dgels)
             y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
-    reflectors = qr[:, : tau.size]
-    lwork = max(1, 64 * d)
-    w = lapack.dormqr("L", "N", reflectors, tau, y.reshape(d, 1), lwork)[0]
-    if not null:
-        return w[:, 0], rank, None
+    w = lapack.dormqr("L", "N", qr[:, : tau.size], tau, y.reshape(d, 1), max(1, 64 * d))[0]
+    return w[:, 0], rank, _basis(qr, tau, rank) if null else None
+
+
+def null_space(A: Array, scale: float) -> Array:
+    """The orthonormal basis ``(d, d - rank)`` of the null space of ``A`` that :func:`min_norm` gives, without
+    its solve."""
+    k, d = A.shape
+    if k == 0 or d == 0:
+        return np.eye(d)
+    qr, _, tau, rank = _pivoted_qr(A, scale)
+    return _basis(qr, tau, rank)
+
+
+def _pivoted_qr(A: Array, scale: float) -> tuple[Array, Array, Array, int]:
+    """``A^T P = Q R`` (LAPACK's compact form, pivots ``jpvt``) and the rank: the pivots above ``PINV_RCOND *
+    scale``."""
+    k, d = A.shape
+    qr, jpvt, tau, _, _ = lapack.dgeqp3(A.T)  # Q (d, d), R (d, k) (on a copy of A^T)
+    pivots = np.abs(qr.diagonal()[: min(d, k)])
+    rank = int(np.count_nonzero(pivots > PINV_RCOND * scale)) if scale > 0 else 0
+    return qr, jpvt, tau, rank
+
+
+def _basis(qr: Array, tau: Array, rank: int) -> Array:
+    """The last ``d - rank`` columns of ``Q``: an orthonormal basis of the null space."""
+    d = qr.shape[0]
     basis = np.zeros((d, d - rank), order="F")
     basis[rank:, :] = _identity(d - rank)
-    space = lapack.dormqr("L", "N", reflectors, tau, basis, lwork)[0] if d > rank else basis
-    return w[:, 0], rank, space
+    return lapack.dormqr("L", "N", qr[:, : tau.size], tau, basis, max(1, 64 * d))[0] if d > rank else basis
 
 
 @cache
