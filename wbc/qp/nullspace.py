@@ -83,6 +83,11 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     k, d = A.shape
     if k == 0 or d == 0:
         return np.zeros(d), 0, np.eye(d) if null else None
+    if d == 1:  # one unknown (a multiplier of one held row): w = a.b / a.a, its rank by the pivoted QR's test
+        a = A[:, 0]
+        if not float(np.abs(a).max()) > PINV_RCOND * scale or not scale > 0:
+            return np.zeros(1), 0, np.ones((1, 1)) if null else None
+        return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
     qr, jpvt, tau, rank = _pivoted_qr(A, scale)
     bp = b[jpvt[:k] - 1]  # P^T b
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
