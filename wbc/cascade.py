@@ -29,11 +29,13 @@ inequalities: when its answer meets them it is the answer (a convex problem's un
 feasible is its optimum), and no QP runs. Where they bind, the primal active-set steps of
 :mod:`wbc.qp.active_set` (exact solves with a working set of rows held at their bounds, a ratio test, and
 each stage's multipliers, the stages proved optimal frozen) go from a feasible point to the lexicographic
-optimum, proved by the KKT conditions of every stage. The start is the exact answer with the previous tick's
-working set held, where that is feasible; else one QP of the backend (DAQP by default) of the step's levels,
-weighted and regularised, in the coordinates where the metric is the identity: a guess of the working set,
-which the steps prove or correct. The answer is thus a function of the problem alone, whatever the order of
-its rows, the start and the backend, up to round-off (the last stage, the metric, is strictly convex).
+optimum, proved by the KKT conditions of every stage. Where the previous tick's step ended on a working set,
+the exact answer with it held is tried first, before the unconstrained one, and starts the steps where it is
+feasible (they release the rows that no longer bind); else, where the unconstrained answer leaves the bounds,
+one QP of the backend (DAQP by default) of the step's levels, weighted and regularised, in the coordinates
+where the metric is the identity, is the start: a guess of the working set, which the steps prove or
+correct. The answer is thus a function of the problem alone, whatever the order of its rows, the start and
+the backend, up to round-off (the last stage, the metric, is strictly convex).
 
 The status is :attr:`CascadeStatus.SOLVED` when every level is met: under ``lexicographic`` each level's
 residual in the final answer, under ``gauss`` each step's residual of its own level, is within
