@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_deadline.py [--ticks 10000] [--warmup 200] [--deadline-us 1000 2000] [--json out.json]
+    python benchmarks/bench_deadline.py [--ticks 10000] [--warmup 200] [--deadline-us 1000 2000 3000] [--json out.json]
 
 Example 2 (``tasks/talos_balance.yaml``) under each cascade is fed the states of its recorded 2 s closed loop
 (``tests/reference/talos_balance.npz``) over and over, ``--ticks`` ticks in all, open loop (a budget shorter
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=10000)
     parser.add_argument("--warmup", type=int, default=200, help="ticks run first, without a budget, not counted")
-    parser.add_argument("--deadline-us", type=float, nargs="+", default=[1000.0, 2000.0])
+    parser.add_argument("--deadline-us", type=float, nargs="+", default=[1000.0, 2000.0, 3000.0])
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     env = environment()
