@@ -7,12 +7,15 @@ On a fixed base the decision is ``u``, the metric part is ``||u - u1||_W`` (``W 
 .. math:: D_i^T = S^T M^{-1} A_i^T, \\qquad r_i = b_i - A_i \\ddot q_1, \\quad \\ddot q_1 = M^{-1} (u_1 - h),
 
 both from one Cholesky factor ``M = L L^T`` (``N = M^-1``: ``S = L``, so ``D^T = L^-1 A^T``; ``N = M^-2``:
-``S = M``, ``D = A``). Each level is then met by its minimum-norm correction, from the QR factorisation of
-``D_i^T`` (of ``D_i`` projected on the null space of the levels above, under ``lexicographic``): the same
-steps as :func:`wbc.qp.nullspace.solve_equalities` without hard rows, in fewer calls.
+``S = M``, ``D = A``). Under ``gauss`` each level is then met by its minimum-norm correction, from the QR
+factorisation of ``D_i^T``: the steps of :func:`wbc.qp.nullspace.solve_equalities` without hard rows, in fewer
+calls. Under ``lexicographic`` levels jointly of full row rank are all met, and the recursion's answer (each
+level's minimum-norm correction in the null space of the levels above) is the minimum-norm solution of all
+their rows at once: one QR of the stacked ``D^T``, whose diagonal holds each level's pivots in that null space.
 
 :func:`solve_direct` gives up (returns None) where the general path is needed: a level not of full row rank
-(its smallest QR pivot below :data:`DIRECT_RCOND` of its size: least squares, a singularity), a metric
+(its smallest QR pivot, in the null space of the levels above, below :data:`DIRECT_RCOND` of the level's own
+size: least squares, a singularity, a level nearly dependent on those above), a metric
 without a factor, or an answer that leaves a bound (the caller's ``within``). Otherwise its answer is the
 cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met.
 """
@@ -89,9 +92,9 @@ def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | N
     """``z`` of several levels (``sizes`` rows each, highest first, stacked in ``D^T`` and ``r``): gauss from the
     lowest level up, each correcting ``z`` by its minimum-norm step; lexicographic from the highest down, each
     within the null space the levels above it leave. None where a level is not of full row rank."""
-    z = np.zeros(DT.shape[0])
     ends = list(accumulate(sizes, initial=0))
     if semantics == "gauss":
+        z = np.zeros(DT.shape[0])
         for i in reversed(range(len(sizes))):
             s = slice(ends[i], ends[i + 1])
             factored = _factor(DT[:, s])
@@ -99,19 +102,25 @@ def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | N
                 return None
             z += _step(factored, r[s] - DT[:, s].T @ z)
         return z
-    N: Array | None = None  # the null space of the levels above (None: everything)
+    # lexicographic: levels jointly of full row rank are all met, and the lexicographic answer is then the
+    # minimum-norm solution of all their rows at once (each level's correction lies in the row space of the
+    # stack): one QR of the stacked D^T, whose diagonal holds each level's pivots in the null space of the
+    # levels above (its columns come in priority order), read against the level's own size
+    m, k = DT.shape
+    if k > m:
+        return None
+    qr, tau, _, info = lapack.dgeqrf(DT)
+    if info != 0:
+        return None
+    pivots = np.abs(qr.diagonal())
     for i in range(len(sizes)):
-        s = slice(ends[i], ends[i + 1])
-        Di = DT[:, s]
-        factored = _factor(Di if N is None else N.T @ Di, Di)  # pivots against the level's own size
-        if factored is None:
-            return None
-        w = _step(factored, r[s] - Di.T @ z)
-        z += w if N is None else N @ w
-        if i < len(sizes) - 1:
-            null = _null(factored)
-            N = null if N is None else N @ null
-    return z
+        if sizes[i]:
+            s = slice(ends[i], ends[i + 1])
+            Di = DT[:, s]
+            scale = math.sqrt((Di * Di).sum(axis=0).max())
+            if not scale > 0 or float(pivots[s].min()) <= DIRECT_RCOND * scale:
+                return None
+    return _step(_Factored(qr, tau), r)
 
 
 class _Factored(NamedTuple):
@@ -147,13 +156,3 @@ def _step(f: _Factored, rhs: Array) -> Array:
         y[:k, 0] = lapack.dtrtrs(f.qr[:k, :k], rhs, lower=0, trans=1)[0]  # R^T y = rhs
         y = lapack.dormqr("L", "N", f.qr, f.tau, y, max(1, 64 * m))[0]
     return np.asarray(y[:, 0])
-
-
-def _null(f: _Factored) -> Array:
-    """``Q_2``: an orthonormal basis ``(m, m - k)`` of the null space of ``D``."""
-    m, k = f.qr.shape
-    basis = np.zeros((m, m - k), order="F")
-    basis[k:, :] = np.eye(m - k)
-    if not k or m == k:
-        return basis
-    return np.asarray(lapack.dormqr("L", "N", f.qr, f.tau, basis, max(1, 64 * m))[0])
