@@ -176,6 +176,8 @@ class _Run:
     met: bool = True
     notes: list[str] = field(default_factory=list)
     reducer: Reducer | None = None
+    bounds_in_z: Array | None = None
+    """``C B``: the inequality rows in the reduction's ``z`` (``B`` is the tick's, whatever the step's reference)"""
 
     def check_time(self, site: str) -> None:
         """Checkpoint ``site`` of the tick's budget (:mod:`wbc.budget`): stop where the work after it would pass."""
@@ -215,7 +217,7 @@ class _Run:
         nulls: tuple[Array, ...] = ()
         if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
                 and previous.any():
-            C, lo, hi = _in_z(inequality, reduction)
+            C, lo, hi = self._in_z(inequality, reduction)
             start = self._held_start(reduction, blocks, C, lo, hi, previous)
         if start is None:
             try:
@@ -227,7 +229,7 @@ class _Run:
                 self.memory.rows.pop(slot, None)
                 self._note_met(levels, solution.residuals)
                 return solution.x
-            C, lo, hi = _in_z(inequality, reduction)
+            C, lo, hi = self._in_z(inequality, reduction)
             start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
         z, working, exact = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
@@ -244,6 +246,14 @@ class _Run:
             self.met = False
         self._note_met(levels, np.array([norm(lv.E @ x - lv.e) for lv in levels]))
         return x
+
+    def _in_z(self, inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
+        """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0`` (``C B`` once a tick)."""
+        C, lo, hi = inequality
+        if self.bounds_in_z is None:
+            self.bounds_in_z = C @ reduction.B
+        cx = C @ reduction.x0
+        return self.bounds_in_z, lo - cx, hi - cx
 
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
@@ -301,13 +311,6 @@ def _row_norms(E: Array) -> Array:
     norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
     norms[norms == 0] = 1.0
     return norms
-
-
-def _in_z(inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
-    """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0``."""
-    C, lo, hi = inequality
-    cx = C @ reduction.x0
-    return C @ reduction.B, lo - cx, hi - cx
 
 
 def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
