@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from itertools import accumulate
+from itertools import accumulate, pairwise
 from typing import NamedTuple
 
 import numpy as np
@@ -105,22 +105,9 @@ def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | N
     # lexicographic: levels jointly of full row rank are all met, and the lexicographic answer is then the
     # minimum-norm solution of all their rows at once (each level's correction lies in the row space of the
     # stack): one QR of the stacked D^T, whose diagonal holds each level's pivots in the null space of the
-    # levels above (its columns come in priority order), read against the level's own size
-    m, k = DT.shape
-    if k > m:
-        return None
-    qr, tau, _, info = lapack.dgeqrf(DT)
-    if info != 0:
-        return None
-    pivots = np.abs(qr.diagonal())
-    for i in range(len(sizes)):
-        if sizes[i]:
-            s = slice(ends[i], ends[i + 1])
-            Di = DT[:, s]
-            scale = math.sqrt((Di * Di).sum(axis=0).max())
-            if not scale > 0 or float(pivots[s].min()) <= DIRECT_RCOND * scale:
-                return None
-    return _step(_Factored(qr, tau), r)
+    # levels above (its columns come in priority order)
+    factored = _factor(DT, ends)
+    return None if factored is None else _step(factored, r)
 
 
 class _Factored(NamedTuple):
@@ -130,21 +117,28 @@ class _Factored(NamedTuple):
     tau: Array
 
 
-def _factor(DT: Array, level: Array | None = None) -> _Factored | None:
+def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     """The QR factorisation of ``D^T`` (``m x k``), or None if ``D`` is not of full row rank by
-    :data:`DIRECT_RCOND`: its smallest pivot against the largest row norm of ``level`` (``D^T`` itself by
-    default; under ``lexicographic``, the level before its projection on the null space of the levels above,
-    so that a level nearly dependent on them is declined, as the general path counts it dependent)."""
+    :data:`DIRECT_RCOND`: each level's smallest pivot against its own largest row norm. The levels are the
+    column blocks ``ends[i]:ends[i + 1]`` in priority order (default: one level, all of ``D^T``); a level's
+    pivots are those in the null space of the levels before it, so that a level nearly dependent on them is
+    declined, as the general path counts it dependent."""
     m, k = DT.shape
     if k > m:
         return None
     if k == 0:
         return _Factored(np.zeros((m, 0)), np.zeros(0))
     qr, tau, _, info = lapack.dgeqrf(DT)
-    sized = DT if level is None else level
-    scale = math.sqrt((sized * sized).sum(axis=0).max())
-    if info != 0 or not scale > 0 or float(np.abs(qr.diagonal()).min()) <= DIRECT_RCOND * scale:
+    if info != 0:
         return None
+    pivots = np.abs(qr.diagonal())
+    ends = (0, k) if ends is None else ends
+    for start, stop in pairwise(ends):
+        if stop > start:
+            level = DT[:, start:stop]
+            scale = math.sqrt((level * level).sum(axis=0).max())
+            if not scale > 0 or float(pivots[start:stop].min()) <= DIRECT_RCOND * scale:
+                return None
     return _Factored(qr, tau)
 
 
