@@ -123,13 +123,10 @@ class JointLimits:
                 return False
         return True
 
-    @property
+    @cached_property
     def _lists(self) -> tuple[list[float], ...]:
-        cached = self.__dict__.get("_cached_lists")
-        if cached is None:
-            cached = (self.q_min.tolist(), self.q_max.tolist(), self.v_max.tolist(), self.a_max.tolist())
-            object.__setattr__(self, "_cached_lists", cached)
-        return cached
+        """``q_min``, ``q_max``, ``v_max`` and ``a_max`` as Python lists (for :meth:`admits`' loop)."""
+        return (self.q_min.tolist(), self.q_max.tolist(), self.v_max.tolist(), self.a_max.tolist())
 
 
 def _viable_side(v1: float, room: float, v: float, margin: float, a: float, dt: float, vertex: float,
