@@ -182,6 +182,19 @@ def test_a_tick_does_not_start_a_qp_that_would_pass_its_budget() -> None:
     np.testing.assert_array_equal(result.u, slow.fallback_command(slow.robot.terms(q, qd)))
 
 
+def test_a_budget_removed_leaves_no_time_limit_on_daqp() -> None:
+    """DAQP is given the time left under a budget; once the budget is removed (``deadline = None``) its QPs run
+    without a limit again, not under the last tick's."""
+    ctrl, q, qd = binding_panda()
+    assert isinstance(ctrl.backend, DaqpBackend)
+    ctrl.deadline = 1.0
+    ctrl.solve(q, qd, 0.0)
+    assert ctrl.backend.time_limit is not None and 0.0 < ctrl.backend.time_limit <= 1.0
+    ctrl.deadline = None
+    ctrl.solve(q, qd, 0.001)
+    assert ctrl.backend.time_limit is None
+
+
 def test_a_checkpoints_estimate_is_the_longest_of_its_last_stretches() -> None:
     clock = WorkClock()
     assert clock.estimate("step") == 0.0  # never seen: no estimate
