@@ -266,3 +266,43 @@ def test_cached_contact_bounds_are_read_only_and_follow_the_parameters() -> None
     contact.mu = 0.1
     C2, _, _ = contact.force_bounds(1.0)
     assert not np.array_equal(C, C2)
+
+
+def test_a_kept_support_follows_every_change_of_the_contacts() -> None:
+    """The inequality rows a controller keeps from tick to tick (wbc.floating.Support) are those a fresh
+    controller builds, after a friction change, a ramp, a removal and a change of the torque limits."""
+    ctrl = balance()
+    q, qd = near_standing(np.random.default_rng(3))
+
+    def same_as_fresh(t: float, changes) -> None:
+        fresh = balance()
+        changes(fresh)
+        kept, new = ctrl.build(q, qd, t).hierarchy, fresh.build(q, qd, t).hierarchy
+        assert kept.inequality is not None and new.inequality is not None
+        for a, b in zip(kept.inequality, new.inequality, strict=True):
+            assert a.flags.writeable and np.array_equal(a, b)  # the tick's own copy, the same rows
+        assert np.array_equal(kept.equality.E, new.equality.E)
+
+    def friction(c: wbc.Controller) -> None:
+        c.contacts["left_sole_link"].mu = 0.3
+
+    def ramp_out(c: wbc.Controller) -> None:
+        friction(c)
+        c.remove_contact("right_sole_link", t=0.0, duration=1.0)
+
+    def without_torque_limits(c: wbc.Controller) -> None:
+        ramp_out(c)
+        c.torque_limits = False
+
+    same_as_fresh(0.0, lambda c: None)
+    ctrl.build(q, qd, 0.0).hierarchy.inequality[0][0, 0] = 1e9  # a tick's copy written: the next is unharmed
+    same_as_fresh(0.0, lambda c: None)
+    friction(ctrl)
+    same_as_fresh(0.0, friction)
+    ctrl.remove_contact("right_sole_link", t=0.0, duration=1.0)
+    for t in (0.25, 0.5):
+        same_as_fresh(t, ramp_out)
+    ctrl.torque_limits = False
+    same_as_fresh(0.5, without_torque_limits)
+    kept = ctrl.build(q, qd, 2.0).hierarchy  # the ramp is over: one foot left
+    assert kept.equality.E.shape[0] == 6 + 6

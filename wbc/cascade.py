@@ -61,7 +61,7 @@ from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
 from wbc.qp.backends import Backend
-from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, norm, row_scale, solve_equalities
+from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, norm, row_norms, row_scale, solve_equalities
 from wbc.qp.problem import QPProblem
 from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
 
@@ -178,6 +178,10 @@ class _Run:
     reducer: Reducer | None = None
     bounds_in_z: Array | None = None
     """``C B``: the inequality rows in the reduction's ``z`` (``B`` is the tick's, whatever the step's reference)"""
+    row_norms: Array | None = None
+    """``|C_i|`` of the inequality rows in ``x`` (the feasibility test's scale), once a tick"""
+    row_norms_in_z: Array | None = None
+    """``|(C B)_i|``, once a tick"""
 
     def check_time(self, site: str) -> None:
         """Checkpoint ``site`` of the tick's budget (:mod:`wbc.budget`): stop where the work after it would pass."""
@@ -218,14 +222,14 @@ class _Run:
         if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
                 and previous.any():
             C, lo, hi = self._in_z(inequality, reduction)
-            start = self._held_start(reduction, blocks, C, lo, hi, previous)
+            start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms())
         if start is None:
             try:
                 solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None,
                                             blocks=blocks)
             except Inconsistent as exc:
                 raise _Failed(str(exc)) from None
-            if inequality is None or _within(inequality, solution.x):
+            if inequality is None or _within(inequality, solution.x, self._x_norms()):
                 self.memory.rows.pop(slot, None)
                 self._note_met(levels, solution.residuals)
                 return solution.x
@@ -235,7 +239,7 @@ class _Run:
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls)
+                              nulls, self._z_norms())
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         self.memory.rows[slot] = polished.working
@@ -255,16 +259,29 @@ class _Run:
         cx = C @ reduction.x0
         return self.bounds_in_z, lo - cx, hi - cx
 
+    def _x_norms(self) -> Array:
+        if self.row_norms is None:
+            inequality = self.hierarchy.inequality
+            assert inequality is not None
+            self.row_norms = row_norms(inequality[0])
+        return self.row_norms
+
+    def _z_norms(self) -> Array:
+        if self.row_norms_in_z is None:
+            assert self.bounds_in_z is not None
+            self.row_norms_in_z = row_norms(self.bounds_in_z)
+        return self.row_norms_in_z
+
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
-                    previous: Sides) -> tuple[Array, Sides, bool] | None:
+                    previous: Sides, norms: Array) -> tuple[Array, Sides, bool] | None:
         """The exact answer with the previous tick's working set held, where it is within the bounds (no QP at
         all); None otherwise."""
         try:
             again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, previous), blocks=blocks)
         except Inconsistent:
             return None
-        return (again.z, previous.copy(), True) if _within((C, lo, hi), again.z) else None
+        return (again.z, previous.copy(), True) if _within((C, lo, hi), again.z, norms) else None
 
     def _qp_start(self, reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
                   slot: str) -> tuple[Array, Sides, bool]:
@@ -308,20 +325,22 @@ def _normalised(problem: QPProblem) -> QPProblem:
 
 def _row_norms(E: Array) -> Array:
     """Euclidean norm of each row, zero rows counted as 1."""
-    norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
+    norms = row_norms(E)
     norms[norms == 0] = 1.0
     return norms
 
 
-def _within(inequality: tuple[Array, Array, Array] | None, x: Array) -> bool:
+def _within(inequality: tuple[Array, Array, Array] | None, x: Array, norms: Array | None = None) -> bool:
     """``l <= C x <= u`` to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|`` (True without
-    inequalities)."""
+    inequalities); ``norms`` the ``|C_i|``, where known."""
     if inequality is None:
         return True
     C, lo, hi = inequality
     cx = C @ x
-    tol = FEASIBILITY * (1.0 + np.sqrt(np.einsum("ij,ij->i", C, C)) * norm(x))
-    return not bool(np.any(cx < lo - tol) or np.any(cx > hi + tol))
+    tol = (row_norms(C) if norms is None else norms) * norm(x)
+    tol += 1.0
+    tol *= FEASIBILITY  # FEASIBILITY (1 + |C_i| |x|), in place
+    return not bool((cx < lo - tol).any() or (cx > hi + tol).any())
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,

@@ -47,7 +47,7 @@ from wbc.errors import (
     check_number,
     check_real,
 )
-from wbc.floating import ForceRows, Layout, floating_hierarchy
+from wbc.floating import ForceRows, Layout, Support, floating_hierarchy
 from wbc.joint_limits import JointLimits
 from wbc.metrics import Metric, MetricSpec
 from wbc.muscles import muscle_hierarchy
@@ -323,6 +323,7 @@ class Controller:
         self.compensate = False
         nu = robot.nu
         self._zero_u = np.zeros(robot.nj)
+        self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
 
     @property
@@ -535,9 +536,9 @@ class Controller:
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             problem = TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, F=F)
-            hierarchy, layout = floating_hierarchy(
+            hierarchy, layout, self._support = floating_hierarchy(
                 terms, task_levels, self.active_contacts(t), problem.metric, u1, limit, carry_weight=self.compensate,
-                force_levels=force_rows, h=h, joint_bounds=bounds,
+                force_levels=force_rows, h=h, joint_bounds=bounds, support=self._support,
             )
             problem.layout, problem.built = layout, hierarchy
             return problem
@@ -770,6 +771,6 @@ def _stacked(rows: list[tuple[TaskRows, float]], nv: int) -> tuple[Array, Array]
         return rows[0][0].A, rows[0][0].b
     if not rows:
         return np.zeros((0, nv)), np.zeros(0)
-    scale = [math.sqrt(w) for _, w in rows]
-    return (np.vstack([s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
-            np.concatenate([s * r.b for (r, _), s in zip(rows, scale, strict=True)]))
+    scale = [math.sqrt(w) for _, w in rows]  # a weight of 1 leaves its rows as they are (1.0 * x is x)
+    return (np.vstack([r.A if s == 1.0 else s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
+            np.concatenate([r.b if s == 1.0 else s * r.b for (r, _), s in zip(rows, scale, strict=True)]))

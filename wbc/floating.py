@@ -114,6 +114,73 @@ def static_share(Jc_base: Array, h_base: Array, weights: Array) -> Array:
     return np.asarray(root * sol)
 
 
+@dataclass(frozen=True)
+class Support:
+    """What a floating-base tick keeps while its contacts and their bounds stay the same (a changed contact, ramp
+    value ``alpha`` or bound makes a new one): where each force sits in ``x``, the static share's weights, and
+    the inequality rows that do not move with the state, in the order ``floating_hierarchy`` stacks them
+    (force bounds, then the torque rows ``T`` as zeros, then the joint-limit selection ``qdd[v]``)."""
+
+    key: tuple[object, ...]
+    """the contacts' names and ``alpha`` and whether there are torque limits"""
+    objects: tuple[object, ...]
+    """the contacts, their bound arrays and the joint-limit indices it was made from (compared by identity:
+    a contact's bounds are new arrays whenever they change, :meth:`~wbc.contacts.Contact.force_bounds`)"""
+    forces: list[tuple[str, slice]]
+    weights: Array
+    rows: Array
+    lows: Array
+    highs: Array
+    torque: slice | None
+    joints: slice | None
+
+    @staticmethod
+    def of(contacts: list[tuple[str, Contact, float]], nv: int, nu: int, cap: float, torque: bool,
+           joints: npt.NDArray[np.intp] | None, last: Support | None = None) -> Support:
+        """The support of ``contacts`` (``(name, contact, alpha)``) with the force-bound ``cap`` [N], torque-limit
+        rows if ``torque``, and joint-limit rows on ``qdd[joints]``: ``last`` itself when nothing changed."""
+        bounds = [contact.force_bounds(alpha, cap) for _, contact, alpha in contacts]
+        key = (tuple(name for name, _, _ in contacts), tuple(alpha for _, _, alpha in contacts), torque)
+        objects = (*(contact for _, contact, _ in contacts), *bounds, joints)
+        if last is not None and last.key == key and all(a is b for a, b in zip(last.objects, objects, strict=True)):
+            return last
+        forces, weights, start = [], [], nv
+        for name, contact, alpha in contacts:
+            forces.append((name, slice(start, start + contact.dim)))
+            weights.append(np.full(contact.dim, max(alpha, 0.0)))
+            start += contact.dim
+        n = start
+        blocks, lows, highs = [], [], []
+        for (C, lo, hi), (_, s) in zip(bounds, forces, strict=True):
+            block = np.zeros((C.shape[0], n))
+            block[:, s] = C
+            blocks.append(block)
+            lows.append(lo)
+            highs.append(hi)
+        m = sum(b.shape[0] for b in blocks)
+        torque_rows = slice(m, m + nu) if torque else None
+        if torque:
+            blocks.append(np.zeros((nu, n)))
+            lows.append(np.zeros(nu))
+            highs.append(np.zeros(nu))
+            m += nu
+        joint_rows = None
+        if joints is not None:
+            joint_rows = slice(m, m + joints.size)
+            block = np.zeros((joints.size, n))
+            block[np.arange(joints.size), joints] = 1.0
+            blocks.append(block)
+            lows.append(np.zeros(joints.size))
+            highs.append(np.zeros(joints.size))
+        rows = np.vstack(blocks) if blocks else np.zeros((0, n))
+        low = np.concatenate(lows) if lows else np.zeros(0)
+        high = np.concatenate(highs) if highs else np.zeros(0)
+        for arr in (rows, low, high):
+            arr.setflags(write=False)  # each tick copies them
+        return Support(key, objects, forces, np.concatenate(weights) if weights else np.zeros(0), rows, low, high,
+                       torque_rows, joint_rows)
+
+
 def floating_hierarchy(
     terms: Terms,
     task_levels: list[tuple[Array, Array]],
@@ -125,8 +192,9 @@ def floating_hierarchy(
     force_levels: list[list[ForceRows]] | None = None,
     h: Array | None = None,
     joint_bounds: tuple[npt.NDArray[np.intp], Array, Array] | None = None,
-) -> tuple[Hierarchy, Layout]:
-    """The hierarchy of one floating-base tick in ``x = (qdd, f)`` and its layout.
+    support: Support | None = None,
+) -> tuple[Hierarchy, Layout, Support]:
+    """The hierarchy of one floating-base tick in ``x = (qdd, f)``, its layout, and its :class:`Support`.
 
     ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds
     and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
@@ -135,25 +203,23 @@ def floating_hierarchy(
     stacked under the level's motion rows (none for a contact not active at this tick). ``h`` is the model's
     ``C + G - sum J^T f_ext`` with the external wrenches (:mod:`wbc.wrenches`); default ``terms.h``.
     ``joint_bounds`` ``(v, lo, hi)`` bound ``qdd[v]`` (the joint limits, :mod:`wbc.joint_limits`).
+    ``support``: the previous tick's, reused where the contacts and bounds are the same.
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
     k = nv - nu
-    jacobians, drifts, forces, weights = [], [], [], []
-    start = nv
-    for name, contact, alpha in contacts:
-        J, drift_c = contact.motion(terms)
-        jacobians.append(J)
-        drifts.append(drift_c)
-        forces.append((name, slice(start, start + contact.dim)))
-        weights.append(np.full(contact.dim, max(alpha, 0.0)))
-        start += contact.dim
-    n, nf = start, start - nv
-    Jc = np.vstack(jacobians) if jacobians else np.zeros((0, nv))
-    drift = np.concatenate(drifts) if drifts else np.zeros(0)
+    support = Support.of(contacts, nv, nu, robot.weight, torque_limit is not None,
+                         None if joint_bounds is None else joint_bounds[0], support)
+    forces = support.forces
+    n = forces[-1][1].stop if forces else nv
+    nf = n - nv
+    Jc, drift = np.empty((nf, nv)), np.empty(nf)
+    for (_, contact, _), (_, where) in zip(contacts, forces, strict=True):
+        part = slice(where.start - nv, where.stop - nv)
+        Jc[part], drift[part] = contact.motion(terms)
     M = terms.M
     h = terms.h if h is None else h
-    f0 = static_share(Jc[:, :k], h[:k], np.concatenate(weights) if weights else np.zeros(0))
+    f0 = static_share(Jc[:, :k], h[:k], support.weights)
     T = np.empty((nu, n))
     T[:, :nv] = M[k:]
     T[:, nv:] = -Jc[:, k:].T
@@ -166,7 +232,10 @@ def floating_hierarchy(
     E[:k, :nv] = M[:k]
     E[:k, nv:] = -Jc[:, :k].T
     E[k:, :nv] = Jc
-    equality = Level(E, np.concatenate([-h[:k], -drift]))
+    e = np.empty(k + nf)
+    np.negative(h[:k], out=e[:k])
+    np.negative(drift, out=e[k:])
+    equality = Level(E, e)
     levels = []
     for A, b in task_levels:
         padded = np.zeros((A.shape[0], n))  # no columns on f
@@ -195,26 +264,17 @@ def floating_hierarchy(
     _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
     if info != 0:
         reference = np.linalg.solve(cost, linear)
-    # inequalities: contact forces, torque limits, joint limits
-    rows, lows, highs = [], [], []
-    for (_, contact, alpha), (_, s) in zip(contacts, forces, strict=True):
-        C, lo, hi = contact.force_bounds(alpha, robot.weight)
-        block = np.zeros((C.shape[0], n))
-        block[:, s] = C
-        rows.append(block)
-        lows.append(lo)
-        highs.append(hi)
-    if torque_limit is not None:
-        rows.append(T)
-        lows.append(-torque_limit - t0)
-        highs.append(torque_limit - t0)
-    if joint_bounds is not None:
-        v, lo, hi = joint_bounds
-        block = np.zeros((v.size, n))
-        block[np.arange(v.size), v] = 1.0
-        rows.append(block)
-        lows.append(lo)
-        highs.append(hi)
-    inequality = (np.vstack(rows), np.concatenate(lows), np.concatenate(highs)) if rows else None
+    inequality = None
+    if support.rows.shape[0]:  # contact forces, torque limits, joint limits
+        C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
+        if support.torque is not None:
+            assert torque_limit is not None
+            C[support.torque] = T
+            np.subtract(-torque_limit, t0, out=lo[support.torque])
+            np.subtract(torque_limit, t0, out=hi[support.torque])
+        if support.joints is not None:
+            assert joint_bounds is not None
+            lo[support.joints], hi[support.joints] = joint_bounds[1], joint_bounds[2]
+        inequality = (C, lo, hi)
     hierarchy = Hierarchy(levels, cost, reference, equality, inequality, bound_every_level=True)
-    return hierarchy, layout
+    return hierarchy, layout, support

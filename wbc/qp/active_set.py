@@ -42,7 +42,17 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import Reduction, Rows, min_norm, norm, null_space, row_scale, solve_equalities
+from wbc.qp.nullspace import (
+    Reduction,
+    Rows,
+    identity,
+    min_norm,
+    norm,
+    null_space,
+    row_norms,
+    row_scale,
+    solve_equalities,
+)
 from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -94,14 +104,15 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
     return kept
 
 
-def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array,
-           free: npt.NDArray[np.bool_]) -> tuple[float, int, int]:
+def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, free: npt.NDArray[np.bool_],
+           norms: Array) -> tuple[float, int, int]:
     """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the free rows' bounds, the blocking row and its
     side (``-1`` row when nothing blocks). A row whose change along the whole step is round-off does not block:
     ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
-    ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade)."""
+    ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade);
+    ``norms`` the ``|C_i|``."""
     cz, cd = C @ z, C @ step
-    moves = (np.abs(cd) > PINV_RCOND * np.sqrt(np.einsum("ij,ij->i", C, C)) * norm(step)) & (
+    moves = (np.abs(cd) > PINV_RCOND * norms * norm(step)) & (
         np.abs(cd) > FEASIBILITY * (1.0 + np.abs(cz)))
     alpha, row, side = 1.0, -1, 0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -132,7 +143,7 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
     if first < len(nulls):
         N = nulls[first]
     else:
-        N = np.eye(z.size)
+        N = identity(z.size)  # read only, as every N here
         for D, _ in stages[:first]:
             N = _null_space(D, N)
     if not H.shape[0]:
@@ -168,13 +179,15 @@ def _complement(N: Array) -> Array:
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False,
-           nulls: Sequence[Array] = ()) -> Polished:
+           nulls: Sequence[Array] = (), norms: Array | None = None) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
     ``exact``: ``z`` is already that solve's answer with ``working`` held (the first step then reads the
     multipliers at once, unless dependent rows had to leave ``working``). ``nulls``: the null spaces of the
-    levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known."""
+    levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known; ``norms`` the
+    ``|C_i|``, where known."""
+    norms = row_norms(C) if norms is None else norms
     kept = independent(C, working)
     exact = exact and bool(np.array_equal(kept, working))
     working = kept
@@ -194,7 +207,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
             alpha, row, side, moved = 1.0, -1, 0, False
         else:
-            alpha, row, side = _ratio(C, lo, hi, z, step, working == 0)
+            alpha, row, side = _ratio(C, lo, hi, z, step, working == 0, norms)
             moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
         if moved:
             settled[:] = False

@@ -125,7 +125,7 @@ def _basis(qr: Array, tau: Array, rank: int) -> Array:
     """The last ``d - rank`` columns of ``Q``: an orthonormal basis of the null space."""
     d = qr.shape[0]
     basis = np.zeros((d, d - rank), order="F")
-    basis[rank:, :] = _identity(d - rank)
+    basis[rank:, :] = identity(d - rank)
     return lapack.dormqr("L", "N", qr[:, : tau.size], tau, basis, max(1, 64 * d))[0] if d > rank else basis
 
 
@@ -139,7 +139,7 @@ def _upper(rows: int, columns: int) -> npt.NDArray[np.bool_]:
 
 
 @cache
-def _identity(n: int) -> Array:
+def identity(n: int) -> Array:
     """``np.eye(n)``, made once per size (read only)."""
     eye = np.eye(n)
     eye.flags.writeable = False
@@ -149,6 +149,12 @@ def _identity(n: int) -> Array:
 def norm(x: Array) -> float:
     """``|x|`` of a vector: ``np.linalg.norm(x)``'s own sum (``sqrt(x . x)``), bit for bit, without its dispatch."""
     return math.sqrt(x.dot(x))
+
+
+def row_norms(E: Array) -> Array:
+    """``|E_i|``, the Euclidean norm of each row (``np.linalg.norm(E, axis=1)``'s values)."""
+    norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
+    return norms
 
 
 def row_scale(D: Array) -> float:
@@ -163,8 +169,8 @@ def _meet(A: Array, b: Array) -> tuple[Array, Array]:
     :class:`Inconsistent` when they cannot all be met."""
     w, _, space = min_norm(A, b, row_scale(A))
     assert space is not None
-    off = float(np.max(np.abs(A @ w - b), initial=0.0))
-    if off > FEASIBILITY * (1.0 + float(np.max(np.abs(b), initial=0.0))):
+    off = float(np.abs(A @ w - b).max(initial=0.0))
+    if off > FEASIBILITY * (1.0 + float(np.abs(b).max(initial=0.0))):
         raise Inconsistent(f"the hard equalities cannot all be met (off by {off:.3g})")
     return w, space
 
@@ -221,7 +227,7 @@ def solve_equalities(
     N: Array | None = None  # the null space left so far, None: everything (z is then still zero)
     if held is not None and held[0].shape[0]:
         H, h = held
-        norms = np.sqrt(np.einsum("ij,ij->i", H, H))
+        norms = row_norms(H)
         norms[norms == 0] = 1.0
         z, N = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
     if blocks is None:
@@ -237,7 +243,7 @@ def solve_equalities(
     else:
         last = len(blocks) - 1
         for i, (D, r) in enumerate(blocks):
-            nulls_of.append(np.eye(d) if N is None else N)
+            nulls_of.append(identity(d) if N is None else N)  # (read only)
             if N is None or N.shape[1]:
                 w, ranks[i], space = min_norm(D if N is None else D @ N, r if N is None else r - D @ z, row_scale(D),
                                               null=i < last or nulls)
@@ -245,7 +251,7 @@ def solve_equalities(
                 if space is not None:  # (C order, as the product with the identity was: the same later sums)
                     N = np.ascontiguousarray(space) if N is None else N @ space
         if nulls and blocks:
-            nulls_of.append(np.eye(d) if N is None else N)
+            nulls_of.append(identity(d) if N is None else N)  # (read only)
     x = reduction.x0 + reduction.B @ z
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([norm(D @ z - r) for D, r in blocks])
