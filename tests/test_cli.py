@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from wbc.arguments import positive, whole
 
 BAD = Path(__file__).parent / "data" / "bad_stacks"
 
@@ -103,3 +106,20 @@ def test_a_diverging_run_exits_1_and_keeps_its_log(tmp_path: Path) -> None:
     out = wbc("run", str(stack), "--duration", "5", "--log", str(log))
     assert out.returncode == 1 and "diverged" in out.stderr and "Traceback" not in out.stderr
     assert len(log.read_text().splitlines()) >= 2  # header and the ticks before the blow-up
+
+
+@pytest.mark.parametrize(("parse", "text", "message"), [
+    (positive("Hz"), "abc", "must be a number of Hz, got 'abc'"),
+    (positive("Hz"), "0", "must be > 0 Hz, got 0"),
+    (positive(), "-1e-3", "must be > 0, got -1e-3"),
+    (positive(), "nan", "must be > 0, got nan"),
+    (positive("microseconds"), "inf", "must be a finite number of microseconds > 0, got inf"),
+    (whole(), "2.5", "must be a whole number, got '2.5'"),
+    (whole(), "0", "must be >= 1, got 0"),
+    (whole(1, 99, "a SCHED_FIFO priority"), "100", "must be 1-99 (a SCHED_FIFO priority), got 100"),
+])
+def test_every_command_line_number_is_checked_with_what_would_be_valid(parse, text: str, message: str) -> None:
+    with pytest.raises(argparse.ArgumentTypeError) as exc:
+        parse(text)
+    assert str(exc.value) == message
+    assert positive("s")("1e-3") == 1e-3 and whole(1, 99)("99") == 99

@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from wbc import config
+from wbc.arguments import positive, whole
 from wbc.cascade import CASCADE_NAMES
 from wbc.controller import Controller, TickStatus
 from wbc.errors import EffortLimitWarning, FallbackWarning, UnknownChoiceError, WbcError
@@ -57,26 +58,6 @@ class RunFailed(Exception):
     """The command ran but did not succeed (exit code 1)."""
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
 def _solver(text: str) -> str:
     try:
         return check_solver(text)
@@ -89,7 +70,7 @@ def _stack_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--metric", choices=METRIC_NAMES, help="override the stack's metric")
     parser.add_argument("--cascade", choices=CASCADE_NAMES, help="override the stack's cascade")
     parser.add_argument("--solver", type=_solver, help=f"override the stack's solver ({', '.join(SOLVER_NAMES)})")
-    parser.add_argument("--rate", type=_positive, help="override the stack's control rate [Hz]")
+    parser.add_argument("--rate", type=positive(), help="override the stack's control rate [Hz]")
 
 
 def _plant_option(parser: argparse.ArgumentParser) -> None:
@@ -107,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a stack in closed loop on a simulator and print a summary")
     run.add_argument("stack", help="a stack YAML file, or the name of a shipped stack (see 'wbc tasks')")
     _plant_option(run)
-    run.add_argument("--duration", type=_positive, default=4.0, help="simulated time [s] (default 4)")
+    run.add_argument("--duration", type=positive(), default=4.0, help="simulated time [s] (default 4)")
     run.add_argument("--plot", type=Path, help="write a PNG of the task errors, paths, forces and torques")
     run.add_argument("--log", type=Path, help="write every tick to this CSV (or .npz) file")
     run.add_argument("--html", type=Path, help="write the run's 3D replay to this self-contained HTML file")
@@ -120,15 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="run QP and closed-form oracle side by side, print the largest gap")
     compare.add_argument("stack")
     _plant_option(compare)
-    compare.add_argument("--duration", type=_positive, default=2.0, help="simulated time [s] (default 2)")
+    compare.add_argument("--duration", type=positive(), default=2.0, help="simulated time [s] (default 2)")
     compare.add_argument("--json", action="store_true")
     _stack_options(compare)
 
     bench = sub.add_parser("bench", help="print tick times (median and p99, over rounds) of a stack in closed loop")
     bench.add_argument("stack", nargs="?", default="panda_eight_M-1")
     _plant_option(bench)
-    bench.add_argument("--ticks", type=_count, default=2000, help="timed ticks per round after 200 of warm-up")
-    bench.add_argument("--rounds", type=_count, default=3, help="rounds, each with a fresh controller (default 3)")
+    bench.add_argument("--ticks", type=whole(), default=2000, help="timed ticks per round after 200 of warm-up")
+    bench.add_argument("--rounds", type=whole(), default=3, help="rounds, each with a fresh controller (default 3)")
     bench.add_argument("--json", action="store_true")
     _stack_options(bench)
 

@@ -7,33 +7,10 @@ import gc
 import json
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
+from wbc.arguments import positive, whole
 from wbc.errors import ConfigurationError
-
-
-def _number(low: float, what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number of {what}, got {text!r}") from None
-        if not value > low:
-            raise argparse.ArgumentTypeError(f"must be > {low:g} {what}, got {text}")
-        return float(value)
-
-    return parse
-
-
-def _priority(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number 1-99, got {text!r}") from None
-    if not 1 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"must be 1-99 (a SCHED_FIFO priority), got {value}")
-    return value
 
 
 def set_realtime(priority: int) -> None:
@@ -53,18 +30,18 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bind", default=DEFAULT_BIND, help=f"the ROUTER endpoint (default {DEFAULT_BIND}; "
                         "tcp://127.0.0.1:* picks a free port; ipc://PATH); non-loopback needs --allow-remote")
     parser.add_argument("--telemetry", metavar="ADDR", help="a PUB endpoint for telemetry (e.g. tcp://127.0.0.1:5556)")
-    parser.add_argument("--telemetry-hz", type=_number(0, "Hz"), default=DEFAULT_TELEMETRY_HZ,
+    parser.add_argument("--telemetry-hz", type=positive("Hz"), default=DEFAULT_TELEMETRY_HZ,
                         help=f"telemetry rate, 1-100 Hz (default {DEFAULT_TELEMETRY_HZ:g})")
-    parser.add_argument("--deadline-us", type=_number(0, "microseconds"), metavar="N",
+    parser.add_argument("--deadline-us", type=positive("microseconds"), metavar="N",
                         help="per-tick budget: a reply not ready within N us is the hold command, status 'deadline' "
                         "(default: the stack file's deadline_us, else none: misses are then counted against the "
                         "stack's period)")
-    parser.add_argument("--watchdog-ms", type=_number(0, "milliseconds"), default=DEFAULT_WATCHDOG_MS,
+    parser.add_argument("--watchdog-ms", type=positive("milliseconds"), default=DEFAULT_WATCHDOG_MS,
                         metavar="N", help=f"idle after N ms without a step, until a reset (default "
                         f"{DEFAULT_WATCHDOG_MS:g})")
     parser.add_argument("--log", type=Path, metavar="FILE", help="log every state in and every command and "
                         "operation out (wbc replay FILE reruns it)")
-    parser.add_argument("--realtime", type=_priority, metavar="PRIORITY",
+    parser.add_argument("--realtime", type=whole(1, 99, "a SCHED_FIFO priority"), metavar="PRIORITY",
                         help="run the server under SCHED_FIFO at this priority (1-99; needs root, CAP_SYS_NICE or "
                         "an rtprio limit): woken at once, not after other processes' time slices")
     parser.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --bind (needs CURVE keys)")

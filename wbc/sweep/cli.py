@@ -14,20 +14,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
+from wbc.arguments import whole
 from wbc.sweep.engines import ENGINE_NAMES
 from wbc.sweep.file import shipped_sweeps
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130
-
-
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def run_parser() -> argparse.ArgumentParser:
@@ -41,7 +32,7 @@ def run_parser() -> argparse.ArgumentParser:
                         "else local)")
     parser.add_argument("--address", help="ray: the cluster to join (HOST:6379 of 'ray start --head', or auto); "
                         "default: start a local Ray instance")
-    parser.add_argument("--workers", type=_workers, help="runs at once (default: the machine's cores; for a Ray "
+    parser.add_argument("--workers", type=whole(), help="runs at once (default: the machine's cores; for a Ray "
                         "cluster, its CPUs)")
     parser.add_argument("--out", type=Path, help="the folder of the table (default ./<file name without .yaml>)")
     parser.add_argument("--resume", action="store_true", help="continue the table in --out: skip the runs in it")
