@@ -36,7 +36,6 @@ matrices) and of the solve (the cascade of QPs) [µs], and the tick statuses.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -48,7 +47,7 @@ from wbc.sim import RunFailure, make_plant, run_closed_loop
 from wbc.sim.progress import Progress
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import describe_environment, environment, print_table, stats
+from common import describe_environment, environment, print_table, stats, write_json
 
 
 def _with_metric(name: str, metric: str) -> Callable[[], wbc.Controller]:
@@ -123,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                   r["build_median_us"], r["build_p99_us"], r["solve_median_us"], r["solve_p99_us"],
                   " ".join(f"{k}={v}" for k, v in r["statuses"].items()))  # type: ignore[union-attr]
                  for name, r in results.items()])
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"ticks": ticks, "warmup": warmup, "deadline_us": args.deadline_us, "environment": env,
-                       "results": results}, f, indent=2)
+    write_json(args.json, env, ticks=ticks, warmup=warmup, deadline_us=args.deadline_us, results=results)
     return 0
 
 

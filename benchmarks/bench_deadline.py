@@ -19,7 +19,6 @@ benchmark, not a test: nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
@@ -31,7 +30,7 @@ import wbc
 from wbc.sim.progress import Progress
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import describe_environment, environment, print_table, stats
+from common import describe_environment, environment, print_table, stats, write_json
 
 REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "reference" / "talos_balance.npz"
 
@@ -83,9 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     progress.close()
     print_table(f"Example 2, {args.ticks} ticks per row (its recorded states, open loop) [µs]",
                 ("cascade", "deadline", "misses", "median", "p99", "max", "max / deadline"), rows)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"environment": env, "ticks": args.ticks, "results": results}, f, indent=2)
+    write_json(args.json, env, ticks=args.ticks, results=results)
     return 0
 
 

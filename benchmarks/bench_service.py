@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import multiprocessing as mp
 import re
 import socket
@@ -53,6 +52,9 @@ from wbc.service.commands import set_realtime
 from wbc.service.operations import Session, TickOutcome
 from wbc.service.server import Server
 from wbc.sim import make_plant
+
+sys.path.insert(0, str(Path(__file__).parent))
+from common import environment, write_json
 
 ANCHOR = Path(__file__).resolve().parents[2] / "shared" / "anchors" / "zmq_echo.py"
 WARMUP = 100
@@ -257,9 +259,7 @@ def main() -> None:
                   f"{over['max']:>7.0f} {parts}{ratio}")
     if floor:
         print(f"\nfloor: {results['floor']['line']}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
+    write_json(args.json, environment(), **results)
 
 
 if __name__ == "__main__":

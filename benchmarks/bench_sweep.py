@@ -33,7 +33,6 @@ compared with the bare runs' (timing columns left out).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -44,7 +43,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import describe_environment, environment, print_table
+from common import describe_environment, environment, print_table, write_json
 
 from wbc.sweep import expand, load_sweep, run_one, run_sweep
 from wbc.sweep.runs import TIMING_COLUMNS
@@ -108,9 +107,7 @@ def main() -> int:
                  "differences"], rows)
     by = {c["case"]: c for c in cases}
     print(f"speed-up from 1 to 2 local workers: {by['local 1']['engine_s'] / by['local 2']['engine_s']:.2f}x")
-    if args.json:
-        args.json.write_text(json.dumps({"environment": env, "runs": n, "duration_s": args.duration,
-                                         "bare_mean_s": bare, "cases": cases}, indent=2))
+    write_json(args.json, env, runs=n, duration_s=args.duration, bare_mean_s=bare, cases=cases)
     return 0
 
 

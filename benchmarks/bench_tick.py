@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import sys
 import warnings
 from dataclasses import dataclass
@@ -47,7 +46,7 @@ from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 from wbc.trajectories import FigureEight
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import describe_environment, environment, print_table, stats
+from common import describe_environment, environment, print_table, stats, write_json
 
 DT = 1e-3
 TASK_KP, TASK_KD = 100.0, 20.0
@@ -161,10 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                 [(r["case"], r["median_us"], r["p99_us"], r["build_median_us"], r["solve_median_us"], r["mean_us"],
                   r["max_us"], r["qp_per_tick"], r["tracking_rms_mm"],
                   " ".join(f"{k}={v}" for k, v in r["statuses"].items())) for r in results])  # type: ignore[union-attr]
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"ticks": ticks, "warmup": warmup, "environment": env, "results": results}, f, indent=2)
-        print(f"wrote {args.json}")
+    write_json(args.json, env, ticks=ticks, warmup=warmup, results=results)
     return 0
 
 

@@ -28,7 +28,6 @@ shared: only the ratios of one run, taken in turns, mean much.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import subprocess
@@ -39,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import describe_environment, environment, print_table
+from common import describe_environment, environment, print_table, write_json
 
 HERE = Path(__file__).resolve().parent
 LINE = re.compile(r"median (?P<median>[\d.]+) us\s+p99 (?P<p99>[\d.]+) us")
@@ -128,9 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                      ratio, ratio_p99))
     print_table(f"per tick [µs], {args.rounds} rounds in turns; ratios per round against TSID",
                 ("side", "median per round", "p99 per round", "median / TSID", "p99 / TSID"), rows)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"environment": env, "rounds": args.rounds, "figures": figures}, f, indent=2)
+    write_json(args.json, env, rounds=args.rounds, figures=figures)
     return 0
 
 

@@ -1,10 +1,13 @@
-"""What the benchmarks share: the machine and package versions, a rich table, and per-tick statistics."""
+"""What the benchmarks share: the machine and package versions, a rich table, per-tick statistics and the result
+file."""
 
 from __future__ import annotations
 
+import json
 import platform
 from collections.abc import Sequence
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,6 +31,17 @@ def environment() -> dict[str, Any]:
     except OSError:
         pass
     return {"python": platform.python_version(), "platform": platform.platform(), "cpu": cpu, "versions": versions}
+
+
+def write_json(path: str | Path | None, env: dict[str, Any], **figures: Any) -> None:
+    """Every figure of a run and the machine it ran on (:func:`environment`) to the JSON file ``path`` (nothing
+    without one)."""
+    if path is None:
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"environment": env, **figures}, indent=2))
+    print(f"wrote {path}")
 
 
 def describe_environment(env: dict[str, Any]) -> str:
