@@ -281,7 +281,9 @@ class _Run:
             again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, previous), blocks=blocks)
         except Inconsistent:
             return None
-        return (again.z, previous.copy(), True) if _within((C, lo, hi), again.z, norms) else None
+        if not _within((C, lo, hi), again.z, norms):
+            return None
+        return again.z, previous.copy(), again.held_rank == np.count_nonzero(previous)  # exact if independent
 
     def _qp_start(self, reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
                   slot: str) -> tuple[Array, Sides, bool]:

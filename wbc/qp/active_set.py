@@ -126,11 +126,13 @@ def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, free: npt.NDAr
     return alpha, row, side
 
 
-def _null_space(D: Array, N: Array) -> Array:
+def _null_space(D: Array, N: Array | None) -> Array | None:
     """``N`` times an orthonormal basis of the null space of ``D N`` (a level's rank, as the exact solve
-    decides it)."""
-    if not D.shape[0] or not N.shape[1]:
+    decides it); ``N`` None is the identity (no product with it), and stays None under a level without rows."""
+    if not D.shape[0] or (N is not None and not N.shape[1]):
         return N
+    if N is None:  # (C order, as the product with the identity was: the same later sums)
+        return np.ascontiguousarray(null_space(D, row_scale(D)))
     return N @ null_space(D @ N, row_scale(D))
 
 
@@ -140,32 +142,32 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
     held rows) of the row that pulls hardest, and the null space of the stages above it; ``(-1, -1, N)`` when
     none does. A ``settled`` row is not released (its multiplier proved to be round-off). ``nulls[j]``, where
     given, is the null space of the stages above stage ``j`` (as :func:`_null_space` makes it)."""
-    if first < len(nulls):
+    N: Array | None = None  # None: everything (the identity, whose products are skipped)
+    if 0 < first < len(nulls):
         N = nulls[first]
-    else:
-        N = identity(z.size)  # read only, as every N here
+    elif first >= len(nulls):
         for D, _ in stages[:first]:
             N = _null_space(D, N)
     if not H.shape[0]:
-        return -1, -1, N
+        return -1, -1, identity(z.size) if N is None else N
     for j in range(first, len(stages) + 1):
-        if not N.shape[1]:
+        if N is not None and not N.shape[1]:
             break
         if j < len(stages):
             D, r = stages[j]
             g = D.T @ (D @ z - r)
         else:
             g = z
-        A = (H @ N).T  # (dim N, held)
-        mu, _, _ = min_norm(A, -(N.T @ g), row_scale(A.T), null=False)
+        A = (H if N is None else H @ N).T  # (dim N, held)
+        mu, _, _ = min_norm(A, -(g if N is None else N.T @ g), row_scale(A.T), null=False)
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
         tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
         k = int(np.argmax(pull))
         if pull[k] > tol:
-            return j, k, N
+            return j, k, identity(z.size) if N is None else N
         if j < len(stages):
             N = nulls[j + 1] if j + 1 < len(nulls) else _null_space(stages[j][0], N)
-    return -1, -1, N
+    return -1, -1, identity(z.size) if N is None else N
 
 
 def _complement(N: Array) -> Array:
@@ -183,14 +185,13 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
-    ``exact``: ``z`` is already that solve's answer with ``working`` held (the first step then reads the
-    multipliers at once, unless dependent rows had to leave ``working``). ``nulls``: the null spaces of the
+    ``exact``: ``z`` is already that solve's answer with ``working`` held, and the rows of ``working`` are
+    independent (the first step then reads the multipliers at once). ``nulls``: the null spaces of the
     levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known; ``norms`` the
     ``|C_i|``, where known."""
     norms = row_norms(C) if norms is None else norms
-    kept = independent(C, working)
-    exact = exact and bool(np.array_equal(kept, working))
-    working = kept
+    if not exact:
+        working = independent(C, working)
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
     F, f = np.zeros((0, z.size)), np.zeros(0)
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved

@@ -74,6 +74,9 @@ class EqualitySolution(NamedTuple):
     """lexicographic without held rows: the null space (in ``z``) of the levels above each level, the first
     the identity, and (if asked) that of all the levels last (for :func:`wbc.qp.active_set.polish`, whose
     multipliers are read in them)"""
+    held_rank: int = 0
+    """the rank of the held rows (each scaled to unit norm: the test of
+    :func:`~wbc.qp.active_set.independent`); as many as there are, they are independent"""
 
 
 def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
@@ -164,15 +167,15 @@ def row_scale(D: Array) -> float:
     return math.sqrt(float(np.einsum("ij,ij->i", D, D).max()))
 
 
-def _meet(A: Array, b: Array) -> tuple[Array, Array]:
-    """The minimum-norm solution of the hard rows ``A w = b`` and the null space they leave; raises
+def _meet(A: Array, b: Array) -> tuple[Array, Array, int]:
+    """The minimum-norm solution of the hard rows ``A w = b``, the null space they leave and their rank; raises
     :class:`Inconsistent` when they cannot all be met."""
-    w, _, space = min_norm(A, b, row_scale(A))
+    w, rank, space = min_norm(A, b, row_scale(A))
     assert space is not None
     off = float(np.abs(A @ w - b).max(initial=0.0))
     if off > FEASIBILITY * (1.0 + float(np.abs(b).max(initial=0.0))):
         raise Inconsistent(f"the hard equalities cannot all be met (off by {off:.3g})")
-    return w, space
+    return w, space, rank
 
 
 class Reducer:
@@ -186,7 +189,7 @@ class Reducer:
             self.B = factor if factor is not None else _inverse_factor(W)
             return
         assert hard is not None
-        self.x_p, self.Z = _meet(*hard)
+        self.x_p, self.Z, _ = _meet(*hard)
         L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, lower=1, clean=1)
         if info != 0:
             raise Inconsistent("the metric is not positive definite on the hard equality's solutions")
@@ -225,11 +228,12 @@ def solve_equalities(
     d = reduction.B.shape[1]
     z = np.zeros(d)
     N: Array | None = None  # the null space left so far, None: everything (z is then still zero)
+    held_rank = 0
     if held is not None and held[0].shape[0]:
         H, h = held
         norms = row_norms(H)
         norms[norms == 0] = 1.0
-        z, N = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
+        z, N, held_rank = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
     if blocks is None:
         blocks = [reduction.rows(E, e) for E, e in levels]
     ranks = [0] * len(blocks)
@@ -256,4 +260,4 @@ def solve_equalities(
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
         residuals = np.array([norm(D @ z - r) for D, r in blocks])
     return EqualitySolution(x, residuals, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
-                            else ())
+                            else (), held_rank)
