@@ -122,7 +122,8 @@ class Contact(ABC):
         """``(J_c, drift)`` of ``J_c qdd + drift = 0``, with ``drift = Jdot_c qd + K_d J_c qd``;
         the Jacobian is computed once for both."""
         J = self.jacobian(terms)
-        return J, self.bias(terms) + self.kd * (J @ terms.qd)
+        bias = self.bias(terms)
+        return J, bias if self.kd == 0.0 else bias + self.kd * (J @ terms.qd)
 
     def drift(self, terms: Terms) -> Array:
         """``Jdot_c qd + K_d J_c qd``, shape ``(dim,)``."""
