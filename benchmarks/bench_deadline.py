@@ -12,13 +12,15 @@ the ticks that ran out of it (status ``deadline``), the median, p99 and largest 
 against the budget. At each checkpoint (after the build, before a direct answer, a cascade step, a QP start
 or an active-set step) a tick goes on only if the work that follows, as long as the longest of its last 64
 stretches, still fits (:mod:`wbc.budget`): a tick passes its budget only where a stretch outlasts those or
-the OS preempts the process. The warmup teaches the stretches (they are measured without a budget too). A
-benchmark, not a test: nothing is asserted.
+the OS preempts the process. The warmup teaches the stretches (they are measured without a budget too); after
+it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the stack's own objects takes
+~0.9 ms here). A benchmark, not a test: nothing is asserted.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 import warnings
@@ -43,6 +45,8 @@ def run(cascade: str, deadline: float | None, ticks: int, warmup: int) -> dict[s
         t, q, qd = ref["t"], ref["q"], ref["qd"]
     for k in range(warmup):
         ctrl.solve(q[k % t.size], qd[k % t.size], float(t[k % t.size]))
+    gc.collect()
+    gc.freeze()  # as wbc serve does once its stack is built: a collection then scans the ticks' objects only
     ctrl.deadline = deadline
     times = np.empty(ticks)
     late = 0

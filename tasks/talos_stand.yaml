@@ -1,7 +1,7 @@
 # Talos standing (floating base, both soles in 6D contact), the balance level of Example 2 alone (the full
 # Example 2 is talos_balance.yaml): level 0 holds the centre of mass and the pelvis pose where they start;
 # the joint space pulls to the rest posture with C + G compensation. The metric is 'torque' (diag of effort
-# limits^-2): with the coupled M^-1 metric the upper body drifts away and it falls after ~4 s. Stands on MuJoCo:
+# limits^-2); the coupled M^-1 metric stands too (10 s on MuJoCo), at a 1.5x longer tick. Stands on MuJoCo:
 #   wbc run talos_stand --plant mujoco --duration 10
 robot: talos
 metric: torque
