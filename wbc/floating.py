@@ -175,10 +175,10 @@ class Support:
         rows = np.vstack(blocks) if blocks else np.zeros((0, n))
         low = np.concatenate(lows) if lows else np.zeros(0)
         high = np.concatenate(highs) if highs else np.zeros(0)
-        for arr in (rows, low, high):
-            arr.setflags(write=False)  # each tick copies them
-        return Support(key, objects, forces, np.concatenate(weights) if weights else np.zeros(0), rows, low, high,
-                       torque_rows, joint_rows)
+        share = np.concatenate(weights) if weights else np.zeros(0)
+        for arr in (share, rows, low, high):
+            arr.setflags(write=False)  # shared by the ticks (which copy the rows and bounds)
+        return Support(key, objects, forces, share, rows, low, high, torque_rows, joint_rows)
 
 
 def floating_hierarchy(
@@ -224,7 +224,7 @@ def floating_hierarchy(
     T[:, :nv] = M[k:]
     T[:, nv:] = -Jc[:, k:].T
     t0 = h[k:].copy()  # h is pinocchio's data.nle: the next tick overwrites it
-    layout = Layout(nv, nu, forces, T, t0, f0)
+    layout = Layout(nv, nu, list(forces), T, t0, f0)  # the tick's own list
     if carry_weight and nf:
         tau1 = tau1 + T[:, nv:] @ f0
     # base rows of the dynamics, then the contact motion
