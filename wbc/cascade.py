@@ -61,7 +61,17 @@ from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
 from wbc.qp.backends import Backend
-from wbc.qp.nullspace import Inconsistent, Reducer, Reduction, Rows, norm, row_norms, row_scale, solve_equalities
+from wbc.qp.nullspace import (
+    Inconsistent,
+    Reducer,
+    Reduction,
+    Rows,
+    divisor_norms,
+    norm,
+    row_norms,
+    row_scale,
+    solve_equalities,
+)
 from wbc.qp.problem import QPProblem
 from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
 
@@ -319,17 +329,10 @@ def _normalised(problem: QPProblem) -> QPProblem:
     norm (the backends' absolute tolerances then read as relative ones)."""
     H, g, A, b, C, lo, hi = problem
     scale = 1.0 / max(float(H.diagonal().max(initial=0.0)), 1e-300)
-    a_norm = _row_norms(A)
-    c_norm = _row_norms(C)
+    a_norm = divisor_norms(A)
+    c_norm = divisor_norms(C)
     return QPProblem(scale * H, scale * g, A / a_norm[:, None], b / a_norm, C / c_norm[:, None], lo / c_norm,
                      hi / c_norm)
-
-
-def _row_norms(E: Array) -> Array:
-    """Euclidean norm of each row, zero rows counted as 1."""
-    norms = row_norms(E)
-    norms[norms == 0] = 1.0
-    return norms
 
 
 def _within(inequality: tuple[Array, Array, Array] | None, x: Array, norms: Array | None = None) -> bool:

@@ -22,7 +22,6 @@ cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from itertools import accumulate, pairwise
 from typing import NamedTuple
@@ -30,6 +29,8 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
+
+from wbc.qp.nullspace import row_scale
 
 Array = npt.NDArray[np.float64]
 
@@ -135,8 +136,7 @@ def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     ends = (0, k) if ends is None else ends
     for start, stop in pairwise(ends):
         if stop > start:
-            level = DT[:, start:stop]
-            scale = math.sqrt((level * level).sum(axis=0).max())
+            scale = row_scale(DT[:, start:stop].T)  # the level's largest row norm
             if not scale > 0 or float(pivots[start:stop].min()) <= DIRECT_RCOND * scale:
                 return None
     return _Factored(qr, tau)

@@ -160,6 +160,14 @@ def row_norms(E: Array) -> Array:
     return norms
 
 
+def divisor_norms(E: Array) -> Array:
+    """:func:`row_norms` with zero rows counted as 1: what each row is divided by to have unit norm (a zero row
+    stays zero)."""
+    norms = row_norms(E)
+    norms[norms == 0] = 1.0
+    return norms
+
+
 def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
     if not D.size:
@@ -231,8 +239,7 @@ def solve_equalities(
     held_rank = 0
     if held is not None and held[0].shape[0]:
         H, h = held
-        norms = row_norms(H)
-        norms[norms == 0] = 1.0
+        norms = divisor_norms(H)
         z, N, held_rank = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
     if blocks is None:
         blocks = [reduction.rows(E, e) for E, e in levels]
