@@ -335,14 +335,11 @@ def _normalised(problem: QPProblem) -> QPProblem:
                      hi / c_norm)
 
 
-def _within(inequality: tuple[Array, Array, Array] | None, x: Array, norms: Array | None = None) -> bool:
-    """``l <= C x <= u`` to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|`` (True without
-    inequalities); ``norms`` the ``|C_i|``, where known."""
-    if inequality is None:
-        return True
+def _within(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> bool:
+    """``l <= C x <= u`` to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|``; ``norms`` the ``|C_i|``."""
     C, lo, hi = inequality
     cx = C @ x
-    tol = (row_norms(C) if norms is None else norms) * norm(x)
+    tol = norms * norm(x)
     tol += 1.0
     tol *= FEASIBILITY  # FEASIBILITY (1 + |C_i| |x|), in place
     return not bool((cx < lo - tol).any() or (cx > hi + tol).any())

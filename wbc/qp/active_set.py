@@ -49,7 +49,6 @@ from wbc.qp.nullspace import (
     min_norm,
     norm,
     null_space,
-    row_norms,
     row_scale,
     solve_equalities,
 )
@@ -180,16 +179,15 @@ def _complement(N: Array) -> Array:
 
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
-           working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool = False,
-           nulls: Sequence[Array] = (), norms: Array | None = None) -> Polished:
+           working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
+           nulls: Sequence[Array], norms: Array) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
     ``exact``: ``z`` is already that solve's answer with ``working`` held, and the rows of ``working`` are
     independent (the first step then reads the multipliers at once). ``nulls``: the null spaces of the
-    levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known; ``norms`` the
-    ``|C_i|``, where known."""
-    norms = row_norms(C) if norms is None else norms
+    levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known (else empty);
+    ``norms`` the ``|C_i|``."""
     if not exact:
         working = independent(C, working)
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
