@@ -679,7 +679,7 @@ class Controller:
             if not math.isfinite(size + qdd.dot(qdd)):
                 return None  # the general path says what overflowed
         if self.torque_limits and (  # |u| <= limit, to FEASIBILITY of 1 + |u|
-                float((np.abs(u) - self.robot.effort_limit).max()) > FEASIBILITY * (1.0 + math.sqrt(size))):
+                float(np.maximum.reduce(np.abs(u) - self.robot.effort_limit)) > FEASIBILITY * (1.0 + math.sqrt(size))):
             return None
         if problem.limits is not None and not problem.limits.admits(terms.q, terms.qd, qdd, problem.dt):
             return None

@@ -115,6 +115,8 @@ class ContactGoneWarning(UserWarning):
 def as_real(value: object) -> float:
     """``value`` as a float, or NaN when it is not a real number (a bool, a string, an array, an integer
     too large for a float, ...)."""
+    if type(value) is float:  # the common case, first
+        return value
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
         value = value.item()
     if isinstance(value, (bool, str, bytes)) or not isinstance(value, (int, float, np.integer, np.floating)):

@@ -284,7 +284,7 @@ class Robot:
 
 def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
     if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,)
-            and np.isfinite(value).all()):
+            and _all_finite(value)):
         return value
     arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
@@ -293,6 +293,11 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
         bad = np.flatnonzero(~np.isfinite(arr)).tolist()
         raise InvalidState(f"{name} must be finite; entries {bad} are NaN or inf")
     return arr
+
+
+def _all_finite(value: Array) -> bool:
+    """Whether every entry is finite (``np.isfinite(value).all()`` without the method's Python wrapper)."""
+    return bool(np.logical_and.reduce(np.isfinite(value)))
 
 
 class Terms:
@@ -338,6 +343,10 @@ class Terms:
         """World placement of frame ``frame`` (by index): a copy, so that it stays this tick's placement
         after the robot's next :meth:`Robot.terms` (pinocchio's ``data.oMf`` entries are overwritten)."""
         return pin.SE3(self.robot.data.oMf[frame])
+
+    def frame_position(self, frame: int) -> Array:
+        """World position of frame ``frame``'s origin [m], shape ``(3,)``: a copy, as :meth:`frame_placement`."""
+        return np.array(self.robot.data.oMf[frame].translation)
 
     def frame_jacobian(self, frame: int) -> Array:
         """Frame Jacobian in the LOCAL_WORLD_ALIGNED convention, shape ``(6, nv)``.

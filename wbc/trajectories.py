@@ -272,14 +272,12 @@ class FigureEight(Trajectory):
         s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
         s1, c1 = math.sin(w * t), math.cos(w * t)
         i, j = PLANES[self.plane]
-        pos = self.center.copy()
-        vel = np.zeros(3)
-        acc = np.zeros(3)
+        pos, vel, acc = self.center.tolist(), [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]  # (lists: 3 numbers, cheaper)
         pos[i] += a * s2
         pos[j] += b * s1
         vel[i], vel[j] = 2 * w * a * c2, w * b * c1
         acc[i], acc[j] = -4 * w * w * a * s2, -w * w * b * s1
-        return TrajectoryPoint(pos, vel, acc)
+        return TrajectoryPoint(np.array(pos), np.array(vel), np.array(acc))
 
     @classmethod
     def from_spec(cls, node: Node, context: TargetContext) -> FigureEight:

@@ -63,7 +63,7 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
         if info != 0:
             return None
     qdd1 = lapack.dpotrs(L, u1 - h, lower=1)[0]
-    z = np.zeros(u1.size)
+    z = None
     if levels:
         A = levels[0][0] if len(levels) == 1 else np.vstack([a for a, _ in levels])
         b = levels[0][1] if len(levels) == 1 else np.concatenate([e for _, e in levels])
@@ -84,7 +84,7 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
             if cascaded is None:
                 return None
             z = cascaded
-    u = u1 + (L @ z if metric == "M^-1" else factor @ z)
+    u = u1.copy() if z is None else u1 + (L @ z if metric == "M^-1" else factor @ z)  # (no levels: z = 0)
     qdd = lapack.dpotrs(L, u - h, lower=1)[0]
     return DirectSolution(u, qdd, L)
 

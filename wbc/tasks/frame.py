@@ -117,7 +117,7 @@ class FramePosition(FrameTask):
         self.target = _as_trajectory(target, 3)
 
     def position(self, terms: Terms) -> Array:
-        return np.asarray(terms.frame_placement(self.frame_index).translation)
+        return terms.frame_position(self.frame_index)
 
     def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
         if self.target is None:

@@ -116,7 +116,7 @@ class HybridForce(StackTask):
         if self.robot is None or terms.robot is not self.robot:
             raise TaskError(f"hybrid_force on {self.frame!r} is not bound to this robot; add it to a Controller first")
         J = terms.frame_jacobian(self.frame_index)[:3]
-        return np.array(terms.frame_placement(self.frame_index).translation), J, J @ terms.qd
+        return terms.frame_position(self.frame_index), J, J @ terms.qd
 
     def _normal(self, terms: Terms, t: float) -> tuple[Array, float, Array, Array]:
         x, J, v = self._state(terms)

@@ -174,7 +174,7 @@ class Impedance(StackTask):
         """The frame origin's position and its equilibrium [m]."""
         if self.position is None:
             return None
-        return np.array(terms.frame_placement(self.frame_index).translation), self.position.sample(t).position
+        return terms.frame_position(self.frame_index), self.position.sample(t).position
 
     def sensed_frames(self) -> tuple[str, ...]:
         return (self.frame,)
