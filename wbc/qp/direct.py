@@ -30,8 +30,6 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import row_scale
-
 Array = npt.NDArray[np.float64]
 
 DIRECT_RCOND = 1e-7
@@ -132,13 +130,13 @@ def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     qr, tau, _, info = lapack.dgeqrf(DT)
     if info != 0:
         return None
-    pivots = np.abs(qr.diagonal())
-    ends = (0, k) if ends is None else ends
-    for start, stop in pairwise(ends):
-        if stop > start:
-            scale = row_scale(DT[:, start:stop].T)  # the level's largest row norm
-            if not scale > 0 or float(pivots[start:stop].min()) <= DIRECT_RCOND * scale:
-                return None
+    starts = [0] if ends is None else [start for start, stop in pairwise(ends) if stop > start]
+    # per level (its columns, contiguous once the empty levels are left out): the largest row norm of D, the
+    # smallest pivot; every level's in one call each
+    scale = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->j", DT, DT), starts))
+    smallest = np.minimum.reduceat(np.abs(qr.diagonal()), starts)
+    if not np.logical_and.reduce((scale > 0) & (smallest > DIRECT_RCOND * scale)):  # (NaN: declined)
+        return None
     return _Factored(qr, tau)
 
 
