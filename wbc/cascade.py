@@ -370,7 +370,7 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
         return _failed(h, CascadeStatus.DEADLINE, run, "the time budget ran out")
     except _Failed as exc:
         return _failed(h, CascadeStatus.FAILED, run, str(exc))
-    if not np.all(np.isfinite(x)) or float(np.max(np.abs(x), initial=0.0)) > DIVERGED:
+    if not float(np.maximum.reduce(np.abs(x), initial=0.0)) <= DIVERGED:  # (NaN propagates: not <=)
         return _failed(h, CascadeStatus.FAILED, run, "non-finite solution")
     with np.errstate(over="ignore", invalid="ignore"):
         residuals = np.array([math.sqrt(float(r @ r)) for r in (lv.E @ x - lv.e for lv in h.levels)])

@@ -87,20 +87,21 @@ class JointLimits:
         x, v = q[self.q], qd[self.v]
         n = x.size
         xs, vs = np.concatenate([x, -x]), np.concatenate([v, -v])
-        v_max, x_max, a = self._mirrored
-        upper = np.maximum(np.minimum((v_max - vs) / dt, _viable(xs, vs, x_max, a, dt)), -a)  # never below -a_max
+        v_max, x_max, a, two_a, minus_a = self._mirrored
+        upper = np.maximum(np.minimum((v_max - vs) / dt, _viable(xs, vs, x_max, a, two_a, dt)), minus_a)  # >= -a_max
         hi, lo = upper[:n], -upper[n:]
         crossed = lo > hi
-        if np.any(crossed):
+        if np.logical_or.reduce(crossed):
             mid = 0.5 * (lo + hi)
             lo, hi = np.where(crossed, mid, lo), np.where(crossed, mid, hi)
         return lo, hi
 
     @cached_property
-    def _mirrored(self) -> tuple[Array, Array, Array]:
-        """``v_max``, the upper position limit and ``a_max`` of the joints followed by their mirrors."""
-        return (np.concatenate([self.v_max, self.v_max]), np.concatenate([self.q_max, -self.q_min]),
-                np.concatenate([self.a_max, self.a_max]))
+    def _mirrored(self) -> tuple[Array, Array, Array, Array, Array]:
+        """``v_max``, the upper position limit, ``a_max``, ``2 a_max`` and ``-a_max`` of the joints followed by
+        their mirrors."""
+        a = np.concatenate([self.a_max, self.a_max])
+        return np.concatenate([self.v_max, self.v_max]), np.concatenate([self.q_max, -self.q_min]), a, 2.0 * a, -a
 
     def admits(self, q: Array, qd: Array, qdd: Array, dt: float) -> bool:
         """Whether ``qdd`` (all of it, shape ``(nv,)``) is within :meth:`bounds` at ``(q, qd)``, read off the next
@@ -139,11 +140,23 @@ def _viable_side(v1: float, room: float, v: float, margin: float, a: float, dt: 
     return v1 <= 0.0 and delta < 0.0
 
 
-def _viable(x: Array, v: Array, x_max: Array, a: Array, dt: float) -> Array:
-    """The largest ``qdd`` after which a joint at ``(x, v)`` can still stop below ``x_max`` braking at ``a``."""
+def _viable(x: Array, v: Array, x_max: Array, a: Array, two_a: Array, dt: float) -> Array:
+    """The largest ``qdd`` after which a joint at ``(x, v)`` can still stop below ``x_max`` braking at ``a``
+    (``two_a = 2 a``): the larger root of ``A qdd^2 + B qdd + C``, ``A = dt^2``, ``B = dt (2 v + a dt)``,
+    ``C = v^2 - 2 a (x_max - x - dt v)``; ``-v / dt`` where there is none. (In place, the same sums in the same
+    order as those formulas.)"""
     A = dt * dt
-    B = dt * (2.0 * v + a * dt)
-    C = v * v - 2.0 * a * (x_max - x - dt * v)
-    delta = B * B - 4.0 * A * C
-    root = (-B + np.sqrt(np.maximum(delta, 0.0))) / (2.0 * A)
-    return np.where(delta >= 0.0, root, -v / dt)
+    B = 2.0 * v
+    B += a * dt
+    B *= dt
+    C = x_max - x
+    C -= dt * v
+    C *= two_a
+    np.subtract(v * v, C, out=C)
+    delta = B * B
+    delta -= 4.0 * A * C
+    root = np.maximum(delta, 0.0)
+    np.sqrt(root, out=root)
+    root -= B  # (-B + s is s - B exactly)
+    root /= 2.0 * A
+    return np.where(delta >= 0.0, root, v / -dt)
