@@ -5,10 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import build_stack, end_effector
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import wbc
 from wbc.cascade import Hierarchy, Level, solve_cascade
+from wbc.qp.active_set import _multipliers
 from wbc.qp.backends import ProxsuiteBackend
+from wbc.qp.nullspace import min_norm, row_scale
 from wbc.tasks import FramePosition, Posture, RestPosture
 
 
@@ -124,3 +128,23 @@ def test_the_answer_is_the_exact_solve_on_the_active_set_not_the_qps(arm: wbc.Ro
             np.testing.assert_allclose(other.residuals, plain.residuals, rtol=1e-10, atol=1e-10)
         ctrl.backend = wbc.qp.backends.DaqpBackend()
     assert checked >= 3
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 12), st.integers(0, 20), st.integers(0, 2**31 - 1), st.booleans())
+def test_the_multipliers_read_off_one_qr_are_min_norms(held: int, extra: int, seed: int, dependent: bool) -> None:
+    """The held rows' multipliers: where their system is tall and of full column rank, the one least-squares
+    solution by the QR equals :func:`min_norm`'s (to round-off); a dependent row makes it min_norm's own answer."""
+    rng = np.random.default_rng(seed)
+    k = held + extra
+    A = rng.standard_normal((k, held)) * rng.uniform(0.1, 10.0, held)
+    if dependent:
+        A[:, -1] = A[:, 0]  # two held rows with the same normal: no unique multipliers
+    b = rng.standard_normal(k)
+    scale = row_scale(A.T)
+    reference = min_norm(A, b, scale, null=False)[0]
+    mu = _multipliers(A, b, scale)
+    if dependent:
+        assert np.array_equal(mu, reference)
+    else:
+        assert np.abs(mu - reference).max() <= 1e-10 * (1.0 + np.abs(reference).max())

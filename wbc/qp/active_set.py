@@ -57,6 +57,11 @@ from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND
 Array = npt.NDArray[np.float64]
 Sides = npt.NDArray[np.int8]
 
+CLEAR_RANK = 1e-6
+"""a multiplier system whose smallest QR pivot exceeds this fraction of its largest column norm, 10^4 times
+:data:`~wbc.tolerances.PINV_RCOND`, is of full column rank by any of the rank tests here: its least-squares
+solution is unique, and :func:`_multipliers` reads it off the QR"""
+
 
 class Polished(NamedTuple):
     """The last point ``z``, its working set, whether it is proved optimal, and the exact solves it took."""
@@ -136,17 +141,12 @@ def _null_space(D: Array, N: Array | None) -> Array | None:
 
 
 def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Array,
-             settled: npt.NDArray[np.bool_], nulls: Sequence[Array] = ()) -> tuple[int, int, Array]:
+             settled: npt.NDArray[np.bool_], nulls: list[Array | None]) -> tuple[int, int, Array]:
     """The first stage from ``first`` on whose multipliers pull a held row off its bound, the index (into the
     held rows) of the row that pulls hardest, and the null space of the stages above it; ``(-1, -1, N)`` when
-    none does. A ``settled`` row is not released (its multiplier proved to be round-off). ``nulls[j]``, where
-    given, is the null space of the stages above stage ``j`` (as :func:`_null_space` makes it)."""
-    N: Array | None = None  # None: everything (the identity, whose products are skipped)
-    if 0 < first < len(nulls):
-        N = nulls[first]
-    elif first >= len(nulls):
-        for D, _ in stages[:first]:
-            N = _null_space(D, N)
+    none does. A ``settled`` row is not released (its multiplier proved to be round-off). ``nulls``: the null
+    spaces of the stages above each stage as far as they are known (:func:`_above`), extended here."""
+    N = _above(stages, first, nulls)  # None: everything (the identity, whose products are skipped)
     if not H.shape[0]:
         return -1, -1, identity(z.size) if N is None else N
     for j in range(first, len(stages) + 1):
@@ -158,15 +158,42 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         else:
             g = z
         A = (H if N is None else H @ N).T  # (dim N, held)
-        mu, _, _ = min_norm(A, -(g if N is None else N.T @ g), row_scale(A.T), null=False)
+        mu = _multipliers(A, -(g if N is None else N.T @ g), row_scale(A.T))
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
         tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
         k = int(np.argmax(pull))
         if pull[k] > tol:
             return j, k, identity(z.size) if N is None else N
         if j < len(stages):
-            N = nulls[j + 1] if j + 1 < len(nulls) else _null_space(stages[j][0], N)
+            N = _above(stages, j + 1, nulls)
     return -1, -1, identity(z.size) if N is None else N
+
+
+def _above(stages: Sequence[Rows], j: int, nulls: list[Array | None]) -> Array | None:
+    """The null space of the stages above stage ``j`` (None: everything, above stage 0): ``nulls[j]``, made from
+    the last one known and kept in ``nulls`` where it is not (the stages do not change within a step)."""
+    while len(nulls) <= j:
+        i = len(nulls) - 1
+        nulls.append(_null_space(stages[i][0], nulls[i]))
+    return nulls[j]
+
+
+def _multipliers(A: Array, b: Array, scale: float) -> Array:
+    """The minimum-norm least-squares ``mu`` of ``A mu = b`` (``A (k, h)``: the held rows' normals, in the null
+    space of the stages above): :func:`~wbc.qp.nullspace.min_norm`, or, where ``A`` has full column rank by a
+    wide margin (every pivot of its column-pivoted QR ``A P = Q R`` above :data:`CLEAR_RANK` of ``scale``, its
+    largest column norm), the one least-squares solution ``mu = P R^-1 Q^T b`` of that QR: the same ``mu`` to
+    round-off, in a third of the calls (no second factorisation of ``R``)."""
+    k, h = A.shape
+    if 1 < h <= k and scale > 0:  # (one row: min_norm's closed form)
+        qr, jpvt, tau, _, info = lapack.dgeqp3(A)  # (on a copy)
+        if info == 0 and float(np.minimum.reduce(np.abs(qr.diagonal()))) > CLEAR_RANK * scale:
+            y = lapack.dormqr("L", "T", qr, tau, b.reshape(k, 1), 64)[0]  # Q^T b
+            w = lapack.dtrtrs(qr[:h, :h], y[:h, 0], lower=0)[0]  # R w = (Q^T b)_1
+            mu = np.empty(h)
+            mu[jpvt - 1] = w  # P w
+            return mu
+    return min_norm(A, b, scale, null=False)[0]
 
 
 def _complement(N: Array) -> Array:
@@ -191,6 +218,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     if not exact:
         working = independent(C, working)
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
+    known: list[Array | None] = [None, *nulls[1:]]  # the null spaces above each stage, as _pulling makes them
     F, f = np.zeros((0, z.size)), np.zeros(0)
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
     settled = np.zeros(working.size, dtype=bool)
@@ -219,7 +247,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             continue
         z = z_w
         held = np.flatnonzero(working)
-        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held], nulls)
+        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held], known)
         if stage < 0:
             return Polished(z, working, True, solves)
         row = int(held[k])
