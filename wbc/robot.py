@@ -348,6 +348,11 @@ class Terms:
         """World position of frame ``frame``'s origin [m], shape ``(3,)``: a copy, as :meth:`frame_placement`."""
         return np.array(self.robot.data.oMf[frame].translation)
 
+    def frame_rotation(self, frame: int) -> Array:
+        """World rotation of frame ``frame`` (its axes in world coordinates), shape ``(3, 3)``: a copy, as
+        :meth:`frame_placement`."""
+        return np.array(self.robot.data.oMf[frame].rotation)
+
     def frame_jacobian(self, frame: int) -> Array:
         """Frame Jacobian in the LOCAL_WORLD_ALIGNED convention, shape ``(6, nv)``.
 

@@ -189,7 +189,7 @@ class FrameOrientation(FrameTask):
         return self.rotation_error(terms, self.target.sample(t))
 
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
-        return rotation_error(ref.rotation, terms.frame_placement(self.frame_index).rotation)
+        return rotation_error(ref.rotation, terms.frame_rotation(self.frame_index))
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
