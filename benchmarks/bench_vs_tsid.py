@@ -127,7 +127,10 @@ def main(argv: list[str] | None = None) -> int:
                      ratio, ratio_p99))
     print_table(f"per tick [µs], {args.rounds} rounds in turns; ratios per round against TSID",
                 ("side", "median per round", "p99 per round", "median / TSID", "p99 / TSID"), rows)
-    write_json(args.json, env, rounds=args.rounds, figures=figures)
+    one, three = np.array(figures["wbc panda"])[:, 0], np.array(figures["wbc panda 3 levels"])[:, 0]
+    levels = three / one  # each round's 3-level median against its 1-level one (the aim: <= 1.5)
+    print("panda, 3 strict levels / 1 level, median, per round: " + " ".join(f"{r:.2f}" for r in levels))
+    write_json(args.json, env, rounds=args.rounds, figures=figures, three_levels_over_one=levels.tolist())
     return 0
 
 
