@@ -148,3 +148,42 @@ def test_the_multipliers_read_off_one_qr_are_min_norms(held: int, extra: int, se
         assert np.array_equal(mu, reference)
     else:
         assert np.abs(mu - reference).max() <= 1e-10 * (1.0 + np.abs(reference).max())
+
+
+def test_after_a_frozen_polish_the_next_tick_starts_from_its_bound_rows_without_a_cycle() -> None:
+    """Under gauss, Example 2's left sole unloads to f_min about t = 1.1-1.4 s, where many of its wrench-cone rows
+    meet at one vertex and the active-set steps freeze a stage. The working set they end with pins the answer
+    only with the frozen rows, so the next tick keeps the rows at their bound instead: most such ticks then
+    start from the exact solve with them held, not from a QP (every one of them took a QP start before), and
+    the steps from there end proved optimal (a working set met twice once made them cycle to their step
+    limit)."""
+    import wbc.cascade as cascade_module
+
+    ctrl = wbc.load_stack("talos_balance", {"cascade": "gauss"})
+    with np.load("tests/reference/talos_balance.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    polish, qp_start = cascade_module.polish, cascade_module._Run._qp_start
+    frozen_ticks: set[int] = set()
+    qp_ticks: set[int] = set()
+    tick = 0
+
+    def checked(*args, **kwargs):  # type: ignore[no-untyped-def]
+        result = polish(*args, **kwargs)
+        assert result.optimal, f"tick {tick}: the active-set steps did not prove the answer optimal"
+        if result.frozen:
+            frozen_ticks.add(tick)
+        return result
+
+    def counted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        qp_ticks.add(tick)
+        return qp_start(self, *args, **kwargs)
+
+    cascade_module.polish, cascade_module._Run._qp_start = checked, counted  # type: ignore[method-assign]
+    try:
+        for tick in range(1400):
+            assert ctrl.solve(q[tick], qd[tick], float(t[tick])).status is not wbc.TickStatus.FALLBACK
+    finally:
+        cascade_module.polish, cascade_module._Run._qp_start = polish, qp_start  # type: ignore[method-assign]
+    after_frozen = {k + 1 for k in frozen_ticks} - {1400}
+    assert len(after_frozen) > 100  # the stretch is there
+    assert len(after_frozen & qp_ticks) < 0.5 * len(after_frozen)

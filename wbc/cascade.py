@@ -59,7 +59,7 @@ import numpy.typing as npt
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
-from wbc.qp.active_set import Sides, at_bounds, held_rows, polish
+from wbc.qp.active_set import Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.nullspace import (
     Inconsistent,
@@ -252,7 +252,12 @@ class _Run:
                               nulls, self._z_norms())
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
-        self.memory.rows[slot] = polished.working
+        # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
+        # the rows at their bound at z (the dependent ones left out) pin it by themselves (at the optimum every
+        # stage is stationary on them), unless two are nearly dependent: then that held start fails, and a QP
+        # start follows as without it
+        self.memory.rows[slot] = independent(C, at_bounds(C, lo, hi, polished.z)) if polished.frozen \
+            else polished.working
         x = reduction.x0 + reduction.B @ polished.z
         if not polished.optimal:
             self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "

@@ -17,7 +17,9 @@ that answer ``z_W``:
   A row released since ``z`` last moved that blocks again before ``z`` moves (releasing it bought a move of
   round-off only) is *settled*: its multiplier was round-off, and it is not released again until ``z`` moves.
   The rows of a degenerate point cannot then take turns forever (each is released at most once between two
-  moves);
+  moves). Nor can they with moves of round-off: the exact answer ``z_W`` of a working set reached a second
+  time (the releases since bought nothing: in a convex stage a real move lowers it) makes the row that would be
+  released *stuck*, not released again in this step;
 - else ``z = z_W``, and the multipliers of the held rows are read stage by stage from the first stage not
   frozen: stage ``j``'s gradient ``g_j`` (``D_j^T (D_j z - r_j)``, or ``z`` for the metric) is
   ``-H^T mu - D_<j^T nu`` (``H`` the held rows, ``D_<j`` the stages above). Projected on the null space ``N``
@@ -70,6 +72,8 @@ class Polished(NamedTuple):
     working: Sides
     optimal: bool
     solves: int
+    frozen: bool = False
+    """a stage was frozen: ``working`` alone (without the frozen rows ``F``) does not pin ``z``"""
 
 
 def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
@@ -222,6 +226,8 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     F, f = np.zeros((0, z.size)), np.zeros(0)
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
     settled = np.zeros(working.size, dtype=bool)
+    stuck = np.zeros(working.size, dtype=bool)  # rows a cycle proved round-off, for the rest of the step
+    visits: set[tuple[int, bytes]] = set()  # the working sets (with the frozen stages) whose z_W was reached
     for solves in range(1, max_steps + 1):
         check_time()
         if exact and solves == 1:
@@ -247,9 +253,17 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             continue
         z = z_w
         held = np.flatnonzero(working)
-        stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, settled[held], known)
+        visit = (first, working.tobytes())
+        again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
+        visits.add(visit)
+        while True:
+            stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, (settled | stuck)[held],
+                                   known)
+            if stage < 0 or not again:
+                break
+            stuck[held[k]] = True  # a cycle: this row's multiplier is round-off, it is not released again
         if stage < 0:
-            return Polished(z, working, True, solves)
+            return Polished(z, working, True, solves, first > 0)
         row = int(held[k])
         working[row] = 0
         released[row] = True
@@ -258,4 +272,4 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             F = _complement(N)
             f = F @ z
             working = independent(C, working, N)
-    return Polished(z, working, False, max_steps)
+    return Polished(z, working, False, max_steps, first > 0)
