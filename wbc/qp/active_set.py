@@ -60,9 +60,9 @@ Array = npt.NDArray[np.float64]
 Sides = npt.NDArray[np.int8]
 
 CLEAR_RANK = 1e-6
-"""a multiplier system whose smallest QR pivot exceeds this fraction of its largest column norm, 10^4 times
-:data:`~wbc.tolerances.PINV_RCOND`, is of full column rank by any of the rank tests here: its least-squares
-solution is unique, and :func:`_multipliers` reads it off the QR"""
+"""a multiplier system whose smallest QR pivot exceeds this fraction of its largest column norm (10^4 times
+:data:`~wbc.tolerances.PINV_RCOND`, far from any rank decision) has one least-squares solution, which
+:func:`_multipliers` reads off the QR"""
 
 
 class Polished(NamedTuple):
