@@ -289,7 +289,7 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
     arr = as_array(name, value, InvalidState)
     if arr.shape != (size,):
         raise InvalidState(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    if not _all_finite(arr):
         bad = np.flatnonzero(~np.isfinite(arr)).tolist()
         raise InvalidState(f"{name} must be finite; entries {bad} are NaN or inf")
     return arr

@@ -187,7 +187,7 @@ def _multipliers(A: Array, b: Array, scale: float) -> Array:
     space of the stages above): :func:`~wbc.qp.nullspace.min_norm`, or, where ``A`` has full column rank by a
     wide margin (every pivot of its column-pivoted QR ``A P = Q R`` above :data:`CLEAR_RANK` of ``scale``, its
     largest column norm), the one least-squares solution ``mu = P R^-1 Q^T b`` of that QR: the same ``mu`` to
-    round-off, in a third of the calls (no second factorisation of ``R``)."""
+    round-off, without min_norm's second factorisation (timeit, 32 x 12: 15 against 33 µs)."""
     k, h = A.shape
     if 1 < h <= k and scale > 0:  # (one row: min_norm's closed form)
         qr, jpvt, tau, _, info = lapack.dgeqp3(A)  # (on a copy)
@@ -256,9 +256,9 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         visit = (first, working.tobytes())
         again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
         visits.add(visit)
+        H, sides = C[held], working[held].astype(float)
         while True:
-            stage, k, N = _pulling(stages, first, C[held], working[held].astype(float), z, (settled | stuck)[held],
-                                   known)
+            stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
             if stage < 0 or not again:
                 break
             stuck[held[k]] = True  # a cycle: this row's multiplier is round-off, it is not released again

@@ -30,6 +30,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
+from wbc.qp.nullspace import row_norms
+
 Array = npt.NDArray[np.float64]
 
 DIRECT_RCOND = 1e-7
@@ -133,7 +135,7 @@ def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     starts = [0] if ends is None else [start for start, stop in pairwise(ends) if stop > start]
     # per level (its columns, contiguous once the empty levels are left out): the largest row norm of D, the
     # smallest pivot; every level's in one call each
-    scale = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->j", DT, DT), starts))
+    scale = np.maximum.reduceat(row_norms(DT.T), starts)
     smallest = np.minimum.reduceat(np.abs(qr.diagonal()), starts)
     if not np.logical_and.reduce((scale > 0) & (smallest > DIRECT_RCOND * scale)):  # (NaN: declined)
         return None
