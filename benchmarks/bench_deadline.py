@@ -15,6 +15,16 @@ stretches, still fits (:mod:`wbc.budget`): a tick passes its budget only where a
 the OS preempts the process. The warmup teaches the stretches (they are measured without a budget too); after
 it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the stack's own objects takes
 ~0.9 ms here). A benchmark, not a test: nothing is asserted.
+
+Two figures tell the controller's overruns from the machine's:
+
+- *over 1.1 deadline (preempted)*: the ticks longer than 1.1 budgets (the issue's bound), and among them those
+  whose wall time passed their thread's CPU time (``time.thread_time``) by more than 0.1 budget: the OS ran
+  something else meanwhile. Time a hypervisor takes from the whole VM is not seen by the guest's CPU clock,
+  so the rest are not all the controller's;
+- the rows *one state*: no budget, every tick the same state (the middle one of the recording), so the same
+  work each time. Their *max / median* is the spread this machine gives one and the same work: no budget can
+  be held tighter than that.
 """
 
 from __future__ import annotations
@@ -35,11 +45,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import describe_environment, environment, print_table, stats, write_json
 
 REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "reference" / "talos_balance.npz"
+OVER = 1.1
+"""the issue's bound: a tick longer than this many budgets is *over*"""
 
 
-def run(cascade: str, deadline: float | None, ticks: int, warmup: int) -> dict[str, float]:
+def run(cascade: str, deadline: float | None, ticks: int, warmup: int, fixed: bool = False) -> dict[str, float]:
     """``ticks`` ticks of Example 2 under ``cascade`` and the budget ``deadline`` [s] (None: none), after
-    ``warmup`` ticks without a budget that are not counted."""
+    ``warmup`` ticks without a budget that are not counted. ``fixed``: every tick solves the same state (the
+    middle one of the recording), the same work each time: its spread is the machine's, not the controller's."""
     ctrl = wbc.load_stack("talos_balance", {"cascade": cascade})
     with np.load(REFERENCE) as ref:
         t, q, qd = ref["t"], ref["q"], ref["qd"]
@@ -48,17 +61,23 @@ def run(cascade: str, deadline: float | None, ticks: int, warmup: int) -> dict[s
     gc.collect()
     gc.freeze()  # as wbc serve does once its stack is built: a collection then scans the ticks' objects only
     ctrl.deadline = deadline
-    times = np.empty(ticks)
+    times, cpu = np.empty(ticks), np.empty(ticks)
     late = 0
     for k in range(ticks):
-        i = k % t.size
+        i = t.size // 2 if fixed else k % t.size
+        cpu_start = time.thread_time()
         start = time.perf_counter()
         result = ctrl.solve(q[i], qd[i], float(t[i]))
         times[k] = time.perf_counter() - start
+        cpu[k] = time.thread_time() - cpu_start
         late += result.status is wbc.TickStatus.DEADLINE
     us = stats(times * 1e6)
     budget = float("nan") if deadline is None else deadline * 1e6
-    return {"deadline_us": budget, "misses": late, **us, "max_over_deadline": us["max_us"] / budget}
+    over = times > OVER * deadline if deadline is not None else np.zeros(ticks, dtype=bool)
+    preempted = over & (times - cpu > (OVER - 1.0) * deadline) if deadline is not None else over
+    return {"deadline_us": budget, "misses": late, **us, "max_over_deadline": us["max_us"] / budget,
+            "max_over_median": us["max_us"] / us["median_us"], "over": int(over.sum()),
+            "over_preempted": int(preempted.sum())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,21 +90,24 @@ def main(argv: list[str] | None = None) -> int:
     env = environment()
     print(describe_environment(env))
     budgets: list[float | None] = [None, *(d * 1e-6 for d in args.deadline_us)]
-    cases = [(cascade, budget) for cascade in ("lexicographic", "gauss") for budget in budgets]
+    cases = [(cascade, budget, False) for cascade in ("lexicographic", "gauss") for budget in budgets]
+    cases += [(cascade, None, True) for cascade in ("lexicographic", "gauss")]
     progress = Progress(True, len(cases), "bench_deadline", "cases")
     rows, results = [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", wbc.errors.FallbackWarning)
-        for cascade, budget in cases:
-            r = run(cascade, budget, args.ticks, args.warmup)
+        for cascade, budget, fixed in cases:
+            r = run(cascade, budget, args.ticks, args.warmup, fixed)
             progress.advance()
-            results.append({"cascade": cascade, **r})
-            rows.append((cascade, "none" if budget is None else f"{budget * 1e6:.0f}", int(r["misses"]),
-                         r["median_us"], r["p99_us"], r["max_us"],
-                         "" if budget is None else f"{r['max_over_deadline']:.2f}"))
+            results.append({"cascade": cascade, "fixed_state": fixed, **r})
+            rows.append((cascade, "one state, none" if fixed else "none" if budget is None else f"{budget * 1e6:.0f}",
+                         int(r["misses"]), r["median_us"], r["p99_us"], r["max_us"], f"{r['max_over_median']:.2f}",
+                         "" if budget is None else f"{r['max_over_deadline']:.2f}",
+                         "" if budget is None else f"{r['over']} ({r['over_preempted']})"))
     progress.close()
     print_table(f"Example 2, {args.ticks} ticks per row (its recorded states, open loop) [µs]",
-                ("cascade", "deadline", "misses", "median", "p99", "max", "max / deadline"), rows)
+                ("cascade", "deadline", "misses", "median", "p99", "max", "max / median", "max / deadline",
+                 f"over {OVER:g} deadline (preempted)"), rows)
     write_json(args.json, env, ticks=args.ticks, results=results)
     return 0
 
