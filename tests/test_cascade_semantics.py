@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 import wbc
 from wbc.cascade import Hierarchy, Level, solve_cascade
-from wbc.qp.active_set import _multipliers
+from wbc.qp.active_set import _multipliers, polish
 from wbc.qp.backends import ProxsuiteBackend
-from wbc.qp.nullspace import min_norm, row_scale
+from wbc.qp.nullspace import Reduction, min_norm, row_norms, row_scale
 from wbc.tasks import FramePosition, Posture, RestPosture
 
 
@@ -150,13 +150,15 @@ def test_the_multipliers_read_off_one_qr_are_min_norms(held: int, extra: int, se
         assert np.abs(mu - reference).max() <= 1e-10 * (1.0 + np.abs(reference).max())
 
 
-def test_after_a_frozen_polish_the_next_tick_starts_from_its_bound_rows_without_a_cycle() -> None:
+def test_on_example_2s_degenerate_stretch_the_steps_end_optimal_in_few_solves_and_rarely_restart() -> None:
     """Under gauss, Example 2's left sole unloads to f_min about t = 1.1-1.4 s, where many of its wrench-cone rows
-    meet at one vertex and the active-set steps freeze a stage. The working set they end with pins the answer
-    only with the frozen rows, so the next tick keeps the rows at their bound instead: most such ticks then
-    start from the exact solve with them held, not from a QP (every one of them took a QP start before), and
-    the steps from there end proved optimal (a working set met twice once made them cycle to their step
-    limit)."""
+    meet at one vertex. There every step ends proved optimal (a working set met twice once made the steps
+    cycle to their step limit), in fewer than two exact solves per step on average (a released row blocked at
+    once by a row outside the working set cost two solves per swap, 3.3 per step, until the multipliers of
+    every row at its bound were read at such a vertex, :func:`wbc.qp.active_set._sign_feasible`). Where the
+    steps froze a stage, the working set they end with pins the answer only with the frozen rows, so the next
+    tick keeps the rows at their bound instead: most such ticks then start from the exact solve with them
+    held, not from a QP."""
     import wbc.cascade as cascade_module
 
     ctrl = wbc.load_stack("talos_balance", {"cascade": "gauss"})
@@ -165,13 +167,18 @@ def test_after_a_frozen_polish_the_next_tick_starts_from_its_bound_rows_without_
     polish, qp_start = cascade_module.polish, cascade_module._Run._qp_start
     frozen_ticks: set[int] = set()
     qp_ticks: set[int] = set()
+    stretch_steps = stretch_solves = 0
     tick = 0
 
     def checked(*args, **kwargs):  # type: ignore[no-untyped-def]
+        nonlocal stretch_steps, stretch_solves
         result = polish(*args, **kwargs)
         assert result.optimal, f"tick {tick}: the active-set steps did not prove the answer optimal"
         if result.frozen:
             frozen_ticks.add(tick)
+        if tick >= 1100:
+            stretch_steps += 1
+            stretch_solves += result.solves
         return result
 
     def counted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
@@ -184,6 +191,109 @@ def test_after_a_frozen_polish_the_next_tick_starts_from_its_bound_rows_without_
             assert ctrl.solve(q[tick], qd[tick], float(t[tick])).status is not wbc.TickStatus.FALLBACK
     finally:
         cascade_module.polish, cascade_module._Run._qp_start = polish, qp_start  # type: ignore[method-assign]
+    assert stretch_steps > 600  # the stretch is there: three bounded steps a tick
+    assert stretch_solves < 2 * stretch_steps
     after_frozen = {k + 1 for k in frozen_ticks} - {1400}
-    assert len(after_frozen) > 100  # the stretch is there
+    assert len(after_frozen) >= 5  # (313 ticks froze a stage when rows swapped at the vertex, 9 now)
     assert len(after_frozen & qp_ticks) < 0.5 * len(after_frozen)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 6), st.integers(1, 6), st.integers(0, 2**31 - 1))
+def test_at_a_degenerate_optimal_vertex_the_steps_prove_it_without_swapping_rows(d: int, extra: int, seed: int) -> None:
+    """``d + extra`` rows meet at the optimum ``z*`` of a least-squares stage, more than its ``d`` dimensions, and
+    its gradient is a random non-negative combination of their normals (the KKT conditions, by construction). The
+    working set starts with ``d`` of them, whose own multipliers may pull one off its bound: released, it would
+    be blocked at once by a row outside the set, one exact solve per swap. The steps must prove ``z*`` optimal
+    from the multipliers of every row at its bound, in the first solve, and return it."""
+    rng = np.random.default_rng(seed)
+    m = d + extra
+    z_star = rng.standard_normal(d)
+    A = rng.standard_normal((m, d))  # upper bounds A z <= A z*, all at their bound at z*
+    lam = rng.uniform(0.1, 2.0, m) * (rng.random(m) < 0.6)
+    g = -A.T @ lam  # stationarity: g + A^T lam = 0, lam >= 0
+    D = rng.standard_normal((d + 3, d))  # full column rank: one minimiser
+    r = D @ z_star - D @ np.linalg.solve(D.T @ D, g)  # D^T (D z* - r) = g
+    lo, hi = np.full(m, -1e20), A @ z_star
+    working = np.zeros(m, dtype=np.int8)
+    working[rng.permutation(m)[:d]] = 1  # (independent with probability 1)
+    result = polish(Reduction(np.zeros(d), np.eye(d)), [(D, r)], A, lo, hi, z_star.copy(), working, 50,
+                    lambda: None, False, (), row_norms(A))
+    assert result.optimal
+    assert np.abs(result.z - z_star).max() <= 1e-9 * (1.0 + np.abs(z_star).max())
+    assert result.solves == 1
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(2, 6), st.integers(2, 10), st.integers(0, 2**31 - 1))
+def test_the_steps_answer_does_not_depend_on_the_scale_of_a_bound_row(d: int, m: int, seed: int) -> None:
+    """``s_i lo_i <= s_i C_i z <= s_i hi_i`` is the same set for any ``s_i > 0``, so the steps must end at the
+    same point whatever the rows' scales (here 1 to 1e6, as the rows of a floating base's wrench cones and
+    torque limits differ: a multiplier then shrinks by as much, and a pull measured in the row's own units
+    would be taken for round-off on a large row). (Not below 1: the feasibility tests are relative to
+    ``1 + |C_i z|``, absolute for a tiny row.)"""
+    rng = np.random.default_rng(seed)
+    z0 = rng.standard_normal(d)
+    C = rng.standard_normal((m, d))
+    lo, hi = C @ z0 - rng.uniform(0.05, 1.0, m), C @ z0 + rng.uniform(0.05, 1.0, m)
+    D = rng.standard_normal((d + 2, d))
+    r = D @ (z0 + 3.0 * rng.standard_normal(d))  # its unconstrained minimum lies outside the bounds
+    answers = []
+    for scale in (np.ones(m), 10.0 ** rng.uniform(0, 6, m)):
+        Cs, los, his = C * scale[:, None], lo * scale, hi * scale
+        result = polish(Reduction(np.zeros(d), np.eye(d)), [(D, r)], Cs, los, his, z0.copy(),
+                        np.zeros(m, dtype=np.int8), 100, lambda: None, False, (), row_norms(Cs))
+        assert result.optimal
+        answers.append(result.z)
+    assert np.abs(answers[0] - answers[1]).max() <= 1e-8 * (1.0 + np.abs(answers[0]).max())
+
+
+def _least_squares_with_bounds(D: np.ndarray, r: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """``min |D z - r|`` s.t. ``lo <= C z <= hi`` by Clarabel (an interior-point solver, independent of the
+    active-set steps) at a tight tolerance: the minimal residual."""
+    import clarabel
+    import scipy.sparse as sp
+
+    upper, lower = np.abs(hi) < 1e19, np.abs(lo) < 1e19
+    G = sp.csc_matrix(np.vstack([C[upper], -C[lower]]))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
+    settings.max_iter = 500
+    P = sp.csc_matrix(np.triu(D.T @ D + 1e-14 * np.eye(D.shape[1])))
+    solution = clarabel.DefaultSolver(P, -D.T @ r, G, np.concatenate([hi[upper], -lo[lower]]),
+                                      [clarabel.NonnegativeConeT(G.shape[0])], settings).solve()
+    return float(np.linalg.norm(D @ np.array(solution.x) - r))
+
+
+def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_minimum() -> None:
+    """Where many wrench-cone rows meet at one vertex (gauss Example 2, t = 1.1-1.4 s), every cascade step's first
+    stage ends at the minimum an interior-point solve of it finds (to 1e-10). A held row of a large norm (the
+    rows differ by 10x here) has a small multiplier: measured in its row's units, a real pull was once taken
+    for round-off there, and steps stopped up to 9e-9 above the minimum, their answers 0.07 N m apart by the
+    start."""
+    import wbc.cascade as cascade_module
+
+    ctrl = wbc.load_stack("talos_balance", {"cascade": "gauss"})
+    with np.load("tests/reference/talos_balance.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    polish_steps = cascade_module.polish
+    excess: list[float] = []
+    tick = 0
+
+    def compared(reduction, stages, C, lo, hi, *args):  # type: ignore[no-untyped-def]
+        result = polish_steps(reduction, stages, C, lo, hi, *args)
+        if tick >= 1100 and tick % 2 == 0 and stages:
+            D, r = stages[0]
+            minimum = _least_squares_with_bounds(D, r, C, lo, hi)
+            excess.append((float(np.linalg.norm(D @ result.z - r)) - minimum) / (1.0 + minimum))
+        return result
+
+    cascade_module.polish = compared
+    try:
+        for tick in range(1400):
+            ctrl.solve(q[tick], qd[tick], float(t[tick]))
+    finally:
+        cascade_module.polish = polish_steps
+    assert len(excess) > 300  # three bounded steps on every other tick
+    assert max(excess) <= 1e-10, sorted(excess)[-3:]

@@ -13,8 +13,10 @@ from __future__ import annotations
 PINV_RCOND = 1e-10
 
 
-#: a held inequality row is released when its multiplier pulls it off its bound by more than this fraction of
-#: ``1 + |gradient| + |multipliers|`` (the primal active-set steps of :mod:`wbc.qp.active_set`)
+#: a held inequality row is released when its multiplier pulls it off its bound, with a part of the gradient
+#: (``|mu_i|`` times its row's norm) of more than this fraction of ``1 + |gradient| + the largest part`` (the
+#: primal active-set steps of :mod:`wbc.qp.active_set`); at a degenerate vertex, the sign-constrained
+#: multipliers of every row at its bound are proved when they meet the gradient to this fraction
 DUAL_TOLERANCE = 1e-9
 
 #: the largest number of those steps (exact solves) per cascade step: this plus two per inequality row

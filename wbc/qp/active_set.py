@@ -24,10 +24,17 @@ that answer ``z_W``:
   frozen: stage ``j``'s gradient ``g_j`` (``D_j^T (D_j z - r_j)``, or ``z`` for the metric) is
   ``-H^T mu - D_<j^T nu`` (``H`` the held rows, ``D_<j`` the stages above). Projected on the null space ``N``
   of ``D_<j``, ``mu`` is the minimum-norm solution of ``N^T H^T mu = -N^T g_j``. If a held row's ``mu``
-  pulls it off its bound (``< 0`` at an upper bound, ``> 0`` at a lower one, beyond
-  :data:`~wbc.tolerances.DUAL_TOLERANCE` of the gradient), the stages above ``j`` are optimal and are frozen,
+  pulls it off its bound (``< 0`` at an upper bound, ``> 0`` at a lower one, with a part ``|mu_i| |N^T H_i|``
+  of the gradient beyond :data:`~wbc.tolerances.DUAL_TOLERANCE` of it: a multiplier is measured by what it
+  adds to the gradient, not in its row's units), the stages above ``j`` are optimal and are frozen,
   and that row leaves ``W`` (releasing it improves stage ``j``). Else stage ``j`` is optimal too, and the
   next stage is read.
+  At a *degenerate vertex* (rows at a bound outside ``W``) those multipliers are one choice among many, and a
+  released row is often blocked at once by one of the rows outside ``W``: rows then swap, one exact solve each,
+  without ``z`` moving. So where a row pulls there, stage ``j``'s multipliers of every row at its bound are
+  read too, each with the sign that keeps it there (non-negative least squares, :func:`_sign_feasible`): if
+  they meet the gradient, no direction within the bounds improves stage ``j``; it is optimal, and the next
+  stage is read without a release.
 
 When no stage has a row pulling away, ``z`` meets the KKT conditions of every stage: it is the lexicographic
 optimum, unique because the last stage is the strictly convex ``||z||`` (the answer of the cascade, at
@@ -43,6 +50,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
+from scipy.optimize import nnls
 
 from wbc.qp.nullspace import (
     Reduction,
@@ -51,6 +59,7 @@ from wbc.qp.nullspace import (
     min_norm,
     norm,
     null_space,
+    row_norms,
     row_scale,
     solve_equalities,
 )
@@ -163,6 +172,7 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
             g = z
         A = (H if N is None else H @ N).T  # (dim N, held)
         mu = _multipliers(A, -(g if N is None else N.T @ g), row_scale(A.T))
+        mu *= row_norms(A.T)  # each multiplier's part of the gradient, |mu_i| |A_i|
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
         tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
         k = int(np.argmax(pull))
@@ -171,6 +181,30 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         if j < len(stages):
             N = _above(stages, j + 1, nulls)
     return -1, -1, identity(z.size) if N is None else N
+
+
+def _sign_feasible(stages: Sequence[Rows], j: int, N: Array, C: Array, working: Sides, at: Sides,
+                   z: Array) -> bool:
+    """Whether stage ``j`` is optimal at a degenerate vertex ``z`` (rows ``at`` at a bound outside the working
+    set ``W``), where a held row's multiplier pulls: stage ``j``'s multipliers of all the rows at a bound, each
+    with the sign that keeps it on its bound (Lawson-Hanson's non-negative least squares of
+    ``N^T g_j = -N^T H^T mu``, the columns signed by the rows' sides), meet its gradient to
+    :data:`~wbc.tolerances.DUAL_TOLERANCE`. Then no direction that keeps every row within its bounds improves
+    stage ``j``: the pull was one choice among the many multipliers of a degenerate point, and releasing the
+    row would only swap it for a row at a bound that blocks at once (one exact solve each)."""
+    rows = np.flatnonzero((working != 0) | (at != 0))
+    side = np.where(working[rows] != 0, working[rows], at[rows]).astype(float)
+    if j < len(stages):
+        D, r = stages[j]
+        g = D.T @ (D @ z - r)
+    else:
+        g = z
+    A = (C[rows] @ N).T * side  # (dim N, rows): a column's multiplier >= 0 keeps its row on its bound
+    try:
+        nu, residual = nnls(A, -(N.T @ g))
+    except (RuntimeError, ValueError):  # (no convergence: not proved)
+        return False
+    return bool(residual <= DUAL_TOLERANCE * (1.0 + norm(g) + norm(A @ nu)))
 
 
 def _above(stages: Sequence[Rows], j: int, nulls: list[Array | None]) -> Array | None:
@@ -257,11 +291,22 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
         visits.add(visit)
         H, sides = C[held], working[held].astype(float)
-        while True:
-            stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
-            if stage < 0 or not again:
-                break
-            stuck[held[k]] = True  # a cycle: this row's multiplier is round-off, it is not released again
+        stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
+        outside: Sides | None = None  # the rows at a bound outside W, where a held row pulls
+        while stage >= 0:
+            if again:  # a cycle: this row's multiplier is round-off, it is not released again
+                stuck[held[k]] = True
+            else:
+                if outside is None:
+                    outside = at_bounds(C, lo, hi, z)
+                    outside[held] = 0
+                if not outside.any() or not _sign_feasible(stages, stage, N, C, working, outside, z):
+                    break
+                # a degenerate vertex where stage `stage` is optimal: read the stages below it
+                if stage == len(stages):  # (the last, the metric: z is the optimum)
+                    stage = -1
+                    break
+            stage, k, N = _pulling(stages, stage if again else stage + 1, H, sides, z, (settled | stuck)[held], known)
         if stage < 0:
             return Polished(z, working, True, solves, first > 0)
         row = int(held[k])
