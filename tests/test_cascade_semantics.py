@@ -297,3 +297,33 @@ def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_mini
         cascade_module.polish = polish_steps
     assert len(excess) > 300  # three bounded steps on every other tick
     assert max(excess) <= 1e-10, sorted(excess)[-3:]
+
+
+@pytest.mark.parametrize("cascade", ["lexicographic", "gauss"])
+def test_a_bound_that_comes_to_bind_joins_the_held_start_instead_of_a_qp_start(cascade: str) -> None:
+    """A tick's exact answer with the last tick's working set held most often passes one bound that has come to
+    bind since (on Example 2's stretch at f_min, one row by 5e-4); held too, it gives the start at the cost of one
+    exact solve, where a QP start (and the active-set steps from its guess, up to 16 solves) followed before. So
+    does the unconstrained answer's with the rows it passes held, where no working set was kept. Of Example 2's
+    2000 recorded ticks, 61 (lexicographic) and 84 (gauss) took a QP start; no more than 10 may now."""
+    import wbc.cascade as cascade_module
+
+    ctrl = wbc.load_stack("talos_balance", {"cascade": cascade})
+    with np.load("tests/reference/talos_balance.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    qp_start = cascade_module._Run._qp_start
+    starts = 0
+
+    def counted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        nonlocal starts
+        starts += 1
+        return qp_start(self, *args, **kwargs)
+
+    cascade_module._Run._qp_start = counted  # type: ignore[method-assign]
+    try:
+        for k in range(t.size):
+            assert ctrl.solve(q[k], qd[k], float(t[k])).status is not wbc.TickStatus.FALLBACK
+    finally:
+        cascade_module._Run._qp_start = qp_start  # type: ignore[method-assign]
+    assert t.size == 2000
+    assert starts <= 10, starts

@@ -244,7 +244,11 @@ class _Run:
                 self._note_met(levels, solution.residuals)
                 return solution.x
             C, lo, hi = self._in_z(inequality, reduction)
-            start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
+            if previous is None or not previous.any():  # the rows the answer passes, held, before a QP
+                start = self._held_start(reduction, blocks, C, lo, hi, _passed((C, lo, hi), solution.z,
+                                                                              self._z_norms()), self._z_norms(), 1)
+            if start is None:
+                start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
         z, working, exact = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
@@ -289,16 +293,22 @@ class _Run:
 
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
-                    previous: Sides, norms: Array) -> tuple[Array, Sides, bool] | None:
-        """The exact answer with the previous tick's working set held, where it is within the bounds (no QP at
-        all); None otherwise."""
-        try:
-            again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, previous), blocks=blocks)
-        except Inconsistent:
-            return None
-        if not _within((C, lo, hi), again.z, norms):
-            return None
-        return again.z, previous.copy(), again.held_rank == np.count_nonzero(previous)  # exact if independent
+                    previous: Sides, norms: Array, tries: int = 2) -> tuple[Array, Sides, bool] | None:
+        """The exact answer with the rows ``previous`` held (the previous tick's working set), where it is within
+        the bounds (no QP at all); else the same with the rows it passes held too, at the bound they pass, up to
+        ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
+        missing); None when none is within them."""
+        held = previous
+        for _ in range(tries):
+            try:
+                again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, held), blocks=blocks)
+            except Inconsistent:
+                return None
+            passed = _passed((C, lo, hi), again.z, norms)
+            if not passed.any():
+                return again.z, held.copy(), again.held_rank == np.count_nonzero(held)  # exact if independent
+            held = np.where(held != 0, held, passed)
+        return None
 
     def _qp_start(self, reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
                   slot: str) -> tuple[Array, Sides, bool]:
@@ -348,6 +358,14 @@ def _within(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> b
     tol += 1.0
     tol *= FEASIBILITY  # FEASIBILITY (1 + |C_i| |x|), in place
     return not bool((cx < lo - tol).any() or (cx > hi + tol).any())
+
+
+def _passed(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> Sides:
+    """The rows ``x`` passes a bound of, by more than :func:`_within` allows: +1 the upper one, -1 the lower."""
+    C, lo, hi = inequality
+    cx = C @ x
+    tol = FEASIBILITY * (1.0 + norms * norm(x))
+    return np.asarray((cx > hi + tol).astype(np.int8) - (cx < lo - tol).astype(np.int8))
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
