@@ -269,7 +269,7 @@ def _least_squares_with_bounds(D: np.ndarray, r: np.ndarray, C: np.ndarray, lo: 
 def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_minimum() -> None:
     """Where many wrench-cone rows meet at one vertex (gauss Example 2, t = 1.1-1.4 s), every cascade step's first
     stage ends at the minimum an interior-point solve of it finds (to 1e-10). A held row of a large norm (the
-    rows differ by 10x here) has a small multiplier: measured in its row's units, a real pull was once taken
+    rows' norms differ 14x here) has a small multiplier: measured in its row's units, a real pull was once taken
     for round-off there, and steps stopped up to 9e-9 above the minimum, their answers 0.07 N m apart by the
     start."""
     import wbc.cascade as cascade_module
