@@ -244,9 +244,9 @@ class _Run:
                 self._note_met(levels, solution.residuals)
                 return solution.x
             C, lo, hi = self._in_z(inequality, reduction)
-            if previous is None or not previous.any():  # the rows the answer passes, held, before a QP
-                start = self._held_start(reduction, blocks, C, lo, hi, _passed((C, lo, hi), solution.z,
-                                                                              self._z_norms()), self._z_norms(), 1)
+            if previous is None or not previous.any():  # before a QP: the rows the answer passes, held
+                passed = _passed((C, lo, hi), solution.z, self._z_norms())
+                start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), tries=1)
             if start is None:
                 start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
         z, working, exact = start
@@ -350,22 +350,20 @@ def _normalised(problem: QPProblem) -> QPProblem:
                      hi / c_norm)
 
 
-def _within(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> bool:
-    """``l <= C x <= u`` to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|``; ``norms`` the ``|C_i|``."""
+def _passed(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> Sides:
+    """The rows whose bound ``x`` passes, by more than :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|``
+    (``norms`` the ``|C_i|``): +1 the upper one, -1 the lower one, 0 within both."""
     C, lo, hi = inequality
     cx = C @ x
     tol = norms * norm(x)
     tol += 1.0
     tol *= FEASIBILITY  # FEASIBILITY (1 + |C_i| |x|), in place
-    return not bool((cx < lo - tol).any() or (cx > hi + tol).any())
-
-
-def _passed(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> Sides:
-    """The rows ``x`` passes a bound of, by more than :func:`_within` allows: +1 the upper one, -1 the lower."""
-    C, lo, hi = inequality
-    cx = C @ x
-    tol = FEASIBILITY * (1.0 + norms * norm(x))
     return np.asarray((cx > hi + tol).astype(np.int8) - (cx < lo - tol).astype(np.int8))
+
+
+def _within(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> bool:
+    """``l <= C x <= u`` to the tolerance of :func:`_passed`."""
+    return not _passed(inequality, x, norms).any()
 
 
 def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,

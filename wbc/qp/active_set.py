@@ -306,6 +306,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
                 if stage == len(stages):  # (the last, the metric: z is the optimum)
                     stage = -1
                     break
+            # (after a row is stuck the stages above `stage` still pull none: the read goes on from it)
             stage, k, N = _pulling(stages, stage if again else stage + 1, H, sides, z, (settled | stuck)[held], known)
         if stage < 0:
             return Polished(z, working, True, solves, first > 0)
