@@ -235,8 +235,7 @@ class _Run:
             start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms())
         if start is None:
             try:
-                solution = solve_equalities(reduction, rows, "lexicographic", nulls=inequality is not None,
-                                            blocks=blocks)
+                solution = solve_equalities(reduction, rows, "lexicographic", blocks=blocks)
             except Inconsistent as exc:
                 raise _Failed(str(exc)) from None
             if inequality is None or _within(inequality, solution.x, self._x_norms()):
