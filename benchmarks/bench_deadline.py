@@ -73,11 +73,12 @@ def run(cascade: str, deadline: float | None, ticks: int, warmup: int, fixed: bo
         late += result.status is wbc.TickStatus.DEADLINE
     us = stats(times * 1e6)
     budget = float("nan") if deadline is None else deadline * 1e6
-    over = times > OVER * deadline if deadline is not None else np.zeros(ticks, dtype=bool)
-    preempted = over & (times - cpu > (OVER - 1.0) * deadline) if deadline is not None else over
+    over = preempted = 0
+    if deadline is not None:
+        long = times > OVER * deadline
+        over, preempted = int(long.sum()), int((long & (times - cpu > (OVER - 1.0) * deadline)).sum())
     return {"deadline_us": budget, "misses": late, **us, "max_over_deadline": us["max_us"] / budget,
-            "max_over_median": us["max_us"] / us["median_us"], "over": int(over.sum()),
-            "over_preempted": int(preempted.sum())}
+            "max_over_median": us["max_us"] / us["median_us"], "over": over, "over_preempted": preempted}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -165,14 +165,11 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
     for j in range(first, len(stages) + 1):
         if N is not None and not N.shape[1]:
             break
-        if j < len(stages):
-            D, r = stages[j]
-            g = D.T @ (D @ z - r)
-        else:
-            g = z
+        g = _gradient(stages, j, z)
         A = (H if N is None else H @ N).T  # (dim N, held)
-        mu = _multipliers(A, -(g if N is None else N.T @ g), row_scale(A.T))
-        mu *= row_norms(A.T)  # each multiplier's part of the gradient, |mu_i| |A_i|
+        parts = row_norms(A.T)  # |A_i|: row_scale(A.T) is their largest
+        mu = _multipliers(A, -(g if N is None else N.T @ g), float(parts.max()))
+        mu *= parts  # each multiplier's part of the gradient, |mu_i| |A_i|
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
         tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
         k = int(np.argmax(pull))
@@ -181,6 +178,14 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         if j < len(stages):
             N = _above(stages, j + 1, nulls)
     return -1, -1, identity(z.size) if N is None else N
+
+
+def _gradient(stages: Sequence[Rows], j: int, z: Array) -> Array:
+    """Stage ``j``'s gradient at ``z``: ``D_j^T (D_j z - r_j)``, or ``z`` for the last stage, the metric."""
+    if j == len(stages):
+        return z
+    D, r = stages[j]
+    return D.T @ (D @ z - r)
 
 
 def _sign_feasible(stages: Sequence[Rows], j: int, N: Array, C: Array, working: Sides, at: Sides,
@@ -192,14 +197,10 @@ def _sign_feasible(stages: Sequence[Rows], j: int, N: Array, C: Array, working: 
     :data:`~wbc.tolerances.DUAL_TOLERANCE`. Then no direction that keeps every row within its bounds improves
     stage ``j``: the pull was one choice among the many multipliers of a degenerate point, and releasing the
     row would only swap it for a row at a bound that blocks at once (one exact solve each)."""
-    rows = np.flatnonzero((working != 0) | (at != 0))
-    side = np.where(working[rows] != 0, working[rows], at[rows]).astype(float)
-    if j < len(stages):
-        D, r = stages[j]
-        g = D.T @ (D @ z - r)
-    else:
-        g = z
-    A = (C[rows] @ N).T * side  # (dim N, rows): a column's multiplier >= 0 keeps its row on its bound
+    signs = working + at  # (at is zero on W)
+    rows = np.flatnonzero(signs)
+    g = _gradient(stages, j, z)
+    A = (C[rows] @ N).T * signs[rows].astype(float)  # (dim N, rows): a multiplier >= 0 keeps its row on its bound
     try:
         nu, residual = nnls(A, -(N.T @ g))
     except (RuntimeError, ValueError):  # (no convergence: not proved)
