@@ -257,7 +257,7 @@ def floating_hierarchy(
     # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
     NT = N @ T
     cost = T.T @ NT
-    eps = REGULARIZATION * float(cost.diagonal().max())
+    eps = REGULARIZATION * float(np.maximum.reduce(cost.diagonal()))
     cost.flat[:: n + 1] += eps
     linear = NT.T @ (tau1 - t0)
     linear[nv:] += eps * f0

@@ -30,6 +30,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 
 from wbc.errors import MetricError, UnknownChoiceError
+from wbc.qp.nullspace import LOWER
 from wbc.robot import Robot, Terms
 from wbc.tolerances import SYMMETRY
 
@@ -116,7 +117,7 @@ class Metric:
             return None
         if self.name == "M^-2":
             return terms.M
-        L, info = lapack.dpotrf(terms.M, lower=1, clean=1)
+        L, info = lapack.dpotrf(terms.M, LOWER, 1)  # (clean: the upper triangle zeroed)
         return L if info == 0 else None
 
     def describe(self) -> str:

@@ -296,8 +296,10 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
 
 
 def _all_finite(value: Array) -> bool:
-    """Whether every entry is finite (``np.isfinite(value).all()`` without the method's Python wrapper)."""
-    return bool(np.logical_and.reduce(np.isfinite(value)))
+    """Whether every entry of the vector ``value`` is finite: its entries' sum in Python floats is (a NaN or an
+    infinity makes it so, and the sum warns of nothing), else by ``np.isfinite`` (a sum of finite entries past
+    1.8e308 is infinite too). A fifth of numpy's two calls, for a state vector."""
+    return math.isfinite(sum(value.tolist())) or bool(np.logical_and.reduce(np.isfinite(value)))
 
 
 class Terms:

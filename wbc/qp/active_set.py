@@ -53,6 +53,7 @@ from scipy.linalg import lapack
 from scipy.optimize import nnls
 
 from wbc.qp.nullspace import (
+    UPPER,
     Reduction,
     Rows,
     identity,
@@ -228,7 +229,7 @@ def _multipliers(A: Array, b: Array, scale: float) -> Array:
         qr, jpvt, tau, _, info = lapack.dgeqp3(A)  # (on a copy)
         if info == 0 and float(np.minimum.reduce(np.abs(qr.diagonal()))) > CLEAR_RANK * scale:
             y = lapack.dormqr("L", "T", qr, tau, b.reshape(k, 1), 64)[0]  # Q^T b
-            w = lapack.dtrtrs(qr[:h, :h], y[:h, 0], lower=0)[0]  # R w = (Q^T b)_1
+            w = lapack.dtrtrs(qr[:h, :h], y[:h, 0], UPPER)[0]  # R w = (Q^T b)_1
             mu = np.empty(h)
             mu[jpvt - 1] = w  # P w
             return mu

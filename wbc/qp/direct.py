@@ -22,6 +22,7 @@ cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from itertools import accumulate, pairwise
 from typing import NamedTuple
@@ -30,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import row_norms
+from wbc.qp.nullspace import LOWER, TRANSPOSED, UPPER, row_norms
 
 Array = npt.NDArray[np.float64]
 
@@ -59,21 +60,21 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
     if metric == "M^-1":
         L = factor  # the metric's own factor (Metric.factor: the same dpotrf of M)
     else:
-        L, info = lapack.dpotrf(M, lower=1, clean=1)
+        L, info = lapack.dpotrf(M, LOWER, 1)  # (clean: the upper triangle zeroed)
         if info != 0:
             return None
-    qdd1 = lapack.dpotrs(L, u1 - h, lower=1)[0]
+    qdd1 = lapack.dpotrs(L, u1 - h, LOWER)[0]
     z = None
     if levels:
         A = levels[0][0] if len(levels) == 1 else np.vstack([a for a, _ in levels])
         b = levels[0][1] if len(levels) == 1 else np.concatenate([e for _, e in levels])
         r = b - A @ qdd1
         if metric == "M^-1":
-            DT = lapack.dtrtrs(L, A.T, lower=1)[0]
+            DT = lapack.dtrtrs(L, A.T, LOWER)[0]
         elif metric == "M^-2":
             DT = A.T
         else:
-            DT = factor.T @ lapack.dpotrs(L, A.T, lower=1)[0]
+            DT = factor.T @ lapack.dpotrs(L, A.T, LOWER)[0]
         if len(levels) == 1:  # either cascade: the level's minimum-norm correction
             factored = _factor(DT)
             if factored is None:
@@ -85,7 +86,7 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
                 return None
             z = cascaded
     u = u1.copy() if z is None else u1 + (L @ z if metric == "M^-1" else factor @ z)  # (no levels: z = 0)
-    qdd = lapack.dpotrs(L, u - h, lower=1)[0]
+    qdd = lapack.dpotrs(L, u - h, LOWER)[0]
     return DirectSolution(u, qdd, L)
 
 
@@ -132,12 +133,17 @@ def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     qr, tau, _, info = lapack.dgeqrf(DT)
     if info != 0:
         return None
-    starts = [0] if ends is None else [start for start, stop in pairwise(ends) if stop > start]
+    pivots = np.abs(qr.diagonal())
+    if ends is None:  # one level: its largest row norm of D is the largest column norm of D^T
+        scale = math.sqrt(float(np.maximum.reduce(np.add.reduce(DT * DT))))
+        smallest = float(np.minimum.reduce(pivots))
+        return _Factored(qr, tau) if scale > 0 and smallest > DIRECT_RCOND * scale else None  # (NaN: declined)
+    starts = [start for start, stop in pairwise(ends) if stop > start]
     # per level (its columns, contiguous once the empty levels are left out): the largest row norm of D, the
     # smallest pivot; every level's in one call each
-    scale = np.maximum.reduceat(row_norms(DT.T), starts)
-    smallest = np.minimum.reduceat(np.abs(qr.diagonal()), starts)
-    if not np.logical_and.reduce((scale > 0) & (smallest > DIRECT_RCOND * scale)):  # (NaN: declined)
+    scales = np.maximum.reduceat(row_norms(DT.T), starts)
+    smallests = np.minimum.reduceat(pivots, starts)
+    if not np.logical_and.reduce((scales > 0) & (smallests > DIRECT_RCOND * scales)):  # (NaN: declined)
         return None
     return _Factored(qr, tau)
 
@@ -147,6 +153,6 @@ def _step(f: _Factored, rhs: Array) -> Array:
     m, k = f.qr.shape
     y = np.zeros((m, 1))
     if k:
-        y[:k, 0] = lapack.dtrtrs(f.qr[:k, :k], rhs, lower=0, trans=1)[0]  # R^T y = rhs
-        y = lapack.dormqr("L", "N", f.qr, f.tau, y, max(1, 64 * m))[0]
+        y[:k, 0] = lapack.dtrtrs(f.qr[:k, :k], rhs, UPPER, TRANSPOSED)[0]  # R^T y = rhs
+        y = lapack.dormqr("L", "N", f.qr, f.tau, y, 64 * m)[0]
     return np.asarray(y[:, 0])

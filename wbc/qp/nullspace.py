@@ -43,6 +43,10 @@ from wbc.tolerances import FEASIBILITY, PINV_RCOND
 Array = npt.NDArray[np.float64]
 Rows = tuple[Array, Array]
 
+LOWER, UPPER, TRANSPOSED = 1, 0, 1
+"""LAPACK's flags, passed by position: f2py parses a keyword argument in about half a µs, as long as the solve of
+a tick's small triangular system takes"""
+
 
 class Inconsistent(WbcError, ArithmeticError):
     """Hard rows that cannot all be met (dependent rows with different right-hand sides), or a metric that is
@@ -97,7 +101,7 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
     y = np.zeros(d)
     if rank:
         if rank == k:  # R^T y = P^T b (dtrtrs reads the lower triangle only: R^T's)
-            y[:rank] = lapack.dtrtrs(qr[:k, :k].T, bp, lower=1)[0]
+            y[:rank] = lapack.dtrtrs(qr[:k, :k].T, bp, LOWER)[0]
         else:  # T = R[:rank, :]^T (k, rank), lower trapezoidal, of full column rank: its least squares (dgels)
             y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
     w = lapack.dormqr("L", "N", qr[:, : tau.size], tau, y.reshape(d, 1), max(1, 64 * d))[0]
@@ -175,10 +179,10 @@ def row_scale(D: Array) -> float:
     return math.sqrt(float(np.einsum("ij,ij->i", D, D).max()))
 
 
-def _meet(A: Array, b: Array) -> tuple[Array, Array, int]:
+def _meet(A: Array, b: Array, scale: float | None = None) -> tuple[Array, Array, int]:
     """The minimum-norm solution of the hard rows ``A w = b``, the null space they leave and their rank; raises
-    :class:`Inconsistent` when they cannot all be met."""
-    w, rank, space = min_norm(A, b, row_scale(A))
+    :class:`Inconsistent` when they cannot all be met. ``scale``: the rows' :func:`row_scale`, where known."""
+    w, rank, space = min_norm(A, b, row_scale(A) if scale is None else scale)
     assert space is not None
     off = float(np.abs(A @ w - b).max(initial=0.0))
     if off > FEASIBILITY * (1.0 + float(np.abs(b).max(initial=0.0))):
@@ -198,27 +202,27 @@ class Reducer:
             return
         assert hard is not None
         self.x_p, self.Z, _ = _meet(*hard)
-        L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, lower=1, clean=1)
+        L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, LOWER, 1)  # (clean: upper zeroed)
         if info != 0:
             raise Inconsistent("the metric is not positive definite on the hard equality's solutions")
         self.L = L
-        self.B = self.Z @ lapack.dtrtri(L, lower=1)[0].T
+        self.B = self.Z @ lapack.dtrtri(L, LOWER)[0].T
 
     def around(self, x_ref: Array) -> Reduction:
         """``x0 = argmin ||x - x_ref||_W`` on the hard set, and ``B``."""
         if not self.hard:
             return Reduction(x_ref, self.B)
         # y1 = argmin ||x_p + Z y - x_ref||_W = (Z^T W Z)^-1 Z^T W (x_ref - x_p)
-        y1 = lapack.dpotrs(self.L, self.Z.T @ (self.W @ (x_ref - self.x_p)), lower=1)[0]
+        y1 = lapack.dpotrs(self.L, self.Z.T @ (self.W @ (x_ref - self.x_p)), LOWER)[0]
         return Reduction(self.x_p + self.Z @ y1, self.B)
 
 
 def _inverse_factor(W: Array) -> Array:
     """``S = L^-T`` of the Cholesky factor ``W = L L^T`` (so that ``S S^T = W^-1``)."""
-    L, info = lapack.dpotrf(W, lower=1, clean=1)
+    L, info = lapack.dpotrf(W, LOWER, 1)
     if info != 0:
         raise Inconsistent(f"the metric is not positive definite (Cholesky info {info})")
-    return np.asarray(lapack.dtrtri(L, lower=1)[0].T)
+    return np.asarray(lapack.dtrtri(L, LOWER)[0].T)
 
 
 def solve_equalities(
@@ -240,7 +244,7 @@ def solve_equalities(
     if held is not None and held[0].shape[0]:
         H, h = held
         norms = divisor_norms(H)
-        z, N, held_rank = _meet(H / norms[:, None], h / norms)  # unit rows: their rank is their geometry
+        z, N, held_rank = _meet(H / norms[:, None], h / norms, 1.0)  # unit rows: their rank is their geometry
     if blocks is None:
         blocks = [reduction.rows(E, e) for E, e in levels]
     ranks = [0] * len(blocks)
