@@ -669,8 +669,9 @@ class Controller:
         if problem.layout is not None or self.robot.muscles is not None:
             return None
         terms = problem.terms
-        direct = solve_direct(terms.M, -problem.model_force, problem.u1, problem.task_levels, problem.factor,
-                              self.metric.name, self.cascade)
+        h = terms.h if problem.F is None else -problem.F  # (-(-h) is h, bit for bit)
+        direct = solve_direct(terms.M, h, problem.u1, problem.task_levels, problem.factor, self.metric.name,
+                              self.cascade)
         if direct is None:
             return None
         u, qdd = direct.u, direct.qdd
