@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from wbc.qp.nullspace import LOWER, TRANSPOSED, UPPER, row_norms
+from wbc.qp.nullspace import LOWER, TRANSPOSED, UPPER
 
 Array = npt.NDArray[np.float64]
 
@@ -133,18 +133,17 @@ def _factor(DT: Array, ends: Sequence[int] | None = None) -> _Factored | None:
     qr, tau, _, info = lapack.dgeqrf(DT)
     if info != 0:
         return None
-    pivots = np.abs(qr.diagonal())
-    if ends is None:  # one level: its largest row norm of D is the largest column norm of D^T
-        scale = math.sqrt(float(np.maximum.reduce(np.add.reduce(DT * DT))))
-        smallest = float(np.minimum.reduce(pivots))
-        return _Factored(qr, tau) if scale > 0 and smallest > DIRECT_RCOND * scale else None  # (NaN: declined)
-    starts = [start for start, stop in pairwise(ends) if stop > start]
-    # per level (its columns, contiguous once the empty levels are left out): the largest row norm of D, the
-    # smallest pivot; every level's in one call each
-    scales = np.maximum.reduceat(row_norms(DT.T), starts)
-    smallests = np.minimum.reduceat(pivots, starts)
-    if not np.logical_and.reduce((scales > 0) & (smallests > DIRECT_RCOND * scales)):  # (NaN: declined)
+    # each row's |D_i|^2 and pivot |R_ii| as Python floats (a few per level: a loop over them costs less than
+    # numpy's calls on slices); a NaN or an infinity anywhere declines
+    squares = np.add.reduce(DT * DT).tolist()
+    pivots = np.abs(qr.diagonal()).tolist()
+    if not math.isfinite(sum(squares) + sum(pivots)):
         return None
+    for start, stop in pairwise((0, k) if ends is None else ends):
+        if stop > start:
+            scale = math.sqrt(max(squares[start:stop]))
+            if not (scale > 0 and min(pivots[start:stop]) > DIRECT_RCOND * scale):
+                return None
     return _Factored(qr, tau)
 
 
