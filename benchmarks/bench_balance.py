@@ -12,8 +12,8 @@ Cases (both soles in 6D contact with friction pyramids and centre-of-pressure bo
     metric ``torque``, cascade ``gauss``: the stack TSID's 220 µs figure is for (CoM + posture +
     two 6D contacts + actuation bounds).
 ``stand M^-1``
-    the same with the metric ``M^-1`` (``S M^-1 S^T`` on the torques); it stands for a few seconds
-    only (its upper body drifts away, a known problem), and a fall ends the case early.
+    the same with the metric ``M^-1`` (``S M^-1 S^T`` on the torques); it stands the 10^4 ticks (on 2026-12-13
+    it fell after about 4 s; a fall ends a case early).
 ``example2``
     ``tasks/talos_balance.yaml``: balance > 5 cm CoM sway > rest posture (32 rows), lexicographic.
 ``example2 gauss``

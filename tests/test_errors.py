@@ -8,6 +8,8 @@ import warnings
 import numpy as np
 import pytest
 from conftest import build_stack, end_effector, shipped_robot
+from hypothesis import given
+from hypothesis import strategies as st
 
 import wbc
 from wbc import errors
@@ -39,6 +41,17 @@ def test_bad_state_is_rejected(panda: wbc.Robot, q: np.ndarray, qd: np.ndarray, 
     ctrl = hand_controller(panda)
     with pytest.raises(errors.InvalidState, match=what):
         ctrl.tick(q, qd, 0.0)
+
+
+@given(values=st.lists(st.sampled_from([0.0, -1.5, 1e300, -1e300, 1.7e308, np.inf, -np.inf, np.nan]), min_size=1,
+                        max_size=40))
+def test_a_state_vector_is_finite_exactly_when_numpy_says_so(values: list[float]) -> None:
+    """The state checks' fast finite test (the entries' sum as Python floats, then numpy's test where that sum is
+    not finite) agrees with ``np.isfinite`` on every mix of NaN, infinities and entries whose sum overflows."""
+    from wbc.robot import _all_finite
+
+    vector = np.array(values)
+    assert _all_finite(vector) == bool(np.isfinite(vector).all())
 
 
 def test_non_finite_time_is_rejected(panda: wbc.Robot) -> None:
