@@ -253,7 +253,7 @@ def floating_hierarchy(
             rows.append(block)
             rhs.append(np.sqrt(weight) * task.reference(f0[s.start - nv : s.stop - nv]))
         if len(rows) > 1:
-            levels[i] = Level(np.vstack(rows), np.concatenate(rhs))
+            levels[i] = Level(np.concatenate(rows), np.concatenate(rhs))
     # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
     NT = N @ T
     cost = T.T @ NT

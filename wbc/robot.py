@@ -268,7 +268,7 @@ class Robot:
         pin.computeAllTerms(model, data, q, qd)
         M, h = data.M, data.nle
         with np.errstate(over="ignore", invalid="ignore"):
-            finite = math.isfinite(h.dot(h) + M.sum())
+            finite = math.isfinite(h.dot(h) + np.add.reduce(M, None))
         if not finite:
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")

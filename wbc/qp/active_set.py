@@ -112,7 +112,7 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
     if held.size == 1 and N is None:  # one row, scaled to unit norm: independent unless it is zero
         return working if bool(C[held[0]].any()) else np.zeros_like(working)
     rows = C[held] if N is None else C[held] @ N
-    rows = rows / np.maximum(np.linalg.norm(C[held], axis=1), 1e-300)[:, None]
+    rows = rows / np.maximum(row_norms(C[held]), 1e-300)[:, None]
     if not rows.shape[1]:
         return np.zeros_like(working)
     qr, jpvt, _, _, _ = lapack.dgeqp3(rows.T)  # (on a copy)
@@ -136,7 +136,7 @@ def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, free: npt.NDAr
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(free & moves & (cd > 0) & (np.abs(hi) < INF), np.maximum(hi - cz, 0.0) / cd, np.inf)
         down = np.where(free & moves & (cd < 0) & (np.abs(lo) < INF), np.maximum(cz - lo, 0.0) / -cd, np.inf)
-    i, j = int(np.argmin(up)), int(np.argmin(down))
+    i, j = int(up.argmin()), int(down.argmin())
     if up[i] < alpha:
         alpha, row, side = float(up[i]), i, 1
     if down[j] < alpha:
@@ -169,11 +169,11 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
         g = _gradient(stages, j, z)
         A = (H if N is None else H @ N).T  # (dim N, held)
         parts = row_norms(A.T)  # |A_i|: row_scale(A.T) is their largest
-        mu = _multipliers(A, -(g if N is None else N.T @ g), float(parts.max()))
+        mu = _multipliers(A, -(g if N is None else N.T @ g), float(np.maximum.reduce(parts)))
         mu *= parts  # each multiplier's part of the gradient, |mu_i| |A_i|
         pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
-        tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.abs(mu).max(initial=0.0)))
-        k = int(np.argmax(pull))
+        tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.maximum.reduce(np.abs(mu), initial=0.0)))
+        k = int(pull.argmax())
         if pull[k] > tol:
             return j, k, identity(z.size) if N is None else N
         if j < len(stages):
@@ -270,7 +270,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             z_w = z
         else:
             H, h = held_rows(C, lo, hi, working)
-            hard = np.vstack([H, F]), np.concatenate([h, f])
+            hard = np.concatenate([H, F]), np.concatenate([h, f])
             z_w = solve_equalities(reduction, (), "lexicographic", hard, blocks=stages[first:]).z
         step = z_w - z
         if z_w is z:  # the exact start: no step, nothing blocks and nothing moves

@@ -92,7 +92,7 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         return np.zeros(d), 0, np.eye(d) if null else None
     if d == 1:  # one unknown (a multiplier of one held row): w = a.b / a.a, its rank by the pivoted QR's test
         a = A[:, 0]
-        if not float(np.abs(a).max()) > PINV_RCOND * scale or not scale > 0:
+        if not float(np.maximum.reduce(np.abs(a))) > PINV_RCOND * scale or not scale > 0:
             return np.zeros(1), 0, np.ones((1, 1)) if null else None
         return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
     qr, jpvt, tau, rank = _pivoted_qr(A, scale)
@@ -176,7 +176,7 @@ def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
     if not D.size:
         return 0.0
-    return math.sqrt(float(np.einsum("ij,ij->i", D, D).max()))
+    return math.sqrt(float(np.maximum.reduce(np.einsum("ij,ij->i", D, D))))  # (the ufunc: .max() wraps it)
 
 
 def _meet(A: Array, b: Array, scale: float | None = None) -> tuple[Array, Array, int]:
@@ -184,8 +184,8 @@ def _meet(A: Array, b: Array, scale: float | None = None) -> tuple[Array, Array,
     :class:`Inconsistent` when they cannot all be met. ``scale``: the rows' :func:`row_scale`, where known."""
     w, rank, space = min_norm(A, b, row_scale(A) if scale is None else scale)
     assert space is not None
-    off = float(np.abs(A @ w - b).max(initial=0.0))
-    if off > FEASIBILITY * (1.0 + float(np.abs(b).max(initial=0.0))):
+    off = float(np.maximum.reduce(np.abs(A @ w - b), initial=0.0))
+    if off > FEASIBILITY * (1.0 + float(np.maximum.reduce(np.abs(b), initial=0.0))):
         raise Inconsistent(f"the hard equalities cannot all be met (off by {off:.3g})")
     return w, space, rank
 
