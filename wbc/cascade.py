@@ -240,7 +240,7 @@ class _Run:
                 raise _Failed(str(exc)) from None
             if inequality is None or _within(inequality, solution.x, self._x_norms()):
                 self.memory.rows.pop(slot, None)
-                self._note_met(levels, solution.residuals)
+                self._note_met(levels, blocks, solution.z)
                 return solution.x
             C, lo, hi = self._in_z(inequality, reduction)
             if previous is None or not previous.any():  # before a QP: the rows the answer passes, held
@@ -266,7 +266,7 @@ class _Run:
             self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "
                               "feasible point is kept")
             self.met = False
-        self._note_met(levels, np.array([norm(lv.E @ x - lv.e) for lv in levels]))
+        self._note_met(levels, blocks, polished.z)
         return x
 
     def _in_z(self, inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
@@ -331,10 +331,12 @@ class _Run:
             raise _Failed(f"{slot}: {self.backend.name} returned {solution.status}")
         return solution.x, at_bounds(C, lo, hi, solution.x), False
 
-    def _note_met(self, levels: list[Level], residuals: Array) -> None:
-        with np.errstate(over="ignore", invalid="ignore"):
-            for level, residual in zip(levels, residuals, strict=True):
-                if not residual <= LEVEL_MET * (1.0 + norm(level.e)):
+    def _note_met(self, levels: list[Level], blocks: list[Rows], z: Array) -> None:
+        """Whether each level is met at the step's answer ``z``: its residual ``||D z - r||`` (``||E x - e||`` in
+        ``z``) within :data:`~wbc.tolerances.LEVEL_MET` of ``1 + ||e||``."""
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
+            for level, (D, r) in zip(levels, blocks, strict=True):
+                if not norm(D @ z - r) <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
 
 

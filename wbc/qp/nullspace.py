@@ -66,11 +66,11 @@ class Reduction(NamedTuple):
 
 
 class EqualitySolution(NamedTuple):
-    """``x``; each level's residual ``||E_i x - e_i||``; each level's rank within the null space it was solved in
-    (fewer than its rows: it was met in the least-squares sense or had dependent rows)."""
+    """``x``; each level's rank within the null space it was solved in (fewer than its rows: it was met in the
+    least-squares sense or had dependent rows). A level's residual is ``||D_i z - r_i||`` of its block in ``z``
+    (the caller's: the active-set steps' solves need none)."""
 
     x: Array
-    residuals: Array
     ranks: tuple[int, ...]
     z: Array = np.zeros(0)
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
@@ -268,7 +268,5 @@ def solve_equalities(
         if nulls and blocks:
             nulls_of.append(identity(d) if N is None else N)  # (read only)
     x = reduction.x0 + reduction.B @ z
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
-        residuals = np.array([norm(D @ z - r) for D, r in blocks])
-    return EqualitySolution(x, residuals, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
+    return EqualitySolution(x, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
                             else (), held_rank)
