@@ -296,9 +296,10 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
 
 
 def _all_finite(value: Array) -> bool:
-    """Whether every entry of the vector ``value`` is finite: its entries' sum in Python floats is (a NaN or an
-    infinity makes it so, and the sum warns of nothing), else by ``np.isfinite`` (a sum of finite entries past
-    1.8e308 is infinite too). A fifth of numpy's two calls, for a state vector."""
+    """Whether every entry of the vector ``value`` is finite. Where the sum of its entries as Python floats is
+    finite, every entry is (a NaN or an infinity would make the sum one; Python's sum warns of nothing); where
+    it is not, ``np.isfinite`` decides (finite entries can sum past 1.8e308). For a state vector, a fifth of
+    the time of numpy's two calls."""
     return math.isfinite(sum(value.tolist())) or bool(np.logical_and.reduce(np.isfinite(value)))
 
 

@@ -76,8 +76,7 @@ class EqualitySolution(NamedTuple):
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
     nulls: tuple[Array, ...] = ()
     """lexicographic without held rows: the null space (in ``z``) of the levels above each level, the first
-    the identity, and (if asked) that of all the levels last (for :func:`wbc.qp.active_set.polish`, whose
-    multipliers are read in them)"""
+    the identity (for :func:`wbc.qp.active_set.polish`, whose multipliers are read in them)"""
     held_rank: int = 0
     """the rank of the held rows (each scaled to unit norm: the test of
     :func:`~wbc.qp.active_set.independent`); as many as there are, they are independent"""
@@ -202,7 +201,7 @@ class Reducer:
             return
         assert hard is not None
         self.x_p, self.Z, _ = _meet(*hard)
-        L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, LOWER, 1)  # (clean: upper zeroed)
+        L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, LOWER, 1)  # (clean: the upper triangle zeroed)
         if info != 0:
             raise Inconsistent("the metric is not positive definite on the hard equality's solutions")
         self.L = L
@@ -226,14 +225,13 @@ def _inverse_factor(W: Array) -> Array:
 
 
 def solve_equalities(
-    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None, nulls: bool = False,
+    reduction: Reduction, levels: Sequence[Rows], semantics: str, held: Rows | None = None,
     blocks: Sequence[Rows] | None = None,
 ) -> EqualitySolution:
     """The cascade's answer over ``x`` for these levels (see the module docstring), with the extra hard rows
     ``held`` (in ``z``: ``D z = r``, each scaled to unit norm) met first. Raises :class:`Inconsistent` when
-    those cannot be met. ``nulls`` (lexicographic, no ``held``): also the null space the last level leaves, as
-    the last of :attr:`EqualitySolution.nulls`. ``blocks``: the levels already in ``z`` (``reduction.rows`` of
-    each), where the caller has them.
+    those cannot be met. ``blocks``: the levels already in ``z`` (``reduction.rows`` of each), where the caller
+    has them.
 
     Until a level or held row is met, ``z`` is zero and the null space is everything: the products with them
     are skipped (with finite rows they are exact: the same answer, bit for bit)."""
@@ -261,12 +259,10 @@ def solve_equalities(
             nulls_of.append(identity(d) if N is None else N)  # (read only)
             if N is None or N.shape[1]:
                 w, ranks[i], space = min_norm(D if N is None else D @ N, r if N is None else r - D @ z, row_scale(D),
-                                              null=i < last or nulls)
+                                              null=i < last)
                 z = w if N is None else z + N @ w
                 if space is not None:  # (C order, as the product with the identity was: the same later sums)
                     N = np.ascontiguousarray(space) if N is None else N @ space
-        if nulls and blocks:
-            nulls_of.append(identity(d) if N is None else N)  # (read only)
     x = reduction.x0 + reduction.B @ z
     return EqualitySolution(x, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
                             else (), held_rank)
