@@ -10,7 +10,9 @@ Works (each side a script of its own, run in a process of its own, from ``/``):
     the hand position on a 0.2 x 0.1 m figure eight (4 s), kp 400 / kd 40, 8000 ticks at 1 kHz.
     TSID: ``tsid_panda.py`` (the posture a 1e-3-weighted task on the same level, no limits).
     wbc: ``vs_tsid/wbc_panda.py`` (the rest posture as the joint-space command, ``M^-1``, torque and joint
-    limits on); ``--levels 3`` (three strict levels, lexicographic) is run too, for the cost of levels.
+    limits on); ``--levels 3`` (three strict levels, lexicographic) is run too, for the cost of levels. Where
+    numba is installed, the panda's direct tick is compiled (``wbc.qp.compiled``), and both panda sides are run
+    on the numpy path too (``WBC_NUMBA=0``), in the same turns.
 ``talos``
     both soles 6D, one level: CoM on a 5 cm lateral sinusoid at 0.5 Hz (weight 1, kp 20) + posture
     (weight 1e-3, kp 10), actuation bounds, each side integrating its own ``qdd``, 3000 ticks.
@@ -28,6 +30,7 @@ shared: only the ratios of one run, taken in turns, mean much.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import re
 import subprocess
@@ -53,11 +56,13 @@ class Side:
     python: str
     script: Path
     args: tuple[str, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()
+    """variables added to the environment of its process"""
 
     def run(self) -> tuple[float, float, str]:
         """Median and p99 [µs] of the script's ticks, and its output line."""
         out = subprocess.run([self.python, str(self.script), *self.args], cwd="/", capture_output=True, text=True,
-                             timeout=1800)
+                             timeout=1800, env={**os.environ, **dict(self.env)})
         lines = [line for line in out.stdout.splitlines() if "tick:" in line]
         match = LINE.search(lines[-1]) if lines else None
         if out.returncode != 0 or match is None:
@@ -73,9 +78,14 @@ def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
              Side("talos", "wbc talos gauss", wbc_python, HERE / "vs_tsid" / "wbc_talos.py", ("3000",)),
              Side("talos", "wbc talos lexicographic", wbc_python, HERE / "vs_tsid" / "wbc_talos.py",
                   ("3000", "--cascade", "lexicographic"))]
+    if importlib.util.find_spec("numba") is not None:  # the panda's direct tick compiled: the numpy path too
+        numpy_path = (("WBC_NUMBA", "0"),)
+        found[2:2] = [Side("panda", "wbc panda, numpy path", wbc_python, found[0].script, found[0].args, numpy_path),
+                      Side("panda", "wbc panda 3 levels, numpy path", wbc_python, found[1].script, found[1].args,
+                           numpy_path)]
     if tsid_python is not None:
         found.insert(0, Side("panda", "TSID panda", tsid_python, anchors / "tsid_panda.py", ("8000",)))
-        found.insert(3, Side("talos", "TSID talos", tsid_python, anchors / "tsid_talos.py", ("3000",)))
+        found.insert(len(found) - 2, Side("talos", "TSID talos", tsid_python, anchors / "tsid_talos.py", ("3000",)))
     return found
 
 
@@ -130,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     one, three = np.array(figures["wbc panda"])[:, 0], np.array(figures["wbc panda 3 levels"])[:, 0]
     levels = three / one  # each round's 3-level median against its 1-level one (the issue's aim: <= 1.5)
     print("panda, 3 strict levels / 1 level, median, per round: " + " ".join(f"{r:.2f}" for r in levels))
+    if "wbc panda, numpy path" in figures:
+        compiled = one / np.array(figures["wbc panda, numpy path"])[:, 0]
+        print("panda, compiled / numpy path, median, per round: " + " ".join(f"{r:.2f}" for r in compiled))
     write_json(args.json, env, rounds=args.rounds, figures=figures, three_levels_over_one=levels.tolist())
     return 0
 

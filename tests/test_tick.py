@@ -5,6 +5,7 @@ its deadline returns the fallback with status deadline, and the next tick solves
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,18 @@ def relative_gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
 
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
 @pytest.mark.parametrize("name", FIXED)
-def test_the_direct_solve_is_the_cascade(name: str) -> None:
-    """Over the recorded closed loop of every fixed-base shipped stack: where the direct solve answers, its
-    torques equal the general path's (the cascade on the tick's hierarchy) to 1e-10; where it declines, the
-    bounds moved the general path's answer off the unbounded one (it never declines a tick it had right)."""
+def test_the_direct_solve_is_the_cascade(name: str, compiled: bool) -> None:
+    """Over the recorded closed loop of every fixed-base shipped stack: where the direct solve answers (compiled by
+    numba, or on the numpy path), its torques equal the general path's (the cascade on the tick's hierarchy) to
+    1e-10; where it declines, the bounds moved the general path's answer off the unbounded one (it never declines
+    a tick it had right)."""
     ctrl = wbc.load_stack(name)
+    if compiled and ctrl._direct_kernel is None:
+        pytest.skip("numba is not installed")
+    if not compiled:
+        ctrl._direct_kernel = None
     with np.load(REFERENCE / f"{name}.npz") as ref:
         t, q, qd = ref["t"], ref["q"], ref["qd"]
     answered_ticks = 0
@@ -207,21 +214,34 @@ def test_a_checkpoints_estimate_is_the_longest_of_its_last_stretches() -> None:
     assert clock.estimate("step") == 4.0 and clock.estimate("other") == 0.0
 
 
-def test_a_direct_tick_past_its_deadline_is_not_sent(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The direct path keeps the budget too: a direct solve that ends past it returns the fallback."""
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_a_direct_tick_past_its_deadline_is_not_sent(monkeypatch: pytest.MonkeyPatch, compiled: bool) -> None:
+    """The direct path keeps the budget too (compiled by numba or not): a direct solve that ends past it returns
+    the fallback."""
     import wbc.controller
 
     ctrl = wbc.load_stack("panda_eight_M-1")
+    kernel = ctrl._direct_kernel
+    if compiled and kernel is None:
+        pytest.skip("numba is not installed")
     q, qd = ctrl.robot.q_rest + 0.1, np.full(7, 0.2)
     assert ctrl._direct(ctrl.build(q, qd, 0.0)) is not None  # the direct path answers this tick
     calls = []
 
-    def slow_direct(*args: object) -> object:
-        calls.append(1)
-        time.sleep(0.02)
-        return solve_direct(*args)  # type: ignore[arg-type]
+    def slowly(solve: Callable[..., object]) -> Callable[..., object]:
+        def slow(*args: object) -> object:
+            calls.append(1)
+            time.sleep(0.02)
+            return solve(*args)
 
-    monkeypatch.setattr(wbc.controller, "solve_direct", slow_direct)
+        return slow
+
+    if compiled:
+        assert kernel is not None
+        ctrl._direct_kernel = slowly(kernel)  # type: ignore[assignment]
+    else:
+        ctrl._direct_kernel = None
+        monkeypatch.setattr(wbc.controller, "solve_direct", slowly(solve_direct))
     ctrl.deadline = 0.01
     result = ctrl.solve_problem(ctrl.build(q, qd, 0.0))  # the budget starts after the build
     assert calls and result.status is wbc.TickStatus.DEADLINE and result.message == "the time budget ran out"

@@ -25,6 +25,8 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cache
+from itertools import accumulate
 from typing import NamedTuple
 
 import numpy as np
@@ -52,7 +54,15 @@ from wbc.joint_limits import JointLimits
 from wbc.metrics import Metric, MetricSpec
 from wbc.muscles import muscle_hierarchy
 from wbc.qp.backends import Backend, DaqpBackend, adapt_backend, check_solver, make_backend
-from wbc.qp.direct import DirectSolution, solve_direct
+from wbc.qp.direct import (
+    CONSTANT,
+    DIRECT_RCOND,
+    M_INVERSE,
+    M_INVERSE_SQUARED,
+    DirectSolution,
+    compiled_tick,
+    solve_direct,
+)
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 from wbc.tolerances import FEASIBILITY
@@ -325,6 +335,8 @@ class Controller:
         self._zero_u = np.zeros(robot.nj)
         self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
+        self._direct_kernel = compiled_tick() if not robot.floating_base and robot.muscles is None else None
+        """the compiled direct tick (:mod:`wbc.qp.compiled`, where numba is installed), made now: no tick waits"""
 
     @property
     def backend(self) -> Backend | None:
@@ -626,7 +638,7 @@ class Controller:
             residuals = None
         elif (direct := self._direct(problem)) is not None:
             self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
-            x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", None
+            x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", direct.residuals
             if not clock.go_on("direct answer"):  # a command late is not sent
                 status, message = TickStatus.DEADLINE, "the time budget ran out"
         else:
@@ -670,6 +682,8 @@ class Controller:
             return None
         terms = problem.terms
         h = terms.h if problem.F is None else -problem.F  # (-(-h) is h, bit for bit)
+        if self._direct_kernel is not None:
+            return self._compiled_direct(problem, h, self._direct_kernel)
         direct = solve_direct(terms.M, h, problem.u1, problem.task_levels, problem.factor, self.metric.name,
                               self.cascade)
         if direct is None:
@@ -685,6 +699,31 @@ class Controller:
         if problem.limits is not None and not problem.limits.admits(terms.q, terms.qd, qdd, problem.dt):
             return None
         return direct
+
+    def _compiled_direct(self, problem: TickProblem, h: Array,
+                         kernel: Callable[..., tuple[Array, Array, Array] | None]) -> DirectSolution | None:
+        """:meth:`_direct` in one call of :func:`wbc.qp.compiled.direct_tick` (numba), with the levels' residuals;
+        None for a metric given as a function, as there."""
+        metric = self.metric
+        code = _METRIC_CODES.get(metric.name)
+        S = metric.constant_factor
+        if code is None:
+            if S is None:  # a callable: the general path factors it
+                return None
+            code = CONSTANT
+        terms, levels = problem.terms, problem.task_levels
+        if len(levels) == 1:
+            A, b = levels[0]
+        elif levels:
+            A, b = np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])
+        else:
+            A, b = np.zeros((0, self.robot.nv)), _NONE
+        answer = kernel(
+            terms.M, h, problem.u1, A, b, _level_ends(tuple(a.shape[0] for a, _ in levels)), code,
+            terms.M if S is None else S, self.cascade == "lexicographic", DIRECT_RCOND,
+            self.robot.effort_limit if self.torque_limits else _NONE,
+            terms.q, terms.qd, problem.dt, _NO_LIMITS if problem.limits is None else problem.limits.arrays)
+        return None if answer is None else DirectSolution(*answer)
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> Array:
         """The motor command ``u``, shape ``(nu,)``, never NaN: joint torques [N m], or a muscle robot's
@@ -747,6 +786,20 @@ class Controller:
         if self.torque_limits:
             u = np.clip(u, -self.robot.effort_limit, self.robot.effort_limit)
         return u
+
+
+_METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
+_NONE: Array = np.zeros(0)
+_NO_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), _NONE, _NONE, _NONE, _NONE)
+"""no torque limits, no joint limits (the compiled tick's empty arrays)"""
+
+
+@cache
+def _level_ends(sizes: tuple[int, ...]) -> npt.NDArray[np.int64]:
+    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only)."""
+    ends = np.array([0, *accumulate(sizes)], dtype=np.int64)
+    ends.flags.writeable = False
+    return ends
 
 
 def _check_tone(robot: Robot, tone: npt.ArrayLike | None) -> Array:

@@ -19,6 +19,7 @@ would still cross, both are their midpoint). Units: rad, rad/s, rad/s^2 (m, m/s,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -30,6 +31,8 @@ from wbc.robot import Robot
 from wbc.tolerances import FEASIBILITY
 
 Array = npt.NDArray[np.float64]
+Floats = Sequence[float] | Array
+"""a vector of floats: a list (:meth:`JointLimits.admits`) or an array (the compiled tick)"""
 
 DEFAULT_ACCELERATION = 10.0
 """``a_max`` [rad/s^2] of a robot file without ``acceleration_limit``: a braking every arm and humanoid joint
@@ -104,25 +107,20 @@ class JointLimits:
         return np.concatenate([self.v_max, self.v_max]), np.concatenate([self.q_max, -self.q_min]), a, 2.0 * a, -a
 
     def admits(self, q: Array, qd: Array, qdd: Array, dt: float) -> bool:
-        """Whether ``qdd`` (all of it, shape ``(nv,)``) is within :meth:`bounds` at ``(q, qd)``, read off the next
-        state ``(x', v')`` instead of the bounds' roots: per side, ``v' <= v_max`` and viability (``v'^2 <= 2 a_max
-        (q_max - x')``, or ``qdd`` below the vertex of that quadratic, or ``v' <= 0`` where it has no root), or
-        the cap (``qdd <= -a_max``); the mirror at ``q_min``. To :data:`~wbc.tolerances.FEASIBILITY` of the terms.
-        A loop over the joints: cheaper than numpy's calls on vectors this short."""
-        lists = self._lists
-        for x, v, acc, lo, hi, vmax, a in zip(q[self.q].tolist(), qd[self.v].tolist(), qdd[self.v].tolist(),
-                                              *lists, strict=True):
-            v1 = v + dt * acc
-            x1 = x + dt * v + 0.5 * dt * dt * acc
-            tol = FEASIBILITY * (1.0 + v1 * v1 + 2.0 * a * (abs(x1) + abs(lo) + abs(hi)))
-            vertex = -0.5 * a * dt
-            if acc > -a and not (v1 <= vmax * (1.0 + FEASIBILITY)
-                                 and _viable_side(v1, 2.0 * a * (hi - x1), v, hi - x, a, dt, vertex, tol)):
-                return False
-            if acc < a and not (v1 >= -vmax * (1.0 + FEASIBILITY)
-                                and _viable_side(-v1, 2.0 * a * (x1 - lo), -v, x - lo, a, dt, vertex, tol)):
-                return False
-        return True
+        """Whether ``qdd`` (all of it, shape ``(nv,)``) is within :meth:`bounds` at ``(q, qd)``
+        (:func:`admitted`, on Python lists: cheaper than numpy's calls on vectors this short)."""
+        q_min, q_max, v_max, a_max = self._lists
+        return admitted(q[self.q].tolist(), qd[self.v].tolist(), qdd[self.v].tolist(), q_min, q_max, v_max, a_max, dt)
+
+    @cached_property
+    def arrays(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], Array, Array, Array, Array]:
+        """``(q index, qd index, q_min, q_max, v_max, a_max)`` as contiguous int64 and float arrays (what
+        :func:`wbc.qp.compiled.direct_tick` reads)."""
+        def floats(a: Array) -> Array:
+            return np.ascontiguousarray(a, dtype=np.float64)
+
+        return (self.q.astype(np.int64), self.v.astype(np.int64), floats(self.q_min), floats(self.q_max),
+                floats(self.v_max), floats(self.a_max))
 
     @cached_property
     def _lists(self) -> tuple[list[float], ...]:
@@ -130,14 +128,37 @@ class JointLimits:
         return (self.q_min.tolist(), self.q_max.tolist(), self.v_max.tolist(), self.a_max.tolist())
 
 
-def _viable_side(v1: float, room: float, v: float, margin: float, a: float, dt: float, vertex: float,
-                 tol: float) -> bool:
-    """Viability towards one limit (:meth:`JointLimits.admits`): ``v1`` the next speed towards it, ``room``
-    ``2 a`` times the next distance to it, ``v`` and ``margin`` the present speed towards it and distance to it."""
-    if v1 * v1 <= room + tol or v1 < vertex:
-        return True
-    delta = (2.0 * v + a * dt) ** 2 - 4.0 * (v * v - 2.0 * a * (margin - dt * v))  # over dt^2
-    return v1 <= 0.0 and delta < 0.0
+def admitted(x: Floats, v: Floats, acc: Floats, lo: Floats, hi: Floats, v_max: Floats, a_max: Floats,
+             dt: float) -> bool:
+    """Whether each joint ``j`` at ``(x_j, v_j)`` with acceleration ``acc_j`` is within its bounds of a tick of
+    ``dt`` (:meth:`JointLimits.bounds`), read off the next state ``(x', v')`` instead of the bounds' roots: per
+    side, ``v' <= v_max`` and viability (``v'^2 <= 2 a_max (q_max - x')``, or ``acc`` below the vertex of that
+    quadratic, or ``v' <= 0`` where it has no root), or the cap (``acc <= -a_max``); the mirror at ``q_min``
+    (its speed, acceleration and room negated: exact). To :data:`~wbc.tolerances.FEASIBILITY` of the terms.
+
+    One loop over sequences of floats: :meth:`JointLimits.admits` runs it on lists, and the compiled tick
+    (:mod:`wbc.qp.compiled`) compiles this very function."""
+    for j in range(len(x)):
+        a, now, ddot = a_max[j], v[j], acc[j]
+        v1 = now + dt * ddot
+        x1 = x[j] + dt * now + 0.5 * dt * dt * ddot
+        tol = FEASIBILITY * (1.0 + v1 * v1 + 2.0 * a * (abs(x1) + abs(lo[j]) + abs(hi[j])))
+        vertex = -0.5 * a * dt
+        for upper in (True, False):
+            if upper:
+                toward, speed, present, room, margin = ddot, v1, now, 2.0 * a * (hi[j] - x1), hi[j] - x[j]
+            else:
+                toward, speed, present, room, margin = -ddot, -v1, -now, 2.0 * a * (x1 - lo[j]), x[j] - lo[j]
+            if not toward > -a:  # at the cap: braking as hard as it may
+                continue
+            if not speed <= v_max[j] * (1.0 + FEASIBILITY):
+                return False
+            if speed * speed <= room + tol or speed < vertex:
+                continue
+            delta = (2.0 * present + a * dt) ** 2 - 4.0 * (present * present - 2.0 * a * (margin - dt * present))
+            if not (speed <= 0.0 and delta < 0.0):  # (over dt^2: no root, and not moving toward the limit)
+                return False
+    return True
 
 
 def _viable(x: Array, v: Array, x_max: Array, a: Array, two_a: Array, dt: float) -> Array:

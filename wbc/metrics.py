@@ -120,6 +120,12 @@ class Metric:
         L, info = lapack.dpotrf(terms.M, LOWER, 1)  # (clean: the upper triangle zeroed)
         return L if info == 0 else None
 
+    @property
+    def constant_factor(self) -> Array | None:
+        """The factor ``S`` (``S S^T = N^-1``) of a constant metric (``I``, ``torque``, a matrix), made once; None
+        for the inertia metrics and a callable."""
+        return self._constant_factor
+
     def describe(self) -> str:
         return self.name
 

@@ -22,10 +22,14 @@ cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import math
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
+from functools import cache
 from itertools import accumulate, pairwise
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -41,12 +45,17 @@ above :data:`~wbc.tolerances.PINV_RCOND`, so that the general path, with its piv
 level near a singularity)"""
 
 
+M_INVERSE, M_INVERSE_SQUARED, CONSTANT = 0, 1, 2
+"""the metric codes of :func:`compiled_tick`'s kernel: ``S = L`` (``M^-1``), ``S = M`` (``M^-2``), a constant ``S``"""
+
+
 class DirectSolution(NamedTuple):
-    """``u``, ``qdd = M^-1 (u - h)`` and the factor ``L`` of ``M``."""
+    """``u``, ``qdd = M^-1 (u - h)`` and, where they were computed with it (:mod:`wbc.qp.compiled`), the levels'
+    residuals ``||A_i qdd - b_i||``."""
 
     u: Array
     qdd: Array
-    L: Array
+    residuals: Array | None = None
 
 
 def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Array]], factor: Array | None,
@@ -87,7 +96,19 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
             z = cascaded
     u = u1.copy() if z is None else u1 + (L @ z if metric == "M^-1" else factor @ z)  # (no levels: z = 0)
     qdd = lapack.dpotrs(L, u - h, LOWER)[0]
-    return DirectSolution(u, qdd, L)
+    return DirectSolution(u, qdd)
+
+
+@cache
+def compiled_tick() -> Callable[..., tuple[Array, Array, Array] | None] | None:
+    """:func:`wbc.qp.compiled.direct_tick`, the direct tick compiled by numba, where numba is installed and the
+    environment variable ``WBC_NUMBA`` is not ``0``; else None (the numpy path). Imported, and compiled or loaded
+    from numba's cache, on the first call (a controller of a fixed base makes it: its ticks do not wait)."""
+    if os.environ.get("WBC_NUMBA", "1") == "0" or importlib.util.find_spec("numba") is None:
+        return None
+    module: Any = importlib.import_module("wbc.qp.compiled")
+    tick: Callable[..., tuple[Array, Array, Array] | None] = module.direct_tick
+    return tick
 
 
 def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | None:

@@ -1,0 +1,156 @@
+"""The direct tick compiled by numba (wbc.qp.compiled) is the numpy path's: the same answers to round-off, declined
+where the numpy path declines, on random chains and the shipped arms, every metric and cascade, with the limits on;
+and the same closed loop. WBC_NUMBA=0 turns it off."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import SHIPPED, build_stack, random_chain, shipped_robot
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import wbc
+from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
+
+pytest.importorskip("numba")
+
+METRICS = ["M^-1", "M^-2", "I", "torque", "matrix", "callable"]
+
+
+def metric_of(name: str, robot: wbc.Robot, rng: np.random.Generator) -> object:
+    if name == "matrix":
+        root = rng.normal(size=(robot.nu, robot.nu))
+        return root @ root.T + robot.nu * np.eye(robot.nu)
+    if name == "callable":
+        return lambda terms: np.diag(1.0 / np.diag(terms.M))
+    return name
+
+
+def numpy_twin(ctrl: wbc.Controller) -> wbc.Controller:
+    """The same controller on the numpy path."""
+    ctrl._direct_kernel = None
+    return ctrl
+
+
+def gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b), initial=0.0) / max(1.0, float(np.max(np.abs(b), initial=0.0))))
+
+
+def test_the_controllers_of_a_fixed_base_have_it_and_a_floating_base_does_not() -> None:
+    assert compiled_tick() is not None
+    assert wbc.Controller(shipped_robot("panda"))._direct_kernel is not None
+    assert wbc.load_stack("talos_stand")._direct_kernel is None
+
+
+def test_wbc_numba_0_turns_it_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    compiled_tick.cache_clear()
+    monkeypatch.setenv("WBC_NUMBA", "0")
+    try:
+        assert compiled_tick() is None
+        assert wbc.Controller(shipped_robot("panda"))._direct_kernel is None
+    finally:
+        monkeypatch.delenv("WBC_NUMBA")
+        compiled_tick.cache_clear()
+    assert compiled_tick() is not None
+
+
+@given(seed=st.integers(0, 10**6), robot_name=st.sampled_from([*SHIPPED, "chain"]), metric=st.sampled_from(METRICS),
+       cascade=st.sampled_from(["gauss", "lexicographic"]), levels=st.sampled_from([1, 2, 3]),
+       speed=st.sampled_from([0.1, 1.0, 5.0]), limits=st.booleans())
+@settings(max_examples=200, deadline=None)
+def test_the_compiled_tick_is_the_numpy_path(seed: int, robot_name: str, metric: str, cascade: str, levels: int,
+                                             speed: float, limits: bool) -> None:
+    """A random state and stack, with or without torque and joint limits: the compiled tick answers exactly where
+    the numpy path does (a callable metric never; with the limits, fast states leave the joint limits' bounds and
+    random targets the torque limits), with the same ``u``, ``qdd`` and residuals to 1e-10 of their size."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed) if robot_name == "chain" else shipped_robot(robot_name)
+    args = {"metric": metric_of(metric, robot, rng), "cascade": cascade, "torque_limits": limits,
+            "joint_limits": limits}
+    compiled = build_stack(robot, levels, np.random.default_rng(seed), **args)
+    plain = numpy_twin(build_stack(robot, levels, np.random.default_rng(seed), **args))
+    q, qd = robot.random_state(rng, speed)
+    fast, slow = compiled._direct(compiled.build(q, qd, 0.1)), plain._direct(problem := plain.build(q, qd, 0.1))
+    assert (fast is None) == (slow is None), (fast, slow)
+    if fast is None or slow is None:
+        return
+    assert gap(fast.u, slow.u) <= 1e-10
+    assert gap(fast.qdd, slow.qdd) <= 1e-10
+    residuals = [float(np.linalg.norm(A @ slow.qdd - b)) for A, b in problem.task_levels]
+    assert fast.residuals is not None
+    assert gap(fast.residuals, np.array(residuals)) <= 1e-10
+
+
+@given(seed=st.integers(0, 10**6), log_eps=st.floats(-12.0, -2.0))
+@settings(max_examples=60, deadline=None)
+def test_a_level_nearly_dependent_on_the_levels_above_is_declined_as_by_the_numpy_path(
+        seed: int, log_eps: float) -> None:
+    """Lexicographic, level 1 = level 0's first two rows tilted by ``eps`` (tests/test_tick.py's case): declined
+    at ``eps <= 1e-9``; where it answers, the numpy direct solve's answer, up to the conditioning the tilt gives."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed)
+    terms = robot.terms(*robot.random_state(rng))
+    A1, eps = rng.normal(size=(3, robot.nv)), 10.0**log_eps
+    levels = [(A1, rng.normal(size=3)), (A1[:2] + eps * rng.normal(size=(2, robot.nv)), rng.normal(size=2))]
+    u1 = rng.normal(size=robot.nv)
+    kernel = compiled_tick()
+    assert kernel is not None
+    none = np.zeros(0)
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
+    A, b = np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])
+    answer = kernel(terms.M, terms.h, u1, A, b, np.array([0, 3, 5]), M_INVERSE, terms.M, True, DIRECT_RCOND, none,
+                    terms.q, terms.qd, 1e-3, empty)
+    if eps <= 1e-9:
+        assert answer is None, eps
+    reference = solve_direct(terms.M, terms.h, u1, levels, wbc.metrics.Metric("M^-1", robot).factor(terms), "M^-1",
+                             "lexicographic")
+    if answer is not None and reference is not None:
+        assert gap(answer[0], reference.u) <= max(1e-8, 1e-14 / eps**2), eps
+
+
+@pytest.mark.parametrize("name", ["panda_three_levels", "panda_eight_M-2", "panda_eight_I", "talos_arm_eight_M-1"])
+def test_the_closed_loop_is_the_numpy_paths(name: str) -> None:
+    """600 ticks on pinocchio's ABA, each controller in its own loop: the same statuses, torques equal to 1e-9."""
+    runs = []
+    for controller in (wbc.load_stack(name), numpy_twin(wbc.load_stack(name))):
+        robot = controller.robot
+        model, data = robot.model, robot.model.createData()
+        q, qd, dt = robot.q_rest.copy(), np.zeros(robot.nv), 1.0 / controller.rate
+        torques, statuses = [], []
+        for k in range(600):
+            result = controller.solve(q, qd, k * dt)
+            torques.append(result.u)
+            statuses.append(result.status)
+            qd = qd + dt * pin.aba(model, data, q, qd, result.u)
+            q = pin.integrate(model, q, dt * qd)
+        runs.append((np.array(torques), statuses))
+    (fast, fast_statuses), (slow, slow_statuses) = runs
+    assert fast_statuses == slow_statuses
+    assert gap(fast, slow) <= 1e-9
+
+
+
+def test_rows_of_integers_and_read_only_arrays_are_taken_as_numpy_takes_them() -> None:
+    """A task's rows of integers (the signature is float64's) and read-only arrays: the answer of their float64,
+    writeable copies."""
+    robot = shipped_robot("panda")
+    terms = robot.terms(robot.q_rest, np.zeros(robot.nv))
+    kernel = compiled_tick()
+    assert kernel is not None
+    A = np.zeros((2, robot.nv), dtype=np.int64)
+    A[0, 1], A[1, 3] = 1, 2
+    b = np.array([3, -1])
+    none = np.zeros(0)
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
+    frozen = terms.M.copy()
+    frozen.flags.writeable = False
+    ends = np.array([0, 2])
+    answers = [kernel(M, terms.h, terms.h, rows, rhs, ends, M_INVERSE, M, False, DIRECT_RCOND, none, terms.q,
+                      terms.qd, 1e-3, empty)
+               for M, rows, rhs in ((frozen, A, b), (terms.M.copy(), A.astype(float), b.astype(float)))]
+    assert answers[0] is not None and answers[1] is not None
+    for got, want in zip(answers[0], answers[1], strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(A @ answers[0][1], b, atol=1e-12)

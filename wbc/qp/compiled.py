@@ -1,0 +1,285 @@
+"""A fixed base's direct tick compiled by numba: :mod:`wbc.qp.direct`'s solve and the checks of its answer, in one
+call. Optional (``pip install 'wbc[fast]'``): :func:`wbc.qp.direct.compiled_tick` imports this module where numba
+is installed (and the environment variable ``WBC_NUMBA`` is not ``0``); else the numpy path runs.
+
+The numpy path is some forty calls of numpy and LAPACK on matrices of a few rows (a panda's ``M`` is 7 x 7): each
+costs a µs of dispatch for well under a µs of arithmetic. Here the same steps are loops over the entries, compiled
+once (cached on disk by numba: the first import on a machine takes some seconds, the next ones about one).
+
+:func:`direct_tick` is, step for step, :func:`wbc.qp.direct.solve_direct` followed by the controller's checks
+(:meth:`wbc.Controller._direct`) and the levels' residuals:
+
+1. ``M = L L^T`` (Cholesky), ``qdd_1 = M^-1 (u_1 - h)``, ``r = b - A qdd_1``;
+2. ``D^T = S^T M^-1 A^T`` (``L^-1 A^T`` for ``M^-1``, whose ``S`` is ``L``; ``A^T`` for ``M^-2``, whose ``S`` is ``M``);
+3. per level (``gauss``: from the lowest up, each on its own; ``lexicographic``: all levels in one QR, their
+   columns in priority order) the Householder QR ``D^T = Q R``, declined where a level's smallest ``|R_jj|`` is not
+   above ``rcond`` times its largest row norm, and the minimum-norm step ``w = Q R^-T r``;
+4. ``u = u_1 + S z``, ``qdd = M^-1 (u - h)``; declined where ``u`` or ``qdd`` is not finite, where
+   ``|u| - tau_max`` passes ``FEASIBILITY (1 + ||u||)``, or where ``qdd`` leaves the joint limits' bounds
+   (:func:`wbc.joint_limits.admitted`, compiled: the numpy path's own function);
+5. the residual ``||A_i qdd - b_i||`` of every level.
+
+Its answer is the numpy path's to round-off (both are the same exact solve; the factorisations' sums run in another
+order), and it declines where that path declines, but within round-off of a threshold.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+from numba import types
+
+from wbc.joint_limits import admitted
+from wbc.qp.direct import CONSTANT, M_INVERSE, M_INVERSE_SQUARED
+from wbc.tolerances import FEASIBILITY
+
+Array = npt.NDArray[np.float64]
+
+_jit = numba.njit(cache=True, nogil=True)
+
+_F1 = types.Array(types.float64, 1, "A", readonly=True)
+_F2 = types.Array(types.float64, 2, "A", readonly=True)
+_I1 = types.Array(types.int64, 1, "A", readonly=True)
+_OUT = types.Array(types.float64, 1, "C")
+_SIGNATURE = types.Tuple((types.boolean, _OUT, _OUT, _OUT))(
+    _F2, _F1, _F1, _F2, _F1, _I1, types.int64, _F2, types.boolean, types.float64, _F1, _F1, _F1, types.float64, _I1,
+    _I1, _F1, _F1, _F1, _F1)
+"""the entry point's one signature, on arrays of any layout and read only or not (a frame Jacobian's rows are a
+strided view; the arrays shared by the ticks are read only), so that it is compiled once"""
+
+
+@_jit
+def _cholesky(M: Array, L: Array) -> bool:
+    """``M = L L^T`` into the lower triangle of ``L`` (its upper triangle left zero); False where ``M`` is not
+    positive definite (or not finite)."""
+    n = M.shape[0]
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = M[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+    return True
+
+
+@_jit
+def _forward(L: Array, x: Array) -> None:
+    """``x <- L^-1 x`` (``L`` lower triangular)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = x[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+
+
+@_jit
+def _backward(L: Array, x: Array) -> None:
+    """``x <- L^-T x``."""
+    n = L.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@_jit
+def _solve_inertia(L: Array, x: Array) -> None:
+    """``x <- M^-1 x`` from ``M = L L^T``."""
+    _forward(L, x)
+    _backward(L, x)
+
+
+@_jit
+def _step(DT: Array, r: Array, start: int, stop: int, ends: npt.NDArray[np.int64], rcond: float,
+          w: Array) -> bool:
+    """The minimum-norm ``w`` of ``D w = r`` for the columns ``start:stop`` of ``D^T`` (``r`` theirs), by the
+    Householder QR of those columns; False where a level (the blocks ``ends``, within ``start:stop``, in priority
+    order) is not of full row rank: its smallest pivot ``|R_jj|`` (in the null space of the levels before it) not
+    above ``rcond`` times its largest row norm ``|D_i|``. ``w`` is written (length ``m``)."""
+    m = DT.shape[0]
+    k = stop - start
+    if k > m:
+        return False
+    Q = DT[:, start:stop].copy()
+    squares = np.zeros(k)
+    for j in range(k):
+        s = 0.0
+        for i in range(m):
+            s += Q[i, j] * Q[i, j]
+        squares[j] = s
+    taus = np.zeros(k)
+    diagonal = np.zeros(k)
+    for j in range(k):
+        s = 0.0
+        for i in range(j, m):
+            s += Q[i, j] * Q[i, j]
+        size = math.sqrt(s)
+        if not math.isfinite(size):
+            return False
+        beta = -size if Q[j, j] >= 0.0 else size  # (LAPACK's sign: R_jj = beta, v_j = 1 after scaling)
+        diagonal[j] = beta
+        if size > 0.0:
+            v0 = Q[j, j] - beta
+            Q[j, j] = v0
+            norm2 = v0 * v0
+            for i in range(j + 1, m):
+                norm2 += Q[i, j] * Q[i, j]
+            tau = 2.0 / norm2 if norm2 > 0.0 else 0.0
+            taus[j] = tau
+            for c in range(j + 1, k):
+                s = 0.0
+                for i in range(j, m):
+                    s += Q[i, j] * Q[i, c]
+                s *= tau
+                for i in range(j, m):
+                    Q[i, c] -= s * Q[i, j]
+    for level in range(ends.size - 1):
+        lo, hi = max(ends[level], start) - start, min(ends[level + 1], stop) - start
+        if hi <= lo:
+            continue
+        largest, smallest = 0.0, math.inf
+        for j in range(lo, hi):
+            largest = max(largest, squares[j])
+            smallest = min(smallest, abs(diagonal[j]))
+        scale = math.sqrt(largest)
+        if not (scale > 0.0 and smallest > rcond * scale):
+            return False
+    for i in range(m):
+        w[i] = 0.0
+    for i in range(k):  # R^T y = r (R: diagonal `diagonal`, above it Q's upper triangle)
+        s = r[start + i]
+        for c in range(i):
+            s -= Q[c, i] * w[c]
+        w[i] = s / diagonal[i]
+    for j in range(k - 1, -1, -1):  # w = Q y = H_0 ... H_(k-1) y
+        s = 0.0
+        for i in range(j, m):
+            s += Q[i, j] * w[i]
+        s *= taus[j]
+        for i in range(j, m):
+            w[i] -= s * Q[i, j]
+    return True
+
+
+@_jit
+def _product(A: Array, x: Array, transposed: bool) -> Array:
+    """``A x`` (or ``A^T x``) by a loop: for a matrix of any layout."""
+    rows, columns = A.shape
+    out = np.zeros(columns if transposed else rows)
+    for i in range(rows):
+        for j in range(columns):
+            if transposed:
+                out[j] += A[i, j] * x[i]
+            else:
+                out[i] += A[i, j] * x[j]
+    return out
+
+
+_admitted = _jit(admitted)  # the joint limits' test, the numpy path's own function
+
+
+@numba.njit(_SIGNATURE, cache=True, nogil=True)
+def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
+                 S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
+                 iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array, q_max: Array, v_max: Array,
+                 a_max: Array) -> tuple[bool, Array, Array, Array]:
+    n = M.shape[0]
+    levels = ends.size - 1
+    u, qdd, residuals = np.empty(n), np.empty(n), np.empty(levels)
+    L = np.zeros((n, n))
+    if not _cholesky(M, L):
+        return False, u, qdd, residuals
+    qdd1 = u1 - h
+    _solve_inertia(L, qdd1)
+    rows = A.shape[0]
+    r = b - _product(A, qdd1, False)
+    DT = np.empty((n, rows))
+    column = np.empty(n)
+    for j in range(rows):
+        for i in range(n):
+            column[i] = A[j, i]
+        if metric == M_INVERSE:
+            _forward(L, column)
+        elif metric == CONSTANT:
+            _solve_inertia(L, column)
+            column = _product(S, column, True)  # S^T M^-1 A_j^T
+        for i in range(n):
+            DT[i, j] = column[i]
+    z = np.zeros(n)
+    w = np.empty(n)
+    if rows and (lexicographic or levels == 1):
+        if not _step(DT, r, 0, rows, ends, rcond, w):
+            return False, u, qdd, residuals
+        z[:] = w
+    elif rows:  # gauss, from the lowest level up: each its own minimum-norm correction
+        for level in range(levels - 1, -1, -1):
+            start, stop = ends[level], ends[level + 1]
+            if stop == start:
+                continue
+            rhs = r.copy()
+            for j in range(start, stop):
+                s = 0.0
+                for i in range(n):
+                    s += DT[i, j] * z[i]
+                rhs[j] -= s
+            if not _step(DT, rhs, start, stop, ends, rcond, w):
+                return False, u, qdd, residuals
+            z += w
+    correction = _product(L if metric == M_INVERSE else M if metric == M_INVERSE_SQUARED else S, z, False)
+    size = 0.0
+    for i in range(n):
+        u[i] = u1[i] + correction[i]
+        qdd[i] = u[i] - h[i]
+        size += u[i] * u[i]
+    _solve_inertia(L, qdd)
+    total = size
+    for i in range(n):
+        total += qdd[i] * qdd[i]
+    if not math.isfinite(total):
+        return False, u, qdd, residuals
+    if effort.size:
+        largest = -math.inf
+        for i in range(n):
+            largest = max(largest, abs(u[i]) - effort[i])
+        if largest > FEASIBILITY * (1.0 + math.sqrt(size)):
+            return False, u, qdd, residuals
+    if not _admitted(q[iq], qd[iv], qdd[iv], q_min, q_max, v_max, a_max, dt):
+        return False, u, qdd, residuals
+    off = _product(A, qdd, False) - b
+    for level in range(levels):
+        s = 0.0
+        for j in range(ends[level], ends[level + 1]):
+            s += off[j] * off[j]
+        residuals[level] = math.sqrt(s)
+    return True, u, qdd, residuals
+
+
+def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
+                S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
+                limits: tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], Array, Array, Array, Array]
+                ) -> tuple[Array, Array, Array] | None:
+    """The direct tick (module docstring): ``(u, qdd, residuals)``, or None where it declines. ``A, b`` the
+    levels' rows stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``; ``metric`` a code of :mod:`wbc.qp.direct`
+    (``M_INVERSE``, ``M_INVERSE_SQUARED``, ``CONSTANT``: then ``S`` is the constant factor, ``S S^T = N^-1``);
+    ``effort`` ``tau_max`` [N m] (empty: no torque limits); ``limits`` the joint limits' ``(q index, qd index,
+    q_min, q_max, v_max, a_max)`` (empty arrays: none), over a tick of ``dt`` [s]."""
+    try:
+        ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
+                                             *limits)
+    except TypeError:  # not all float64 (a task's rows of integers, say): as numpy would take them
+        M, h, u1, A, b = (np.asarray(a, dtype=np.float64) for a in (M, h, u1, A, b))
+        ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
+                                             *limits)
+    return (u, qdd, residuals) if ok else None
