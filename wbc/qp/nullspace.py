@@ -66,12 +66,10 @@ class Reduction(NamedTuple):
 
 
 class EqualitySolution(NamedTuple):
-    """``x``; each level's rank within the null space it was solved in (fewer than its rows: it was met in the
-    least-squares sense or had dependent rows). A level's residual is ``||D_i z - r_i||`` of its block in ``z``
-    (the caller's: the active-set steps' solves need none)."""
+    """``x`` and what the active-set steps read of the solve. A level's residual is ``||D_i z - r_i||`` of its
+    block in ``z`` (the caller's: the active-set steps' solves need none)."""
 
     x: Array
-    ranks: tuple[int, ...]
     z: Array = np.zeros(0)
     """the answer in the reduction's coordinates (``x = x0 + B z``)"""
     nulls: tuple[Array, ...] = ()
@@ -245,24 +243,23 @@ def solve_equalities(
         z, N, held_rank = _meet(H / norms[:, None], h / norms, 1.0)  # unit rows: their rank is their geometry
     if blocks is None:
         blocks = [reduction.rows(E, e) for E, e in levels]
-    ranks = [0] * len(blocks)
     nulls_of: list[Array] = []
     if semantics == "gauss":
         for i in reversed(range(len(blocks))):
             D, r = blocks[i]
             fresh = N is None and i == len(blocks) - 1  # z is still zero
-            w, ranks[i], _ = min_norm(D if N is None else D @ N, r if fresh else r - D @ z, row_scale(D), null=False)
+            w, _, _ = min_norm(D if N is None else D @ N, r if fresh else r - D @ z, row_scale(D), null=False)
             z = w if fresh else z + (w if N is None else N @ w)
     else:
         last = len(blocks) - 1
         for i, (D, r) in enumerate(blocks):
             nulls_of.append(identity(d) if N is None else N)  # (read only)
             if N is None or N.shape[1]:
-                w, ranks[i], space = min_norm(D if N is None else D @ N, r if N is None else r - D @ z, row_scale(D),
-                                              null=i < last)
+                w, _, space = min_norm(D if N is None else D @ N, r if N is None else r - D @ z, row_scale(D),
+                                       null=i < last)
                 z = w if N is None else z + N @ w
                 if space is not None:  # (C order, as the product with the identity was: the same later sums)
                     N = np.ascontiguousarray(space) if N is None else N @ space
     x = reduction.x0 + reduction.B @ z
-    return EqualitySolution(x, tuple(ranks), z, tuple(nulls_of) if semantics != "gauss" and held is None
+    return EqualitySolution(x, z, tuple(nulls_of) if semantics != "gauss" and held is None
                             else (), held_rank)
