@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import wbc
+from wbc.qp import direct
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
 
 pytest.importorskip("numba")
@@ -154,3 +155,27 @@ def test_rows_of_integers_and_read_only_arrays_are_taken_as_numpy_takes_them() -
     for got, want in zip(answers[0], answers[1], strict=True):
         np.testing.assert_array_equal(got, want)
     np.testing.assert_allclose(A @ answers[0][1], b, atol=1e-12)
+
+
+def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_runs(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """numba installed but broken (here: its import fails): one warning, and a controller that solves on the numpy
+    path."""
+    real_import = direct.importlib.import_module
+
+    def broken(name: str) -> object:
+        if name == "wbc.qp.compiled":
+            raise ImportError("Numba needs NumPy 2.3 or less")
+        return real_import(name)
+
+    compiled_tick.cache_clear()
+    monkeypatch.setattr(direct.importlib, "import_module", broken)
+    try:
+        with pytest.warns(RuntimeWarning, match="compiled tick could not be made.*Numba needs NumPy"):
+            ctrl = wbc.load_stack("panda_eight_M-1")
+        assert ctrl._direct_kernel is None
+        assert ctrl.solve(ctrl.robot.q_rest, np.zeros(ctrl.robot.nv), 0.0).status is wbc.TickStatus.SOLVED
+    finally:
+        monkeypatch.undo()
+        compiled_tick.cache_clear()
+    assert compiled_tick() is not None
