@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import selectors
 import signal
@@ -30,13 +31,15 @@ def short_dir() -> Path:
 
 
 class ServeProcess:
-    """``wbc serve STACK ARGS`` in a process of its own; :attr:`endpoint` once it listens."""
+    """``wbc serve STACK ARGS`` in a process of its own (``env``: variables added to its environment);
+    :attr:`endpoint` once it listens."""
 
-    def __init__(self, stack: str, *args: str, bind: str | None = None) -> None:
+    def __init__(self, stack: str, *args: str, bind: str | None = None, env: dict[str, str] | None = None) -> None:
         self.dir = short_dir()
         bind = bind or f"ipc://{self.dir}/wbc.ipc"
         self.proc = subprocess.Popen([sys.executable, "-m", "wbc.cli", "serve", stack, "--bind", bind, *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, **(env or {})})
         line = self._readline(120.0)
         match = re.search(r" on (\S+?)(?: \(CURVE\))?; telemetry (\S+);", line)
         if match is None:
@@ -67,8 +70,9 @@ class ServeProcess:
 
 
 @contextlib.contextmanager
-def serve(stack: str, *args: str, bind: str | None = None) -> Iterator[ServeProcess]:
-    server = ServeProcess(stack, *args, bind=bind)
+def serve(stack: str, *args: str, bind: str | None = None, env: dict[str, str] | None = None
+          ) -> Iterator[ServeProcess]:
+    server = ServeProcess(stack, *args, bind=bind, env=env)
     try:
         yield server
     finally:

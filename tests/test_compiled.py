@@ -4,16 +4,23 @@ and the same closed loop. WBC_NUMBA=0 turns it off."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import SHIPPED, build_stack, random_chain, shipped_robot
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from service_util import serve
 
 import wbc
 from wbc.qp import direct
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
+from wbc.service.log import read_log
 
 pytest.importorskip("numba")
 
@@ -179,3 +186,29 @@ def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_run
         monkeypatch.undo()
         compiled_tick.cache_clear()
     assert compiled_tick() is not None
+
+
+def test_a_session_logged_on_the_numpy_path_replays_bit_for_bit_there_and_says_so_elsewhere(
+        tmp_path: Path) -> None:
+    """The log's header names the direct tick's path; ``wbc replay`` on the same path is bit for bit, and on the
+    other (numba here, the session on numpy) says that the answers differ in the last bits."""
+    log = tmp_path / "numpy.wbclog"
+    robot = shipped_robot("panda")
+    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
+    with serve("panda_eight_M-1", "--log", str(log), "--watchdog-ms", "10000", env={"WBC_NUMBA": "0"}) as server, \
+            wbc.Client(server.endpoint, timeout=10) as client:
+        client.hello()
+        for k in range(200):
+            command = client.step(q, qd, k * 1e-3)
+            assert command.ok
+            qd = qd + 1e-3 * pin.aba(robot.model, robot.data, q, qd, command.u)
+            q = pin.integrate(robot.model, q, 1e-3 * qd)
+    header, _ = read_log(log)
+    assert header["direct_tick"] == "numpy"
+    same = subprocess.run([sys.executable, "-m", "wbc.cli", "replay", str(log)], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "WBC_NUMBA": "0"})
+    assert same.returncode == 0 and "every command equal bit for bit" in same.stdout, same.stdout + same.stderr
+    assert "direct tick" not in same.stdout
+    other = subprocess.run([sys.executable, "-m", "wbc.cli", "replay", str(log)], capture_output=True, text=True,
+                           timeout=300)
+    assert "the session's fixed-base direct tick ran on numpy, this replay's on numba" in other.stdout, other.stdout

@@ -119,6 +119,16 @@ def compiled_tick() -> Callable[..., tuple[Array, Array, Array] | None] | None:
     return tick
 
 
+def tick_path() -> str:
+    """Which direct tick a fixed base runs in this process: ``"numba <version>"`` (:func:`compiled_tick`) or
+    ``"numpy"``. The two agree to round-off, not bit for bit (a session log records it, :mod:`wbc.service.log`)."""
+    if compiled_tick() is None:
+        return "numpy"
+    from importlib.metadata import version
+
+    return f"numba {version('numba')}"
+
+
 def _cascade(DT: Array, r: Array, sizes: list[int], semantics: str) -> Array | None:
     """``z`` of several levels (``sizes`` rows each, highest first, stacked in ``D^T`` and ``r``): gauss from the
     lowest level up, each correcting ``z`` by its minimum-norm step; lexicographic from the highest down, each

@@ -2,7 +2,9 @@
 
 The log is a stream of msgpack maps. The first, ``{"log": "wbc-service", ...}``, holds the format,
 the protocol version and the YAML text of the stack the server started with (and the folder its
-relative paths resolve against). Then one record per message the server acted on, in the order it
+relative paths resolve against), proxsuite's build and the path of the fixed base's direct tick (``"numba
+<version>"`` or ``"numpy"``, :func:`wbc.qp.direct.tick_path`): a replay on another says its answers differ in
+the last bits. Then one record per message the server acted on, in the order it
 acted, each with ``"k"`` its kind:
 
 - ``step``: ``seq``, ``t``, ``q``, ``qd`` (raw float64 bytes), ``wrenches`` (the frame names of the measured
@@ -35,6 +37,7 @@ import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, ProtocolError, WbcError
 from wbc.qp.backends import proxsuite_build
+from wbc.qp.direct import tick_path
 from wbc.service.operations import Session
 from wbc.service.protocol import MUTATIONS, PROTOCOL_VERSION, WIRE_DTYPE
 
@@ -56,7 +59,7 @@ class LogWriter:
         from wbc import __version__
 
         self.write({"log": LOG_MAGIC, "format": LOG_FORMAT, "protocol": PROTOCOL_VERSION, "wbc": __version__,
-                    "proxsuite": proxsuite_build(),
+                    "proxsuite": proxsuite_build(), "direct_tick": tick_path(),
                     "stack": {"yaml": session.text, "source": session.source,
                               "base": None if session.base is None else str(session.base)},
                     "options": options})
@@ -186,9 +189,16 @@ def replay(path: str | Path) -> ReplayReport:
             _replay_step(session, record, report)
         elif kind == "op":
             _replay_op(session, record, report)
+    notes = []
     if logged_build and proxsuite_build() and logged_build != proxsuite_build():
-        report.note = (f"the session ran with {logged_build}, this replay with {proxsuite_build()}: their answers "
-                       "differ in the last bits (wbc.qp.backends.use_portable_proxsuite)")
+        notes.append(f"the session ran with {logged_build}, this replay with {proxsuite_build()}: their answers "
+                     "differ in the last bits (wbc.qp.backends.use_portable_proxsuite)")
+    logged_path = header.get("direct_tick")
+    if logged_path is not None and logged_path != tick_path():
+        notes.append(f"the session's fixed-base direct tick ran on {logged_path}, this replay's on {tick_path()}: "
+                     "their answers differ in the last bits (WBC_NUMBA=0 replays on numpy; numba compiles it, "
+                     "wbc.qp.compiled)")
+    report.note = "\n".join(notes)
     return report
 
 
