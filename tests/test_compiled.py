@@ -7,12 +7,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import SHIPPED, build_stack, random_chain, shipped_robot
+from conftest import SHIPPED, build_stack, end_effector, random_chain, shipped_robot
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from service_util import serve
@@ -21,6 +22,7 @@ import wbc
 from wbc.qp import direct
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
 from wbc.service.log import read_log
+from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 
 pytest.importorskip("numba")
 
@@ -64,31 +66,92 @@ def test_wbc_numba_0_turns_it_off(monkeypatch: pytest.MonkeyPatch) -> None:
     assert compiled_tick() is not None
 
 
-@given(seed=st.integers(0, 10**6), robot_name=st.sampled_from([*SHIPPED, "chain"]), metric=st.sampled_from(METRICS),
-       cascade=st.sampled_from(["gauss", "lexicographic"]), levels=st.sampled_from([1, 2, 3]),
-       speed=st.sampled_from([0.1, 1.0, 5.0]), limits=st.booleans())
-@settings(max_examples=200, deadline=None)
-def test_the_compiled_tick_is_the_numpy_path(seed: int, robot_name: str, metric: str, cascade: str, levels: int,
-                                             speed: float, limits: bool) -> None:
-    """A random state and stack, with or without torque and joint limits: the compiled tick answers exactly where
-    the numpy path does (a callable metric never; with the limits, fast states leave the joint limits' bounds and
-    random targets the torque limits), with the same ``u``, ``qdd`` and residuals to 1e-10 of their size."""
-    rng = np.random.default_rng(seed)
-    robot = random_chain(seed) if robot_name == "chain" else shipped_robot(robot_name)
-    args = {"metric": metric_of(metric, robot, rng), "cascade": cascade, "torque_limits": limits,
-            "joint_limits": limits}
-    compiled = build_stack(robot, levels, np.random.default_rng(seed), **args)
-    plain = numpy_twin(build_stack(robot, levels, np.random.default_rng(seed), **args))
-    q, qd = robot.random_state(rng, speed)
+def near_stack(robot: wbc.Robot, levels: int, q: np.ndarray, rng: np.random.Generator,
+               **controller_args: object) -> wbc.Controller:
+    """Targets a few mm and mrad from the state's own (moderate gains): ticks the limits leave alone. Level 0 the
+    hand position; with 2 levels, a posture of one joint below it; with 3, the hand's orientation between (3, 4
+    or 7 rows: strict levels that fit a 7-DOF arm)."""
+    ctrl = wbc.Controller(robot, **controller_args)  # type: ignore[arg-type]
+    frame = end_effector(robot)
+    robot.terms(q, np.zeros(robot.nv))
+    placement = robot.data.oMf[robot.frame_id(frame)]
+    hand = FramePosition(frame, kp=rng.uniform(20, 100), kd=rng.uniform(5, 20))
+    hand.set_target(placement.translation + rng.normal(scale=0.005, size=3))
+    ctrl.add_task(hand, level=0)
+    if levels == 3:
+        turn = FrameOrientation(frame, kp=rng.uniform(20, 100), kd=rng.uniform(5, 20))
+        turn.set_target(pin.exp3(rng.normal(scale=0.005, size=3)) @ placement.rotation)
+        ctrl.add_task(turn, level=1)
+    if levels >= 2:
+        joint = robot.model.names[int(rng.integers(1, robot.model.njoints))]
+        index = robot.model.joints[robot.model.getJointId(joint)].idx_q
+        ctrl.add_task(Posture([q[index] + 0.002], kp=10, kd=6, joints=[joint]), level=levels - 1)
+    ctrl.set_joint_space(RestPosture(robot.q_rest, kp=10.0, kd=6.0), compensate=True)
+    return ctrl
+
+
+def both_paths(make: Callable[[], wbc.Controller], q: np.ndarray, qd: np.ndarray) -> bool:
+    """The compiled and the numpy direct tick of two controllers ``make`` builds, on one state: both decline, or
+    both answer the same ``u``, ``qdd`` and residuals to 1e-10 of their size. Whether they answered."""
+    compiled, plain = make(), numpy_twin(make())
     fast, slow = compiled._direct(compiled.build(q, qd, 0.1)), plain._direct(problem := plain.build(q, qd, 0.1))
     assert (fast is None) == (slow is None), (fast, slow)
     if fast is None or slow is None:
-        return
+        return False
     assert gap(fast.u, slow.u) <= 1e-10
     assert gap(fast.qdd, slow.qdd) <= 1e-10
     residuals = [float(np.linalg.norm(A @ slow.qdd - b)) for A, b in problem.task_levels]
     assert fast.residuals is not None
     assert gap(fast.residuals, np.array(residuals)) <= 1e-10
+    return True
+
+
+@given(seed=st.integers(0, 10**6), robot_name=st.sampled_from([*SHIPPED, "chain"]), metric=st.sampled_from(METRICS),
+       cascade=st.sampled_from(["gauss", "lexicographic"]), levels=st.sampled_from([1, 2, 3]),
+       speed=st.sampled_from([0.1, 1.0, 5.0]), limits=st.booleans())
+@settings(max_examples=200, deadline=None)
+def test_the_compiled_tick_is_the_numpy_path_far_from_the_targets(
+        seed: int, robot_name: str, metric: str, cascade: str, levels: int, speed: float, limits: bool) -> None:
+    """A random state and stack (tests/conftest.py's: targets far away, a posture of every joint), with or without
+    torque and joint limits: the compiled tick answers exactly where the numpy path does (a callable metric never;
+    with the limits, fast states leave the joint limits' bounds and far targets the torque limits; a lexicographic
+    stack of more rows than joints never), with the same answer."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed) if robot_name == "chain" else shipped_robot(robot_name)
+    args = {"metric": metric_of(metric, robot, rng), "cascade": cascade, "torque_limits": limits,
+            "joint_limits": limits}
+    q, qd = robot.random_state(rng, speed)
+    both_paths(lambda: build_stack(robot, levels, np.random.default_rng(seed), **args), q, qd)
+
+
+def near_case(seed: int, robot_name: str, metric: str, cascade: str, levels: int) -> bool:
+    """:func:`both_paths` on a slow random state near its targets, torque and joint limits on (:func:`near_stack`)."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed) if robot_name == "chain" else shipped_robot(robot_name)
+    args = {"metric": metric_of(metric, robot, rng), "cascade": cascade, "torque_limits": True, "joint_limits": True}
+    q, qd = robot.random_state(rng, 0.1)
+    within = np.clip(q, robot.lower_position_limit + 0.2, robot.upper_position_limit - 0.2)  # off the range's ends
+    q = np.where(np.isfinite(within), within, q)
+    return both_paths(lambda: near_stack(robot, levels, q, np.random.default_rng(seed), **args), q, qd)
+
+
+@given(seed=st.integers(0, 10**6), robot_name=st.sampled_from([*SHIPPED, "chain"]), metric=st.sampled_from(METRICS),
+       cascade=st.sampled_from(["gauss", "lexicographic"]), levels=st.sampled_from([1, 2, 3]))
+@settings(max_examples=200, deadline=None)
+def test_the_compiled_tick_is_the_numpy_path_near_the_targets(
+        seed: int, robot_name: str, metric: str, cascade: str, levels: int) -> None:
+    """Near the targets, limits on: the compiled tick declines where the numpy path does, and else gives its answer."""
+    near_case(seed, robot_name, metric, cascade, levels)
+
+
+def test_near_the_targets_most_ticks_are_answered_and_the_same() -> None:
+    """The same on 180 fixed cases (every robot, metric but the callable, cascade and level count, two seeds each):
+    most are answered, so that the answers are compared, not only the declines."""
+    answered = [near_case(seed, robot_name, metric, cascade, levels)
+                for seed in (1, 2) for robot_name in (*SHIPPED, "chain") for metric in METRICS[:-1]
+                for cascade in ("gauss", "lexicographic") for levels in (1, 2, 3)]
+    assert len(answered) == 2 * 3 * 5 * 2 * 3
+    assert np.mean(answered) >= 0.6, np.mean(answered)
 
 
 @given(seed=st.integers(0, 10**6), log_eps=st.floats(-12.0, -2.0))
@@ -96,7 +159,8 @@ def test_the_compiled_tick_is_the_numpy_path(seed: int, robot_name: str, metric:
 def test_a_level_nearly_dependent_on_the_levels_above_is_declined_as_by_the_numpy_path(
         seed: int, log_eps: float) -> None:
     """Lexicographic, level 1 = level 0's first two rows tilted by ``eps`` (tests/test_tick.py's case): declined
-    at ``eps <= 1e-9``; where it answers, the numpy direct solve's answer, up to the conditioning the tilt gives."""
+    at ``eps <= 1e-9``, and as the numpy direct solve declines wherever level 1's pivot ratio is not within 10 % of
+    the threshold :data:`DIRECT_RCOND`; where both answer, the same answer, up to the conditioning the tilt gives."""
     rng = np.random.default_rng(seed)
     robot = random_chain(seed)
     terms = robot.terms(*robot.random_state(rng))
@@ -114,6 +178,14 @@ def test_a_level_nearly_dependent_on_the_levels_above_is_declined_as_by_the_nump
         assert answer is None, eps
     reference = solve_direct(terms.M, terms.h, u1, levels, wbc.metrics.Metric("M^-1", robot).factor(terms), "M^-1",
                              "lexicographic")
+    if A.shape[0] > robot.nv:  # five rows on a chain of three or four joints: no direct solve
+        assert answer is None and reference is None
+        return
+    L = np.linalg.cholesky(terms.M)
+    R = np.linalg.qr(np.linalg.solve(L, A.T), mode="r")  # D^T = L^-1 A^T, in priority order
+    ratio = np.abs(np.diag(R))[3:].min() / np.sqrt(np.max(np.sum(np.linalg.solve(L, A[3:].T) ** 2, axis=0)))
+    if abs(ratio / DIRECT_RCOND - 1.0) > 0.1:
+        assert (answer is None) == (reference is None), (eps, ratio)
     if answer is not None and reference is not None:
         assert gap(answer[0], reference.u) <= max(1e-8, 1e-14 / eps**2), eps
 
@@ -212,3 +284,78 @@ def test_a_session_logged_on_the_numpy_path_replays_bit_for_bit_there_and_says_s
     other = subprocess.run([sys.executable, "-m", "wbc.cli", "replay", str(log)], capture_output=True, text=True,
                            timeout=300)
     assert "the session's fixed-base direct tick ran on numpy, this replay's on numba" in other.stdout, other.stdout
+
+
+def test_a_tick_that_overflows_is_declined_by_both_paths_and_falls_back() -> None:
+    """A hand gain of 1e305: the direct answer is not finite; both paths decline it, and the tick is the general
+    path's (which says it overflowed: the fallback), the same on both."""
+    results = []
+    for plain in (False, True):
+        ctrl = wbc.Controller(shipped_robot("panda"))
+        hand = FramePosition("panda_hand", kp=1e305, kd=1.0)
+        hand.set_target([0.5, 0.2, 0.3])
+        ctrl.add_task(hand)
+        if plain:
+            numpy_twin(ctrl)
+        q, qd = ctrl.robot.q_rest, np.zeros(ctrl.robot.nv)
+        assert ctrl._direct(ctrl.build(q, qd, 0.0)) is None
+        results.append(ctrl.solve(q, qd, 0.0))
+    assert results[0].status is results[1].status is wbc.TickStatus.FALLBACK
+    np.testing.assert_array_equal(results[0].u, results[1].u)
+
+
+def test_a_callable_metric_named_like_an_inertia_metric_is_a_callable() -> None:
+    """A function named ``M^-1`` is the user's metric, evaluated every tick (the general path), not ``M^-1``."""
+    robot = shipped_robot("panda")
+
+    def metric(terms: wbc.robot.Terms) -> np.ndarray:
+        return 4.0 * np.eye(robot.nu)
+
+    metric.__name__ = "M^-1"
+    answers = []
+    for plain in (False, True):
+        ctrl = wbc.Controller(robot, metric=metric)
+        hand = FramePosition("panda_hand", kp=100.0, kd=20.0)
+        hand.set_target([0.4, 0.1, 0.5])
+        ctrl.add_task(hand)
+        if plain:
+            numpy_twin(ctrl)
+        assert ctrl._direct(ctrl.build(robot.q_rest, np.zeros(robot.nv), 0.0)) is None
+        answers.append(ctrl.solve(robot.q_rest, np.zeros(robot.nv), 0.0).u)
+    assert gap(answers[0], answers[1]) <= 1e-10
+
+
+def test_a_problem_is_solved_with_the_metric_it_was_built_with() -> None:
+    """``ctrl.metric`` changed between ``build`` and ``solve_problem``: the problem's metric, on both paths and on
+    the general path (the cascade on its hierarchy)."""
+    robot = shipped_robot("panda")
+    answers = []
+    for plain in (False, True):
+        ctrl = wbc.Controller(robot, metric="M^-1")
+        hand = FramePosition("panda_hand", kp=100.0, kd=20.0)
+        hand.set_target([0.4, 0.1, 0.5])
+        ctrl.add_task(hand)
+        if plain:
+            numpy_twin(ctrl)
+        problem = ctrl.build(robot.q_rest, np.full(robot.nv, 0.1), 0.0)
+        ctrl.metric = wbc.metrics.Metric("I", robot)
+        answers.append(ctrl.solve_problem(problem).u)
+    general = wbc.cascade.solve_cascade(problem.hierarchy, "gauss", None).x
+    assert gap(answers[0], general) <= 1e-10 and gap(answers[1], general) <= 1e-10
+
+
+def test_the_kernels_cache_is_kept_per_digest_of_the_sources_it_compiles_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    """numba would not see an edit to ``joint_limits.admitted`` or a tolerance: the cache folder is named by a
+    digest of those sources too, so that an edit compiles anew."""
+    from wbc.qp import compiled
+
+    assert Path(compiled._CACHE).name.startswith("numba-")
+    read = Path.read_bytes
+
+    def edited(path: Path) -> bytes:
+        return read(path) + (b"# an edit" if path.name == "joint_limits.py" else b"")
+
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    assert compiled._cache_folder() != compiled._CACHE
+    monkeypatch.undo()
+    assert compiled._cache_folder() == compiled._CACHE

@@ -684,7 +684,7 @@ class Controller:
         h = terms.h if problem.F is None else -problem.F  # (-(-h) is h, bit for bit)
         if self._direct_kernel is not None:
             return self._compiled_direct(problem, h, self._direct_kernel)
-        direct = solve_direct(terms.M, h, problem.u1, problem.task_levels, problem.factor, self.metric.name,
+        direct = solve_direct(terms.M, h, problem.u1, problem.task_levels, problem.factor, problem.metric_of.name,
                               self.cascade)
         if direct is None:
             return None
@@ -703,14 +703,12 @@ class Controller:
     def _compiled_direct(self, problem: TickProblem, h: Array,
                          kernel: Callable[..., tuple[Array, Array, Array] | None]) -> DirectSolution | None:
         """:meth:`_direct` in one call of :func:`wbc.qp.compiled.direct_tick` (numba), with the levels' residuals;
-        None for a metric given as a function, as there."""
-        metric = self.metric
-        code = _METRIC_CODES.get(metric.name)
+        None for a metric given as a function, as there. The metric is the problem's (the one it was built with)."""
+        metric = problem.metric_of
+        if metric.is_function:  # the general path factors it
+            return None
         S = metric.constant_factor
-        if code is None:
-            if S is None:  # a callable: the general path factors it
-                return None
-            code = CONSTANT
+        code = _METRIC_CODES[metric.name] if S is None else CONSTANT
         terms, levels = problem.terms, problem.task_levels
         if len(levels) == 1:
             A, b = levels[0]

@@ -155,7 +155,8 @@ def admitted(x: Floats, v: Floats, acc: Floats, lo: Floats, hi: Floats, v_max: F
                 return False
             if speed * speed <= room + tol or speed < vertex:
                 continue
-            delta = (2.0 * present + a * dt) ** 2 - 4.0 * (present * present - 2.0 * a * (margin - dt * present))
+            slope = 2.0 * present + a * dt  # (squared by a product: Python's ** 2 is libm's pow, numba's a product)
+            delta = slope * slope - 4.0 * (present * present - 2.0 * a * (margin - dt * present))
             if not (speed <= 0.0 and delta < 0.0):  # (over dt^2: no root, and not moving toward the limit)
                 return False
     return True

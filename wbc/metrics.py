@@ -121,6 +121,11 @@ class Metric:
         return L if info == 0 else None
 
     @property
+    def is_function(self) -> bool:
+        """Whether ``N`` is a callable's, evaluated (and checked) at every tick."""
+        return self._function is not None
+
+    @property
     def constant_factor(self) -> Array | None:
         """The factor ``S`` (``S S^T = N^-1``) of a constant metric (``I``, ``torque``, a matrix), made once; None
         for the inertia metrics and a callable."""

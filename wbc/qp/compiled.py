@@ -25,7 +25,13 @@ order), and it declines where that path declines, but within round-off of a thre
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import tempfile
+from functools import partial
+from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -38,7 +44,47 @@ from wbc.tolerances import FEASIBILITY
 
 Array = npt.NDArray[np.float64]
 
-_jit = numba.njit(cache=True, nogil=True)
+
+
+def _cache_folder() -> str:
+    """Where numba caches the kernel: a folder per digest of every source it takes code or constants from.
+
+    numba's cache knows the stamp of this file only; the kernel also compiles in :func:`wbc.joint_limits.admitted`,
+    :data:`~wbc.tolerances.FEASIBILITY` and :mod:`wbc.qp.direct`'s metric codes, whose edits it would not see. The
+    folder is under this package's ``__pycache__`` where it is writable, else under ``$XDG_CACHE_HOME/wbc``
+    (``~/.cache/wbc``); "" (numba's own places) where neither is."""
+    here = Path(__file__).resolve().parent
+    sources = (Path(__file__).resolve(), here.parent / "joint_limits.py", here.parent / "tolerances.py",
+               here / "direct.py")
+    digest = hashlib.sha256(b"".join(path.read_bytes() for path in sources)).hexdigest()[:16]
+    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wbc"
+    for root in (here / "__pycache__", user):
+        folder = root / f"numba-{digest}"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=folder):
+                return str(folder)
+        except OSError:
+            continue
+    return ""
+
+
+_CACHE = _cache_folder()
+
+
+def _jit(function: Any, signature: Any = None) -> Any:
+    """``numba.njit(cache=True)`` (with ``signature``: compiled now, else at the first call that needs it), its
+    cache in :data:`_CACHE` (numba reads ``config.CACHE_DIR`` when the function is wrapped; it is set back)."""
+    config: Any = numba.config
+    previous = config.CACHE_DIR
+    config.CACHE_DIR = _CACHE
+    try:
+        if signature is None:
+            return numba.njit(cache=True, nogil=True)(function)
+        return numba.njit(signature, cache=True, nogil=True)(function)
+    finally:
+        config.CACHE_DIR = previous
+
 
 _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F2 = types.Array(types.float64, 2, "A", readonly=True)
@@ -190,7 +236,7 @@ def _product(A: Array, x: Array, transposed: bool) -> Array:
 _admitted = _jit(admitted)  # the joint limits' test, the numpy path's own function
 
 
-@numba.njit(_SIGNATURE, cache=True, nogil=True)
+@partial(_jit, signature=_SIGNATURE)
 def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
                  S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
                  iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array, q_max: Array, v_max: Array,
@@ -278,8 +324,9 @@ def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDA
     try:
         ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
                                              *limits)
-    except TypeError:  # not all float64 (a task's rows of integers, say): as numpy would take them
-        M, h, u1, A, b = (np.asarray(a, dtype=np.float64) for a in (M, h, u1, A, b))
+    except TypeError:  # not all float64 arrays (a task's rows of integers, a one-row task's b a number): as numpy
+        M, h, u1, A = (np.asarray(a, dtype=np.float64) for a in (M, h, u1, A))  # would take them
+        b = np.atleast_1d(np.asarray(b, dtype=np.float64))
         ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
                                              *limits)
     return (u, qdd, residuals) if ok else None
