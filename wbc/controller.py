@@ -788,6 +788,7 @@ class Controller:
 
 _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
 _NONE: Array = np.zeros(0)
+_NONE.flags.writeable = False
 _NO_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), _NONE, _NONE, _NONE, _NONE)
 """no torque limits, no joint limits (the compiled tick's empty arrays)"""
 

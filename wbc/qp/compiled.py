@@ -330,3 +330,14 @@ def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDA
         ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
                                              *limits)
     return (u, qdd, residuals) if ok else None
+
+
+def _warm_up() -> None:
+    """One call on a one-joint problem, when the module is imported: numba's first call sets up what the later ones
+    reuse (0.3 ms), so that a controller's first tick does not pay it."""
+    one, zero, none, index = np.ones((1, 1)), np.zeros(1), np.zeros(0), np.zeros(0, dtype=np.int64)
+    direct_tick(one, zero, zero, one, zero, np.array([0, 1]), M_INVERSE, one, False, 1e-7, none, zero, zero, 1e-3,
+                (index, index, none, none, none, none))
+
+
+_warm_up()
