@@ -269,7 +269,7 @@ def test_a_session_logged_on_the_numpy_path_replays_bit_for_bit_there_and_says_s
     q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
     with serve("panda_eight_M-1", "--log", str(log), "--watchdog-ms", "10000", env={"WBC_NUMBA": "0"}) as server, \
             wbc.Client(server.endpoint, timeout=10) as client:
-        client.hello()
+        assert client.hello()["server"]["direct_tick"] == "numpy"  # the welcome says which path serves
         for k in range(200):
             command = client.step(q, qd, k * 1e-3)
             assert command.ok

@@ -56,6 +56,7 @@ import zmq
 
 from wbc.errors import ConfigurationError, ProtocolError
 from wbc.qp.backends import proxsuite_build
+from wbc.qp.direct import tick_path
 from wbc.service.log import LogWriter
 from wbc.service.operations import Session
 from wbc.service.protocol import (
@@ -506,7 +507,7 @@ class Server:
                              "budget_us": self.budget * 1e6, "telemetry": self.telemetry_endpoint,
                              "telemetry_hz": 1.0 / self.telemetry_period, "last_seq": self.last_seq,
                              "stack_epoch": self.session.epoch, "log": self.log_path is not None,
-                             "proxsuite": proxsuite_build()},
+                             "proxsuite": proxsuite_build(), "direct_tick": tick_path()},
                   "ops": ["step", *OPERATIONS], "statuses": list(STATUSES), "errors": list(ERROR_CODES)}
         from wbc import __version__
 
