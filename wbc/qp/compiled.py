@@ -39,11 +39,10 @@ import numpy.typing as npt
 from numba import types
 
 from wbc.joint_limits import admitted
-from wbc.qp.direct import CONSTANT, M_INVERSE, M_INVERSE_SQUARED
+from wbc.qp.direct import CONSTANT, DIRECT_RCOND, M_INVERSE, M_INVERSE_SQUARED
 from wbc.tolerances import FEASIBILITY
 
 Array = npt.NDArray[np.float64]
-
 
 
 def _cache_folder() -> str:
@@ -336,8 +335,8 @@ def _warm_up() -> None:
     """One call on a one-joint problem, when the module is imported: numba's first call sets up what the later ones
     reuse (0.3 ms), so that a controller's first tick does not pay it."""
     one, zero, none, index = np.ones((1, 1)), np.zeros(1), np.zeros(0), np.zeros(0, dtype=np.int64)
-    direct_tick(one, zero, zero, one, zero, np.array([0, 1]), M_INVERSE, one, False, 1e-7, none, zero, zero, 1e-3,
-                (index, index, none, none, none, none))
+    direct_tick(one, zero, zero, one, zero, np.array([0, 1]), M_INVERSE, one, False, DIRECT_RCOND, none, zero, zero,
+                1e-3, (index, index, none, none, none, none))
 
 
 _warm_up()

@@ -196,8 +196,8 @@ def replay(path: str | Path) -> ReplayReport:
     logged_path = header.get("direct_tick")
     if logged_path is not None and logged_path != tick_path():
         notes.append(f"the session's fixed-base direct tick ran on {logged_path}, this replay's on {tick_path()}: "
-                     "their answers differ in the last bits (WBC_NUMBA=0 replays on numpy; numba compiles it, "
-                     "wbc.qp.compiled)")
+                     "a fixed base's commands may differ in the last bits (WBC_NUMBA=0 replays on numpy; numba "
+                     "compiles it, wbc.qp.compiled)")
     report.note = "\n".join(notes)
     return report
 
