@@ -650,12 +650,12 @@ class Controller:
             residuals = result.residuals  # E x - e of each level is A qdd - b
         forces: dict[str, Array] = {}
         robot = self.robot
-        F = problem.model_force
         if status is TickStatus.DEADLINE:
             self.deadline_misses += 1
         if status in (TickStatus.FALLBACK, TickStatus.DEADLINE):
             u = self.fallback_command(terms)
-            qdd = np.full(robot.nv, np.nan) if layout is not None else terms.Minv @ (robot.joint_torques(u) + F)
+            qdd = (np.full(robot.nv, np.nan) if layout is not None
+                   else terms.Minv @ (robot.joint_torques(u) + problem.model_force))
             residuals = None if layout is None else np.full(len(problem.task_levels), np.nan)
         elif layout is not None:
             u, qdd = layout.tau(x), layout.qdd(x)
@@ -666,7 +666,7 @@ class Controller:
             u = x
             if robot.muscles is not None and self.backend is not None:
                 u = robot.muscles.pull(x)  # met to round-off (FEASIBILITY): no muscle is ever asked to push
-            qdd = terms.Minv @ (robot.joint_torques(u) + F)
+            qdd = terms.Minv @ (robot.joint_torques(u) + problem.model_force)
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r.dot(r)) for r in (A @ qdd - b for A, b in problem.task_levels)])

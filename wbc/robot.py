@@ -144,6 +144,8 @@ class Robot:
         self.q_neutral: Array = pin.neutral(model)
         self.q_rest: Array = self.q_neutral.copy() if q_rest is None else self.check_q(q_rest, "q_rest")
         self._zero_v = np.zeros(self.nv)
+        self._ones_v = np.ones(self.nv)
+        self._placements = self.data.oMf  # (pinocchio's vector of frame placements, read in place)
 
     @classmethod
     def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None,
@@ -267,9 +269,8 @@ class Robot:
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
         M, h = data.M, data.nle
-        with np.errstate(over="ignore", invalid="ignore"):
-            finite = math.isfinite(h.dot(h) + np.add.reduce(M, None))
-        if not finite:
+        ones = self._ones_v  # (BLAS products: a NaN or an infinity, or an overflow, makes the sum one; no warning)
+        if not math.isfinite(h.dot(h) + ones.dot(M.dot(ones))):
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
@@ -345,16 +346,16 @@ class Terms:
     def frame_placement(self, frame: int) -> pin.SE3:
         """World placement of frame ``frame`` (by index): a copy, so that it stays this tick's placement
         after the robot's next :meth:`Robot.terms` (pinocchio's ``data.oMf`` entries are overwritten)."""
-        return pin.SE3(self.robot.data.oMf[frame])
+        return pin.SE3(self.robot._placements[frame])
 
     def frame_position(self, frame: int) -> Array:
         """World position of frame ``frame``'s origin [m], shape ``(3,)``: a copy, as :meth:`frame_placement`."""
-        return np.array(self.robot.data.oMf[frame].translation)
+        return np.array(self.robot._placements[frame].translation)
 
     def frame_rotation(self, frame: int) -> Array:
         """World rotation of frame ``frame`` (its axes in world coordinates), shape ``(3, 3)``: a copy, as
         :meth:`frame_placement`."""
-        return np.array(self.robot.data.oMf[frame].rotation)
+        return np.array(self.robot._placements[frame].rotation)
 
     def frame_jacobian(self, frame: int) -> Array:
         """Frame Jacobian in the LOCAL_WORLD_ALIGNED convention, shape ``(6, nv)``.

@@ -152,7 +152,7 @@ class FramePosition(FrameTask):
         ref = self.target.sample(t)
         J = terms.frame_jacobian(self.frame_index)[:3]
         b = self.attractor(
-            ref.acceleration, ref.velocity, J @ terms.qd, ref.position - self.position(terms),
+            ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - self.position(terms),
             terms.frame_drift(self.frame_index)[:3],
         )
         return TaskRows(J, b)

@@ -205,9 +205,10 @@ class RestPosture(JointCommand):
         robot = terms.robot
         acc = self.kp * pin.difference(robot.model, terms.q, self.q_rest) - self.kd * terms.qd
         k = robot.n_unactuated
-        acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
-        u0: Array = terms.M @ acc
-        return u0[k:]
+        if k:
+            acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
+        u0: Array = terms.M.dot(acc)  # (ndarray.dot: a third of `@`'s call on a vector)
+        return u0[k:] if k else u0
 
 
 @JOINT_SPACES.register
