@@ -286,6 +286,23 @@ def test_a_session_logged_on_the_numpy_path_replays_bit_for_bit_there_and_says_s
     assert "the session's fixed-base direct tick ran on numpy, this replay's on numba" in other.stdout, other.stdout
 
 
+def test_a_floating_base_session_has_no_direct_tick_to_note_in_its_replay(tmp_path: Path) -> None:
+    """A floating base never runs the direct tick: its session logged on the numpy path replays bit for bit with
+    numba, and the replay notes no other path."""
+    log = tmp_path / "floating.wbclog"
+    robot = shipped_robot("talos")
+    q, qd = robot.standing_start(), np.zeros(robot.nv)
+    with serve("talos_stand", "--log", str(log), "--watchdog-ms", "10000", env={"WBC_NUMBA": "0"}) as server, \
+            wbc.Client(server.endpoint, timeout=10) as client:
+        for k in range(30):
+            assert client.step(q, qd, k * 1e-3).ok
+    assert read_log(log)[0]["direct_tick"] == "numpy"  # (the process's path, as for any session)
+    other = subprocess.run([sys.executable, "-m", "wbc.cli", "replay", str(log)], capture_output=True, text=True,
+                           timeout=300)
+    assert other.returncode == 0 and "every command equal bit for bit" in other.stdout, other.stdout + other.stderr
+    assert "direct tick" not in other.stdout
+
+
 def test_a_tick_that_overflows_is_declined_by_both_paths_and_falls_back() -> None:
     """A hand gain of 1e305: the direct answer is not finite; both paths decline it, and the tick is the general
     path's (which says it overflowed: the fallback), the same on both."""

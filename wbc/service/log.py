@@ -3,9 +3,9 @@
 The log is a stream of msgpack maps. The first, ``{"log": "wbc-service", ...}``, holds the format,
 the protocol version and the YAML text of the stack the server started with (and the folder its
 relative paths resolve against), proxsuite's build and the path of the fixed base's direct tick (``"numba
-<version>"`` or ``"numpy"``, :func:`wbc.qp.direct.tick_path`): a replay on another says its answers differ in
-the last bits. Then one record per message the server acted on, in the order it
-acted, each with ``"k"`` its kind:
+<version>"`` or ``"numpy"``, :func:`wbc.qp.direct.tick_path`): a replay of a fixed base's session on another
+says its answers may differ in the last bits (a floating base or a muscle robot has no direct tick). Then one
+record per message the server acted on, in the order it acted, each with ``"k"`` its kind:
 
 - ``step``: ``seq``, ``t``, ``q``, ``qd`` (raw float64 bytes), ``wrenches`` (the frame names of the measured
   wrenches, or None when the step carried none) and ``f_ext`` (their raw float64 bytes, 6 per name: [N], [N m]),
@@ -194,7 +194,9 @@ def replay(path: str | Path) -> ReplayReport:
         notes.append(f"the session ran with {logged_build}, this replay with {proxsuite_build()}: their answers "
                      "differ in the last bits (wbc.qp.backends.use_portable_proxsuite)")
     logged_path = header.get("direct_tick")
-    if logged_path is not None and logged_path != tick_path():
+    robot = session.ctrl.robot  # (a session's robot does not change: load_stack keeps it)
+    direct = not robot.floating_base and robot.muscles is None  # (the controllers that run the direct tick)
+    if direct and logged_path is not None and logged_path != tick_path():
         notes.append(f"the session's fixed-base direct tick ran on {logged_path}, this replay's on {tick_path()}: "
                      "a fixed base's commands may differ in the last bits (WBC_NUMBA=0 replays on numpy; numba "
                      "compiles it, wbc.qp.compiled)")
