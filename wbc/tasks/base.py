@@ -181,7 +181,7 @@ class Task(StackTask):
         new_kd = self.kd if kd is None else check_gain("kd", kd, self.dim)
         self.kp, self.kd = new_kp, new_kd
 
-    def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array) -> Array:
+    def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array | float) -> Array:
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift
 

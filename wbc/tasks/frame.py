@@ -72,7 +72,7 @@ def pose_target_spec(position: Trajectory | None, rotation: ConstantRotation | N
 
 def rotation_error(R_d: Array, R: Array) -> Array:
     """``log3(R_d R^T)``: the world-axes rotation vector taking ``R`` to ``R_d`` [rad]."""
-    return np.asarray(pin.log3(R_d @ R.T))
+    return np.asarray(pin.log3(R_d.dot(R.T)))
 
 
 class FrameTask(Task):
@@ -211,7 +211,7 @@ class FrameOrientation(FrameTask):
         ref = self.target.sample(t)
         J = terms.frame_jacobian(self.frame_index)[3:]
         b = self.attractor(
-            ref.angular_acceleration, ref.angular_velocity, J @ terms.qd,
+            ref.angular_acceleration, ref.angular_velocity, J.dot(terms.qd),
             self.rotation_error(terms, ref), terms.frame_drift(self.frame_index)[3:],
         )
         return TaskRows(J, b)

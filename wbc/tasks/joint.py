@@ -97,17 +97,21 @@ class JointTrajectory(Task):
 
     def error(self, terms: Terms, t: float) -> Array:
         """``q_d(t) - q`` on the tracked joints (manifold difference)."""
-        robot = self._bound(terms)
+        self._bound(terms)
+        return self._error_to(terms, self.trajectory.sample(t).position)
+
+    def _error_to(self, terms: Terms, position: Array) -> Array:
+        """``q_d - q`` on the tracked joints for their target values ``position``."""
         q_full = self._q_full
         q_full[:] = terms.q
-        q_full[self._q_idx] = self.trajectory.sample(t).position
-        return np.asarray(pin.difference(robot.model, terms.q, q_full)[self._v_idx])
+        q_full[self._q_idx] = position
+        return np.asarray(pin.difference(terms.robot.model, terms.q, q_full)[self._v_idx])
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
-        ref = self.trajectory.sample(t)
-        err = self.error(terms, t)
-        b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_idx], err, 0.0 * err)
+        ref = self.trajectory.sample(t)  # (once: the error reads the same sample)
+        b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_idx], self._error_to(terms, ref.position),
+                           0.0)  # (no drift: A is constant)
         return TaskRows(self._A, b)
 
     def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
