@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -123,3 +125,16 @@ def test_every_command_line_number_is_checked_with_what_would_be_valid(parse, te
         parse(text)
     assert str(exc.value) == message
     assert positive("s")("1e-3") == 1e-3 and whole(1, 99)("99") == 99
+
+
+def test_bench_ab_runs_a_commit_beside_this_checkout(tmp_path: Path) -> None:
+    """``benchmarks/bench_ab.py REV`` imports commit REV's package beside this one (its own modules only, or it
+    says so) and runs both closed loops in alternate chunks: both solve every tick, and the ratio is a number."""
+    figures = tmp_path / "ab.json"
+    done = subprocess.run([sys.executable, "benchmarks/bench_ab.py", "HEAD", "--work", "panda", "--ticks", "600",
+                           "--chunk", "200", "--json", str(figures)], capture_output=True, text=True, timeout=600,
+                          cwd=Path(__file__).resolve().parent.parent, env={**os.environ, "WBC_NUMBA": "0"})
+    assert done.returncode == 0, done.stdout + done.stderr
+    (run,) = json.loads(figures.read_text())["runs"]
+    assert run["statuses"] == "solved 600; solved 600"
+    assert 0.0 < run["this"]["median_us"] < math.inf and 0.0 < run["other"]["median_us"] < math.inf
