@@ -211,7 +211,7 @@ class RestPosture(JointCommand):
         k = robot.n_unactuated
         if k:
             acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
-        u0: Array = terms.M.dot(acc)  # (ndarray.dot: a third of `@`'s call on a vector)
+        u0: Array = terms.M.dot(acc)  # (ndarray.dot: half the cost of `@` on a vector)
         return u0[k:] if k else u0
 
 
