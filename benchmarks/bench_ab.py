@@ -96,7 +96,7 @@ def snapshot(rev: str, folder: Path) -> ModuleType:
 
 
 class Loop:
-    """One controller's closed loop of a work, run a chunk at a time; its tick times [µs] kept."""
+    """One controller's closed loop of a work, run a chunk at a time; its tick times [s] kept."""
 
     def __init__(self, package: Any, spec: dict[str, Any]) -> None:
         self.ctrl = package.load_stack(spec)
@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("rev", help="the commit to compare with (any git revision: HEAD~1, a sha, a tag)")
     parser.add_argument("--work", nargs="+", choices=sorted(WORKS), default=["panda", "panda3", "talos"])
-    parser.add_argument("--ticks", type=int, default=8000, help="ticks per controller and run")
+    parser.add_argument("--ticks", type=int, default=8000,
+                        help="ticks per controller and run (rounded down to whole chunks)")
     parser.add_argument("--chunk", type=int, default=250, help="ticks run by one controller before the other's turn")
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--json", help="write every figure to this file")
