@@ -335,8 +335,14 @@ class Controller:
         self._zero_u = np.zeros(robot.nj)
         self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
-        self._direct_kernel = compiled_tick() if not robot.floating_base and robot.muscles is None else None
+        self._direct_kernel = compiled_tick() if self.has_direct_tick else None
         """the compiled direct tick (:mod:`wbc.qp.compiled`, where numba is installed), made now: no tick waits"""
+
+    @property
+    def has_direct_tick(self) -> bool:
+        """Whether a tick where nothing binds is solved directly (:mod:`wbc.qp.direct`): a fixed base without
+        muscles (a floating base's decision is ``(qdd, f)``, a muscle robot's its bounded muscle forces)."""
+        return not self.robot.floating_base and self.robot.muscles is None
 
     @property
     def backend(self) -> Backend | None:
@@ -678,7 +684,7 @@ class Controller:
         bound (to :data:`~wbc.tolerances.FEASIBILITY`): the cascade's answer, in fewer steps. None otherwise, and
         always for a muscle robot (its decision is the muscle forces, bounded by ``0 <= f <= f_max``). The
         model force is the tick's (``-F``, with the external wrenches and presses of eq. 32, in place of ``h``)."""
-        if problem.layout is not None or self.robot.muscles is not None:
+        if not self.has_direct_tick:
             return None
         terms = problem.terms
         h = terms.h if problem.F is None else -problem.F  # (-(-h) is h, bit for bit)

@@ -194,9 +194,8 @@ def replay(path: str | Path) -> ReplayReport:
         notes.append(f"the session ran with {logged_build}, this replay with {proxsuite_build()}: their answers "
                      "differ in the last bits (wbc.qp.backends.use_portable_proxsuite)")
     logged_path = header.get("direct_tick")
-    robot = session.ctrl.robot  # (a session's robot does not change: load_stack keeps it)
-    direct = not robot.floating_base and robot.muscles is None  # (the controllers that run the direct tick)
-    if direct and logged_path is not None and logged_path != tick_path():
+    # (a session's robot does not change, load_stack keeps it: so does whether it has a direct tick)
+    if session.ctrl.has_direct_tick and logged_path is not None and logged_path != tick_path():
         notes.append(f"the session's fixed-base direct tick ran on {logged_path}, this replay's on {tick_path()}: "
                      "a fixed base's commands may differ in the last bits (WBC_NUMBA=0 replays on numpy; numba "
                      "compiles it, wbc.qp.compiled)")
