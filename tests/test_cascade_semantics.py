@@ -150,6 +150,27 @@ def test_the_multipliers_read_off_one_qr_are_min_norms(held: int, extra: int, se
         assert np.abs(mu - reference).max() <= 1e-10 * (1.0 + np.abs(reference).max())
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 50), st.integers(0, 2**31 - 1), st.floats(-8.0, 4.0), st.booleans())
+def test_one_row_is_solved_in_closed_form_as_the_pseudo_inverse_does(d: int, seed: int, log_size: float,
+                                                                    first_zero: bool) -> None:
+    """One row ``a . w = b`` (a held row, most ticks): ``w = a^+ b``, and an orthonormal basis of the ``d - 1``
+    directions orthogonal to ``a``; a row below ``PINV_RCOND`` of the scale counts as none (rank 0)."""
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((1, d)) * 10.0**log_size
+    if first_zero:
+        a[0, 0] = 0.0  # (the reflector's sign at a zero pivot)
+    b = rng.standard_normal(1)
+    w, rank, N = min_norm(a, b, float(np.abs(a).max()))
+    assert rank == 1 and N is not None and N.shape == (d, d - 1)
+    want = np.linalg.pinv(a) @ b
+    assert np.abs(w - want).max() <= 1e-13 * (1.0 + np.abs(want).max())
+    assert np.abs(N.T @ N - np.eye(d - 1)).max() <= 1e-14
+    assert np.abs(a @ N).max() <= 1e-14 * np.abs(a).max()
+    w, rank, N = min_norm(a, b, 1e12 * float(np.abs(a).max()))  # the row is round-off of the scale
+    assert rank == 0 and not w.any() and N is not None and np.array_equal(N, np.eye(d))
+
+
 def test_on_example_2s_degenerate_stretch_the_steps_end_optimal_in_few_solves_and_rarely_restart() -> None:
     """Under gauss, Example 2's left sole unloads to f_min about t = 1.1-1.4 s, where many of its wrench-cone rows
     meet at one vertex. There every step ends proved optimal (a working set met twice once made the steps

@@ -1,6 +1,6 @@
 """The direct tick compiled by numba (wbc.qp.compiled) is the numpy path's: the same answers to round-off, declined
 where the numpy path declines, on random chains and the shipped arms, every metric and cascade, with the limits on;
-and the same closed loop. WBC_NUMBA=0 turns it off."""
+and the same closed loop. Its joint limits' bounds are numpy's bit for bit. WBC_NUMBA=0 turns both off."""
 
 from __future__ import annotations
 
@@ -19,8 +19,10 @@ from hypothesis import strategies as st
 from service_util import serve
 
 import wbc
+from wbc import joint_limits
+from wbc.joint_limits import JointLimits
 from wbc.qp import direct
-from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
+from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_module, compiled_tick, solve_direct
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 
@@ -36,6 +38,13 @@ def metric_of(name: str, robot: wbc.Robot, rng: np.random.Generator) -> object:
     if name == "callable":
         return lambda terms: np.diag(1.0 / np.diag(terms.M))
     return name
+
+
+def forget_the_kernels() -> None:
+    """Drop the looked-up kernels (the direct tick's and the joint limits'), so that the next look-up reads
+    ``WBC_NUMBA`` and imports anew."""
+    compiled_module.cache_clear()
+    joint_limits._compiled_bounds.cache_clear()
 
 
 def numpy_twin(ctrl: wbc.Controller) -> wbc.Controller:
@@ -55,15 +64,55 @@ def test_the_controllers_of_a_fixed_base_have_it_and_a_floating_base_does_not() 
 
 
 def test_wbc_numba_0_turns_it_off(monkeypatch: pytest.MonkeyPatch) -> None:
-    compiled_tick.cache_clear()
+    forget_the_kernels()
     monkeypatch.setenv("WBC_NUMBA", "0")
     try:
         assert compiled_tick() is None
         assert wbc.Controller(shipped_robot("panda"))._direct_kernel is None
     finally:
         monkeypatch.delenv("WBC_NUMBA")
-        compiled_tick.cache_clear()
+        forget_the_kernels()
     assert compiled_tick() is not None
+
+
+def test_wbc_numba_0_leaves_the_joint_limits_bounds_to_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    limits = JointLimits.of(shipped_robot("panda"))
+    assert limits is not None and joint_limits._compiled_bounds() is not None
+    forget_the_kernels()
+    monkeypatch.setenv("WBC_NUMBA", "0")
+    try:
+        assert joint_limits._compiled_bounds() is None
+        q, qd = shipped_robot("panda").q_rest, np.zeros(7)
+        for got, want in zip(limits.bounds(q, qd, 1e-3), limits.numpy_bounds(q, qd, 1e-3), strict=True):
+            assert np.array_equal(got, want)
+    finally:
+        monkeypatch.delenv("WBC_NUMBA")
+        forget_the_kernels()
+    assert joint_limits._compiled_bounds() is not None
+
+
+@given(seed=st.integers(0, 10**6), robot_name=st.sampled_from(["panda", "talos", "g1", "chain"]),
+       dt=st.sampled_from([1e-3, 2e-3, 1e-2]), speed=st.sampled_from([0.0, 0.1, 2.0, 50.0]))
+@settings(max_examples=200, deadline=None)
+def test_the_compiled_joint_limits_bounds_are_numpys_bit_for_bit(seed: int, robot_name: str, dt: float,
+                                                                   speed: float) -> None:
+    """The kernel runs the numpy path's operations in its order: the same floats, zeros' signs included (a floating
+    base's ticks are then the same on either path), on states inside, at and past the ranges, at rest, slow and
+    past the velocity limits (both sides crossed: their midpoint)."""
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed) if robot_name == "chain" else shipped_robot(robot_name)
+    limits = JointLimits.of(robot)
+    assert limits is not None
+    q = robot.standing_start() if robot.floating_base else robot.q_rest.copy()
+    span = limits.q_max - limits.q_min
+    where = rng.uniform(-0.1, 1.1, size=span.size)  # in the range or past it; some at its ends
+    ends = rng.integers(0, 3, size=span.size)
+    where[ends == 1], where[ends == 2] = 0.0, 1.0
+    q[limits.q] = limits.q_min + where * span
+    qd = rng.normal(scale=speed, size=robot.nv)
+    got, want = limits.bounds(q, qd, dt), limits.numpy_bounds(q, qd, dt)
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
 
 
 def near_stack(robot: wbc.Robot, levels: int, q: np.ndarray, rng: np.random.Generator,
@@ -247,7 +296,7 @@ def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_run
             raise ImportError("Numba needs NumPy 2.3 or less")
         return real_import(name)
 
-    compiled_tick.cache_clear()
+    forget_the_kernels()
     monkeypatch.setattr(direct.importlib, "import_module", broken)
     try:
         with pytest.warns(RuntimeWarning, match="compiled tick could not be made.*Numba needs NumPy"):
@@ -256,7 +305,7 @@ def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_run
         assert ctrl.solve(ctrl.robot.q_rest, np.zeros(ctrl.robot.nv), 0.0).status is wbc.TickStatus.SOLVED
     finally:
         monkeypatch.undo()
-        compiled_tick.cache_clear()
+        forget_the_kernels()
     assert compiled_tick() is not None
 
 

@@ -657,6 +657,17 @@ def test_sinusoid_derivatives_and_formula() -> None:
             np.testing.assert_allclose(got, want, atol=1e-12)
 
 
+def test_a_sinusoid_without_fade_in_is_the_faded_formula_past_its_fade() -> None:
+    """``fade_in = 0`` takes a shorter sum (``e = 1``, no envelope derivatives): the same values as the envelope's
+    formula once a fade-in is over."""
+    center, amplitude, phase = [0.1, -0.2, 0.3], [0.5, 0.0, 2.0], [0.0, 1.0, -2.0]
+    plain = Sinusoid(center, amplitude, frequency=1.3, phase=phase)
+    faded = Sinusoid(center, amplitude, frequency=1.3, phase=phase, fade_in=1e-6)
+    for t in np.linspace(0.01, 3.0, 37):
+        for got, want in zip(plain.sample(t), faded.sample(t), strict=True):
+            assert np.array_equal(got, want)
+
+
 def test_minimum_jerk_derivatives_and_end_points() -> None:
     start, goal = np.array([0.2, -1.0, 0.0]), np.array([1.0, 0.5, 0.0])
     traj = MinimumJerk(start, goal, duration=2.5, t0=0.5)

@@ -243,11 +243,12 @@ class _Run:
                 self._note_met(levels, blocks, solution.z)
                 return solution.x
             C, lo, hi = self._in_z(inequality, reduction)
+            nulls = solution.nulls  # (the levels' own null spaces, whatever the start: the steps read them)
             if previous is None or not previous.any():  # before a QP: the rows the answer passes, held
                 passed = _passed((C, lo, hi), solution.z, self._z_norms())
                 start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), tries=1)
             if start is None:
-                start, nulls = self._qp_start(reduction, blocks, C, lo, hi, slot), solution.nulls
+                start = self._qp_start(reduction, blocks, C, lo, hi, slot)
         z, working, exact = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:

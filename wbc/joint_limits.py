@@ -21,7 +21,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -50,6 +51,9 @@ class JointLimits:
     q_max: Array
     v_max: Array
     a_max: Array
+
+    def __post_init__(self) -> None:
+        _compiled_bounds()  # numba's kernel made (or loaded) now, where it runs: no tick waits for it
 
     @staticmethod
     def of(robot: Robot, acceleration: float | Array | None = None) -> JointLimits | None:
@@ -87,6 +91,13 @@ class JointLimits:
 
         Both sides in one pass: the lower side is the upper side of the mirrored joint ``(-q, -qd)`` below
         ``-q_min`` (negation is exact, so each side is the same floating-point sum as on its own)."""
+        kernel = _compiled_bounds()
+        if kernel is not None:  # the same operations, compiled (wbc.qp.compiled): the same floats
+            return kernel(q, qd, dt, self.arrays)  # type: ignore[no-any-return]
+        return self.numpy_bounds(q, qd, dt)
+
+    def numpy_bounds(self, q: Array, qd: Array, dt: float) -> tuple[Array, Array]:
+        """:meth:`bounds` by numpy (without numba, or with ``WBC_NUMBA=0``)."""
         x, v = q[self.q], qd[self.v]
         n = x.size
         xs, vs = np.concatenate([x, -x]), np.concatenate([v, -v])
@@ -160,6 +171,15 @@ def admitted(x: Floats, v: Floats, acc: Floats, lo: Floats, hi: Floats, v_max: F
             if not (speed <= 0.0 and delta < 0.0):  # (over dt^2: no root, and not moving toward the limit)
                 return False
     return True
+
+
+@cache
+def _compiled_bounds() -> Any:
+    """:func:`wbc.qp.compiled.joint_bounds` where numba runs (:func:`wbc.qp.direct.compiled_module`), else None."""
+    from wbc.qp.direct import compiled_module  # (here: wbc.qp imports the backends, which need not this module)
+
+    module = compiled_module()
+    return None if module is None else module.joint_bounds
 
 
 def _viable(x: Array, v: Array, x_max: Array, a: Array, two_a: Array, dt: float) -> Array:

@@ -1,6 +1,7 @@
 """A fixed base's direct tick compiled by numba: :mod:`wbc.qp.direct`'s solve and the checks of its answer, in one
-call. Optional (``pip install 'wbc[fast]'``): :func:`wbc.qp.direct.compiled_tick` imports this module where numba
-is installed (and the environment variable ``WBC_NUMBA`` is not ``0``); else the numpy path runs.
+call; and the joint limits' bounds of every tick (:func:`joint_bounds`). Optional (``pip install 'wbc[fast]'``):
+:func:`wbc.qp.direct.compiled_module` imports this module where numba is installed (and the environment variable
+``WBC_NUMBA`` is not ``0``); else the numpy path runs.
 
 The numpy path is some forty calls of numpy and LAPACK on matrices of a few rows (a panda's ``M`` is 7 x 7): each
 costs a µs of dispatch for well under a µs of arithmetic. Here the same steps are loops over the entries, compiled
@@ -21,6 +22,13 @@ once (cached on disk by numba: the first import on a machine takes some seconds,
 
 Its answer is the numpy path's to round-off (both are the same exact solve; the factorisations' sums run in another
 order), and it declines where that path declines, but within round-off of a threshold.
+
+:func:`joint_bounds` is :meth:`wbc.joint_limits.JointLimits.bounds` joint by joint, the same operations in the same
+order: the same floats, bit for bit (a floating base's tick, which has no direct tick, is then the same on either
+path). On Talos's 32 joints it takes 5.6 µs against numpy's 58.5 (timeit, this project's VM).
+
+Each kernel writes into arrays made by its Python caller and returns a flag at most: numba's boxing of a returned
+array costs more than making it (the panda's closed-loop tick 0.95x with the outputs passed in, one process A/B).
 """
 
 from __future__ import annotations
@@ -89,9 +97,9 @@ _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F2 = types.Array(types.float64, 2, "A", readonly=True)
 _I1 = types.Array(types.int64, 1, "A", readonly=True)
 _OUT = types.Array(types.float64, 1, "C")
-_SIGNATURE = types.Tuple((types.boolean, _OUT, _OUT, _OUT))(
+_SIGNATURE = types.boolean(
     _F2, _F1, _F1, _F2, _F1, _I1, types.int64, _F2, types.boolean, types.float64, _F1, _F1, _F1, types.float64, _I1,
-    _I1, _F1, _F1, _F1, _F1)
+    _I1, _F1, _F1, _F1, _F1, _OUT, _OUT, _OUT)
 """the entry point's one signature, on arrays of any layout and read only or not (a frame Jacobian's rows are a
 strided view; the arrays shared by the ticks are read only), so that it is compiled once"""
 
@@ -235,17 +243,63 @@ def _product(A: Array, x: Array, transposed: bool) -> Array:
 _admitted = _jit(admitted)  # the joint limits' test, the numpy path's own function
 
 
+@_jit
+def _smaller(a: float, b: float) -> float:
+    """``np.minimum``'s choice: ``a`` where ``a <= b`` or ``a`` is NaN, else ``b``."""
+    return a if a <= b or a != a else b
+
+
+@_jit
+def _larger(a: float, b: float) -> float:
+    """``np.maximum``'s choice: ``a`` where ``a >= b`` or ``a`` is NaN, else ``b``."""
+    return a if a >= b or a != a else b
+
+
+@_jit
+def _upper_bound(x: float, v: float, v_max: float, x_max: float, a: float, dt: float) -> float:
+    """One side of :meth:`wbc.joint_limits.JointLimits.bounds` for one joint: the same operations in the same order
+    (its ``_viable`` root, the velocity limit, the cap ``-a``), so the same float."""
+    A = dt * dt
+    B = (2.0 * v + a * dt) * dt  # (the numpy path's in-place steps, as one expression each: the same order)
+    C = v * v - (x_max - x - dt * v) * (2.0 * a)
+    delta = B * B - 4.0 * A * C
+    root = (math.sqrt(_larger(delta, 0.0)) - B) / (2.0 * A) if delta >= 0.0 else v / -dt
+    bound: float = _larger(_smaller((v_max - v) / dt, root), -a)
+    return bound
+
+
+@partial(_jit, signature=types.void(_F1, _F1, types.float64, _I1, _I1, _F1, _F1, _F1, _F1, _OUT, _OUT))
+def _joint_bounds(q: Array, qd: Array, dt: float, iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64],
+                  q_min: Array, q_max: Array, v_max: Array, a_max: Array, lo: Array, hi: Array) -> None:
+    for j in range(iq.size):
+        x, v = q[iq[j]], qd[iv[j]]
+        high = _upper_bound(x, v, v_max[j], q_max[j], a_max[j], dt)
+        low = -_upper_bound(-x, -v, v_max[j], -q_min[j], a_max[j], dt)  # the mirrored joint's upper side
+        if low > high:
+            low = high = 0.5 * (low + high)
+        lo[j], hi[j] = low, high
+
+
+def joint_bounds(q: Array, qd: Array, dt: float,
+                 limits: tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], Array, Array, Array, Array]
+                 ) -> tuple[Array, Array]:
+    """:meth:`wbc.joint_limits.JointLimits.bounds` in one call, bit for bit: ``(lo, hi)`` on ``qdd[v]`` for one
+    tick of ``dt`` [s] from ``(q, qd)``; ``limits`` the limits' :attr:`~wbc.joint_limits.JointLimits.arrays`."""
+    lo, hi = np.empty(limits[0].size), np.empty(limits[0].size)  # (filled by the kernel: no boxing)
+    _joint_bounds(q, qd, dt, *limits, lo, hi)
+    return lo, hi
+
+
 @partial(_jit, signature=_SIGNATURE)
 def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
                  S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
                  iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array, q_max: Array, v_max: Array,
-                 a_max: Array) -> tuple[bool, Array, Array, Array]:
+                 a_max: Array, u: Array, qdd: Array, residuals: Array) -> bool:
     n = M.shape[0]
     levels = ends.size - 1
-    u, qdd, residuals = np.empty(n), np.empty(n), np.empty(levels)
     L = np.zeros((n, n))
     if not _cholesky(M, L):
-        return False, u, qdd, residuals
+        return False
     qdd1 = u1 - h
     _solve_inertia(L, qdd1)
     rows = A.shape[0]
@@ -266,7 +320,7 @@ def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.ND
     w = np.empty(n)
     if rows and (lexicographic or levels == 1):
         if not _step(DT, r, 0, rows, ends, rcond, w):
-            return False, u, qdd, residuals
+            return False
         z[:] = w
     elif rows:  # gauss, from the lowest level up: each its own minimum-norm correction
         for level in range(levels - 1, -1, -1):
@@ -280,7 +334,7 @@ def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.ND
                     s += DT[i, j] * z[i]
                 rhs[j] -= s
             if not _step(DT, rhs, start, stop, ends, rcond, w):
-                return False, u, qdd, residuals
+                return False
             z += w
     correction = _product(L if metric == M_INVERSE else M if metric == M_INVERSE_SQUARED else S, z, False)
     size = 0.0
@@ -293,22 +347,22 @@ def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.ND
     for i in range(n):
         total += qdd[i] * qdd[i]
     if not math.isfinite(total):
-        return False, u, qdd, residuals
+        return False
     if effort.size:
         largest = -math.inf
         for i in range(n):
             largest = max(largest, abs(u[i]) - effort[i])
         if largest > FEASIBILITY * (1.0 + math.sqrt(size)):
-            return False, u, qdd, residuals
+            return False
     if not _admitted(q[iq], qd[iv], qdd[iv], q_min, q_max, v_max, a_max, dt):
-        return False, u, qdd, residuals
+        return False
     off = _product(A, qdd, False) - b
     for level in range(levels):
         s = 0.0
         for j in range(ends[level], ends[level + 1]):
             s += off[j] * off[j]
         residuals[level] = math.sqrt(s)
-    return True, u, qdd, residuals
+    return True
 
 
 def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
@@ -320,14 +374,16 @@ def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDA
     (``M_INVERSE``, ``M_INVERSE_SQUARED``, ``CONSTANT``: then ``S`` is the constant factor, ``S S^T = N^-1``);
     ``effort`` ``tau_max`` [N m] (empty: no torque limits); ``limits`` the joint limits' ``(q index, qd index,
     q_min, q_max, v_max, a_max)`` (empty arrays: none), over a tick of ``dt`` [s]."""
+    n = M.shape[0]
+    u, qdd, residuals = np.empty(n), np.empty(n), np.empty(ends.size - 1)  # (filled by the kernel: no boxing)
     try:
-        ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
-                                             *limits)
+        ok = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt, *limits, u, qdd,
+                          residuals)
     except TypeError:  # not all float64 arrays (a task's rows of integers, a one-row task's b a number): as numpy
         M, h, u1, A = (np.asarray(a, dtype=np.float64) for a in (M, h, u1, A))  # would take them
         b = np.atleast_1d(np.asarray(b, dtype=np.float64))
-        ok, u, qdd, residuals = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt,
-                                             *limits)
+        ok = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt, *limits, u, qdd,
+                          residuals)
     return (u, qdd, residuals) if ok else None
 
 

@@ -101,22 +101,26 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
 
 
 @cache
-def compiled_tick() -> Callable[..., tuple[Array, Array, Array] | None] | None:
-    """:func:`wbc.qp.compiled.direct_tick`, the direct tick compiled by numba, where numba is installed and the
-    environment variable ``WBC_NUMBA`` is not ``0``; else None (the numpy path). Imported, and compiled or loaded
-    from numba's cache, on the first call (a controller of a fixed base makes it: its ticks do not wait). A numba
-    that is installed but cannot compile it (a numba too old or too new for this numpy, say) is warned of once,
-    and the numpy path runs."""
+def compiled_module() -> Any:
+    """:mod:`wbc.qp.compiled` (numba's kernels), where numba is installed and the environment variable ``WBC_NUMBA``
+    is not ``0``; else None (the numpy path). Imported, and compiled or loaded from numba's cache, on the first call
+    (a controller makes it: its ticks do not wait). A numba that is installed but cannot compile it (a numba too
+    old or too new for this numpy, say) is warned of once, and the numpy path runs."""
     if os.environ.get("WBC_NUMBA", "1") == "0" or importlib.util.find_spec("numba") is None:
         return None
     try:
-        module: Any = importlib.import_module("wbc.qp.compiled")
+        return importlib.import_module("wbc.qp.compiled")
     except Exception as exc:  # numba's own errors (ImportError, its TypingError...): the numpy path is the same tick
         warnings.warn(f"wbc: numba is installed but the compiled tick could not be made ({type(exc).__name__}: "
                       f"{exc}); the numpy path runs (WBC_NUMBA=0 silences this)", RuntimeWarning, stacklevel=2)
         return None
-    tick: Callable[..., tuple[Array, Array, Array] | None] = module.direct_tick
-    return tick
+
+
+def compiled_tick() -> Callable[..., tuple[Array, Array, Array] | None] | None:
+    """:func:`wbc.qp.compiled.direct_tick`, the direct tick compiled by numba (:func:`compiled_module`); None
+    without it (the numpy path)."""
+    module = compiled_module()
+    return None if module is None else module.direct_tick  # type: ignore[no-any-return]
 
 
 def tick_path() -> str:

@@ -92,6 +92,8 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         if not float(np.maximum.reduce(np.abs(a))) > PINV_RCOND * scale or not scale > 0:
             return np.zeros(1), 0, np.ones((1, 1)) if null else None
         return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
+    if k == 1:
+        return _one_row(A[0], float(b[0]), scale, null)
     qr, jpvt, tau, rank = _pivoted_qr(A, scale)
     bp = b[jpvt[:k] - 1]  # P^T b
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
@@ -103,6 +105,26 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
             y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
     w = lapack.dormqr("L", "N", qr[:, : tau.size], tau, y.reshape(d, 1), max(1, 64 * d))[0]
     return w[:, 0], rank, _basis(qr, tau, rank) if null else None
+
+
+def _one_row(a: Array, b: float, scale: float, null: bool) -> tuple[Array, int, Array | None]:
+    """:func:`min_norm` of one row ``a . w = b``: ``w = a b / |a|^2``, rank 1 where ``|a|`` (the pivoted QR's one
+    pivot) is above ``PINV_RCOND * scale``; its null space the last ``d - 1`` columns of the Householder reflector
+    ``I - beta u u^T``, ``u = a / |a| + sign(a_0) e_1``, ``beta = 2 / |u|^2 = 1 / (1 + |a_0| / |a|)`` (orthonormal
+    columns orthogonal to ``a``: what LAPACK's QR of one column makes, without its calls)."""
+    d = a.size
+    size = norm(a)
+    if not size > PINV_RCOND * scale or not scale > 0:
+        return np.zeros(d), 0, np.eye(d) if null else None
+    w = a * (b / (size * size))
+    if not null:
+        return w, 1, None
+    u = a / size
+    beta = 1.0 / (1.0 + abs(u[0]))
+    u[0] += math.copysign(1.0, u[0])
+    basis = np.multiply.outer(u, -beta * u[1:])
+    basis[1:] += identity(d - 1)
+    return w, 1, basis
 
 
 def null_space(A: Array, scale: float) -> Array:
