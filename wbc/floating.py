@@ -258,7 +258,8 @@ def floating_hierarchy(
     NT = N @ T
     cost = T.T @ NT
     eps = REGULARIZATION * float(np.maximum.reduce(cost.diagonal()))
-    cost.flat[:: n + 1] += eps
+    diagonal = cost.reshape(-1)[:: n + 1]  # (a view: cost is a fresh C-ordered product)
+    diagonal += eps
     linear = NT.T @ (tau1 - t0)
     linear[nv:] += eps * f0
     _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
