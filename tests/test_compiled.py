@@ -41,10 +41,9 @@ def metric_of(name: str, robot: wbc.Robot, rng: np.random.Generator) -> object:
 
 
 def forget_the_kernels() -> None:
-    """Drop the looked-up kernels (the direct tick's and the joint limits'), so that the next look-up reads
-    ``WBC_NUMBA`` and imports anew."""
+    """Drop the looked-up kernels' module (the direct tick's and the joint limits' read it), so that the next
+    look-up reads ``WBC_NUMBA`` and imports anew."""
     compiled_module.cache_clear()
-    joint_limits._compiled_bounds.cache_clear()
 
 
 def numpy_twin(ctrl: wbc.Controller) -> wbc.Controller:

@@ -80,8 +80,7 @@ class TickClock:
         clock = self._clock
         clock.record(self._site, now - self._since)
         self._since = now
-        longest = clock._longest  # (clock.estimate's reads, without its two calls)
-        if now + longest.get(site, 0.0) + longest.get(FALLBACK, 0.0) > self.deadline:
+        if now + clock.estimate(site) + clock.estimate(FALLBACK) > self.deadline:
             self._site = FALLBACK
             return False
         self._site = site

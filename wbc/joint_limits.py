@@ -21,13 +21,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import check_number
+from wbc.qp.direct import compiled_module
 from wbc.robot import Robot
 from wbc.tolerances import FEASIBILITY
 
@@ -173,11 +174,9 @@ def admitted(x: Floats, v: Floats, acc: Floats, lo: Floats, hi: Floats, v_max: F
     return True
 
 
-@cache
 def _compiled_bounds() -> Any:
-    """:func:`wbc.qp.compiled.joint_bounds` where numba runs (:func:`wbc.qp.direct.compiled_module`), else None."""
-    from wbc.qp.direct import compiled_module  # (here: wbc.qp imports the backends, which need not this module)
-
+    """:func:`wbc.qp.compiled.joint_bounds` where numba runs (:func:`wbc.qp.direct.compiled_module`, which caches
+    the look-up), else None."""
     module = compiled_module()
     return None if module is None else module.joint_bounds
 
