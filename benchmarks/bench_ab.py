@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex] [--ticks 8000] [--chunk 250]
-                                      [--runs 1] [--json out.json]
+    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex example2 example2-gauss] [--ticks 8000]
+                                      [--chunk 250] [--runs 1] [--json out.json]
 
 The machine is shared and drifts by 30 % within minutes: two processes run one after the other compare the
 machine as much as the code. Here commit ``REV``'s ``wbc`` (``git archive REV wbc robots tasks``) is imported
@@ -14,7 +14,9 @@ the median and p99 are taken after 200 ticks of warm-up.
 
 Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one level, closed on pinocchio's ABA),
 ``panda3`` the same as three strict levels, ``talos`` both soles with the CoM and a 1e-3 posture in one level
-(gauss, its own ``qdd`` integrated), ``talos-lex`` the same under the lexicographic cascade.
+(gauss, its own ``qdd`` integrated), ``talos-lex`` the same under the lexicographic cascade; ``example2`` the
+paper's Example 2 (``tasks/talos_balance.yaml``: balance > CoM sway > rest posture, lexicographic, torque and
+joint limits, its own ``qdd`` integrated) and ``example2-gauss`` the same under the cascade ``gauss``.
 
 A benchmark, not a test: nothing is asserted. ``REV``'s numba kernel, where numba is installed, is compiled in
 the snapshot's folder (some 9 s, once per run).
@@ -47,15 +49,25 @@ import wbc_talos  # noqa: E402
 from common import describe_environment, environment, print_table, stats, write_json  # noqa: E402
 
 import wbc  # noqa: E402
+from wbc.config import read_file, resolve_stack  # noqa: E402
 
 OTHER = "wbc_ab"
 """the name the other commit's package is imported under"""
+
+
+def _shipped(name: str, **overrides: Any) -> dict[str, Any]:
+    """A shipped stack's dict as this checkout reads it (both controllers then build the same one)."""
+    _, data = read_file(resolve_stack(name))
+    return {**data, **overrides}
+
 
 WORKS = {
     "panda": lambda: wbc_panda.stack(1),
     "panda3": lambda: wbc_panda.stack(3),
     "talos": lambda: wbc_talos.stack("gauss"),
     "talos-lex": lambda: wbc_talos.stack("lexicographic"),
+    "example2": lambda: _shipped("talos_balance"),
+    "example2-gauss": lambda: _shipped("talos_balance", cascade="gauss"),
 }
 WARMUP = 200
 

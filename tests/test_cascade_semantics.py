@@ -348,3 +348,24 @@ def test_a_bound_that_comes_to_bind_joins_the_held_start_instead_of_a_qp_start(c
         cascade_module._Run._qp_start = qp_start  # type: ignore[method-assign]
     assert t.size == 2000
     assert starts <= 10, starts
+
+
+@pytest.mark.parametrize("cascade", ["lexicographic", "gauss"])
+def test_a_floating_tick_read_through_its_linear_term_solves_as_with_its_reference(cascade: str) -> None:
+    """A floating-base tick hands the cascade ``W x1`` (:attr:`Hierarchy.linear`), not ``x1``: the hard set's
+    ``x0`` is then read without a solve with ``W`` (conditioned as ``1 / REGULARIZATION``). On Example 2's
+    recorded states, that answer equals the one from the reference solved as before (``W x1 = linear`` by
+    Cholesky) to 1e-10 of its size; the reference read later solves ``W x1 = linear``; the hierarchy saves it."""
+    ctrl = wbc.load_stack("talos_balance", {"cascade": cascade})
+    with np.load("tests/reference/talos_balance.npz") as ref:
+        t, q, qd = ref["t"], ref["q"], ref["qd"]
+    for k in range(0, t.size, 97):
+        h = ctrl.build(q[k], qd[k], float(t[k])).hierarchy
+        assert h.given_reference is None and h.linear is not None
+        x = solve_cascade(h, cascade, ctrl.backend).x
+        given = Hierarchy(h.levels, h.cost, np.linalg.solve(h.cost, h.linear), h.equality, h.inequality,
+                          h.cost_factor, h.bound_every_level)
+        x_given = solve_cascade(given, cascade, ctrl.backend).x
+        assert np.abs(x - x_given).max() <= 1e-10 * (1.0 + np.abs(x_given).max()), k
+        assert np.abs(h.cost @ h.reference - h.linear).max() <= 1e-9 * (1.0 + np.abs(h.linear).max())
+        assert h.given_reference is h.reference  # solved once

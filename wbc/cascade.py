@@ -5,7 +5,8 @@ A :class:`Hierarchy` is what one tick hands to the solver: over a decision vecto
 
 - ``levels``: equalities ``E_i x = e_i``, highest priority FIRST, each the stacked
   (``sqrt(weight)``-scaled) rows of the tasks of that level;
-- ``cost, reference``: the metric part ``(x - x1)^T W (x - x1)``, ``W = cost`` SPD; ``cost_factor`` an ``S``
+- ``cost, reference``: the metric part ``(x - x1)^T W (x - x1)``, ``W = cost`` SPD (``x1`` given, or as the
+  linear term ``W x1``); ``cost_factor`` an ``S``
   with ``S S^T = W^-1`` where one is known cheaply (``M`` for ``N = M^-2``, the Cholesky factor of ``M`` for
   ``M^-1``), else it is computed from ``W``;
 - ``equality``: hard equalities every solve keeps (e.g. floating-base dynamics and contacts);
@@ -56,6 +57,7 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg import lapack
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
@@ -89,11 +91,14 @@ class Level(NamedTuple):
 
 @dataclass
 class Hierarchy:
-    """The per-tick prioritised problem (see the module docstring)."""
+    """The per-tick prioritised problem (see the module docstring). The reference ``x1`` is given, or (None)
+    solved from :attr:`linear` when it is first read: the cascade reads only ``W x1`` where there is a hard
+    equality, and then solves nothing with ``W`` (:meth:`~wbc.qp.nullspace.Reducer.minimising`)."""
 
     levels: list[Level]
     cost: Array
-    reference: Array
+    given_reference: Array | None
+    """``x1``, or None: ``W^-1`` :attr:`linear`"""
     equality: Level | None = None
     inequality: tuple[Array, Array, Array] | None = None
     cost_factor: Array | None = None
@@ -101,10 +106,22 @@ class Hierarchy:
     """``gauss``: impose the inequalities at every step, not at the last one only (a floating base:
     its contact cones are physics, and sums with impossible contact forces leave the last step a
     QP far outside its feasible set)"""
+    linear: Array | None = None
+    """``W x1``, the cost's linear term, where the builder has it (it must, without :attr:`given_reference`)"""
 
     @property
     def n(self) -> int:
-        return int(self.reference.size)
+        return int(self.cost.shape[0])
+
+    @property
+    def reference(self) -> Array:
+        """``x1`` [units of ``x``], solved from ``W x1 = linear`` (Cholesky) the first time, if not given."""
+        reference = self.given_reference
+        if reference is None:
+            assert self.linear is not None, "a hierarchy needs its reference or the cost's linear term"
+            _, x, info = lapack.dposv(self.cost, self.linear)  # W is SPD
+            reference = self.given_reference = np.asarray(x if info == 0 else np.linalg.solve(self.cost, self.linear))
+        return reference
 
 
     def save(self, path: str | Path) -> None:
@@ -201,20 +218,26 @@ class _Run:
     def _check_active_set_step(self) -> None:
         self.check_time("active-set step")
 
-    def reduction(self, x_ref: Array) -> Reduction:
-        """The hard equality eliminated (once per tick) and the metric around ``x_ref``."""
+    def reduction(self, x_ref: Array | None) -> Reduction:
+        """The hard equality eliminated (once per tick) and the metric around ``x_ref`` (None: the hierarchy's
+        reference, read as ``W x1`` where it has that and a hard equality)."""
+        h = self.hierarchy
         if self.reducer is None:
-            h = self.hierarchy
             hard = None if h.equality is None else (h.equality.E, h.equality.e)
             try:
                 self.reducer = Reducer(h.cost, hard, h.cost_factor)
             except Inconsistent as exc:
                 raise _Failed(str(exc)) from None
+        if x_ref is None:
+            if h.linear is not None and self.reducer.hard:
+                return self.reducer.minimising(h.linear)
+            x_ref = h.reference
         return self.reducer.around(x_ref)
 
-    def step(self, levels: list[Level], x_ref: Array, bounded: bool, slot: str) -> Array:
-        """One step of the cascade: ``levels`` (lexicographic among themselves) with the metric around ``x_ref``,
-        under the hard rows and, if ``bounded``, the inequalities (see the module docstring).
+    def step(self, levels: list[Level], x_ref: Array | None, bounded: bool, slot: str) -> Array:
+        """One step of the cascade: ``levels`` (lexicographic among themselves) with the metric around ``x_ref``
+        (None: the hierarchy's reference), under the hard rows and, if ``bounded``, the inequalities (see the
+        module docstring).
 
         Where the previous tick left a working set, the exact answer with it held comes first: if it is within
         the bounds it starts the active-set steps (which release what no longer binds, down to the
@@ -380,15 +403,15 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
         deadline = WorkClock().tick(now, deadline - now)
     run = _Run(hierarchy, backend, memory if memory is not None else ActiveSets(), deadline)
     h = hierarchy
+    x: Array | None = None  # (a step's None: around the hierarchy's reference)
     try:
         if semantics == "lexicographic":
-            x = run.step(list(h.levels), h.reference, True, "lex")
+            x = run.step(list(h.levels), None, True, "lex")
         else:
-            x = h.reference
             for i in reversed(range(len(h.levels))):
                 x = run.step([h.levels[i]], x, i == 0 or h.bound_every_level, f"gauss{i}")
-            if not h.levels:
-                x = run.step([], x, True, "gauss")
+            if x is None:  # no levels
+                x = run.step([], None, True, "gauss")
     except _Deadline:
         return _failed(h, CascadeStatus.DEADLINE, run, "the time budget ran out")
     except _Failed as exc:

@@ -260,11 +260,8 @@ def floating_hierarchy(
     eps = REGULARIZATION * float(np.maximum.reduce(cost.diagonal()))
     diagonal = cost.reshape(-1)[:: n + 1]  # (a view: cost is a fresh C-ordered product)
     diagonal += eps
-    linear = NT.T @ (tau1 - t0)
+    linear = NT.T @ (tau1 - t0)  # = cost x1: the cascade reads x1 only so (Hierarchy.reference solves for it)
     linear[nv:] += eps * f0
-    _, reference, info = scipy.linalg.lapack.dposv(cost, linear)  # cost is SPD (the regularisation)
-    if info != 0:
-        reference = np.linalg.solve(cost, linear)
     inequality = None
     if support.rows.shape[0]:  # contact forces, torque limits, joint limits
         C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
@@ -277,5 +274,5 @@ def floating_hierarchy(
             assert joint_bounds is not None
             lo[support.joints], hi[support.joints] = joint_bounds[1], joint_bounds[2]
         inequality = (C, lo, hi)
-    hierarchy = Hierarchy(levels, cost, reference, equality, inequality, bound_every_level=True)
+    hierarchy = Hierarchy(levels, cost, None, equality, inequality, bound_every_level=True, linear=linear)
     return hierarchy, layout, support

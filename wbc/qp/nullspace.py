@@ -231,8 +231,18 @@ class Reducer:
         """``x0 = argmin ||x - x_ref||_W`` on the hard set, and ``B``."""
         if not self.hard:
             return Reduction(x_ref, self.B)
-        # y1 = argmin ||x_p + Z y - x_ref||_W = (Z^T W Z)^-1 Z^T W (x_ref - x_p)
-        y1 = lapack.dpotrs(self.L, self.Z.T @ (self.W @ (x_ref - self.x_p)), LOWER)[0]
+        return self._on_hard_set(self.W @ (x_ref - self.x_p))
+
+    def minimising(self, linear: Array) -> Reduction:
+        """:meth:`around` ``W^-1 linear`` (``linear = W x_ref``, the cost's linear term), with a hard equality:
+        the same ``x0`` without a solve with ``W``."""
+        assert self.hard
+        return self._on_hard_set(linear - self.W @ self.x_p)
+
+    def _on_hard_set(self, pull: Array) -> Reduction:
+        """``x0 = x_p + Z y1`` with ``pull = W (x_ref - x_p)``: ``y1 = argmin ||x_p + Z y - x_ref||_W =
+        (Z^T W Z)^-1 Z^T pull``."""
+        y1 = lapack.dpotrs(self.L, self.Z.T @ pull, LOWER)[0]
         return Reduction(self.x_p + self.Z @ y1, self.B)
 
 
