@@ -1,6 +1,7 @@
 """The direct tick compiled by numba (wbc.qp.compiled) is the numpy path's: the same answers to round-off, declined
 where the numpy path declines, on random chains and the shipped arms, every metric and cascade, with the limits on;
-and the same closed loop. Its joint limits' bounds are numpy's bit for bit. WBC_NUMBA=0 turns both off."""
+and the same closed loop. Its joint limits' bounds and its minimum-norm solve (every exact solve's, a floating
+base's included) are numpy's bit for bit. WBC_NUMBA=0 turns all three off."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from service_util import serve
 import wbc
 from wbc import joint_limits
 from wbc.joint_limits import JointLimits
-from wbc.qp import direct
+from wbc.qp import direct, nullspace
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_module, compiled_tick, solve_direct
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
@@ -112,6 +113,61 @@ def test_the_compiled_joint_limits_bounds_are_numpys_bit_for_bit(seed: int, robo
     got, want = limits.bounds(q, qd, dt), limits.numpy_bounds(q, qd, dt)
     for a, b in zip(got, want, strict=True):
         assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+
+
+@given(k=st.integers(2, 40), d=st.integers(2, 60), seed=st.integers(0, 10**6), dependent=st.integers(0, 3),
+       scale=st.sampled_from(["rows", "zero", "past every row", "a thousandth"]), fortran=st.booleans(),
+       strided=st.booleans(), null=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_min_norm_and_null_space_are_numpys_bit_for_bit(k: int, d: int, seed: int, dependent: int,
+                                                                     scale: str, fortran: bool, strided: bool,
+                                                                     null: bool) -> None:
+    """The exact solve's workhorse (every level, held set and hard equality of a floating-base tick): the kernel
+    makes scipy's LAPACK calls with its workspaces on the same arrays, so the same answer, rank and null space to
+    the bit and in the same (Fortran) order, for rows tall and wide, of full rank, with dependent and zero rows
+    (the least-squares branch), a scale that leaves no row and one that leaves some, any layout of ``A`` and
+    ``b``. A floating-base tick is then the same on either path (its replay below)."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(k, d)) * 10.0 ** rng.uniform(-3, 3, size=(k, 1))
+    for i in range(min(dependent, k - 1)):  # a multiple of another row, or a zero row
+        A[k - 1 - i] = rng.normal() * A[i] if i % 2 == 0 else 0.0
+    b = rng.normal(size=k)
+    if fortran:
+        A = np.asfortranarray(A)
+    if strided:
+        A, b = np.repeat(A, 2, axis=1)[:, ::2], np.repeat(b, 2)[::2]
+    rows = nullspace.row_scale(A)
+    s = {"rows": rows, "zero": 0.0, "past every row": 1e12 * rows, "a thousandth": 1e7 * rows}[scale]
+    want = nullspace.numpy_min_norm(A, b, s, null)
+    got = compiled_module().min_norm(A, b, s, null)
+    assert got[1] == want[1]
+    assert got[0].tobytes() == want[0].tobytes()
+    if null:
+        assert got[2] is not None and want[2] is not None and got[2].flags.f_contiguous
+        assert got[2].shape == want[2].shape and got[2].tobytes(order="F") == want[2].tobytes(order="F")
+    else:
+        assert got[2] is None and want[2] is None
+    basis, reference = compiled_module().null_space(A, s), nullspace.numpy_null_space(A, s)  # (without the solve)
+    assert basis.flags.f_contiguous and basis.shape == reference.shape
+    assert basis.tobytes(order="F") == reference.tobytes(order="F")
+
+
+def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
+                                                                             ) -> None:
+    calls = []
+    monkeypatch.setattr(compiled_module(), "min_norm", lambda *args: calls.append(1) or nullspace.numpy_min_norm(
+        *args))
+    ctrl = wbc.load_stack("talos_stand")
+    ctrl.solve(ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv), 0.0)
+    assert calls
+    forget_the_kernels()
+    monkeypatch.setenv("WBC_NUMBA", "0")
+    try:
+        assert nullspace._kernels() is None
+    finally:
+        monkeypatch.delenv("WBC_NUMBA")
+        forget_the_kernels()
+    assert nullspace._kernels() is not None
 
 
 def near_stack(robot: wbc.Robot, levels: int, q: np.ndarray, rng: np.random.Generator,

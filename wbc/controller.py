@@ -60,6 +60,7 @@ from wbc.qp.direct import (
     M_INVERSE,
     M_INVERSE_SQUARED,
     DirectSolution,
+    compiled_module,
     compiled_tick,
     solve_direct,
 )
@@ -335,6 +336,7 @@ class Controller:
         self._zero_u = np.zeros(robot.nj)
         self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
+        compiled_module()  # the kernels (wbc.qp.compiled, where numba runs: the exact solve's too), made now
         self._direct_kernel = compiled_tick() if self.has_direct_tick else None
         """the compiled direct tick (:mod:`wbc.qp.compiled`, where numba is installed), made now: no tick waits"""
 

@@ -1,5 +1,7 @@
 """A fixed base's direct tick compiled by numba: :mod:`wbc.qp.direct`'s solve and the checks of its answer, in one
-call; and the joint limits' bounds of every tick (:func:`joint_bounds`). Optional (``pip install 'wbc[fast]'``):
+call; the joint limits' bounds of every tick (:func:`joint_bounds`); and the exact solve's minimum-norm solution and
+null space (:func:`min_norm`, :func:`null_space`), which every floating-base tick runs some ten times. Optional
+(``pip install 'wbc[fast]'``):
 :func:`wbc.qp.direct.compiled_module` imports this module where numba is installed (and the environment variable
 ``WBC_NUMBA`` is not ``0``); else the numpy path runs.
 
@@ -27,6 +29,14 @@ order), and it declines where that path declines, but within round-off of a thre
 order: the same floats, bit for bit (a floating base's tick, which has no direct tick, is then the same on either
 path). On Talos's 32 joints it takes 5.6 µs against numpy's 58.5 (timeit, this project's VM).
 
+:func:`min_norm` and :func:`null_space` are :func:`wbc.qp.nullspace.numpy_min_norm` and
+:func:`~wbc.qp.nullspace.numpy_null_space` call for call: the same LAPACK routines (scipy's, through
+``scipy.linalg.cython_lapack``, which its wrappers call too), with scipy's default workspaces, on the same arrays in
+the same order, so the same floats bit for bit; what they save is the glue between the calls (the copies, slices,
+pivots and the wrappers' argument parsing), which was most of the time at these sizes (a Talos tick's hard rows are
+18 x 50, its levels 35 x 32). A kernel calls LAPACK through a symbol of ours (``llvmlite.binding.add_symbol``), so
+that numba can cache it (it does not cache code that holds a pointer).
+
 Each kernel writes into arrays made by its Python caller and returns a flag at most: numba's boxing of a returned
 array costs more than making it (the panda's closed-loop tick 0.95x with the outputs passed in, one process A/B).
 """
@@ -41,14 +51,16 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import llvmlite.binding
 import numba
 import numpy as np
 import numpy.typing as npt
 from numba import types
+from numba.extending import get_cython_function_address
 
 from wbc.joint_limits import admitted
 from wbc.qp.direct import CONSTANT, DIRECT_RCOND, M_INVERSE, M_INVERSE_SQUARED
-from wbc.tolerances import FEASIBILITY
+from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
 
@@ -385,6 +397,142 @@ def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDA
         ok = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt, *limits, u, qdd,
                           residuals)
     return (u, qdd, residuals) if ok else None
+
+
+def _lapack(name: str, arguments: int) -> Any:
+    """LAPACK's ``name`` from scipy's Cython exports (the routine scipy's own wrappers call), as a function a kernel
+    calls by a symbol of ours: numba caches code that calls a symbol, not code that holds a pointer."""
+    symbol = f"wbc_scipy_{name}"
+    llvmlite.binding.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_lapack", name))
+    return types.ExternalFunction(symbol, types.void(*([types.voidptr] * arguments)))
+
+
+_dgeqp3 = _lapack("dgeqp3", 9)  # m n a lda jpvt tau work lwork info
+_dtrtrs = _lapack("dtrtrs", 10)  # uplo trans diag n nrhs a lda b ldb info
+_dgels = _lapack("dgels", 11)  # trans m n nrhs a lda b ldb work lwork info
+_dormqr = _lapack("dormqr", 13)  # side trans m n k a lda tau c ldc work lwork info
+
+_I32 = types.Array(types.int32, 1, "C")
+_C2 = types.Array(types.float64, 2, "C")
+_FORTRAN2 = types.Array(types.float64, 2, "A")  # (Fortran order; one column is C order too)
+
+
+@_jit
+def _apply_q(qr: Array, tau: Array, c: Array, columns: int, work: Array, ints: npt.NDArray[np.int32],
+             chars: npt.NDArray[np.uint8]) -> None:
+    """``c <- Q c`` (``dormqr("L", "N")``, ``c`` Fortran ``(d, columns)``), ``Q`` the reflectors of ``qr``
+    (C ``(k, d)``: Fortran ``(d, k)``, its first ``tau.size`` columns read), with scipy's default ``lwork = 64 d``."""
+    d = qr.shape[1]
+    ints[0], ints[1], ints[2], ints[3], ints[4] = d, columns, tau.size, max(1, 64 * d), 0
+    _dormqr(chars[0:].ctypes.data, chars[1:].ctypes.data, ints[0:].ctypes.data, ints[1:].ctypes.data,
+            ints[2:].ctypes.data, qr.ctypes.data, ints[0:].ctypes.data, tau.ctypes.data, c.ctypes.data,
+            ints[0:].ctypes.data, work.ctypes.data, ints[3:].ctypes.data, ints[4:].ctypes.data)
+
+
+@_jit
+def _pivoted_qr(A: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.int32], tau: Array, work: Array,
+                ints: npt.NDArray[np.int32]) -> int:
+    """:func:`wbc.qp.nullspace._pivoted_qr`: ``A^T P = Q R`` into ``qr`` (C ``(k, d)``: ``A^T`` in Fortran's
+    order), ``jpvt`` and ``tau`` (``dgeqp3`` with scipy's default ``lwork``); the rank, the pivots above
+    ``PINV_RCOND * scale``."""
+    k, d = A.shape
+    for i in range(k):
+        for j in range(d):
+            qr[i, j] = A[i, j]
+    jpvt[:] = 0
+    ints[0], ints[1], ints[2] = d, k, 3 * (k + 1)
+    _dgeqp3(ints[0:].ctypes.data, ints[1:].ctypes.data, qr.ctypes.data, ints[0:].ctypes.data, jpvt.ctypes.data,
+            tau.ctypes.data, work.ctypes.data, ints[2:].ctypes.data, ints[3:].ctypes.data)
+    rank = 0
+    if scale > 0:
+        threshold = PINV_RCOND * scale
+        for j in range(min(d, k)):
+            if abs(qr[j, j]) > threshold:
+                rank += 1
+    return rank
+
+
+@partial(_jit, signature=types.int64(_F2, types.float64, _C2, _I32, _OUT))
+def _factor(A: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.int32], tau: Array) -> int:
+    k = A.shape[0]
+    rank: int = _pivoted_qr(A, scale, qr, jpvt, tau, np.empty(max(3 * (k + 1), 1)), np.zeros(8, dtype=np.int32))
+    return rank
+
+
+@partial(_jit, signature=types.int64(_F2, _F1, types.float64, _C2, _I32, _OUT, _OUT))
+def _min_norm(A: Array, b: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.int32], tau: Array,
+              w: Array) -> int:
+    k, d = A.shape
+    ints = np.zeros(8, dtype=np.int32)
+    chars = np.array([ord("L"), ord("N")], dtype=np.uint8)
+    work = np.empty(max(64 * d, 3 * (k + 1), 2 * k))
+    rank: int = _pivoted_qr(A, scale, qr, jpvt, tau, work, ints)
+    bp = np.empty(k)
+    for i in range(k):
+        bp[i] = b[jpvt[i] - 1]
+    w[:] = 0.0
+    if rank == k:  # R^T y = P^T b: the lower triangle of qr[:k, :k]^T in Fortran's order is R^T
+        T = np.empty((k, k))
+        for i in range(k):
+            for j in range(k):
+                T[j, i] = qr[i, j]
+        ints[0], ints[1], ints[2] = k, 1, 0
+        _dtrtrs(chars[0:].ctypes.data, chars[1:].ctypes.data, chars[1:].ctypes.data, ints[0:].ctypes.data,
+                ints[1:].ctypes.data, T.ctypes.data, ints[0:].ctypes.data, bp.ctypes.data, ints[0:].ctypes.data,
+                ints[2:].ctypes.data)
+        for i in range(k):
+            w[i] = bp[i]
+    elif rank:  # the least squares of R[:rank, :]^T (k, rank), lower trapezoidal, with scipy's default lwork
+        G = np.zeros((rank, k))  # Fortran (k, rank)
+        for j in range(rank):
+            for i in range(j, k):
+                G[j, i] = qr[i, j]
+        ints[0], ints[1], ints[2], ints[3], ints[4] = k, rank, 1, 2 * rank, 0
+        _dgels(chars[1:].ctypes.data, ints[0:].ctypes.data, ints[1:].ctypes.data, ints[2:].ctypes.data,
+               G.ctypes.data, ints[0:].ctypes.data, bp.ctypes.data, ints[0:].ctypes.data, work.ctypes.data,
+               ints[3:].ctypes.data, ints[4:].ctypes.data)
+        for i in range(rank):
+            w[i] = bp[i]
+    _apply_q(qr, tau, w, 1, work, ints, chars)
+    return rank
+
+
+@partial(_jit, signature=types.void(_C2, _OUT, types.int64, _FORTRAN2))
+def _null_basis(qr: Array, tau: Array, rank: int, basis: Array) -> None:
+    d = qr.shape[1]
+    basis[:, :] = 0.0
+    for j in range(d - rank):
+        basis[rank + j, j] = 1.0
+    ints = np.zeros(8, dtype=np.int32)
+    chars = np.array([ord("L"), ord("N")], dtype=np.uint8)
+    _apply_q(qr, tau, basis, d - rank, np.empty(max(1, 64 * d)), ints, chars)
+
+
+def min_norm(A: Array, b: Array, scale: float, null: bool) -> tuple[Array, int, Array | None]:
+    """:func:`wbc.qp.nullspace.numpy_min_norm` (``k >= 2`` rows in ``d >= 2`` unknowns) bit for bit: the same LAPACK
+    routines (scipy's, with its default workspaces) on the same arrays, and the glue around them in one call
+    (0.45-0.74x the numpy path's time, interleaved, on the Talos work's shapes)."""
+    k, d = A.shape
+    qr, jpvt, tau, w = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d)), np.empty(d)
+    rank = _min_norm(A, b, scale, qr, jpvt, tau, w)
+    if not null:
+        return w, rank, None
+    basis = np.empty((d, d - rank), order="F")
+    if d > rank:
+        _null_basis(qr, tau, rank, basis)
+    return w, rank, basis
+
+
+def null_space(A: Array, scale: float) -> Array:
+    """:func:`wbc.qp.nullspace.numpy_null_space` (``k >= 2`` rows in ``d >= 2`` unknowns) bit for bit, as
+    :func:`min_norm`."""
+    k, d = A.shape
+    qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
+    rank = _factor(A, scale, qr, jpvt, tau)
+    basis = np.empty((d, d - rank), order="F")
+    if d > rank:
+        _null_basis(qr, tau, rank, basis)
+    return basis
 
 
 def _warm_up() -> None:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from functools import cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -94,6 +94,16 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
     if k == 1:
         return _one_row(A[0], float(b[0]), scale, null)
+    kernels = _kernels()
+    if kernels is not None:  # the same LAPACK calls in one compiled call: the same floats
+        return kernels.min_norm(A, b, scale, null)  # type: ignore[no-any-return]
+    return numpy_min_norm(A, b, scale, null)
+
+
+def numpy_min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
+    """:func:`min_norm` of ``k >= 2`` rows in ``d >= 2`` unknowns by scipy's LAPACK wrappers (the path without
+    numba, and the reference of :func:`wbc.qp.compiled.min_norm`, which makes the same calls)."""
+    k, d = A.shape
     qr, jpvt, tau, rank = _pivoted_qr(A, scale)
     bp = b[jpvt[:k] - 1]  # P^T b
     # A = P R^T Q^T; on the first `rank` columns of Q: A w = P T y with T = R[:rank, :]^T (k, rank)
@@ -105,6 +115,14 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
             y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
     w = lapack.dormqr("L", "N", qr[:, : tau.size], tau, y.reshape(d, 1), max(1, 64 * d))[0]
     return w[:, 0], rank, _basis(qr, tau, rank) if null else None
+
+
+def _kernels() -> Any:
+    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.direct.compiled_module`, which imports
+    this module)."""
+    from wbc.qp import direct
+
+    return direct.compiled_module()
 
 
 def _one_row(a: Array, b: float, scale: float, null: bool) -> tuple[Array, int, Array | None]:
@@ -133,6 +151,15 @@ def null_space(A: Array, scale: float) -> Array:
     k, d = A.shape
     if k == 0 or d == 0:
         return np.eye(d)
+    kernels = _kernels() if k > 1 and d > 1 else None
+    if kernels is not None:  # (as min_norm's)
+        return kernels.null_space(A, scale)  # type: ignore[no-any-return]
+    return numpy_null_space(A, scale)
+
+
+def numpy_null_space(A: Array, scale: float) -> Array:
+    """:func:`null_space` by scipy's LAPACK wrappers (the path without numba, :func:`wbc.qp.compiled.null_space`'s
+    reference)."""
     qr, _, tau, rank = _pivoted_qr(A, scale)
     return _basis(qr, tau, rank)
 
