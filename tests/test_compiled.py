@@ -22,7 +22,7 @@ from service_util import serve
 import wbc
 from wbc import joint_limits
 from wbc.joint_limits import JointLimits
-from wbc.qp import direct, nullspace
+from wbc.qp import active_set, direct, nullspace
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_module, compiled_tick, solve_direct
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
@@ -152,6 +152,32 @@ def test_the_compiled_min_norm_and_null_space_are_numpys_bit_for_bit(k: int, d: 
     assert basis.tobytes(order="F") == reference.tobytes(order="F")
 
 
+@given(h=st.integers(2, 20), extra=st.integers(0, 30), seed=st.integers(0, 10**6), dependent=st.booleans(),
+       fortran=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, seed: int, dependent: bool,
+                                                        fortran: bool) -> None:
+    """The held rows' multipliers in the proof of optimality: where every pivot is clear, the kernel's
+    ``P R^-1 Q^T b`` is the numpy path's bit for bit; where one is not (a dependent row), both leave it to
+    min_norm (the kernel then writes nothing)."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(h + extra, h)) * rng.uniform(0.1, 10.0, h)
+    if dependent:
+        A[:, -1] = A[:, 0]
+    if fortran:
+        A = np.asfortranarray(A)
+    b = rng.normal(size=h + extra)
+    scale = nullspace.row_scale(A.T)
+    mu = np.full(h, 7.0)
+    clear = compiled_module().clear_multipliers(A, b, active_set.CLEAR_RANK * scale, mu)
+    assert clear is not dependent
+    if not clear:
+        assert (mu == 7.0).all()
+    assert active_set._multipliers(A, b, scale).tobytes() == active_set.numpy_clear_multipliers(A, b, scale).tobytes()
+    if clear:
+        assert mu.tobytes() == active_set.numpy_clear_multipliers(A, b, scale).tobytes()
+
+
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
                                                                              ) -> None:
     calls = []
@@ -163,11 +189,11 @@ def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monk
     forget_the_kernels()
     monkeypatch.setenv("WBC_NUMBA", "0")
     try:
-        assert nullspace._kernels() is None
+        assert nullspace.kernels() is None
     finally:
         monkeypatch.delenv("WBC_NUMBA")
         forget_the_kernels()
-    assert nullspace._kernels() is not None
+    assert nullspace.kernels() is not None
 
 
 def near_stack(robot: wbc.Robot, levels: int, q: np.ndarray, rng: np.random.Generator,

@@ -523,6 +523,53 @@ def min_norm(A: Array, b: Array, scale: float, null: bool) -> tuple[Array, int, 
     return w, rank, basis
 
 
+@partial(_jit, signature=types.boolean(_F2, _F1, types.float64, _OUT))
+def _clear_multipliers(A: Array, b: Array, threshold: float, mu: Array) -> bool:
+    k, h = A.shape
+    qr = np.empty((h, k))  # Fortran (k, h): A
+    for i in range(k):
+        for j in range(h):
+            qr[j, i] = A[i, j]
+    jpvt = np.zeros(h, dtype=np.int32)
+    tau = np.empty(h)
+    work = np.empty(max(64, 3 * (h + 1)))
+    ints = np.zeros(8, dtype=np.int32)
+    chars = np.array([ord("L"), ord("T"), ord("U"), ord("N")], dtype=np.uint8)
+    ints[0], ints[1], ints[2] = k, h, 3 * (h + 1)  # scipy's default lwork
+    _dgeqp3(ints[0:].ctypes.data, ints[1:].ctypes.data, qr.ctypes.data, ints[0:].ctypes.data, jpvt.ctypes.data,
+            tau.ctypes.data, work.ctypes.data, ints[2:].ctypes.data, ints[3:].ctypes.data)
+    if ints[3] != 0:
+        return False
+    for j in range(h):
+        if not abs(qr[j, j]) > threshold:  # (a NaN pivot too)
+            return False
+    y = np.empty(k)
+    for i in range(k):
+        y[i] = b[i]
+    ints[2], ints[4], ints[5] = 1, 64, 0  # y <- Q^T y, the lwork the numpy path passes
+    _dormqr(chars[0:].ctypes.data, chars[1:].ctypes.data, ints[0:].ctypes.data, ints[2:].ctypes.data,
+            ints[1:].ctypes.data, qr.ctypes.data, ints[0:].ctypes.data, tau.ctypes.data, y.ctypes.data,
+            ints[0:].ctypes.data, work.ctypes.data, ints[4:].ctypes.data, ints[5:].ctypes.data)
+    R = np.empty((h, h))  # Fortran (h, h): qr's first h rows and columns
+    for j in range(h):
+        for i in range(h):
+            R[j, i] = qr[j, i]
+    ints[6] = 0  # R w = (Q^T b)_1
+    _dtrtrs(chars[2:].ctypes.data, chars[3:].ctypes.data, chars[3:].ctypes.data, ints[1:].ctypes.data,
+            ints[2:].ctypes.data, R.ctypes.data, ints[1:].ctypes.data, y.ctypes.data, ints[1:].ctypes.data,
+            ints[6:].ctypes.data)
+    for i in range(h):
+        mu[jpvt[i] - 1] = y[i]
+    return True
+
+
+def clear_multipliers(A: Array, b: Array, threshold: float, mu: Array) -> bool:
+    """:func:`wbc.qp.active_set.numpy_clear_multipliers`'s fast branch bit for bit (its calls, as
+    :func:`min_norm`'s): ``mu = P R^-1 Q^T b`` of ``A P = Q R`` into ``mu``, where every pivot is above
+    ``threshold`` (True); else False and ``mu`` untouched."""
+    return bool(_clear_multipliers(A, b, threshold, mu))
+
+
 def null_space(A: Array, scale: float) -> Array:
     """:func:`wbc.qp.nullspace.numpy_null_space` (``k >= 2`` rows in ``d >= 2`` unknowns) bit for bit, as
     :func:`min_norm`."""

@@ -94,9 +94,9 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
     if k == 1:
         return _one_row(A[0], float(b[0]), scale, null)
-    kernels = _kernels()
-    if kernels is not None:  # the same LAPACK calls in one compiled call: the same floats
-        return kernels.min_norm(A, b, scale, null)  # type: ignore[no-any-return]
+    compiled = kernels()
+    if compiled is not None:  # the same LAPACK calls in one compiled call: the same floats
+        return compiled.min_norm(A, b, scale, null)  # type: ignore[no-any-return]
     return numpy_min_norm(A, b, scale, null)
 
 
@@ -117,12 +117,19 @@ def numpy_min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple
     return w[:, 0], rank, _basis(qr, tau, rank) if null else None
 
 
-def _kernels() -> Any:
-    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.direct.compiled_module`, which imports
-    this module)."""
-    from wbc.qp import direct
+_direct: Any = None
+""":mod:`wbc.qp.direct`, once :func:`kernels` has imported it (it imports this module)"""
 
-    return direct.compiled_module()
+
+def kernels() -> Any:
+    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.direct.compiled_module`, read at each
+    call: ``WBC_NUMBA`` is read where its cache is cleared)."""
+    global _direct
+    if _direct is None:
+        from wbc.qp import direct
+
+        _direct = direct
+    return _direct.compiled_module()
 
 
 def _one_row(a: Array, b: float, scale: float, null: bool) -> tuple[Array, int, Array | None]:
@@ -151,9 +158,9 @@ def null_space(A: Array, scale: float) -> Array:
     k, d = A.shape
     if k == 0 or d == 0:
         return np.eye(d)
-    kernels = _kernels() if k > 1 and d > 1 else None
-    if kernels is not None:  # (as min_norm's)
-        return kernels.null_space(A, scale)  # type: ignore[no-any-return]
+    compiled = kernels() if k > 1 and d > 1 else None
+    if compiled is not None:  # (as min_norm's)
+        return compiled.null_space(A, scale)  # type: ignore[no-any-return]
     return numpy_null_space(A, scale)
 
 
