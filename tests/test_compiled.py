@@ -22,8 +22,9 @@ from service_util import serve
 import wbc
 from wbc import joint_limits
 from wbc.joint_limits import JointLimits
-from wbc.qp import active_set, direct, nullspace
-from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_module, compiled_tick, solve_direct
+from wbc.qp import active_set, kernels, nullspace
+from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
+from wbc.qp.kernels import compiled_module
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 
@@ -370,7 +371,7 @@ def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_run
         monkeypatch: pytest.MonkeyPatch) -> None:
     """numba installed but broken (here: its import fails): one warning, and a controller that solves on the numpy
     path."""
-    real_import = direct.importlib.import_module
+    real_import = kernels.importlib.import_module
 
     def broken(name: str) -> object:
         if name == "wbc.qp.compiled":
@@ -378,7 +379,7 @@ def test_a_numba_that_cannot_make_the_kernel_is_warned_of_and_the_numpy_path_run
         return real_import(name)
 
     forget_the_kernels()
-    monkeypatch.setattr(direct.importlib, "import_module", broken)
+    monkeypatch.setattr(kernels.importlib, "import_module", broken)
     try:
         with pytest.warns(RuntimeWarning, match="compiled tick could not be made.*Numba needs NumPy"):
             ctrl = wbc.load_stack("panda_eight_M-1")

@@ -60,10 +60,10 @@ from wbc.qp.direct import (
     M_INVERSE,
     M_INVERSE_SQUARED,
     DirectSolution,
-    compiled_module,
     compiled_tick,
     solve_direct,
 )
+from wbc.qp.kernels import compiled_module
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 from wbc.tolerances import FEASIBILITY

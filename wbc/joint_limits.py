@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import check_number
-from wbc.qp.direct import compiled_module
+from wbc.qp.kernels import compiled_module
 from wbc.robot import Robot
 from wbc.tolerances import FEASIBILITY
 
@@ -175,7 +175,7 @@ def admitted(x: Floats, v: Floats, acc: Floats, lo: Floats, hi: Floats, v_max: F
 
 
 def _compiled_bounds() -> Any:
-    """:func:`wbc.qp.compiled.joint_bounds` where numba runs (:func:`wbc.qp.direct.compiled_module`, which caches
+    """:func:`wbc.qp.compiled.joint_bounds` where numba runs (:func:`wbc.qp.kernels.compiled_module`, which caches
     the look-up), else None."""
     module = compiled_module()
     return None if module is None else module.joint_bounds

@@ -2,7 +2,7 @@
 call; the joint limits' bounds of every tick (:func:`joint_bounds`); and the exact solve's minimum-norm solution and
 null space (:func:`min_norm`, :func:`null_space`), which every floating-base tick runs some ten times. Optional
 (``pip install 'wbc[fast]'``):
-:func:`wbc.qp.direct.compiled_module` imports this module where numba is installed (and the environment variable
+:func:`wbc.qp.kernels.compiled_module` imports this module where numba is installed (and the environment variable
 ``WBC_NUMBA`` is not ``0``); else the numpy path runs.
 
 The numpy path is some forty calls of numpy and LAPACK on matrices of a few rows (a panda's ``M`` is 7 x 7): each

@@ -22,20 +22,16 @@ cascade's (:func:`wbc.cascade.solve_cascade`) to round-off, with every level met
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import math
-import os
-import warnings
 from collections.abc import Callable, Sequence
-from functools import cache
 from itertools import accumulate, pairwise
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
+from wbc.qp.kernels import compiled_module
 from wbc.qp.nullspace import LOWER, TRANSPOSED, UPPER
 
 Array = npt.NDArray[np.float64]
@@ -98,22 +94,6 @@ def solve_direct(M: Array, h: Array, u1: Array, levels: Sequence[tuple[Array, Ar
     u = u1.copy() if z is None else u1 + (L @ z if metric == "M^-1" else factor @ z)  # (no levels: z = 0)
     qdd = lapack.dpotrs(L, u - h, LOWER)[0]
     return DirectSolution(u, qdd)
-
-
-@cache
-def compiled_module() -> Any:
-    """:mod:`wbc.qp.compiled` (numba's kernels), where numba is installed and the environment variable ``WBC_NUMBA``
-    is not ``0``; else None (the numpy path). Imported, and compiled or loaded from numba's cache, on the first call
-    (a controller makes it: its ticks do not wait). A numba that is installed but cannot compile it (a numba too
-    old or too new for this numpy, say) is warned of once, and the numpy path runs."""
-    if os.environ.get("WBC_NUMBA", "1") == "0" or importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        return importlib.import_module("wbc.qp.compiled")
-    except Exception as exc:  # numba's own errors (ImportError, its TypingError...): the numpy path is the same tick
-        warnings.warn(f"wbc: numba is installed but the compiled tick could not be made ({type(exc).__name__}: "
-                      f"{exc}); the numpy path runs (WBC_NUMBA=0 silences this)", RuntimeWarning, stacklevel=2)
-        return None
 
 
 def compiled_tick() -> Callable[..., tuple[Array, Array, Array] | None] | None:

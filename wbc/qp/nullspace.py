@@ -38,6 +38,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 
 from wbc.errors import WbcError
+from wbc.qp.kernels import compiled_module
 from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -117,19 +118,10 @@ def numpy_min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple
     return w[:, 0], rank, _basis(qr, tau, rank) if null else None
 
 
-_direct: Any = None
-""":mod:`wbc.qp.direct`, once :func:`kernels` has imported it (it imports this module)"""
-
-
 def kernels() -> Any:
-    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.direct.compiled_module`, read at each
+    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.kernels.compiled_module`, read at each
     call: ``WBC_NUMBA`` is read where its cache is cleared)."""
-    global _direct
-    if _direct is None:
-        from wbc.qp import direct
-
-        _direct = direct
-    return _direct.compiled_module()
+    return compiled_module()
 
 
 def _one_row(a: Array, b: float, scale: float, null: bool) -> tuple[Array, int, Array | None]:

@@ -1,0 +1,28 @@
+"""Where numba's kernels are looked up (:mod:`wbc.qp.compiled`): one cached look-up for every module that runs
+one (the direct tick, the joint limits' bounds, the exact solve's minimum-norm solves), so that ``WBC_NUMBA`` is
+read once and a test can clear it in one place."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import warnings
+from functools import cache
+from typing import Any
+
+
+@cache
+def compiled_module() -> Any:
+    """:mod:`wbc.qp.compiled` (numba's kernels), where numba is installed and the environment variable ``WBC_NUMBA``
+    is not ``0``; else None (the numpy path). Imported, and compiled or loaded from numba's cache, on the first call
+    (a controller makes it: its ticks do not wait). A numba that is installed but cannot compile it (a numba too
+    old or too new for this numpy, say) is warned of once, and the numpy path runs."""
+    if os.environ.get("WBC_NUMBA", "1") == "0" or importlib.util.find_spec("numba") is None:
+        return None
+    try:
+        return importlib.import_module("wbc.qp.compiled")
+    except Exception as exc:  # numba's own errors (ImportError, its TypingError...): the numpy path is the same tick
+        warnings.warn(f"wbc: numba is installed but the compiled tick could not be made ({type(exc).__name__}: "
+                      f"{exc}); the numpy path runs (WBC_NUMBA=0 silences this)", RuntimeWarning, stacklevel=2)
+        return None
