@@ -181,20 +181,25 @@ def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, see
 
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
                                                                              ) -> None:
-    calls = []
+    """A floating-base tick's exact solves run the kernel; with ``WBC_NUMBA=0`` they do not (the same tick)."""
+    calls: list[int] = []
     monkeypatch.setattr(compiled_module(), "min_norm", lambda *args: calls.append(1) or nullspace.numpy_min_norm(
         *args))
     ctrl = wbc.load_stack("talos_stand")
-    ctrl.solve(ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv), 0.0)
+    start = (ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv), 0.0)
+    compiled_u = ctrl.solve(*start).u
     assert calls
     forget_the_kernels()
     monkeypatch.setenv("WBC_NUMBA", "0")
     try:
-        assert nullspace.kernels() is None
+        assert compiled_module() is None
+        made = len(calls)
+        numpy_u = wbc.load_stack("talos_stand").solve(*start).u
+        assert len(calls) == made and np.array_equal(numpy_u, compiled_u)
     finally:
         monkeypatch.delenv("WBC_NUMBA")
         forget_the_kernels()
-    assert nullspace.kernels() is not None
+    assert compiled_module() is not None
 
 
 def near_stack(robot: wbc.Robot, levels: int, q: np.ndarray, rng: np.random.Generator,

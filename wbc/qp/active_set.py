@@ -52,12 +52,12 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 from scipy.optimize import nnls
 
+from wbc.qp.kernels import compiled_module
 from wbc.qp.nullspace import (
     UPPER,
     Reduction,
     Rows,
     identity,
-    kernels,
     min_norm,
     norm,
     null_space,
@@ -227,7 +227,7 @@ def _multipliers(A: Array, b: Array, scale: float) -> Array:
     round-off, without min_norm's second factorisation (timeit, 32 x 12: 15 against 33 µs)."""
     k, h = A.shape
     if 1 < h <= k and scale > 0:  # (one row: min_norm's closed form)
-        compiled = kernels()
+        compiled = compiled_module()
         if compiled is not None:  # (the same LAPACK calls in one compiled call: the same floats)
             mu = np.empty(h)
             if compiled.clear_multipliers(A, b, CLEAR_RANK * scale, mu):

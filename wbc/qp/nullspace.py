@@ -24,6 +24,9 @@ The answer is the paper's closed form (eq. 12, Prop. 4, the lexicographic recurs
 same minimiser, at round-off, for every metric, and the same answer whatever the order of the rows (up to
 round-off). A row block whose pivots fall below :data:`~wbc.tolerances.PINV_RCOND` of its unprojected size
 has that many directions counted as dependent, as the oracle's pseudo-inverses count them.
+
+Where numba runs, :func:`min_norm` and :func:`null_space` are kernels (:mod:`wbc.qp.compiled`) that make
+:func:`numpy_min_norm`'s and :func:`numpy_null_space`'s LAPACK calls in one compiled call: the same floats.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from functools import cache
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -95,7 +98,7 @@ def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array
         return np.array([a.dot(b) / a.dot(a)]), 1, np.zeros((1, 0)) if null else None
     if k == 1:
         return _one_row(A[0], float(b[0]), scale, null)
-    compiled = kernels()
+    compiled = compiled_module()
     if compiled is not None:  # the same LAPACK calls in one compiled call: the same floats
         return compiled.min_norm(A, b, scale, null)  # type: ignore[no-any-return]
     return numpy_min_norm(A, b, scale, null)
@@ -116,12 +119,6 @@ def numpy_min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple
             y[:rank] = lapack.dgels(np.where(_upper(rank, k), qr[:rank, :k], 0.0).T, bp)[1][:rank]
     w = lapack.dormqr("L", "N", qr[:, : tau.size], tau, y.reshape(d, 1), max(1, 64 * d))[0]
     return w[:, 0], rank, _basis(qr, tau, rank) if null else None
-
-
-def kernels() -> Any:
-    """:mod:`wbc.qp.compiled` where numba runs it, else None (:func:`wbc.qp.kernels.compiled_module`, read at each
-    call: ``WBC_NUMBA`` is read where its cache is cleared)."""
-    return compiled_module()
 
 
 def _one_row(a: Array, b: float, scale: float, null: bool) -> tuple[Array, int, Array | None]:
@@ -150,7 +147,7 @@ def null_space(A: Array, scale: float) -> Array:
     k, d = A.shape
     if k == 0 or d == 0:
         return np.eye(d)
-    compiled = kernels() if k > 1 and d > 1 else None
+    compiled = compiled_module() if k > 1 and d > 1 else None
     if compiled is not None:  # (as min_norm's)
         return compiled.null_space(A, scale)  # type: ignore[no-any-return]
     return numpy_null_space(A, scale)
