@@ -355,7 +355,7 @@ def test_a_floating_tick_read_through_its_linear_term_solves_as_with_its_referen
     """A floating-base tick hands the cascade ``W x1`` (:attr:`Hierarchy.linear`), not ``x1``: the hard set's
     ``x0`` is then read without a solve with ``W`` (conditioned as ``1 / REGULARIZATION``). On Example 2's
     recorded states, that answer equals the one from the reference solved as before (``W x1 = linear`` by
-    Cholesky) to 1e-10 of its size; the reference read later solves ``W x1 = linear``; the hierarchy saves it."""
+    Cholesky) to 1e-10 of its size; the reference, read later, solves ``W x1 = linear`` once."""
     ctrl = wbc.load_stack("talos_balance", {"cascade": cascade})
     with np.load("tests/reference/talos_balance.npz") as ref:
         t, q, qd = ref["t"], ref["q"], ref["qd"]

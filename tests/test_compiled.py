@@ -181,13 +181,15 @@ def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, see
 
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
                                                                              ) -> None:
-    """A floating-base tick's exact solves run the kernel; with ``WBC_NUMBA=0`` they do not (the same tick)."""
-    calls: list[int] = []
-    monkeypatch.setattr(compiled_module(), "min_norm", lambda *args: calls.append(1) or nullspace.numpy_min_norm(
-        *args))
+    """A floating-base tick's exact solves run the kernel; with ``WBC_NUMBA=0`` they do not, and the tick's torques
+    are the same bit for bit."""
     ctrl = wbc.load_stack("talos_stand")
     start = (ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv), 0.0)
     compiled_u = ctrl.solve(*start).u
+    calls: list[int] = []
+    kernel = compiled_module().min_norm
+    monkeypatch.setattr(compiled_module(), "min_norm", lambda *args: calls.append(1) or kernel(*args))
+    assert np.array_equal(wbc.load_stack("talos_stand").solve(*start).u, compiled_u)
     assert calls
     forget_the_kernels()
     monkeypatch.setenv("WBC_NUMBA", "0")
