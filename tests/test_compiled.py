@@ -159,8 +159,8 @@ def test_the_compiled_min_norm_and_null_space_are_numpys_bit_for_bit(k: int, d: 
 def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, seed: int, dependent: bool,
                                                         fortran: bool) -> None:
     """The held rows' multipliers in the proof of optimality: where every pivot is clear, the kernel's
-    ``P R^-1 Q^T b`` is the numpy path's bit for bit; where one is not (a dependent row), both leave it to
-    min_norm (the kernel then writes nothing)."""
+    ``P R^-1 Q^T b`` is the numpy path's bit for bit; where one is not (a dependent row), both decline and leave it
+    to min_norm."""
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(h + extra, h)) * rng.uniform(0.1, 10.0, h)
     if dependent:
@@ -169,14 +169,15 @@ def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, see
         A = np.asfortranarray(A)
     b = rng.normal(size=h + extra)
     scale = nullspace.row_scale(A.T)
-    mu = np.full(h, 7.0)
-    clear = compiled_module().clear_multipliers(A, b, active_set.CLEAR_RANK * scale, mu)
-    assert clear is not dependent
-    if not clear:
-        assert (mu == 7.0).all()
-    assert active_set._multipliers(A, b, scale).tobytes() == active_set.numpy_clear_multipliers(A, b, scale).tobytes()
-    if clear:
-        assert mu.tobytes() == active_set.numpy_clear_multipliers(A, b, scale).tobytes()
+    threshold = active_set.CLEAR_RANK * scale
+    got = compiled_module().clear_multipliers(A, b, threshold)
+    want = active_set.numpy_clear_multipliers(A, b, threshold)
+    assert (got is None) is dependent and (want is None) is dependent
+    if want is None:
+        want = nullspace.numpy_min_norm(A, b, scale, null=False)[0]
+    else:
+        assert got is not None and got.tobytes() == want.tobytes()
+    assert active_set._multipliers(A, b, scale).tobytes() == want.tobytes()
 
 
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch

@@ -227,28 +227,27 @@ def _multipliers(A: Array, b: Array, scale: float) -> Array:
     round-off, without min_norm's second factorisation (timeit, 32 x 12: 15 against 33 µs)."""
     k, h = A.shape
     if 1 < h <= k and scale > 0:  # (one row: min_norm's closed form)
-        compiled = compiled_module()
-        if compiled is not None:  # (the same LAPACK calls in one compiled call: the same floats)
-            mu = np.empty(h)
-            if compiled.clear_multipliers(A, b, CLEAR_RANK * scale, mu):
-                return mu
-            return min_norm(A, b, scale, null=False)[0]
-        return numpy_clear_multipliers(A, b, scale)
+        compiled = compiled_module()  # (the same LAPACK calls in one compiled call: the same floats)
+        clear = numpy_clear_multipliers if compiled is None else compiled.clear_multipliers
+        mu: Array | None = clear(A, b, CLEAR_RANK * scale)
+        if mu is not None:
+            return mu
     return min_norm(A, b, scale, null=False)[0]
 
 
-def numpy_clear_multipliers(A: Array, b: Array, scale: float) -> Array:
-    """:func:`_multipliers` of ``1 < h <= k`` held rows on scipy's LAPACK wrappers (the path without numba, and
+def numpy_clear_multipliers(A: Array, b: Array, threshold: float) -> Array | None:
+    """``mu = P R^-1 Q^T b`` of the column-pivoted QR ``A P = Q R`` (``A (k, h)``, ``1 < h <= k``) where every
+    pivot is above ``threshold``, else None, on scipy's LAPACK wrappers (the path without numba, and
     :func:`wbc.qp.compiled.clear_multipliers`'s reference)."""
     k, h = A.shape
     qr, jpvt, tau, _, info = lapack.dgeqp3(A)  # (on a copy)
-    if info == 0 and float(np.minimum.reduce(np.abs(qr.diagonal()))) > CLEAR_RANK * scale:
-        y = lapack.dormqr("L", "T", qr, tau, b.reshape(k, 1), 64)[0]  # Q^T b
-        w = lapack.dtrtrs(qr[:h, :h], y[:h, 0], UPPER)[0]  # R w = (Q^T b)_1
-        mu = np.empty(h)
-        mu[jpvt - 1] = w  # P w
-        return mu
-    return min_norm(A, b, scale, null=False)[0]
+    if info != 0 or not float(np.minimum.reduce(np.abs(qr.diagonal()))) > threshold:
+        return None
+    y = lapack.dormqr("L", "T", qr, tau, b.reshape(k, 1), 64)[0]  # Q^T b
+    w = lapack.dtrtrs(qr[:h, :h], y[:h, 0], UPPER)[0]  # R w = (Q^T b)_1
+    mu = np.empty(h)
+    mu[jpvt - 1] = w  # P w
+    return mu
 
 
 def _complement(N: Array) -> Array:

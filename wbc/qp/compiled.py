@@ -414,7 +414,7 @@ _dormqr = _lapack("dormqr", 13)  # side trans m n k a lda tau c ldc work lwork i
 
 _I32 = types.Array(types.int32, 1, "C")
 _C2 = types.Array(types.float64, 2, "C")
-_FORTRAN2 = types.Array(types.float64, 2, "A")  # (Fortran order; one column is C order too)
+_BASIS = types.Array(types.float64, 2, "A")  # (made in Fortran order; one column is C order too)
 
 
 @_jit
@@ -455,7 +455,7 @@ def _pivoted_qr(A: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.int32], 
 @partial(_jit, signature=types.int64(_F2, types.float64, _C2, _I32, _OUT))
 def _factor(A: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.int32], tau: Array) -> int:
     k = A.shape[0]
-    rank: int = _pivoted_qr(A, scale, qr, jpvt, tau, np.empty(max(3 * (k + 1), 1)), np.zeros(8, dtype=np.int32))
+    rank: int = _pivoted_qr(A, scale, qr, jpvt, tau, np.empty(3 * (k + 1)), np.zeros(8, dtype=np.int32))
     return rank
 
 
@@ -497,7 +497,7 @@ def _min_norm(A: Array, b: Array, scale: float, qr: Array, jpvt: npt.NDArray[np.
     return rank
 
 
-@partial(_jit, signature=types.void(_C2, _OUT, types.int64, _FORTRAN2))
+@partial(_jit, signature=types.void(_C2, _OUT, types.int64, _BASIS))
 def _null_basis(qr: Array, tau: Array, rank: int, basis: Array) -> None:
     d = qr.shape[1]
     basis[:, :] = 0.0
@@ -508,6 +508,15 @@ def _null_basis(qr: Array, tau: Array, rank: int, basis: Array) -> None:
     _apply_q(qr, tau, basis, d - rank, np.empty(max(1, 64 * d)), ints, chars)
 
 
+def _null_space_of(qr: Array, tau: Array, rank: int) -> Array:
+    """The last ``d - rank`` columns of ``Q`` (``qr`` C ``(k, d)``), in Fortran order as the numpy path's."""
+    d = qr.shape[1]
+    basis = np.empty((d, d - rank), order="F")
+    if d > rank:
+        _null_basis(qr, tau, rank, basis)
+    return basis
+
+
 def min_norm(A: Array, b: Array, scale: float, null: bool) -> tuple[Array, int, Array | None]:
     """:func:`wbc.qp.nullspace.numpy_min_norm` (``k >= 2`` rows in ``d >= 2`` unknowns) bit for bit: the same LAPACK
     routines (scipy's, with its default workspaces) on the same arrays, and the glue around them in one call
@@ -515,12 +524,7 @@ def min_norm(A: Array, b: Array, scale: float, null: bool) -> tuple[Array, int, 
     k, d = A.shape
     qr, jpvt, tau, w = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d)), np.empty(d)
     rank = _min_norm(A, b, scale, qr, jpvt, tau, w)
-    if not null:
-        return w, rank, None
-    basis = np.empty((d, d - rank), order="F")
-    if d > rank:
-        _null_basis(qr, tau, rank, basis)
-    return w, rank, basis
+    return w, rank, _null_space_of(qr, tau, rank) if null else None
 
 
 @partial(_jit, signature=types.boolean(_F2, _F1, types.float64, _OUT))
@@ -563,11 +567,11 @@ def _clear_multipliers(A: Array, b: Array, threshold: float, mu: Array) -> bool:
     return True
 
 
-def clear_multipliers(A: Array, b: Array, threshold: float, mu: Array) -> bool:
-    """:func:`wbc.qp.active_set.numpy_clear_multipliers`'s fast branch bit for bit (its calls, as
-    :func:`min_norm`'s): ``mu = P R^-1 Q^T b`` of ``A P = Q R`` into ``mu``, where every pivot is above
-    ``threshold`` (True); else False and ``mu`` untouched."""
-    return bool(_clear_multipliers(A, b, threshold, mu))
+def clear_multipliers(A: Array, b: Array, threshold: float) -> Array | None:
+    """:func:`wbc.qp.active_set.numpy_clear_multipliers` bit for bit (its calls, as :func:`min_norm`'s): ``mu =
+    P R^-1 Q^T b`` of ``A P = Q R`` where every pivot is above ``threshold``, else None."""
+    mu = np.empty(A.shape[1])
+    return mu if _clear_multipliers(A, b, threshold, mu) else None
 
 
 def null_space(A: Array, scale: float) -> Array:
@@ -575,11 +579,7 @@ def null_space(A: Array, scale: float) -> Array:
     :func:`min_norm`."""
     k, d = A.shape
     qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
-    rank = _factor(A, scale, qr, jpvt, tau)
-    basis = np.empty((d, d - rank), order="F")
-    if d > rank:
-        _null_basis(qr, tau, rank, basis)
-    return basis
+    return _null_space_of(qr, tau, _factor(A, scale, qr, jpvt, tau))
 
 
 def _warm_up() -> None:
