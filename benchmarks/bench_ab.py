@@ -9,7 +9,7 @@ The machine is shared and drifts by 30 % within minutes: two processes run one a
 machine as much as the code. Here commit ``REV``'s ``wbc`` (``git archive REV wbc robots tasks``) is imported
 under another name, ``wbc_ab``, beside this checkout's, and the two controllers run the same closed loop in
 alternate chunks of ``--chunk`` ticks (the first chunk of each pair alternating too), so that whatever the machine
-does, it does to both. Each tick is timed as ``vs_tsid/loop.py`` times it (``build`` and ``solve_problem``), and
+does, it does to both. Each tick is timed by ``vs_tsid/loop.py``'s ``timed_tick`` (``build`` and ``solve_problem``), and
 the median and p99 are taken after 200 ticks of warm-up.
 
 Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one level, closed on pinocchio's ABA),
@@ -32,7 +32,6 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -47,6 +46,7 @@ sys.path.insert(0, str(HERE / "vs_tsid"))
 import wbc_panda  # noqa: E402
 import wbc_talos  # noqa: E402
 from common import describe_environment, environment, print_table, stats, write_json  # noqa: E402
+from loop import timed_tick  # noqa: E402
 
 import wbc  # noqa: E402
 from wbc.config import read_file, resolve_stack  # noqa: E402
@@ -126,10 +126,8 @@ class Loop:
         q, qd = self.q, self.qd
         floating = ctrl.robot.floating_base
         for _ in range(ticks):
-            start = time.perf_counter()
-            problem = ctrl.build(q, qd, self.k * dt)
-            result = ctrl.solve_problem(problem, start)
-            self.times.append(time.perf_counter() - start)
+            _, result, seconds = timed_tick(ctrl, q, qd, self.k * dt)
+            self.times.append(seconds)
             self.statuses[result.status.value] = self.statuses.get(result.status.value, 0) + 1
             qdd = result.qdd if floating else pin.aba(model, self.data, q, qd, result.u)
             qd_next = qd + dt * qdd

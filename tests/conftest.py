@@ -79,3 +79,34 @@ def arm(request: pytest.FixtureRequest) -> wbc.Robot:
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+
+
+def bounded_least_squares(E: np.ndarray, e: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                          equality: tuple[np.ndarray, np.ndarray] | None = None, tol: float = 1e-12,
+                          regularization: float = 0.0, **options: object) -> tuple[np.ndarray, bool]:
+    """``argmin |E x - e|`` subject to ``lo <= C x <= hi`` (and ``A x = b`` for ``equality = (A, b)``) by Clarabel,
+    an interior-point solver independent of the active-set path the tests check, at gap and feasibility
+    tolerance ``tol``; ``regularization`` adds ``regularization * I`` to the Hessian ``E^T E``, ``options`` are
+    more of Clarabel's settings. Returns its last ``x`` and whether it reports the problem solved. (Bounds past
+    1e19 are infinite: left out.)"""
+    import clarabel
+    import scipy.sparse as sp
+
+    upper, lower = hi < 1e19, lo > -1e19
+    rows, values = [C[upper], -C[lower]], [hi[upper], -lo[lower]]
+    cones = [clarabel.NonnegativeConeT(int(upper.sum() + lower.sum()))]
+    if equality is not None:
+        rows.insert(0, equality[0])
+        values.insert(0, equality[1])
+        cones.insert(0, clarabel.ZeroConeT(equality[1].shape[0]))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
+    settings.max_iter = 500
+    for key, value in options.items():
+        setattr(settings, key, value)
+    P = sp.csc_matrix(np.triu(E.T @ E + regularization * np.eye(E.shape[1])))
+    solution = clarabel.DefaultSolver(P, -E.T @ e, sp.csc_matrix(np.vstack(rows)), np.concatenate(values), cones,
+                                      settings).solve()
+    return np.array(solution.x), solution.status == clarabel.SolverStatus.Solved

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import build_stack, end_effector
+from conftest import bounded_least_squares, build_stack, end_effector
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -269,24 +269,6 @@ def test_the_steps_answer_does_not_depend_on_the_scale_of_a_bound_row(d: int, m:
     assert np.abs(answers[0] - answers[1]).max() <= 1e-8 * (1.0 + np.abs(answers[0]).max())
 
 
-def _least_squares_with_bounds(D: np.ndarray, r: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """``min |D z - r|`` s.t. ``lo <= C z <= hi`` by Clarabel (an interior-point solver, independent of the
-    active-set steps) at a tight tolerance: the minimal residual."""
-    import clarabel
-    import scipy.sparse as sp
-
-    upper, lower = np.abs(hi) < 1e19, np.abs(lo) < 1e19
-    G = sp.csc_matrix(np.vstack([C[upper], -C[lower]]))
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
-    settings.max_iter = 500
-    P = sp.csc_matrix(np.triu(D.T @ D + 1e-14 * np.eye(D.shape[1])))
-    solution = clarabel.DefaultSolver(P, -D.T @ r, G, np.concatenate([hi[upper], -lo[lower]]),
-                                      [clarabel.NonnegativeConeT(G.shape[0])], settings).solve()
-    return float(np.linalg.norm(D @ np.array(solution.x) - r))
-
-
 def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_minimum() -> None:
     """Where many wrench-cone rows meet at one vertex (gauss Example 2, t = 1.1-1.4 s), every cascade step's first
     stage ends at the minimum an interior-point solve of it finds (to 1e-10). A held row of a large norm (the
@@ -306,7 +288,8 @@ def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_mini
         result = polish_steps(reduction, stages, C, lo, hi, *args)
         if tick >= 1100 and tick % 2 == 0 and stages:
             D, r = stages[0]
-            minimum = _least_squares_with_bounds(D, r, C, lo, hi)
+            x, _ = bounded_least_squares(D, r, C, lo, hi, regularization=1e-14)  # (its last x, solved or not)
+            minimum = float(np.linalg.norm(D @ x - r))
             excess.append((float(np.linalg.norm(D @ result.z - r)) - minimum) / (1.0 + minimum))
         return result
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import qpsolvers
 import scipy.linalg
+from conftest import bounded_least_squares
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -151,23 +151,19 @@ def reference_residuals(h: Hierarchy) -> np.ndarray:
     value (its independent rows)."""
     kept_rows, kept_values, residuals = [], [], []
     C, lo, hi = h.inequality  # type: ignore[misc]
-    upper, lower = hi < 1e19, lo > -1e19
-    G, g = np.vstack([C[upper], -C[lower]]), np.concatenate([hi[upper], -lo[lower]])
     for level in h.levels:
         A = [h.equality.E, *kept_rows] if h.equality is not None else kept_rows
         b = [h.equality.e, *kept_values] if h.equality is not None else kept_values
-        x = None
+        solved = False
         for tol in (1e-10, 1e-9, 1e-8):
             for extra in ({"equilibrate_enable": False}, {"static_regularization_constant": 1e-7}, {}):
-                x = qpsolvers.solve_qp(level.E.T @ level.E, -level.E.T @ level.e, G, g,
-                                       np.vstack(A) if A else None, np.concatenate(b) if b else None,
-                                       solver="clarabel", tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
-                                       max_iter=500, **extra)
-                if x is not None:
+                x, solved = bounded_least_squares(level.E, level.e, C, lo, hi,
+                                                  (np.vstack(A), np.concatenate(b)) if A else None, tol, **extra)
+                if solved:
                     break
-            if x is not None:
+            if solved:
                 break
-        assert x is not None, "the reference solver failed"
+        assert solved, "the reference solver failed"
         residual = float(np.linalg.norm(level.E @ x - level.e))
         residuals.append(residual)
         _, R, pivots = scipy.linalg.qr(level.E.T, mode="economic", pivoting=True)
@@ -179,7 +175,6 @@ def reference_residuals(h: Hierarchy) -> np.ndarray:
     return np.array(residuals)
 
 
-@pytest.mark.filterwarnings("ignore::qpsolvers.warnings.SparseConversionWarning")
 @pytest.mark.parametrize("name, noise, states, least_squares", [
     ("talos_stand", 0.02, 400, 80), ("talos_balance", 0.0, 70, 65), ("talos_balance", 0.01, 70, 65)])
 def test_least_squares_levels_are_at_their_minimum(name: str, noise: float, states: int, least_squares: int) -> None:

@@ -6,6 +6,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -18,14 +19,23 @@ from common import stats
 Array = npt.NDArray[np.float64]
 
 
+def timed_tick(ctrl: Any, q: Array, qd: Array, t: float) -> tuple[Any, Any, float]:
+    """One tick timed as the TSID anchors time theirs: the task references at ``t`` and the solve
+    (:meth:`wbc.Controller.build` and :meth:`~wbc.Controller.solve_problem`). Returns the problem, the result
+    and the time [s]. ``ctrl`` may be another commit's controller (``bench_ab.py``)."""
+    start = time.perf_counter()
+    problem = ctrl.build(q, qd, t)
+    result = ctrl.solve_problem(problem, start)
+    return problem, result, time.perf_counter() - start
+
+
 def timed_loop(ctrl: wbc.Controller, ticks: int, step: Callable[[Array, Array, Array, wbc.TickResult],
                                                                tuple[Array, Array]],
                error_of: str, settle: int = 1000) -> tuple[Array, Array, dict[str, int]]:
     """Run ``ticks`` control ticks of ``dt = 1 / ctrl.rate`` from the robot's standing start at rest.
 
-    The timed part of a tick is what the TSID anchors time: the task references at ``t`` and the solve
-    (:meth:`wbc.Controller.build` and :meth:`~wbc.Controller.solve_problem`). ``step(q, qd, u, result)``
-    then integrates and returns the next state (not timed). Returns the tick times [µs], the error norm of
+    Each tick is timed by :func:`timed_tick`; ``step(q, qd, u, result)`` then integrates and returns the next
+    state (not timed). Returns the tick times [µs], the error norm of
     task ``error_of`` [m] after ``settle`` ticks, and the count of every tick status.
     """
     robot = ctrl.robot
@@ -37,10 +47,7 @@ def timed_loop(ctrl: wbc.Controller, ticks: int, step: Callable[[Array, Array, A
     statuses: dict[str, int] = {}
     for k in range(ticks):
         t = k * dt
-        start = time.perf_counter()
-        problem = ctrl.build(q, qd, t)
-        result = ctrl.solve_problem(problem, start)
-        times[k] = time.perf_counter() - start
+        problem, result, times[k] = timed_tick(ctrl, q, qd, t)
         statuses[result.status.value] = statuses.get(result.status.value, 0) + 1
         if k >= settle:
             errors.append(ctrl.task_errors(problem, result, t)[error_of])
