@@ -180,6 +180,40 @@ def test_the_compiled_multipliers_are_numpys_bit_for_bit(h: int, extra: int, see
     assert active_set._multipliers(A, b, scale).tobytes() == want.tobytes()
 
 
+@given(h=st.integers(2, 20), extra=st.integers(0, 30), seed=st.integers(0, 10**6), dependent=st.booleans(),
+       holding=st.floats(0.0, 1.0), settled=st.floats(0.0, 1.0))
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_pulling_row_is_numpys(h: int, extra: int, seed: int, dependent: bool, holding: float,
+                                            settled: float) -> None:
+    """The proof's decision at a stage: which held row's multiplier pulls it off its bound, if any. The kernel's
+    row is the numpy path's (its multipliers bit for bit, then the same products and comparisons), with rows that
+    pull and rows held by their multipliers (a share ``holding`` of them), settled rows, and, with a dependent
+    row, the kernel's decline to the numpy path's min_norm."""
+    rng = np.random.default_rng(seed)
+    A = np.asfortranarray(rng.normal(size=(h + extra, h)) * rng.uniform(0.1, 10.0, h))  # (a transposed view's order)
+    if dependent:
+        A[:, -1] = A[:, 0]
+    b = rng.normal(size=h + extra)
+    parts = nullspace.row_norms(A.T)
+    scale = float(parts.max())
+    mu = active_set.numpy_clear_multipliers(A, b, active_set.CLEAR_RANK * scale)
+    if mu is None:
+        mu = nullspace.numpy_min_norm(A, b, scale, null=False)[0]
+    held = rng.uniform(size=h) < holding  # each side chosen so that its multiplier keeps the row on its bound
+    sides = np.where(held, np.where(mu > 0, 1.0, -1.0), rng.choice([-1.0, 1.0], h))
+    quiet = rng.uniform(size=h) < settled
+    g_norm = float(rng.uniform(0.0, 10.0))
+    want = active_set.numpy_pulled_row(mu, parts, sides, quiet, g_norm)
+    got = compiled_module().pulled_row(A, b, parts, sides, quiet, g_norm, active_set.CLEAR_RANK * scale,
+                                       active_set.DUAL_TOLERANCE)
+    assert (got == compiled_module().UNCLEAR) is dependent
+    if not dependent:
+        assert got == want
+    assert active_set._pulled_row(A, b, sides, quiet, g_norm) == want
+    if holding == 1.0 or settled == 1.0:
+        assert want == -1  # every row held by its multiplier, or settled: none pulls
+
+
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
                                                                              ) -> None:
     """A floating-base tick's exact solves run the kernel; with ``WBC_NUMBA=0`` they do not, and the tick's torques

@@ -169,17 +169,43 @@ def _pulling(stages: Sequence[Rows], first: int, H: Array, sides: Array, z: Arra
             break
         g = _gradient(stages, j, z)
         A = (H if N is None else H @ N).T  # (dim N, held)
-        parts = row_norms(A.T)  # |A_i|: row_scale(A.T) is their largest
-        mu = _multipliers(A, -(g if N is None else N.T @ g), float(np.maximum.reduce(parts)))
-        mu *= parts  # each multiplier's part of the gradient, |mu_i| |A_i|
-        pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
-        tol = DUAL_TOLERANCE * (1.0 + norm(g) + float(np.maximum.reduce(np.abs(mu), initial=0.0)))
-        k = int(pull.argmax())
-        if pull[k] > tol:
+        k = _pulled_row(A, -(g if N is None else N.T @ g), sides, settled, norm(g))
+        if k >= 0:
             return j, k, identity(z.size) if N is None else N
         if j < len(stages):
             N = _above(stages, j + 1, nulls)
     return -1, -1, identity(z.size) if N is None else N
+
+
+def _pulled_row(A: Array, b: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float) -> int:
+    """The held row whose multiplier pulls hardest off its bound (:func:`numpy_pulled_row`), -1 where none pulls:
+    ``A mu = b`` the stage's stationarity (``A (k, h)``, the held rows' normals in the null space of the stages
+    above; ``b`` minus the gradient there), ``g_norm`` the gradient's norm. Where numba is, in one compiled call
+    (the same floats: :func:`wbc.qp.compiled.pulled_row`), unless a pivot is not clear."""
+    parts = row_norms(A.T)  # |A_i|: their largest is row_scale(A.T)
+    scale = float(np.maximum.reduce(parts))
+    k, h = A.shape
+    compiled = compiled_module()
+    if compiled is not None and 1 < h <= k and scale > 0:
+        row: int = compiled.pulled_row(A, b, parts, sides, settled, g_norm, CLEAR_RANK * scale, DUAL_TOLERANCE)
+        if row != compiled.UNCLEAR:
+            return row
+        mu = min_norm(A, b, scale, null=False)[0]  # (the kernel's clear multipliers declined, as numpy's would)
+    else:
+        mu = _multipliers(A, b, scale)
+    return numpy_pulled_row(mu, parts, sides, settled, g_norm)
+
+
+def numpy_pulled_row(mu: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float) -> int:
+    """The held row whose multiplier ``mu_i`` pulls hardest off its bound (the upper one pulls at ``mu_i < 0``),
+    each measured as its part of the gradient ``|mu_i| |A_i|`` (``parts`` the ``|A_i|``), where one pulls by more
+    than :data:`~wbc.tolerances.DUAL_TOLERANCE` of ``1 + |g| + max |mu_i| |A_i|``; -1 where none does. A
+    ``settled`` row does not pull (its multiplier proved to be round-off)."""
+    mu = mu * parts
+    pull = np.where(settled, -np.inf, np.where(sides > 0, -mu, mu))
+    tol = DUAL_TOLERANCE * (1.0 + g_norm + float(np.maximum.reduce(np.abs(mu), initial=0.0)))
+    k = int(pull.argmax())
+    return k if pull[k] > tol else -1
 
 
 def _gradient(stages: Sequence[Rows], j: int, z: Array) -> Array:

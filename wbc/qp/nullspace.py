@@ -187,6 +187,12 @@ def _upper(rows: int, columns: int) -> npt.NDArray[np.bool_]:
     return mask
 
 
+try:  # the C function np.einsum calls, without its Python wrapper (a row norm in 0.6x the time; the same floats)
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # (numpy < 2)
+    _einsum = np.einsum
+
+
 @cache
 def identity(n: int) -> Array:
     """``np.eye(n)``, made once per size (read only)."""
@@ -202,7 +208,7 @@ def norm(x: Array) -> float:
 
 def row_norms(E: Array) -> Array:
     """``|E_i|``, the Euclidean norm of each row (``np.linalg.norm(E, axis=1)``'s values)."""
-    norms: Array = np.sqrt(np.einsum("ij,ij->i", E, E))
+    norms: Array = np.sqrt(_einsum("ij,ij->i", E, E))
     return norms
 
 
@@ -218,7 +224,7 @@ def row_scale(D: Array) -> float:
     """The size of a row block: its largest row norm (the scale of its rank decisions)."""
     if not D.size:
         return 0.0
-    return math.sqrt(float(np.maximum.reduce(np.einsum("ij,ij->i", D, D))))  # (the ufunc: .max() wraps it)
+    return math.sqrt(float(np.maximum.reduce(_einsum("ij,ij->i", D, D))))  # (the ufunc: .max() wraps it)
 
 
 def _meet(A: Array, b: Array, scale: float | None = None) -> tuple[Array, Array, int]:
