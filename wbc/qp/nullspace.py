@@ -187,7 +187,7 @@ def _upper(rows: int, columns: int) -> npt.NDArray[np.bool_]:
     return mask
 
 
-try:  # the C function np.einsum calls, without its Python wrapper (a row norm in 0.6x the time; the same floats)
+try:  # the C function np.einsum calls, without its Python wrapper (the same floats; 1.2 µs less a call, timeit)
     from numpy._core.multiarray import c_einsum as _einsum
 except ImportError:  # (numpy < 2)
     _einsum = np.einsum
