@@ -9,8 +9,8 @@ The machine is shared and drifts by 30 % within minutes: two processes run one a
 machine as much as the code. Here commit ``REV``'s ``wbc`` (``git archive REV wbc robots tasks``) is imported
 under another name, ``wbc_ab``, beside this checkout's, and the two controllers run the same closed loop in
 alternate chunks of ``--chunk`` ticks (the first chunk of each pair alternating too), so that whatever the machine
-does, it does to both. Each tick is timed by ``vs_tsid/loop.py``'s ``timed_tick`` (``build`` and ``solve_problem``), and
-the median and p99 are taken after 200 ticks of warm-up.
+does, it does to both. Each tick is timed by ``vs_tsid/loop.py``'s ``timed_tick`` (``build`` and
+``solve_problem``), and the median and p99 are taken after 200 ticks of warm-up.
 
 Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one level, closed on pinocchio's ABA),
 ``panda3`` the same as three strict levels, ``talos`` both soles with the CoM and a 1e-3 posture in one level

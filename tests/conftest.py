@@ -81,7 +81,6 @@ if os.environ.get("CI"):
     settings.load_profile("ci")
 
 
-
 def bounded_least_squares(E: np.ndarray, e: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                           equality: tuple[np.ndarray, np.ndarray] | None = None, tol: float = 1e-12,
                           regularization: float = 0.0, **options: object) -> tuple[np.ndarray, bool]:

@@ -35,8 +35,8 @@ def timed_loop(ctrl: wbc.Controller, ticks: int, step: Callable[[Array, Array, A
     """Run ``ticks`` control ticks of ``dt = 1 / ctrl.rate`` from the robot's standing start at rest.
 
     Each tick is timed by :func:`timed_tick`; ``step(q, qd, u, result)`` then integrates and returns the next
-    state (not timed). Returns the tick times [µs], the error norm of
-    task ``error_of`` [m] after ``settle`` ticks, and the count of every tick status.
+    state (not timed). Returns the tick times [µs], the error norm of task ``error_of`` [m] after ``settle``
+    ticks, and the count of every tick status.
     """
     robot = ctrl.robot
     q = robot.standing_start() if robot.floating_base else robot.q_rest.copy()
