@@ -19,7 +19,7 @@ paper's Example 2 (``tasks/talos_balance.yaml``: balance > CoM sway > rest postu
 joint limits, its own ``qdd`` integrated) and ``example2-gauss`` the same under the cascade ``gauss``.
 
 A benchmark, not a test: nothing is asserted. ``REV``'s numba kernel, where numba is installed, is compiled in
-the snapshot's folder (some 9 s, once per run).
+the snapshot's folder (14-23 s on this VM, once per run).
 """
 
 from __future__ import annotations

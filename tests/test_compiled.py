@@ -1,7 +1,8 @@
 """The direct tick compiled by numba (wbc.qp.compiled) is the numpy path's: the same answers to round-off, declined
 where the numpy path declines, on random chains and the shipped arms, every metric and cascade, with the limits on;
-and the same closed loop. Its joint limits' bounds and its minimum-norm solve (every exact solve's, a floating
-base's included) are numpy's bit for bit. WBC_NUMBA=0 turns all three off."""
+and the same closed loop. Its joint limits' bounds, its minimum-norm solve (every exact solve's, a floating
+base's included) and the proof's multipliers are numpy's bit for bit, and so is the proof's decision at a stage.
+WBC_NUMBA=0 turns them all off."""
 
 from __future__ import annotations
 
