@@ -44,9 +44,9 @@ def metric_of(name: str, robot: wbc.Robot, rng: np.random.Generator) -> object:
 
 
 def forget_the_kernels() -> None:
-    """Drop the looked-up kernels' module (the direct tick's and the joint limits' read it), so that the next
+    """Drop the looked-up kernels' modules (the direct tick's and the joint limits' read them), so that the next
     look-up reads ``WBC_NUMBA`` and imports anew."""
-    compiled_module.cache_clear()
+    kernels.forget()
 
 
 def numpy_twin(ctrl: wbc.Controller) -> wbc.Controller:
@@ -75,6 +75,17 @@ def test_wbc_numba_0_turns_it_off(monkeypatch: pytest.MonkeyPatch) -> None:
         monkeypatch.delenv("WBC_NUMBA")
         forget_the_kernels()
     assert compiled_tick() is not None
+
+
+def test_numpys_own_blas_is_found_where_numpy_is_a_wheel() -> None:
+    """numpy's wheels bundle scipy-openblas (64-bit integers): there the kernel must find it, or it never runs."""
+    blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]  # type: ignore[func-returns-value]
+    if blas.get("name") != "scipy-openblas" or "USE64BITINT" not in blas.get("openblas configuration", ""):
+        pytest.skip(f"numpy is built on {blas.get('name')}: the numpy path runs")
+    from wbc.qp import numpy_blas  # (raises where it is not found)
+
+    assert numpy_blas.library() is not None
+    assert kernels.floating_kernels() is not None
 
 
 def test_wbc_numba_0_leaves_the_joint_limits_bounds_to_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -213,6 +224,27 @@ def test_the_compiled_pulling_row_is_numpys(h: int, extra: int, seed: int, depen
     assert active_set._pulled_row(A, b, sides, quiet, g_norm) == want
     if holding == 1.0 or settled == 1.0:
         assert want == -1  # every row held by its multiplier, or settled: none pulls
+
+
+@given(k=st.integers(1, 40), seed=st.integers(0, 10**6), size=st.sampled_from([0.0, 1e-300, 1e-3, 1.0, 1e6]),
+       side=st.sampled_from([-1.0, 1.0]), settled=st.booleans(), g_norm=st.floats(0.0, 10.0),
+       nan=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_one_held_rows_pull_is_the_numpy_paths(k: int, seed: int, size: float, side: float, settled: bool,
+                                               g_norm: float, nan: bool) -> None:
+    """The proof's decision where one row is held (most often so): in floats, the numpy path's decision on its
+    one multiplier, with a row of no size (no multiplier), settled, and a NaN stationarity."""
+    rng = np.random.default_rng(seed)
+    A, b = rng.normal(size=(k, 1)) * size, rng.normal(size=k) * rng.uniform(0.0, 10.0)
+    if nan:
+        b[0] = np.nan
+    parts = nullspace.row_norms(A.T)
+    mu = nullspace.min_norm(A, b, float(parts.max()), null=False)[0]
+    quiet = np.array([settled])
+    want = active_set.numpy_pulled_row(mu, parts, np.array([side]), quiet, g_norm)
+    assert active_set._pulled_row(A, b, np.array([side]), quiet, g_norm) == want
+    if nan and size > 0.0:
+        assert want == -1
 
 
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch

@@ -63,7 +63,7 @@ from wbc.qp.direct import (
     compiled_tick,
     solve_direct,
 )
-from wbc.qp.kernels import compiled_module
+from wbc.qp.kernels import compiled_module, floating_kernels
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 from wbc.tolerances import FEASIBILITY
@@ -337,6 +337,8 @@ class Controller:
         self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
         compiled_module()  # the kernels (wbc.qp.compiled, where numba runs: the exact solve's too), made now
+        if robot.floating_base:
+            floating_kernels()  # (and the floating base's assembly, wbc.qp.compiled_floating)
         self._direct_kernel = compiled_tick() if self.has_direct_tick else None
         """the compiled direct tick (:mod:`wbc.qp.compiled`, where numba is installed), made now: no tick waits"""
 

@@ -39,7 +39,7 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -47,6 +47,7 @@ import scipy.linalg.lapack
 
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
+from wbc.qp.kernels import floating_kernels
 from wbc.robot import Terms
 from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
 
@@ -181,6 +182,77 @@ class Support:
         return Support(key, objects, forces, share, rows, low, high, torque_rows, joint_rows)
 
 
+class Assembly(NamedTuple):
+    """The state's part of a floating-base tick's hierarchy (:func:`numpy_assembly`)."""
+
+    static_forces: Array
+    """``f_0`` (nf,) [N, N m]"""
+    T: Array
+    """the torque map ``tau = T x + t_0`` (nu, n)"""
+    t0: Array
+    E: Array
+    """the hard rows ``E x = e``: the base rows of the dynamics, then the contacts' motion (nv - nu + nf, n)"""
+    e: Array
+    cost: Array
+    """``T^T N T + eps I`` (n, n), ``eps`` the :data:`REGULARIZATION` of its largest diagonal entry"""
+    linear: Array
+    """``(N T)^T (tau_1 - t_0)`` with ``eps f_0`` added on the forces (n,)"""
+
+
+def numpy_assembly(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array, weights: Array, nu: int,
+                   carry_weight: bool) -> Assembly:
+    """The hard rows, the torque map and the cost of the module docstring from the state: ``M``, ``h`` (with the
+    external wrenches), the active contacts' stacked Jacobian ``Jc`` (nf, nv) and drift ``Jdot_c qd + K_d v_c``,
+    the metric ``N`` on the torques, the joint-space reference ``tau1`` and the static share's ``weights``. The
+    cost ``(T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2)`` is ``(x - x1)^T H (x - x1) + const`` with
+    ``H x1`` the linear term (the cascade reads ``x1`` only so: :meth:`~wbc.cascade.Hierarchy.reference`)."""
+    nv, nf = M.shape[0], Jc.shape[0]
+    k, n = nv - nu, nv + nf
+    f0 = static_share(Jc[:, :k], h[:k], weights)
+    T = np.empty((nu, n))
+    T[:, :nv] = M[k:]
+    T[:, nv:] = -Jc[:, k:].T
+    t0 = h[k:].copy()  # h is pinocchio's data.nle: the next tick overwrites it
+    if carry_weight and nf:
+        tau1 = tau1 + T[:, nv:] @ f0
+    # base rows of the dynamics, then the contact motion
+    E = np.zeros((k + nf, n))
+    E[:k, :nv] = M[:k]
+    E[:k, nv:] = -Jc[:, :k].T
+    E[k:, :nv] = Jc
+    e = np.empty(k + nf)
+    np.negative(h[:k], out=e[:k])
+    np.negative(drift, out=e[k:])
+    NT = N @ T
+    cost = T.T @ NT
+    eps = REGULARIZATION * float(np.maximum.reduce(cost.diagonal()))
+    diagonal = cost.reshape(-1)[:: n + 1]  # (a view: cost is a fresh C-ordered product)
+    diagonal += eps
+    linear = NT.T @ (tau1 - t0)
+    linear[nv:] += eps * f0
+    return Assembly(f0, T, t0, E, e, cost, linear)
+
+
+def assembly(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array, weights: Array, nu: int,
+             carry_weight: bool) -> Assembly:
+    """:func:`numpy_assembly`, in one compiled call where numba runs (:mod:`wbc.qp.compiled_floating`: the same
+    floats, bit for bit)."""
+    compiled = floating_kernels()
+    if compiled is None:
+        return numpy_assembly(M, h, Jc, drift, N, tau1, weights, nu, carry_weight)
+    nv, nf = M.shape[0], Jc.shape[0]
+    k, n = nv - nu, nv + nf
+    out = Assembly(np.empty(nf), np.empty((nu, n)), np.empty(nu), np.empty((k + nf, n)), np.empty(k + nf),
+                   np.empty((n, n)), np.empty(n))
+    answer = compiled.assemble(M, h, Jc, drift, N, tau1, weights, nu, carry_weight, False, *out)
+    if answer == compiled.LEAST_SQUARES:  # (one point contact, say: the share of numpy's least squares)
+        out.static_forces[:] = static_share(Jc[:, :k], h[:k], weights)
+        answer = compiled.assemble(M, h, Jc, drift, N, tau1, weights, nu, carry_weight, True, *out)
+    if answer != compiled.SOLVED:  # a metric in a layout numpy copies before its product
+        return numpy_assembly(M, h, Jc, drift, N, tau1, weights, nu, carry_weight)
+    return out
+
+
 def floating_hierarchy(
     terms: Terms,
     task_levels: list[tuple[Array, Array]],
@@ -207,7 +279,6 @@ def floating_hierarchy(
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
-    k = nv - nu
     support = Support.of(contacts, nv, nu, robot.weight, torque_limit is not None,
                          None if joint_bounds is None else joint_bounds[0], support)
     forces = support.forces
@@ -217,24 +288,9 @@ def floating_hierarchy(
     for (_, contact, _), (_, where) in zip(contacts, forces, strict=True):
         part = slice(where.start - nv, where.stop - nv)
         Jc[part], drift[part] = contact.motion(terms)
-    M = terms.M
     h = terms.h if h is None else h
-    f0 = static_share(Jc[:, :k], h[:k], support.weights)
-    T = np.empty((nu, n))
-    T[:, :nv] = M[k:]
-    T[:, nv:] = -Jc[:, k:].T
-    t0 = h[k:].copy()  # h is pinocchio's data.nle: the next tick overwrites it
+    f0, T, t0, E, e, cost, linear = assembly(terms.M, h, Jc, drift, N, tau1, support.weights, nu, carry_weight)
     layout = Layout(nv, nu, list(forces), T, t0, f0)  # the tick's own list
-    if carry_weight and nf:
-        tau1 = tau1 + T[:, nv:] @ f0
-    # base rows of the dynamics, then the contact motion
-    E = np.zeros((k + nf, n))
-    E[:k, :nv] = M[:k]
-    E[:k, nv:] = -Jc[:, :k].T
-    E[k:, :nv] = Jc
-    e = np.empty(k + nf)
-    np.negative(h[:k], out=e[:k])
-    np.negative(drift, out=e[k:])
     equality = Level(E, e)
     levels = []
     for A, b in task_levels:
@@ -254,14 +310,6 @@ def floating_hierarchy(
             rhs.append(np.sqrt(weight) * task.reference(f0[s.start - nv : s.stop - nv]))
         if len(rows) > 1:
             levels[i] = Level(np.concatenate(rows), np.concatenate(rhs))
-    # (T x + t0 - tau1)^T N (...) + eps (|qdd|^2 + |f - f0|^2) = (x - x1)^T H (x - x1) + const
-    NT = N @ T
-    cost = T.T @ NT
-    eps = REGULARIZATION * float(np.maximum.reduce(cost.diagonal()))
-    diagonal = cost.reshape(-1)[:: n + 1]  # (a view: cost is a fresh C-ordered product)
-    diagonal += eps
-    linear = NT.T @ (tau1 - t0)  # = cost x1: the cascade reads x1 only so (Hierarchy.reference solves for it)
-    linear[nv:] += eps * f0
     inequality = None
     if support.rows.shape[0]:  # contact forces, torque limits, joint limits
         C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()

@@ -44,6 +44,7 @@ then the last feasible point, which :func:`polish` says is not proved).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -185,6 +186,9 @@ def _pulled_row(A: Array, b: Array, sides: Array, settled: npt.NDArray[np.bool_]
     parts = row_norms(A.T)  # |A_i|: their largest is row_scale(A.T)
     scale = float(np.maximum.reduce(parts))
     k, h = A.shape
+    if h == 1:  # one held row (most often): numpy_pulled_row's operations on its one entry, in floats
+        return _one_pulled_row(float(_multipliers(A, b, scale)[0]), float(parts[0]), float(sides[0]),
+                               bool(settled[0]), g_norm)
     compiled = compiled_module()
     if compiled is not None and 1 < h <= k and scale > 0:
         row: int = compiled.pulled_row(A, b, parts, sides, settled, g_norm, CLEAR_RANK * scale, DUAL_TOLERANCE)
@@ -206,6 +210,15 @@ def numpy_pulled_row(mu: Array, parts: Array, sides: Array, settled: npt.NDArray
     tol = DUAL_TOLERANCE * (1.0 + g_norm + float(np.maximum.reduce(np.abs(mu), initial=0.0)))
     k = int(pull.argmax())
     return k if pull[k] > tol else -1
+
+
+def _one_pulled_row(mu: float, part: float, side: float, settled: bool, g_norm: float) -> int:
+    """:func:`numpy_pulled_row` of one held row (0 where it pulls, else -1): the same products and comparisons in
+    Python's floats (IEEE doubles, as numpy's), without a dozen array operations on one entry."""
+    mu *= part
+    pull = -math.inf if settled else (-mu if side > 0 else mu)
+    tol = DUAL_TOLERANCE * (1.0 + g_norm + abs(mu))  # (a NaN multiplier: a NaN tolerance, and nothing pulls)
+    return 0 if pull > tol else -1
 
 
 def _gradient(stages: Sequence[Rows], j: int, z: Array) -> Array:

@@ -70,12 +70,13 @@ def _cache_folder() -> str:
     """Where numba caches the kernel: a folder per digest of every source it takes code or constants from.
 
     numba's cache knows the stamp of this file only; the kernel also compiles in :func:`wbc.joint_limits.admitted`,
-    :data:`~wbc.tolerances.FEASIBILITY` and :mod:`wbc.qp.direct`'s metric codes, whose edits it would not see. The
+    :data:`~wbc.tolerances.FEASIBILITY` and :mod:`wbc.qp.direct`'s metric codes, whose edits it would not see (and
+    the floating base's kernels, :mod:`wbc.qp.compiled_floating`, the products of :mod:`wbc.qp.numpy_blas`). The
     folder is under this package's ``__pycache__`` where it is writable, else under ``$XDG_CACHE_HOME/wbc``
     (``~/.cache/wbc``); "" (numba's own places) where neither is."""
     here = Path(__file__).resolve().parent
     sources = (Path(__file__).resolve(), here.parent / "joint_limits.py", here.parent / "tolerances.py",
-               here / "direct.py")
+               here / "direct.py", here / "numpy_blas.py", here / "compiled_floating.py")
     digest = hashlib.sha256(b"".join(path.read_bytes() for path in sources)).hexdigest()[:16]
     user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wbc"
     for root in (here / "__pycache__", user):

@@ -1,6 +1,7 @@
-"""Where numba's kernels are looked up (:mod:`wbc.qp.compiled`): one cached look-up for every module that runs
-one (the direct tick, the joint limits' bounds, the exact solve's minimum-norm solves), so that ``WBC_NUMBA`` is
-read once and a test can clear it in one place."""
+"""Where numba's kernels are looked up (:mod:`wbc.qp.compiled`, and :mod:`wbc.qp.compiled_floating`, which calls
+numpy's own BLAS): one cached look-up for every module that runs one (the direct tick, the joint limits' bounds,
+the exact solve's minimum-norm solves, the floating base's assembly), so that ``WBC_NUMBA`` is read once and a test
+can clear it in one place (:func:`forget`)."""
 
 from __future__ import annotations
 
@@ -26,3 +27,26 @@ def compiled_module() -> Any:
         warnings.warn(f"wbc: numba is installed but the compiled tick could not be made ({type(exc).__name__}: "
                       f"{exc}); the numpy path runs (WBC_NUMBA=0 silences this)", RuntimeWarning, stacklevel=2)
         return None
+
+
+@cache
+def floating_kernels() -> Any:
+    """:mod:`wbc.qp.compiled_floating` (the floating base's assembly), where :func:`compiled_module` is and numpy's
+    own BLAS is found (:func:`wbc.qp.numpy_blas.library`: a numpy wheel's); else None (the numpy path, the same
+    floats)."""
+    if compiled_module() is None:
+        return None
+    try:
+        return importlib.import_module("wbc.qp.compiled_floating")
+    except ImportError:  # numpy's BLAS is not a wheel's (wbc.qp.numpy_blas): nothing to warn of
+        return None
+    except Exception as exc:  # as compiled_module's
+        warnings.warn(f"wbc: the floating base's compiled assembly could not be made ({type(exc).__name__}: {exc}); "
+                      "the numpy path runs (WBC_NUMBA=0 silences this)", RuntimeWarning, stacklevel=2)
+        return None
+
+
+def forget() -> None:
+    """Drop the looked-up kernels, so that the next look-up reads ``WBC_NUMBA`` and imports anew (for tests)."""
+    compiled_module.cache_clear()
+    floating_kernels.cache_clear()

@@ -1,0 +1,176 @@
+"""The floating base's compiled assembly (wbc.qp.compiled_floating) is the numpy path's bit for bit, on random
+floating bases and in closed loop on Talos; and so is every product it makes with numpy's own BLAS
+(wbc.qp.numpy_blas), whatever the shapes (zeros and ones among them) and the operands' layouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import wbc
+import wbc.floating as floating
+from wbc.qp import kernels
+
+pytest.importorskip("numba")
+numpy_blas = pytest.importorskip("wbc.qp.numpy_blas", reason="numpy's own BLAS is not a wheel's here")
+
+LAYOUTS = ["C", "F", "block", "transposed block", "every other"]
+"""how an operand lies in memory: its own C or Fortran array, a block of a larger C array (rows of a larger
+stride), the transpose of such a block, and every other entry of a larger array (neither axis contiguous)"""
+
+
+def laid_out(X: np.ndarray, layout: str, rng: np.random.Generator) -> np.ndarray:
+    """``X`` (2-D) as ``layout`` lays it out (the same values)."""
+    m, n = X.shape
+    if layout == "C":
+        return X.copy()
+    if layout == "F":
+        return np.asfortranarray(X)
+    if layout == "block":
+        big = rng.standard_normal((m + 3, n + 5))
+        big[1 : 1 + m, 2 : 2 + n] = X
+        return big[1 : 1 + m, 2 : 2 + n]
+    if layout == "transposed block":
+        big = rng.standard_normal((n + 4, m + 2))
+        big[:n, 1 : 1 + m] = X.T
+        return big[:n, 1 : 1 + m].T
+    big = rng.standard_normal((2 * m, 2 * n))
+    big[::2, ::2] = X
+    return big[::2, ::2]
+
+
+def readable(A: np.ndarray) -> bool:
+    """Whether BLAS reads ``A`` as it lies (numpy's ``is_blasable2d``, by rows or by columns)."""
+    def along(s1: int, s2: int, d2: int) -> bool:
+        return s2 == 8 and s1 % 8 == 0 and s1 // 8 >= d2
+    return along(A.strides[0], A.strides[1], A.shape[1]) or along(A.strides[1], A.strides[0], A.shape[0])
+
+
+DIMENSIONS = st.sampled_from([0, 1, 2, 3, 7, 32, 50])
+
+
+@given(seed=st.integers(0, 10**6), m=DIMENSIONS, n=DIMENSIONS, p=DIMENSIONS, a=st.sampled_from(LAYOUTS),
+       b=st.sampled_from(LAYOUTS))
+@settings(max_examples=300, deadline=None)
+def test_the_products_are_numpys_bit_for_bit(seed: int, m: int, n: int, p: int, a: str, b: str) -> None:
+    rng = np.random.default_rng(seed)
+    A, B = laid_out(rng.standard_normal((m, n)), a, rng), laid_out(rng.standard_normal((n, p)), b, rng)
+    C = np.full((m, p), np.nan)
+    if numpy_blas.matmul(A, B, C):
+        assert np.array_equal(C, A @ B)
+    else:  # numpy's own copy first: left to numpy, and only there
+        assert m > 1 and n > 1 and p > 1 and not (readable(A) and readable(B))
+    for X, Y in ((A, A.T), (A.T, A)):  # dsyrk, where the two are one memory
+        out = np.full((X.shape[0], Y.shape[1]), np.nan)
+        if numpy_blas.matmul(X, Y, out):
+            assert np.array_equal(out, X @ Y)
+    for x in (rng.standard_normal(n), rng.standard_normal(2 * n)[::2], rng.standard_normal(n)[::-1]):
+        y = np.full(m, np.nan)
+        numpy_blas.matvec(A, x, y)
+        assert np.array_equal(y, A @ x)
+        assert numpy_blas.dot(x, x[::-1]) == x @ x[::-1]
+    x = rng.standard_normal(m)
+    y = np.full(n, np.nan)
+    numpy_blas.vecmat(x, A, y)
+    assert np.array_equal(y, x @ A)
+
+
+def random_base(seed: int, nu: int, points: int, soles: int, metric: str, carry: bool, resting: int
+                ) -> tuple[tuple[object, ...], np.ndarray]:
+    """The arguments of :func:`wbc.floating.numpy_assembly` for a random base of ``nu`` joints on ``points`` point
+    contacts (3 forces each) and ``soles`` soles (6 each), ``resting`` of them ramped out (weight 0), and the metric
+    ``metric`` (its layout, or "strided": every other entry of a larger array, which numpy copies)."""
+    rng = np.random.default_rng(seed)
+    nv = 6 + nu
+    root = rng.standard_normal((nv, nv))
+    M = root @ root.T + nv * np.eye(nv)
+    nf = 3 * points + 6 * soles
+    Jc = rng.standard_normal((nf, nv))
+    weights = rng.uniform(0.1, 1.0, nf)
+    if nf:
+        weights[: min(resting * 3, nf)] = 0.0
+    root_u = rng.standard_normal((nu, nu))
+    N = root_u @ root_u.T + np.eye(nu)
+    if metric == "diagonal":
+        N = np.diag(rng.uniform(0.1, 2.0, nu))
+    elif metric == "F":
+        N = np.asfortranarray(N)
+    elif metric == "block":
+        N = laid_out(N, "block", rng)
+    elif metric == "strided":
+        N = laid_out(N, "every other", rng)
+    h = rng.standard_normal(nv) * 50.0
+    return (M, h, Jc, rng.standard_normal(nf), N, rng.standard_normal(nu) * 10.0, weights, nu, carry), N
+
+
+@given(seed=st.integers(0, 10**6), nu=st.sampled_from([1, 2, 7, 12, 32]), points=st.integers(0, 4),
+       soles=st.integers(0, 2), metric=st.sampled_from(["C", "F", "diagonal", "block", "strided"]),
+       carry=st.booleans(), resting=st.integers(0, 2))
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_assembly_is_numpys_bit_for_bit(seed: int, nu: int, points: int, soles: int, metric: str,
+                                                     carry: bool, resting: int) -> None:
+    """Every output equal (``f_0``, ``T``, ``t_0``, ``E``, ``e``, the cost and its linear term), with the support's
+    least-squares share (one or two points cannot carry a base's wrench), ramped-out contacts, no contact at all,
+    and a metric numpy copies before its product (the numpy path runs there: the kernel says so)."""
+    args, N = random_base(seed, nu, points, soles, metric, carry, resting)
+    compiled = kernels.floating_kernels()
+    assert compiled is not None
+    M, h, Jc, drift, _, tau1, weights, _, _ = args
+    nv, nf = M.shape[0], Jc.shape[0]
+    n = nv + nf
+    out = floating.Assembly(np.empty(nf), np.empty((nu, n)), np.empty(nu), np.empty((6 + nf, n)), np.empty(6 + nf),
+                            np.empty((n, n)), np.empty(n))
+    answer = compiled.assemble(M, h, Jc, drift, N, tau1, weights, nu, carry, False, *out)
+    if answer == compiled.LEAST_SQUARES:
+        out.static_forces[:] = floating.static_share(Jc[:, :6], h[:6], weights)
+        answer = compiled.assemble(M, h, Jc, drift, N, tau1, weights, nu, carry, True, *out)
+    assert (answer == compiled.NOT_BLASABLE) is (metric == "strided" and nu > 1)
+    got, want = floating.assembly(*args), floating.numpy_assembly(*args)
+    for name, a, b in zip(floating.Assembly._fields, got, want, strict=True):
+        assert a.shape == b.shape and np.array_equal(a, b), name
+
+
+def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each tick of Talos balancing (both cascades, 300 ticks on its own ``qdd``) runs the kernel, whose assembly is
+    the numpy path's on that tick's state, output for output."""
+    kernel, made = floating.assembly, []
+
+    def compared(*args: object) -> floating.Assembly:
+        got = kernel(*args)  # type: ignore[arg-type]
+        made.append(all(np.array_equal(a, b) for a, b in zip(got, floating.numpy_assembly(*args),  # type: ignore
+                                                                  strict=True)))
+        return got
+
+    monkeypatch.setattr(floating, "assembly", compared)
+    calls: list[int] = []
+    compiled = kernels.floating_kernels()
+    assemble = compiled.assemble
+    monkeypatch.setattr(compiled, "assemble", lambda *args: calls.append(1) or assemble(*args))
+    for cascade in ("gauss", "lexicographic"):
+        ctrl = wbc.load_stack("talos_balance")
+        ctrl.cascade = cascade
+        robot, dt = ctrl.robot, 1.0 / ctrl.rate
+        q, qd = robot.standing_start(), np.zeros(robot.nv)
+        for k in range(300):
+            result = ctrl.solve(q, qd, k * dt)
+            qd_next = qd + dt * result.qdd
+            q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+    assert len(made) == 600 and all(made) and len(calls) >= 600
+
+
+def test_wbc_numba_0_assembles_on_numpy_with_the_same_torques(monkeypatch: pytest.MonkeyPatch) -> None:
+    start_of = wbc.load_stack("talos_stand")
+    start = (start_of.robot.standing_start(), np.zeros(start_of.robot.nv), 0.0)
+    compiled_u = start_of.solve(*start).u
+    kernels.forget()
+    monkeypatch.setenv("WBC_NUMBA", "0")
+    try:
+        assert kernels.floating_kernels() is None
+        assert np.array_equal(wbc.load_stack("talos_stand").solve(*start).u, compiled_u)
+    finally:
+        monkeypatch.delenv("WBC_NUMBA")
+        kernels.forget()
+    assert kernels.floating_kernels() is not None

@@ -1,0 +1,135 @@
+"""A floating-base tick's assembly compiled by numba: :func:`wbc.floating.numpy_assembly` in one call, the same floats.
+
+The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
+``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
+its regularisation and the linear term ``(N T)^T (tau_1 - t_0)``. Here they are loops and BLAS calls in one compiled
+call; each product calls numpy's own BLAS as numpy's matmul would (:mod:`wbc.qp.numpy_blas`), and the Cholesky
+solve scipy's LAPACK as its ``dposv`` wrapper does, so the floats are the numpy path's, bit for bit. Imported by
+:func:`wbc.qp.kernels.floating_kernels` where numba runs and numpy's BLAS is found; else the numpy path runs.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+import numpy.typing as npt
+from numba import types
+
+from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack
+from wbc.qp.numpy_blas import dot, matmul, matvec
+from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
+
+Array = npt.NDArray[np.float64]
+
+SOLVED, LEAST_SQUARES, NOT_BLASABLE = 0, 1, 2
+""":func:`assemble`'s answers: done; the static share needs the least-squares share (the support cannot carry the
+base's wrench exactly: the caller gives ``f_0`` and calls again); ``N`` is a layout numpy copies (the numpy path)"""
+
+_dposv = _lapack("dposv", 8)  # uplo n nrhs a lda b ldb info
+
+
+@_jit
+def _static_share(Jc: Array, h: Array, weights: Array, k: int, f0: Array) -> bool:
+    """:func:`wbc.floating.static_share`'s exact branch into ``f0``: ``B = J_{c,b}^T D^1/2`` (in Fortran order, as
+    numpy's product makes it), ``(B B^T) y = h_b`` by ``dposv`` (upper), ``f = B^T y``; False where the Cholesky
+    fails or the residual ``B f - h_b`` is not small (the least-squares share is then the caller's)."""
+    nf = Jc.shape[0]
+    root = np.sqrt(weights)
+    Bt = np.empty((nf, k))  # B^T in C order: B in Fortran order
+    for j in range(nf):
+        for i in range(k):
+            Bt[j, i] = Jc[j, i] * root[j]
+    B = Bt.T
+    G = np.empty((k, k))
+    matmul(B, B.T, G)  # (symmetric: its Fortran copy, which scipy's wrapper passes, is itself)
+    y = np.empty(k)
+    y[:] = h[:k]
+    ints = np.zeros(4, dtype=np.int32)
+    ints[0], ints[1] = k, 1
+    upper = np.array([ord("U")], dtype=np.uint8)
+    _dposv(upper.ctypes.data, ints[0:].ctypes.data, ints[1:].ctypes.data, G.ctypes.data, ints[0:].ctypes.data,
+           y.ctypes.data, ints[0:].ctypes.data, ints[2:].ctypes.data)
+    if ints[2] != 0:
+        return False
+    f = np.empty(nf)
+    matvec(Bt, y, f)
+    r = np.empty(k)
+    matvec(B, f, r)
+    for i in range(k):
+        r[i] -= h[i]
+    if not dot(r, r) <= STATIC_SHARE_RESIDUAL * (1.0 + dot(h[:k], h[:k])):
+        return False
+    for j in range(nf):
+        f0[j] = root[j] * f[j]
+    return True
+
+
+@partial(_jit, signature=types.int64(_F2, _F1, _F2, _F1, _F2, _F1, _F1, types.int64, types.boolean, types.boolean,
+                                     _OUT, _C2, _OUT, _C2, _OUT, _C2, _OUT))
+def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array, weights: Array, nu: int,
+             carry_weight: bool, known: bool, f0: Array, T: Array, t0: Array, E: Array, e: Array, cost: Array,
+             linear: Array) -> int:
+    """:func:`wbc.floating.numpy_assembly` into ``f0, T, t0, E, e, cost, linear`` (``known``: ``f0`` is given);
+    :data:`SOLVED`, or :data:`LEAST_SQUARES` / :data:`NOT_BLASABLE` where the caller must go on."""
+    nv = M.shape[0]
+    nf = Jc.shape[0]
+    k, n = nv - nu, nv + nf
+    if nf and not known and not _static_share(Jc, h, weights, k, f0):
+        return LEAST_SQUARES
+    for i in range(nu):
+        for j in range(nv):
+            T[i, j] = M[k + i, j]
+        for j in range(nf):
+            T[i, nv + j] = -Jc[j, k + i]
+        t0[i] = h[k + i]
+    NT = np.empty((nu, n))
+    if not matmul(N, T, NT):
+        return NOT_BLASABLE
+    reference = np.empty(nu)
+    if carry_weight and nf:
+        matvec(T[:, nv:], f0, reference)
+        for i in range(nu):
+            reference[i] += tau1[i]
+    else:
+        reference[:] = tau1
+    E[:, :] = 0.0
+    for i in range(k):
+        for j in range(nv):
+            E[i, j] = M[i, j]
+        for j in range(nf):
+            E[i, nv + j] = -Jc[j, i]
+        e[i] = -h[i]
+    for i in range(nf):
+        for j in range(nv):
+            E[k + i, j] = Jc[i, j]
+        e[k + i] = -drift[i]
+    matmul(T.T, NT, cost)
+    largest = cost[0, 0]  # np.maximum.reduce: a NaN wins, else the first of the largest
+    for i in range(1, n):
+        if largest == largest and (cost[i, i] != cost[i, i] or cost[i, i] > largest):
+            largest = cost[i, i]
+    eps = REGULARIZATION * largest
+    for i in range(n):
+        cost[i, i] += eps
+    for i in range(nu):
+        reference[i] -= t0[i]
+    matvec(NT.T, reference, linear)
+    for j in range(nf):
+        linear[nv + j] += eps * f0[j]
+    return SOLVED
+
+
+
+def _warm_up() -> None:
+    """One call on a one-joint base standing on one point, when the module is imported (as :mod:`wbc.qp.compiled`'s):
+    numba's first call sets up what the later ones reuse."""
+    M, h, one = np.eye(7), np.zeros(7), np.ones(1)
+    Jc = np.zeros((1, 7))
+    Jc[0, 2] = 1.0
+    n = 8
+    assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
+             np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
+
+
+_warm_up()
