@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import wbc
 import wbc.floating as floating
-from wbc.qp import kernels
+from wbc.qp import kernels, nullspace
 
 pytest.importorskip("numba")
 numpy_blas = pytest.importorskip("wbc.qp.numpy_blas", reason="numpy's own BLAS is not a wheel's here")
@@ -174,3 +174,39 @@ def test_wbc_numba_0_assembles_on_numpy_with_the_same_torques(monkeypatch: pytes
         monkeypatch.delenv("WBC_NUMBA")
         kernels.forget()
     assert kernels.floating_kernels() is not None
+
+
+@given(seed=st.integers(0, 10**6), k=st.integers(2, 20), n=st.integers(2, 50), dependent=st.booleans(),
+       consistent=st.booleans(), definite=st.booleans(), layout=st.sampled_from(LAYOUTS))
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int, dependent: bool,
+                                                      consistent: bool, definite: bool, layout: str) -> None:
+    """The hard rows' reduction (``x_p``, ``Z``, ``L``, ``B``) equal to the numpy path's, or the same error: with
+    dependent rows, consistent or not, a metric positive definite on their solutions or singular there (a floating
+    base's ``T^T N T`` without its regularisation), in every layout (numpy's copy: the numpy path runs)."""
+    rng = np.random.default_rng(seed)
+    E = rng.standard_normal((k, n)) * rng.uniform(0.1, 10.0, (k, 1))
+    e = rng.standard_normal(k)
+    if dependent:
+        E[-1] = 2.0 * E[0]
+        e[-1] = 2.0 * e[0] + (0.0 if consistent else 1.0)
+    root = rng.standard_normal((n, n if definite else max(1, n // 3)))
+    W = laid_out(root @ root.T + (1e-3 * np.eye(n) if definite else 0.0), layout, rng)
+
+    def reduced() -> tuple[np.ndarray, ...] | str:
+        try:
+            r = nullspace.Reducer(W, (E, e))
+        except nullspace.Inconsistent as exc:
+            return str(exc)
+        return r.x_p, r.Z, r.L, r.B
+
+    got = reduced()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(nullspace, "floating_kernels", lambda: None)
+        want = reduced()
+    if isinstance(want, str):
+        assert got == want
+    else:
+        assert not isinstance(got, str)
+        for a, b in zip(got, want, strict=True):
+            assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous and np.array_equal(a, b)

@@ -16,9 +16,9 @@ import numpy as np
 import numpy.typing as npt
 from numba import types
 
-from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack
+from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack, _min_norm, _null_basis
 from wbc.qp.numpy_blas import dot, matmul, matvec
-from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
+from wbc.tolerances import FEASIBILITY, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
@@ -27,6 +27,8 @@ SOLVED, LEAST_SQUARES, NOT_BLASABLE = 0, 1, 2
 base's wrench exactly: the caller gives ``f_0`` and calls again); ``N`` is a layout numpy copies (the numpy path)"""
 
 _dposv = _lapack("dposv", 8)  # uplo n nrhs a lda b ldb info
+_dpotrf = _lapack("dpotrf", 5)  # uplo n a lda info
+_dtrtri = _lapack("dtrtri", 6)  # uplo diag n a lda info
 
 
 @_jit
@@ -121,15 +123,81 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
 
 
 
+
+INCONSISTENT, NOT_DEFINITE = 3, 4
+""":func:`reduce_hard`'s answers besides :data:`SOLVED` and :data:`NOT_BLASABLE`: the hard rows cannot all be met;
+the metric is not positive definite on their solutions"""
+
+_F2_OUT = types.Array(types.float64, 2, "F")
+_REDUCTION = types.Tuple((types.int64, types.float64, types.Array(types.float64, 1, "C"), _F2_OUT, _F2_OUT, _C2))
+
+
+@_jit
+def _largest_size(x: Array, minus: Array, subtract: bool) -> float:
+    """``np.maximum.reduce(np.abs(x - minus), initial=0.0)`` (``x`` alone unless ``subtract``): a NaN wins."""
+    largest = 0.0
+    for i in range(x.size):
+        size = abs(x[i] - minus[i]) if subtract else abs(x[i])
+        if largest == largest and (size != size or size > largest):
+            largest = size
+    return largest
+
+
+
+@partial(_jit, signature=_REDUCTION(_F2, _F1, _F2, types.float64))
+def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float, Array, Array, Array, Array]:
+    """:class:`wbc.qp.nullspace.Reducer`'s hard rows eliminated, bit for bit: ``E x = e`` (at least two rows and two
+    unknowns, ``scale`` their :func:`~wbc.qp.nullspace.row_scale`) met by its minimum-norm ``x_p`` and null space
+    ``Z`` (Fortran order, as :func:`~wbc.qp.compiled.min_norm`'s), its residual ``max |E x_p - e|`` checked, then
+    ``Z^T W Z = L L^T`` (``dpotrf``, the upper triangle zeroed, as scipy's wrapper with ``clean``) and
+    ``B = Z L^-T`` (``dtrtri``). Answers the status, the residual, ``x_p``, ``Z``, ``L`` and ``B``."""
+    k, n = E.shape
+    qr, jpvt, tau, x_p = np.empty((k, n)), np.empty(k, dtype=np.int32), np.empty(min(k, n)), np.empty(n)
+    rank = _min_norm(E, e, scale, qr, jpvt, tau, x_p)
+    r = n - rank
+    Z = np.empty((r, n)).T
+    L = np.empty((r, r)).T
+    B = np.empty((n, r))
+    if r:
+        _null_basis(qr, tau, rank, Z)
+    residual = np.empty(k)
+    matvec(E, x_p, residual)
+    off, size = _largest_size(residual, e, True), _largest_size(e, e, False)
+    if off > FEASIBILITY * (1.0 + size):
+        return INCONSISTENT, off, x_p, Z, L, B
+    ZW = np.empty((r, n))
+    if not matmul(Z.T, W, ZW):
+        return NOT_BLASABLE, off, x_p, Z, L, B
+    G = np.empty((r, r))
+    matmul(ZW, Z, G)
+    L[:, :] = G
+    ints = np.zeros(4, dtype=np.int32)
+    ints[0], ints[3] = r, max(1, r)  # (the leading dimension scipy's wrappers pass)
+    chars = np.array([ord("L"), ord("N")], dtype=np.uint8)
+    _dpotrf(chars[0:].ctypes.data, ints[0:].ctypes.data, L.ctypes.data, ints[3:].ctypes.data, ints[1:].ctypes.data)
+    for j in range(r):  # (clean: the upper triangle zeroed)
+        for i in range(j):
+            L[i, j] = 0.0
+    if ints[1] != 0:
+        return NOT_DEFINITE, off, x_p, Z, L, B
+    inverse = np.empty((r, r)).T
+    inverse[:, :] = L
+    _dtrtri(chars[0:].ctypes.data, chars[1:].ctypes.data, ints[0:].ctypes.data, inverse.ctypes.data,
+            ints[3:].ctypes.data, ints[2:].ctypes.data)
+    matmul(Z, inverse.T, B)
+    return SOLVED, off, x_p, Z, L, B
+
+
 def _warm_up() -> None:
-    """One call on a one-joint base standing on one point, when the module is imported (as :mod:`wbc.qp.compiled`'s):
-    numba's first call sets up what the later ones reuse."""
+    """One call of each kernel (a one-joint base standing on one point; two hard rows in three unknowns) when the
+    module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call sets up what the later ones reuse."""
     M, h, one = np.eye(7), np.zeros(7), np.ones(1)
     Jc = np.zeros((1, 7))
     Jc[0, 2] = 1.0
     n = 8
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
+    reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
 
 
 _warm_up()

@@ -41,7 +41,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 
 from wbc.errors import WbcError
-from wbc.qp.kernels import compiled_module
+from wbc.qp.kernels import compiled_module, floating_kernels
 from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -234,8 +234,15 @@ def _meet(A: Array, b: Array, scale: float | None = None) -> tuple[Array, Array,
     assert space is not None
     off = float(np.maximum.reduce(np.abs(A @ w - b), initial=0.0))
     if off > FEASIBILITY * (1.0 + float(np.maximum.reduce(np.abs(b), initial=0.0))):
-        raise Inconsistent(f"the hard equalities cannot all be met (off by {off:.3g})")
+        raise Inconsistent(_inconsistent(off))
     return w, space, rank
+
+
+def _inconsistent(off: float) -> str:
+    return f"the hard equalities cannot all be met (off by {off:.3g})"
+
+
+_NOT_DEFINITE = "the metric is not positive definite on the hard equality's solutions"
 
 
 class Reducer:
@@ -249,10 +256,21 @@ class Reducer:
             self.B = factor if factor is not None else _inverse_factor(W)
             return
         assert hard is not None
-        self.x_p, self.Z, _ = _meet(*hard)
+        E, e = hard
+        compiled = floating_kernels() if E.shape[0] > 1 and E.shape[1] > 1 and E.dtype == e.dtype == W.dtype == float \
+            else None
+        if compiled is not None:  # the same steps in one compiled call (wbc.qp.compiled_floating): the same floats
+            status, off, self.x_p, self.Z, self.L, self.B = compiled.reduce_hard(E, e, W, row_scale(E))
+            if status == compiled.INCONSISTENT:
+                raise Inconsistent(_inconsistent(off))
+            if status == compiled.NOT_DEFINITE:
+                raise Inconsistent(_NOT_DEFINITE)
+            if status == compiled.SOLVED:
+                return
+        self.x_p, self.Z, _ = _meet(E, e)
         L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, LOWER, 1)  # (clean: the upper triangle zeroed)
         if info != 0:
-            raise Inconsistent("the metric is not positive definite on the hard equality's solutions")
+            raise Inconsistent(_NOT_DEFINITE)
         self.L = L
         self.B = self.Z @ lapack.dtrtri(L, LOWER)[0].T
 
