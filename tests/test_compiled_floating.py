@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 
 import wbc
 import wbc.floating as floating
+from wbc.cascade import _passed
 from wbc.qp import kernels, nullspace
+from wbc.qp.active_set import held_rows
 
 pytest.importorskip("numba")
 numpy_blas = pytest.importorskip("wbc.qp.numpy_blas", reason="numpy's own BLAS is not a wheel's here")
@@ -210,3 +212,49 @@ def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int,
         assert not isinstance(got, str)
         for a, b in zip(got, want, strict=True):
             assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous and np.array_equal(a, b)
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 10), rows=st.integers(1, 40),
+       kind=st.sampled_from(["independent", "dependent", "contradictory", "zero row", "pinned", "one free"]))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_held_solve_is_numpys_bit_for_bit(seed: int, d: int, held: int, rows: int, kind: str) -> None:
+    """The held start's solve (a level in the null space of the held rows) and its test of the bounds, equal to
+    the numpy path's bit for bit (``z`` to its signed zeros, the held rows' rank, the rows passed); the same
+    verdict on contradictory held rows; the shapes it leaves to numpy (one free direction, a one-row level) only."""
+    rng = np.random.default_rng(seed)
+    if kind == "pinned":
+        held = d
+    elif kind == "one free":
+        held = d - 1
+    held = min(held, d)
+    C = rng.standard_normal((held + 6, d)) * rng.uniform(0.1, 10.0, (held + 6, 1))
+    lo, hi = -rng.uniform(0.0, 2.0, held + 6), rng.uniform(0.0, 2.0, held + 6)
+    sides = np.zeros(held + 6, dtype=np.int8)
+    sides[rng.permutation(held + 6)[:held]] = rng.choice([-1, 1], held).astype(np.int8)
+    first = int(np.flatnonzero(sides)[0])
+    if kind in ("dependent", "contradictory") and held > 1:
+        second = int(np.flatnonzero(sides)[1])
+        C[second] = 3.0 * C[first]
+        sides[second] = sides[first]
+        bound = hi if sides[first] > 0 else lo
+        bound[second] = 3.0 * bound[first] + (0.5 if kind == "contradictory" else 0.0)
+    if kind == "zero row":
+        C[first] = 0.0
+    D, r = rng.standard_normal((rows, d)), rng.standard_normal(rows)
+    norms = nullspace.row_norms(C)
+    H, h = held_rows(C, lo, hi, sides)
+    compiled = kernels.floating_kernels()
+    status, rank, z, passed = compiled.held_solve(H, h, nullspace.divisor_norms(H), D, r, nullspace.row_scale(D), C,
+                                                  lo, hi, norms)
+    if status == compiled.UNSUPPORTED:  # (the numpy path then runs)
+        assert rows < 2 or d - rank == 1
+        return
+    reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
+    try:
+        want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=[(D, r)])
+    except nullspace.Inconsistent:
+        assert status == compiled.INCONSISTENT
+        return
+    assert status == compiled.SOLVED
+    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
+    assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))

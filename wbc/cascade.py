@@ -63,6 +63,7 @@ from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
+from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import (
     Inconsistent,
     Reducer,
@@ -322,14 +323,25 @@ class _Run:
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
         missing); None when none is within them."""
         held = previous
+        compiled = floating_kernels() if len(blocks) == 1 else None
         for _ in range(tries):
-            try:
-                again = solve_equalities(reduction, (), "lexicographic", held_rows(C, lo, hi, held), blocks=blocks)
-            except Inconsistent:
-                return None
-            passed = _passed((C, lo, hi), again.z, norms)
+            H, h = held_rows(C, lo, hi, held)
+            solved = False
+            if compiled is not None:  # the solve and the test in one compiled call (the same floats)
+                D, r = blocks[0]
+                status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), D, r, row_scale(D), C, lo, hi,
+                                                              norms)
+                if status == compiled.INCONSISTENT:
+                    return None
+                solved = status == compiled.SOLVED
+            if not solved:  # (no kernel, or shapes it leaves to numpy)
+                try:
+                    again = solve_equalities(reduction, (), "lexicographic", (H, h), blocks=blocks)
+                except Inconsistent:
+                    return None
+                z, rank, passed = again.z, again.held_rank, _passed((C, lo, hi), again.z, norms)
             if not passed.any():
-                return again.z, held.copy(), again.held_rank == np.count_nonzero(held)  # exact if independent
+                return z, held.copy(), rank == np.count_nonzero(held)  # exact if independent
             held = np.where(held != 0, held, passed)
         return None
 

@@ -10,6 +10,7 @@ solve scipy's LAPACK as its ``dposv`` wrapper does, so the floats are the numpy 
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import numpy as np
@@ -18,7 +19,7 @@ from numba import types
 
 from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack, _min_norm, _null_basis
 from wbc.qp.numpy_blas import dot, matmul, matvec
-from wbc.tolerances import FEASIBILITY, REGULARIZATION, STATIC_SHARE_RESIDUAL
+from wbc.tolerances import FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
@@ -186,6 +187,100 @@ def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float,
             ints[3:].ctypes.data, ints[2:].ctypes.data)
     matmul(Z, inverse.T, B)
     return SOLVED, off, x_p, Z, L, B
+
+
+
+UNSUPPORTED = 5
+""":func:`held_solve`'s answer for shapes it leaves to the numpy path (a level of fewer than two rows, one unknown)"""
+
+_I8 = types.Array(types.int8, 1, "C")
+_HELD = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8))
+
+
+@_jit
+def _one_row_space(a: Array, scale: float) -> tuple[int, Array]:
+    """:func:`wbc.qp.nullspace._one_row`'s rank and null space of the one row ``a`` (a C-ordered view)."""
+    d = a.size
+    size = np.sqrt(dot(a, a))
+    if not size > PINV_RCOND * scale or not scale > 0:
+        return 0, np.eye(d)[:, 0:d]
+    basis = np.empty((d, d - 1))
+    u = a / size
+    beta = 1.0 / (1.0 + abs(u[0]))
+    u[0] += math.copysign(1.0, u[0])
+    for i in range(d):
+        for j in range(d - 1):
+            basis[i, j] = u[i] * (-beta * u[1 + j])
+    for i in range(d - 1):  # (+= the identity: its zeros too, which turn a -0.0 into 0.0)
+        for j in range(d - 1):
+            basis[1 + i, j] += 1.0 if i == j else 0.0
+    return 1, basis[:, 0 : d - 1]
+
+
+@partial(_jit, signature=_HELD(_F2, _F1, _F1, _F2, _F1, types.float64, _F2, _F1, _F1, _F1))
+def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: float, C: Array, lo: Array, hi: Array,
+               C_norms: Array) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
+    """:func:`wbc.qp.nullspace.solve_equalities`' ``z`` for one level ``D z = r`` (``scale`` its row scale) with
+    the held rows ``H z = h`` (``norms`` their :func:`~wbc.qp.nullspace.divisor_norms`), then the rows of
+    ``lo <= C z <= hi`` the answer passes (:func:`wbc.cascade._passed`, ``C_norms`` the ``|C_i|``), bit for bit.
+    Answers the status (:data:`SOLVED`, :data:`INCONSISTENT` held rows, :data:`UNSUPPORTED`), the held rows'
+    rank, ``z`` and the rows passed."""
+    k, d = H.shape
+    z = np.zeros(d)
+    passed = np.zeros(C.shape[0], dtype=np.int8)
+    if k == 0 or d < 2 or D.shape[0] < 2:
+        return UNSUPPORTED, 0, z, passed
+    A = np.empty((k, d))
+    b = np.empty(k)
+    for i in range(k):
+        for j in range(d):
+            A[i, j] = H[i, j] / norms[i]
+        b[i] = h[i] / norms[i]
+    if k == 1:  # (nullspace._one_row: w = a (b / |a|^2))
+        rank, N = _one_row_space(A[0], 1.0)
+        if rank:
+            size = np.sqrt(dot(A[0], A[0]))
+            factor = b[0] / (size * size)
+            for j in range(d):
+                z[j] = A[0, j] * factor
+    else:
+        qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
+        rank = _min_norm(A, b, 1.0, qr, jpvt, tau, z)
+        Nf = np.empty((d - rank, d)).T
+        if d > rank:
+            _null_basis(qr, tau, rank, Nf)
+        N = Nf[:, 0 : d - rank]
+    residual = np.empty(k)
+    matvec(A, z, residual)
+    if _largest_size(residual, b, True) > FEASIBILITY * (1.0 + _largest_size(b, b, False)):
+        return INCONSISTENT, rank, z, passed
+    free = N.shape[1]
+    if free == 1:
+        return UNSUPPORTED, rank, z, passed
+    if free:
+        DN = np.empty((D.shape[0], free))
+        if not matmul(D, N, DN):
+            return UNSUPPORTED, rank, z, passed
+        rhs = np.empty(D.shape[0])
+        matvec(D, z, rhs)
+        for i in range(rhs.size):
+            rhs[i] = r[i] - rhs[i]
+        m = D.shape[0]
+        qr2, jpvt2, tau2, w = np.empty((m, free)), np.empty(m, dtype=np.int32), np.empty(min(m, free)), np.empty(free)
+        _min_norm(DN, rhs, scale, qr2, jpvt2, tau2, w)
+        step = np.empty(d)
+        matvec(N, w, step)
+        for j in range(d):
+            z[j] += step[j]
+    cz = np.empty(C.shape[0])
+    matvec(C, z, cz)
+    size = np.sqrt(dot(z, z))
+    for i in range(cz.size):
+        tol = C_norms[i] * size
+        tol += 1.0
+        tol *= FEASIBILITY
+        passed[i] = np.int8(cz[i] > hi[i] + tol) - np.int8(cz[i] < lo[i] - tol)
+    return SOLVED, rank, z, passed
 
 
 def _warm_up() -> None:
