@@ -1,7 +1,9 @@
 """A fixed base's direct tick compiled by numba: :mod:`wbc.qp.direct`'s solve and the checks of its answer, in one
 call; the joint limits' bounds of every tick (:func:`joint_bounds`); the exact solve's minimum-norm solution and
 null space (:func:`min_norm`, :func:`null_space`), which every floating-base tick runs some ten times; and the proof
-of optimality's multipliers and its decision at a stage (:func:`clear_multipliers`, :func:`pulled_row`). Optional
+of optimality's multipliers and its decision at a stage (:func:`clear_multipliers`, :func:`pulled_row`). The kernels
+that also make products (a floating base's assembly, its reduction and its held start) are
+:mod:`wbc.qp.compiled_floating`'s: they call numpy's own BLAS (:mod:`wbc.qp.numpy_blas`). Optional
 (``pip install 'wbc[fast]'``):
 :func:`wbc.qp.kernels.compiled_module` imports this module where numba is installed (and the environment variable
 ``WBC_NUMBA`` is not ``0``); else the numpy path runs.
