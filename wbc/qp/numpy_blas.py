@@ -21,7 +21,7 @@ not a wheel's, importing this module raises ImportError (the numpy path runs).
 from __future__ import annotations
 
 import ctypes
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -87,19 +87,24 @@ _dsyrk = _external("dsyrk", types.void(_i32, _i32, _i32, _i64, _i64, _f64, _ptr,
 _ddot = _external("ddot", types.float64(_i64, _ptr, _i64, _ptr, _i64))
 
 
-@_jit
+_IN1, _IN2 = types.Array(types.float64, 1, "A", readonly=True), types.Array(types.float64, 2, "A", readonly=True)
+_OUT1, _OUT2 = types.Array(types.float64, 1, "A"), types.Array(types.float64, 2, "A")
+"""every function's one signature, on arrays of any layout (each compiled once, whatever its callers pass)"""
+
+
+@partial(_jit, signature=types.boolean(types.int64, types.int64, types.int64, types.int64))
 def _blasable(stride1: int, stride2: int, d1: int, d2: int) -> bool:
     """numpy's ``is_blasable2d`` (byte strides): the second axis contiguous, the first's unit stride at least ``d2``."""
     return stride2 == 8 and stride1 % 8 == 0 and stride1 // 8 >= d2
 
 
-@_jit
+@partial(_jit, signature=types.int64(types.int64))
 def _unit(stride: int) -> int:
     """numpy's ``blas_stride``: a positive byte stride in items, 0 where BLAS cannot take it."""
     return stride // 8 if stride > 0 and stride % 8 == 0 else 0
 
 
-@_jit
+@partial(_jit, signature=types.float64(_IN1, _IN1))
 def dot(x: Array, y: Array) -> float:
     """``x @ y`` of two vectors, as numpy's ``DOUBLE_dot``: ``ddot`` where both strides are positive multiples of
     the item (its one chunk added to 0), else the plain sum in order."""
@@ -114,7 +119,7 @@ def dot(x: Array, y: Array) -> float:
     return total
 
 
-@_jit
+@partial(_jit, signature=types.void(_IN2, _IN1, _OUT1))
 def _gemv(A: Array, x: Array, y: Array) -> None:
     """numpy's ``DOUBLE_gemv``: ``y = A x`` by ``dgemv(CblasTrans)`` on ``A`` as it lies in memory (``A`` and
     ``x`` blasable, ``y`` contiguous)."""
@@ -128,7 +133,7 @@ def _gemv(A: Array, x: Array, y: Array) -> None:
            y.strides[0] // 8)
 
 
-@_jit
+@partial(_jit, signature=types.void(_IN2, _IN2, _OUT2))
 def _loop(A: Array, B: Array, C: Array) -> None:
     """numpy's ``DOUBLE_matmul_inner_noblas``: each entry summed from zero in order."""
     m, n = A.shape
@@ -141,7 +146,7 @@ def _loop(A: Array, B: Array, C: Array) -> None:
             C[i, j] = total
 
 
-@_jit
+@partial(_jit, signature=types.void(_IN2, _IN1, _OUT1))
 def matvec(A: Array, x: Array, y: Array) -> None:
     """``y = A @ x`` (``A (m, n)``, ``y`` a contiguous ``(m,)``) as numpy makes it (the module docstring)."""
     m, n = A.shape
@@ -162,13 +167,13 @@ def matvec(A: Array, x: Array, y: Array) -> None:
         _gemv(A, x, y)
 
 
-@_jit
+@partial(_jit, signature=types.void(_IN1, _IN2, _OUT1))
 def vecmat(x: Array, A: Array, y: Array) -> None:
     """``y = x @ A`` (``A (n, p)``, ``y`` a contiguous ``(p,)``) as numpy makes it: ``A^T x``."""
     matvec(A.T, x, y)
 
 
-@_jit
+@partial(_jit, signature=types.boolean(_IN2, _IN2, _OUT2))
 def matmul(A: Array, B: Array, C: Array) -> bool:
     """``C = A @ B`` (``A (m, n)``, ``B (n, p)``, ``C`` a C-ordered ``(m, p)``) as numpy makes it (the module
     docstring); False, ``C`` untouched, where numpy would copy an operand BLAS cannot read (the caller's numpy
