@@ -103,7 +103,9 @@ class JointLimits:
         n = x.size
         xs, vs = np.concatenate([x, -x]), np.concatenate([v, -v])
         v_max, x_max, a, two_a, minus_a = self._mirrored
-        upper = np.maximum(np.minimum((v_max - vs) / dt, _viable(xs, vs, x_max, a, two_a, dt)), minus_a)  # >= -a_max
+        with np.errstate(over="ignore"):  # (a joint without a velocity limit has v_max the largest float: inf here)
+            braked = np.minimum((v_max - vs) / dt, _viable(xs, vs, x_max, a, two_a, dt))
+        upper = np.maximum(braked, minus_a)  # >= -a_max
         hi, lo = upper[:n], -upper[n:]
         crossed = lo > hi
         if np.logical_or.reduce(crossed):

@@ -31,7 +31,7 @@ def compiled_module() -> Any:
 
 @cache
 def floating_kernels() -> Any:
-    """:mod:`wbc.qp.compiled_floating` (the floating base's assembly), where :func:`compiled_module` is and numpy's
+    """:mod:`wbc.qp.compiled_floating` (the floating base's kernels), where :func:`compiled_module` is and numpy's
     own BLAS is found (:func:`wbc.qp.numpy_blas.library`: a numpy wheel's); else None (the numpy path, the same
     floats)."""
     if compiled_module() is None:

@@ -257,8 +257,8 @@ class Reducer:
             return
         assert hard is not None
         E, e = hard
-        compiled = floating_kernels() if E.shape[0] > 1 and E.shape[1] > 1 and E.dtype == e.dtype == W.dtype == float \
-            else None
+        fits = E.shape[0] > 1 and E.shape[1] > 1 and E.dtype == e.dtype == W.dtype == float  # (the kernel's shapes)
+        compiled = floating_kernels() if fits else None
         if compiled is not None:  # the same steps in one compiled call (wbc.qp.compiled_floating): the same floats
             status, off, self.x_p, self.Z, self.L, self.B = compiled.reduce_hard(E, e, W, row_scale(E))
             if status == compiled.INCONSISTENT:

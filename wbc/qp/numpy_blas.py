@@ -45,10 +45,8 @@ _SYMBOLS = ("dgemm", "dgemv", "dsyrk", "ddot")
 def library() -> ctypes.CDLL | None:
     """numpy's own BLAS, where it is a wheel's ``libscipy_openblas64_`` (inside numpy's install, with the ``scipy_``
     prefixed 64-bit-integer cblas symbols); None elsewhere (a numpy built on the system's BLAS, say)."""
-    import numpy  # (its folder and its wheel's library folder, numpy.libs or numpy/.dylibs)
-
-    home = Path(numpy.__file__).resolve().parent
-    folders = (home, home.parent / "numpy.libs")
+    home = Path(np.__file__).resolve().parent
+    folders = (home, home.parent / "numpy.libs")  # (numpy's folder, where macOS's .dylibs is, and the wheel's libs)
     for info in threadpool_info():
         path = Path(info.get("filepath", "")).resolve()
         if info.get("user_api") != "blas" or not any(folder in path.parents for folder in folders):
