@@ -99,6 +99,17 @@ def test_bad_input_exit_code_through_subprocess(name: str) -> None:
     assert out.returncode == 2 and "Traceback" not in out.stderr and out.stderr.count("\n") == 1
 
 
+def test_a_reader_that_leaves_ends_the_command_without_a_traceback() -> None:
+    """``wbc robots | head -1``: the pipe closes after one line; the command ends with 141 (as the shell's SIGPIPE)
+    and prints nothing on stderr."""
+    proc = subprocess.Popen([sys.executable, "-m", "wbc.cli", "robots"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, bufsize=0)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before a line is read: the first write breaks the pipe
+    err = proc.stderr.read()
+    assert proc.wait(timeout=300) == 141 and err == ""
+
+
 def test_a_diverging_run_exits_1_and_keeps_its_log(tmp_path: Path) -> None:
     """20 Hz and stiff gains: the closed loop blows up within a second."""
     stack = tmp_path / "diverge.yaml"

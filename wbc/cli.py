@@ -2,7 +2,8 @@
 
 ``wbc run | validate | compare | bench | robots | tasks | experiment | view | sweep | serve | replay``;
 ``wbc COMMAND --help`` for each.
-Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted by Ctrl-C, a tick fell back), 2 bad input.
+Exit codes: 0 done, 1 the run failed (diverged, fell, interrupted by Ctrl-C, a tick fell back), 2 bad input, 141
+the output's reader left (``wbc robots | head``: no traceback).
 Bad input never prints a traceback: one paragraph naming the problem and what would be valid; Ctrl-C ends a
 command with one line (a run keeps the ticks done: its ``--log`` and ``--plot`` are written).
 """
@@ -13,6 +14,7 @@ import argparse
 import importlib
 import json
 import math
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -33,7 +35,7 @@ from wbc.robots import load_robot, shipped_robots
 from wbc.sim.setup import Simulation
 from wbc.tolerances import FEASIBILITY
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_BROKEN_PIPE = 0, 1, 2, 141  # (141: 128 + SIGPIPE, as the shell's)
 
 EXPERIMENTS = {
     "table1": ("wbc.experiments.table1", "Table 1 and Figs. 3-5: figure-eight, metrics M^-2, M^-1, I, two speeds, "
@@ -158,6 +160,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunFailed as exc:
         print(f"wbc {args.command}: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError:  # the reader left (wbc robots | head): no traceback, and none at exit either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:  # Ctrl-C outside a closed loop (a run's own turns into RunFailed, its ticks kept)
         print(f"wbc {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
         return EXIT_FAILED
