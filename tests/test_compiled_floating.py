@@ -1,6 +1,7 @@
-"""The floating base's compiled assembly (wbc.qp.compiled_floating) is the numpy path's bit for bit, on random
-floating bases and in closed loop on Talos; and so is every product it makes with numpy's own BLAS
-(wbc.qp.numpy_blas), whatever the shapes (zeros and ones among them) and the operands' layouts."""
+"""The floating base's kernels (wbc.qp.compiled_floating: the assembly, the hard rows' reduction, the held start) are
+the numpy path's bit for bit, on random floating bases, random hard rows and held rows, and in closed loop on Talos;
+and so is every product they make with numpy's own BLAS (wbc.qp.numpy_blas), whatever the shapes (zeros and ones
+among them) and the operands' layouts. Bit for bit is compared as bytes (signed zeros too)."""
 
 from __future__ import annotations
 
@@ -62,22 +63,22 @@ def test_the_products_are_numpys_bit_for_bit(seed: int, m: int, n: int, p: int, 
     A, B = laid_out(rng.standard_normal((m, n)), a, rng), laid_out(rng.standard_normal((n, p)), b, rng)
     C = np.full((m, p), np.nan)
     if numpy_blas.matmul(A, B, C):
-        assert np.array_equal(C, A @ B)
+        assert C.tobytes() == (A @ B).tobytes()
     else:  # numpy's own copy first: left to numpy, and only there
         assert m > 1 and n > 1 and p > 1 and not (readable(A) and readable(B))
     for X, Y in ((A, A.T), (A.T, A)):  # dsyrk, where the two are one memory
         out = np.full((X.shape[0], Y.shape[1]), np.nan)
         if numpy_blas.matmul(X, Y, out):
-            assert np.array_equal(out, X @ Y)
+            assert out.tobytes() == (X @ Y).tobytes()
     for x in (rng.standard_normal(n), rng.standard_normal(2 * n)[::2], rng.standard_normal(n)[::-1]):
         y = np.full(m, np.nan)
         numpy_blas.matvec(A, x, y)
-        assert np.array_equal(y, A @ x)
+        assert y.tobytes() == (A @ x).tobytes()
         assert numpy_blas.dot(x, x[::-1]) == x @ x[::-1]
     x = rng.standard_normal(m)
     y = np.full(n, np.nan)
     numpy_blas.vecmat(x, A, y)
-    assert np.array_equal(y, x @ A)
+    assert y.tobytes() == (x @ A).tobytes()
 
 
 def random_base(seed: int, nu: int, points: int, soles: int, metric: str, carry: bool, resting: int
@@ -132,7 +133,7 @@ def test_the_compiled_assembly_is_numpys_bit_for_bit(seed: int, nu: int, points:
     assert (answer == compiled.NOT_BLASABLE) is (metric == "strided" and nu > 1)
     got, want = floating.assembly(*args), floating.numpy_assembly(*args)
     for name, a, b in zip(floating.Assembly._fields, got, want, strict=True):
-        assert a.shape == b.shape and np.array_equal(a, b), name
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
 def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -142,7 +143,7 @@ def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.
 
     def compared(*args: object) -> floating.Assembly:
         got = kernel(*args)  # type: ignore[arg-type]
-        made.append(all(np.array_equal(a, b) for a, b in zip(got, floating.numpy_assembly(*args),  # type: ignore
+        made.append(all(a.tobytes() == b.tobytes() for a, b in zip(got, floating.numpy_assembly(*args),  # type: ignore
                                                                   strict=True)))
         return got
 
@@ -171,7 +172,7 @@ def test_wbc_numba_0_assembles_on_numpy_with_the_same_torques(monkeypatch: pytes
     monkeypatch.setenv("WBC_NUMBA", "0")
     try:
         assert kernels.floating_kernels() is None
-        assert np.array_equal(wbc.load_stack("talos_stand").solve(*start).u, compiled_u)
+        assert wbc.load_stack("talos_stand").solve(*start).u.tobytes() == compiled_u.tobytes()
     finally:
         monkeypatch.delenv("WBC_NUMBA")
         kernels.forget()
@@ -211,7 +212,7 @@ def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int,
     else:
         assert not isinstance(got, str)
         for a, b in zip(got, want, strict=True):
-            assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous and np.array_equal(a, b)
+            assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous and a.tobytes() == b.tobytes()
 
 
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 10), rows=st.integers(1, 40),

@@ -130,8 +130,6 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return SOLVED
 
 
-
-
 INCONSISTENT, NOT_DEFINITE = 3, 4
 """:func:`reduce_hard`'s answers besides :data:`SOLVED` and :data:`NOT_BLASABLE`: the hard rows cannot all be met;
 the metric is not positive definite on their solutions"""
@@ -149,7 +147,6 @@ def _largest_size(x: Array, minus: Array, subtract: bool) -> float:
         if largest == largest and (size != size or size > largest):
             largest = size
     return largest
-
 
 
 @partial(_jit, signature=_REDUCTION(_F2, _F1, _F2, types.float64))
@@ -194,7 +191,6 @@ def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float,
             ints[3:].ctypes.data, ints[2:].ctypes.data)
     matmul(Z, inverse.T, B)
     return SOLVED, off, x_p, Z, L, B
-
 
 
 UNSUPPORTED = 5
@@ -291,8 +287,9 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: floa
 
 
 def _warm_up() -> None:
-    """One call of each kernel (a one-joint base standing on one point; two hard rows in three unknowns) when the
-    module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call sets up what the later ones reuse."""
+    """One call of each kernel (a one-joint base standing on one point; two hard rows, or one held row and a
+    two-row level, in three unknowns) when the module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call
+    sets up what the later ones reuse."""
     M, h, one = np.eye(7), np.zeros(7), np.ones(1)
     Jc = np.zeros((1, 7))
     Jc[0, 2] = 1.0
@@ -300,6 +297,8 @@ def _warm_up() -> None:
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
+    held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), 1.0, np.eye(3), -np.ones(3), np.ones(3),
+               np.ones(3))
 
 
 _warm_up()
