@@ -6,6 +6,7 @@ WBC_NUMBA=0 turns them all off."""
 
 from __future__ import annotations
 
+import io
 import os
 import subprocess
 import sys
@@ -86,6 +87,31 @@ def test_numpys_own_blas_is_found_where_numpy_is_a_wheel() -> None:
 
     assert numpy_blas.library() is not None
     assert kernels.floating_kernels() is not None
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("terminal", [True, False])
+@pytest.mark.parametrize("cached", [True, False])
+def test_a_first_compile_says_so_on_a_terminal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, terminal: bool,
+                                               cached: bool) -> None:
+    """The one line before numba's first compile of a module's kernels: on a terminal, where its cache has none of
+    them; never on a pipe or a file (a test's, a log's)."""
+    module = compiled_module()
+    if cached:
+        (tmp_path / "qp_x").mkdir()
+        (tmp_path / "qp_x" / "compiled._cholesky-121.py311.nbi").write_bytes(b"")
+    err = _Terminal() if terminal else io.StringIO()
+    monkeypatch.setattr(module, "_CACHE", str(tmp_path))
+    monkeypatch.setattr(sys, "stderr", err)
+    module.announce_compile("compiled", "the kernels")
+    said = err.getvalue()
+    assert (said != "") is (terminal and not cached)
+    if said:
+        assert said.count("\n") == 1 and "numba compiles the kernels once" in said and str(tmp_path) in said
 
 
 def test_wbc_numba_0_leaves_the_joint_limits_bounds_to_numpy(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import sys
 import tempfile
 from functools import partial
 from pathlib import Path
@@ -93,6 +94,19 @@ def _cache_folder() -> str:
 
 
 _CACHE = _cache_folder()
+
+
+def announce_compile(module: str, what: str) -> None:
+    """One line on a terminal's stderr where numba is about to compile ``module``'s kernels (none of them in
+    :data:`_CACHE` yet): the first import on a machine, or after an upgrade, waits some tens of seconds, once (a
+    progress line: not written where stderr is a file or a pipe)."""
+    terminal = sys.stderr is not None and sys.stderr.isatty()
+    if terminal and _CACHE and not any(Path(_CACHE).rglob(f"{module}.*.nbi")):
+        print(f"wbc: numba compiles {what} once for this machine and this version of wbc (some 20-30 s; cached in "
+              f"{_CACHE})", file=sys.stderr, flush=True)
+
+
+announce_compile("compiled", "the kernels")
 
 
 def _jit(function: Any, signature: Any = None) -> Any:

@@ -24,11 +24,13 @@ import numpy as np
 import numpy.typing as npt
 from numba import types
 
-from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack, _min_norm, _null_basis
+from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack, _min_norm, _null_basis, announce_compile
 from wbc.qp.numpy_blas import dot, matmul, matvec
 from wbc.tolerances import FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
+
+announce_compile("compiled_floating", "a floating base's kernels")
 
 SOLVED, LEAST_SQUARES, NOT_BLASABLE = 0, 1, 2
 """:func:`assemble`'s answers: done; the static share needs the least-squares share (the support cannot carry the
