@@ -259,3 +259,16 @@ def test_the_compiled_held_solve_is_numpys_bit_for_bit(seed: int, d: int, held: 
     assert status == compiled.SOLVED
     assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
     assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))
+
+
+@pytest.mark.parametrize("robot", ["panda", "talos"])
+def test_a_controller_makes_the_kernels_its_ticks_may_run(robot: str) -> None:
+    """A fixed base's tick reaches the held start's kernel too, where a bound binds: the controller imports it when
+    it is made (a served session's tick must not wait for an import: the watchdog would trip)."""
+    kernels.forget()
+    try:
+        wbc.Controller(wbc.load_robot(robot))
+        assert kernels.floating_kernels.cache_info().currsize == 1
+        assert kernels.floating_kernels() is not None
+    finally:
+        kernels.forget()

@@ -337,8 +337,7 @@ class Controller:
         self._support: Support | None = None  # the last floating-base tick's (wbc.floating.Support)
         self._inequality = (np.eye(nu), -robot.effort_limit, robot.effort_limit.copy()) if torque_limits else None
         compiled_module()  # the kernels (wbc.qp.compiled, where numba runs: the exact solve's too), made now
-        if robot.floating_base:
-            floating_kernels()  # (and the floating base's assembly, wbc.qp.compiled_floating)
+        floating_kernels()  # (and wbc.qp.compiled_floating's: a floating base's assembly, any held start's solve)
         self._direct_kernel = compiled_tick() if self.has_direct_tick else None
         """the compiled direct tick (:mod:`wbc.qp.compiled`, where numba is installed), made now: no tick waits"""
 
