@@ -75,10 +75,6 @@ def test_the_products_are_numpys_bit_for_bit(seed: int, m: int, n: int, p: int, 
         numpy_blas.matvec(A, x, y)
         assert y.tobytes() == (A @ x).tobytes()
         assert numpy_blas.dot(x, x[::-1]) == x @ x[::-1]
-    x = rng.standard_normal(m)
-    y = np.full(n, np.nan)
-    numpy_blas.vecmat(x, A, y)
-    assert y.tobytes() == (x @ A).tobytes()
 
 
 def random_base(seed: int, nu: int, points: int, soles: int, metric: str, carry: bool, resting: int

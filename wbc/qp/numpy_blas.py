@@ -165,12 +165,6 @@ def matvec(A: Array, x: Array, y: Array) -> None:
         _gemv(A, x, y)
 
 
-@partial(_jit, signature=types.void(_IN1, _IN2, _OUT1))
-def vecmat(x: Array, A: Array, y: Array) -> None:
-    """``y = x @ A`` (``A (n, p)``, ``y`` a contiguous ``(p,)``) as numpy makes it: ``A^T x``."""
-    matvec(A.T, x, y)
-
-
 @partial(_jit, signature=types.boolean(_IN2, _IN2, _OUT2))
 def matmul(A: Array, B: Array, C: Array) -> bool:
     """``C = A @ B`` (``A (m, n)``, ``B (n, p)``, ``C`` a C-ordered ``(m, p)``) as numpy makes it (the module
