@@ -203,12 +203,16 @@ _HELD = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"
 
 
 @_jit
-def _one_row_space(a: Array, scale: float) -> tuple[int, Array]:
-    """:func:`wbc.qp.nullspace._one_row`'s rank and null space of the one row ``a`` (a C-ordered view)."""
+def _one_row(a: Array, b: float, scale: float, w: Array) -> tuple[int, Array]:
+    """:func:`wbc.qp.nullspace._one_row` of ``a . w = b`` with its null space: ``w = a (b / |a|^2)`` into ``w``
+    (left as it is at rank 0: the caller's zeros), the rank and the basis (a C-ordered view)."""
     d = a.size
     size = np.sqrt(dot(a, a))
     if not size > PINV_RCOND * scale or not scale > 0:
         return 0, np.eye(d)[:, 0:d]
+    factor = b / (size * size)
+    for j in range(d):
+        w[j] = a[j] * factor
     basis = np.empty((d, d - 1))
     u = a / size
     beta = 1.0 / (1.0 + abs(u[0]))
@@ -241,13 +245,8 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: floa
         for j in range(d):
             A[i, j] = H[i, j] / norms[i]
         b[i] = h[i] / norms[i]
-    if k == 1:  # (nullspace._one_row: w = a (b / |a|^2))
-        rank, N = _one_row_space(A[0], 1.0)
-        if rank:
-            size = np.sqrt(dot(A[0], A[0]))
-            factor = b[0] / (size * size)
-            for j in range(d):
-                z[j] = A[0, j] * factor
+    if k == 1:
+        rank, N = _one_row(A[0], b[0], 1.0, z)
     else:
         qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
         rank = _min_norm(A, b, 1.0, qr, jpvt, tau, z)
