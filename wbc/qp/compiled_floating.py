@@ -24,7 +24,18 @@ import numpy as np
 import numpy.typing as npt
 from numba import types
 
-from wbc.qp.compiled import _C2, _F1, _F2, _OUT, _jit, _lapack, _min_norm, _null_basis, announce_compile
+from wbc.qp.compiled import (
+    _C2,
+    _F1,
+    _F2,
+    _OUT,
+    _jit,
+    _lapack,
+    _larger,
+    _min_norm,
+    _null_basis,
+    announce_compile,
+)
 from wbc.qp.numpy_blas import dot, matmul, matvec
 from wbc.tolerances import FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
@@ -117,10 +128,9 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
             E[k + i, j] = Jc[i, j]
         e[k + i] = -drift[i]
     matmul(T.T, NT, cost)
-    largest = cost[0, 0]  # np.maximum.reduce: a NaN wins, else the first of the largest
+    largest = cost[0, 0]  # np.maximum.reduce, its choice at each step
     for i in range(1, n):
-        if largest == largest and (cost[i, i] != cost[i, i] or cost[i, i] > largest):
-            largest = cost[i, i]
+        largest = _larger(largest, cost[i, i])
     eps = REGULARIZATION * largest
     for i in range(n):
         cost[i, i] += eps
@@ -141,13 +151,11 @@ _REDUCTION = types.Tuple((types.int64, types.float64, types.Array(types.float64,
 
 
 @_jit
-def _largest_size(x: Array, minus: Array, subtract: bool) -> float:
-    """``np.maximum.reduce(np.abs(x - minus), initial=0.0)`` (``x`` alone unless ``subtract``): a NaN wins."""
+def _largest_abs(x: Array) -> float:
+    """``np.maximum.reduce(np.abs(x), initial=0.0)``, its choice at each step (a NaN wins)."""
     largest = 0.0
     for i in range(x.size):
-        size = abs(x[i] - minus[i]) if subtract else abs(x[i])
-        if largest == largest and (size != size or size > largest):
-            largest = size
+        largest = _larger(largest, abs(x[i]))
     return largest
 
 
@@ -169,8 +177,10 @@ def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float,
         _null_basis(qr, tau, rank, Z)
     residual = np.empty(k)
     matvec(E, x_p, residual)
-    off, size = _largest_size(residual, e, True), _largest_size(e, e, False)
-    if off > FEASIBILITY * (1.0 + size):
+    for i in range(k):
+        residual[i] -= e[i]
+    off = _largest_abs(residual)
+    if off > FEASIBILITY * (1.0 + _largest_abs(e)):
         return INCONSISTENT, off, x_p, Z, L, B
     ZW = np.empty((r, n))
     if not matmul(Z.T, W, ZW):
@@ -256,7 +266,9 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: floa
         N = Nf[:, 0 : d - rank]
     residual = np.empty(k)
     matvec(A, z, residual)
-    if _largest_size(residual, b, True) > FEASIBILITY * (1.0 + _largest_size(b, b, False)):
+    for i in range(k):
+        residual[i] -= b[i]
+    if _largest_abs(residual) > FEASIBILITY * (1.0 + _largest_abs(b)):
         return INCONSISTENT, rank, z, passed
     free = N.shape[1]
     if free == 1:
