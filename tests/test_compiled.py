@@ -10,6 +10,7 @@ import io
 import os
 import subprocess
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -112,6 +113,20 @@ def test_a_first_compile_says_so_on_a_terminal(tmp_path: Path, monkeypatch: pyte
     assert (said != "") is (terminal and not cached)
     if said:
         assert said.count("\n") == 1 and "numba compiles the kernels once" in said and str(tmp_path) in said
+
+
+def test_the_numpy_bounds_of_a_joint_without_a_velocity_limit_do_not_warn() -> None:
+    """A random chain's joints have no velocity limit (the largest float): ``(v_max - v) / dt`` is inf, as meant,
+    and the numpy path says nothing of it (as the kernel does not); the bounds stay what the kernel gives."""
+    robot = random_chain(3)
+    limits = JointLimits.of(robot)
+    assert limits is not None and float(limits._mirrored[0].max()) == np.finfo(float).max
+    q, qd = robot.q_rest.copy(), np.full(robot.nv, 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = limits.numpy_bounds(q, qd, 1e-3)
+    for a, b in zip(got, limits.bounds(q, qd, 1e-3), strict=True):
+        assert a.tobytes() == b.tobytes()
 
 
 def test_wbc_numba_0_leaves_the_joint_limits_bounds_to_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
