@@ -623,3 +623,27 @@ def test_the_kernels_cache_is_kept_per_digest_of_the_sources_it_compiles_in(monk
     assert compiled._cache_folder() != compiled._CACHE
     monkeypatch.undo()
     assert compiled._cache_folder() == compiled._CACHE
+
+
+def test_the_cache_folders_of_earlier_sources_are_swept_once_unused(tmp_path: Path) -> None:
+    """Each edit or upgrade of the kernels' sources makes a new cache folder (some MB): the others beside it that no
+    import has marked for an hour are removed, a recent one and the current one are kept (and marked)."""
+    import os
+    import time
+
+    from wbc.qp import compiled
+
+    current, recent, stale = (tmp_path / f"numba-{name}" for name in ("current", "recent", "stale"))
+    for folder in (current, recent, stale):
+        (folder / "wbc_x").mkdir(parents=True)
+        (folder / "wbc_x" / "kernel.nbi").write_bytes(b"index")
+    long_ago = time.time() - 2 * compiled.STALE_AFTER
+    for folder in (current, stale):
+        os.utime(folder, (long_ago, long_ago))
+    (tmp_path / "other").mkdir()
+    os.utime(tmp_path / "other", (long_ago, long_ago))
+    compiled._sweep(str(current), tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["numba-current", "numba-recent", "other"]
+    assert time.time() - current.stat().st_mtime < compiled.STALE_AFTER  # marked in use
+    compiled._sweep(str(tmp_path / "elsewhere" / "numba-x"), tmp_path)  # a folder not under root sweeps nothing
+    assert recent.exists()

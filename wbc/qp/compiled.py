@@ -49,8 +49,10 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import shutil
 import sys
 import tempfile
+import time
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -93,7 +95,33 @@ def _cache_folder() -> str:
     return ""
 
 
+STALE_AFTER = 3600.0
+"""[s] a cache folder of other sources that no process has opened for this long is removed (:func:`_sweep`)"""
+
+
+def _sweep(folder: str, root: Path) -> None:
+    """Mark ``folder`` as in use (its time stamp: each import sets it) and remove the other ``numba-*`` folders
+    beside it in ``root`` (this package's ``__pycache__``), each the cache of an earlier version of these sources
+    (some MB each: without this every edit or upgrade left one behind), that no import has marked for
+    :data:`STALE_AFTER` (a process of the old sources still running recompiles what it misses; numba makes the
+    folder anew). The user's cache folder is left as it is: other installs may share it."""
+    if not folder or Path(folder).parent != root:
+        return
+    now = time.time()
+    try:
+        os.utime(folder, (now, now))
+    except OSError:  # (not ours to mark: nor to sweep)
+        return
+    for other in root.glob("numba-*"):
+        try:
+            if other.name != Path(folder).name and now - other.stat().st_mtime > STALE_AFTER:
+                shutil.rmtree(other, ignore_errors=True)
+        except OSError:  # (removed meanwhile by another process)
+            continue
+
+
 _CACHE = _cache_folder()
+_sweep(_CACHE, Path(__file__).resolve().parent / "__pycache__")
 
 
 def announce_compile(module: str, what: str) -> None:
