@@ -620,8 +620,11 @@ def test_the_kernels_cache_is_kept_per_digest_of_the_sources_it_compiles_in(monk
         return read(path) + (b"# an edit" if path.name == "joint_limits.py" else b"")
 
     monkeypatch.setattr(Path, "read_bytes", edited)
-    assert compiled._cache_folder() != compiled._CACHE
+    made = compiled._cache_folder()
     monkeypatch.undo()
+    assert made != compiled._CACHE
+    if made and not any(Path(made).iterdir()):
+        Path(made).rmdir()  # (the edited sources' folder, made empty: not left behind)
     assert compiled._cache_folder() == compiled._CACHE
 
 

@@ -241,14 +241,68 @@ def test_the_compiled_held_solve_is_numpys_bit_for_bit(seed: int, d: int, held: 
     norms = nullspace.row_norms(C)
     H, h = held_rows(C, lo, hi, sides)
     compiled = kernels.floating_kernels()
-    status, rank, z, passed = compiled.held_solve(H, h, nullspace.divisor_norms(H), D, r, nullspace.row_scale(D), C,
-                                                  lo, hi, norms)
+    status, rank, z, passed = compiled.held_solve(H, h, nullspace.divisor_norms(H), D, r, np.array([0, rows]),
+                                                  np.array([nullspace.row_scale(D)]), C, lo, hi, norms)
     if status == compiled.UNSUPPORTED:  # (the numpy path then runs)
         assert rows < 2 or d - rank == 1
         return
     reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
     try:
         want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=[(D, r)])
+    except nullspace.Inconsistent:
+        assert status == compiled.INCONSISTENT
+        return
+    assert status == compiled.SOLVED
+    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
+    assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 8),
+       sizes=st.lists(st.integers(1, 30), min_size=2, max_size=4),
+       kind=st.sampled_from(["independent", "dependent level", "filling level", "one left", "contradictory"]))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_held_solve_of_several_levels_is_numpys_bit_for_bit(seed: int, d: int, held: int,
+                                                                         sizes: list[int], kind: str) -> None:
+    """The held start's lexicographic solve of several levels (each in the null space of the held rows and the
+    levels above it) and its test of the bounds, equal to the numpy path's bit for bit: rank-deficient levels, a
+    level that leaves no freedom to those below, one free direction left (left to numpy), contradictory held rows."""
+    rng = np.random.default_rng(seed)
+    held = min(held, d - 1)
+    C = rng.standard_normal((held + 6, d)) * rng.uniform(0.1, 10.0, (held + 6, 1))
+    lo, hi = -rng.uniform(0.0, 2.0, held + 6), rng.uniform(0.0, 2.0, held + 6)
+    sides = np.zeros(held + 6, dtype=np.int8)
+    sides[rng.permutation(held + 6)[:held]] = rng.choice([-1, 1], held).astype(np.int8)
+    if kind == "contradictory" and held > 1:
+        first, second = np.flatnonzero(sides)[:2]
+        C[second], sides[second] = 3.0 * C[first], sides[first]
+        bound = hi if sides[first] > 0 else lo
+        bound[second] = 3.0 * bound[first] + 0.5
+    if kind == "filling level":
+        sizes[0] = d
+    if kind == "one left":
+        sizes[0] = max(d - held - 1, 1)
+    blocks = []
+    for size in sizes:
+        D = rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0)
+        if kind == "dependent level" and size > 2:
+            D[1] = 2.0 * D[0]
+            D[2] = D[0] - D[1]
+        blocks.append((D, rng.standard_normal(size)))
+    norms = nullspace.row_norms(C)
+    H, h = held_rows(C, lo, hi, sides)
+    compiled = kernels.floating_kernels()
+    D, r = np.concatenate([D for D, _ in blocks]), np.concatenate([r for _, r in blocks])
+    ends = np.cumsum([0, *sizes])
+    scales = np.array([nullspace.row_scale(D) for D, _ in blocks])
+    status, rank, z, passed = compiled.held_solve(H, h, nullspace.divisor_norms(H), D, r, ends, scales, C, lo, hi,
+                                                  norms)
+    if status == compiled.UNSUPPORTED:  # (the numpy path then runs): a one-row level, or one free direction left
+        above = [np.linalg.matrix_rank(np.vstack([H, *(D for D, _ in blocks[:i])])) for i in range(len(blocks))]
+        assert min(sizes) < 2 or 1 in [d - a for a in above]
+        return
+    reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
+    try:
+        want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=blocks)
     except nullspace.Inconsistent:
         assert status == compiled.INCONSISTENT
         return

@@ -323,13 +323,17 @@ class _Run:
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
         missing); None when none is within them."""
         held = previous
-        compiled = floating_kernels() if len(blocks) == 1 else None
+        compiled = floating_kernels() if blocks else None
+        if compiled is not None:  # the levels stacked for it (one level as it is)
+            D, r = blocks[0] if len(blocks) == 1 else (np.concatenate([D for D, _ in blocks]),
+                                                       np.concatenate([r for _, r in blocks]))
+            ends = np.cumsum([0, *(D.shape[0] for D, _ in blocks)])
+            scales = np.array([row_scale(D) for D, _ in blocks])
         for _ in range(tries):
             H, h = held_rows(C, lo, hi, held)
             solved = False
             if compiled is not None:  # the solve and the test in one compiled call (the same floats)
-                D, r = blocks[0]
-                status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), D, r, row_scale(D), C, lo, hi,
+                status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, C, lo, hi,
                                                               norms)
                 if status == compiled.INCONSISTENT:
                     return None

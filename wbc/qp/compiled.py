@@ -10,7 +10,7 @@ that also make products (a floating base's assembly, its reduction and its held 
 
 The numpy path is some forty calls of numpy and LAPACK on matrices of a few rows (a panda's ``M`` is 7 x 7): each
 costs a µs of dispatch for well under a µs of arithmetic. Here the same steps are loops over the entries, compiled
-once (cached on disk by numba: the first import on a machine takes some seconds, the next ones 0.4 s).
+once (cached on disk by numba: the first import on a machine takes some 20 s here, the next ones 0.4 s).
 
 :func:`direct_tick` is, step for step, :func:`wbc.qp.direct.solve_direct` followed by the controller's checks
 (:meth:`wbc.Controller._direct`) and the levels' residuals:

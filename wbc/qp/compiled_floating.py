@@ -209,6 +209,7 @@ UNSUPPORTED = 5
 """:func:`held_solve`'s answer for shapes it leaves to the numpy path (a level of fewer than two rows, one unknown)"""
 
 _I8 = types.Array(types.int8, 1, "C")
+_I64 = types.Array(types.int64, 1, "C")
 _HELD = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8))
 
 
@@ -236,19 +237,23 @@ def _one_row(a: Array, b: float, scale: float, w: Array) -> tuple[int, Array]:
     return 1, basis[:, 0 : d - 1]
 
 
-@partial(_jit, signature=_HELD(_F2, _F1, _F1, _F2, _F1, types.float64, _F2, _F1, _F1, _F1))
-def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: float, C: Array, lo: Array, hi: Array,
-               C_norms: Array) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
-    """:func:`wbc.qp.nullspace.solve_equalities`' ``z`` for one level ``D z = r`` (``scale`` its row scale) with
-    the held rows ``H z = h`` (``norms`` their :func:`~wbc.qp.nullspace.divisor_norms`), then the rows of
-    ``lo <= C z <= hi`` the answer passes (:func:`wbc.cascade._passed`, ``C_norms`` the ``|C_i|``), bit for bit.
-    Answers the status (:data:`SOLVED`, :data:`INCONSISTENT` held rows, :data:`UNSUPPORTED`), the held rows'
-    rank, ``z`` and the rows passed."""
+@partial(_jit, signature=_HELD(_F2, _F1, _F1, _F2, _F1, _I64, _F1, _F2, _F1, _F1, _F1))
+def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
+               C: Array, lo: Array, hi: Array, C_norms: Array) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
+    """:func:`wbc.qp.nullspace.solve_equalities`' lexicographic ``z`` for the levels ``D z = r`` (level ``i`` the
+    rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale) with the held rows ``H z = h`` (``norms`` their
+    :func:`~wbc.qp.nullspace.divisor_norms`), then the rows of ``lo <= C z <= hi`` the answer passes
+    (:func:`wbc.cascade._passed`, ``C_norms`` the ``|C_i|``), bit for bit. Answers the status (:data:`SOLVED`,
+    :data:`INCONSISTENT` held rows, :data:`UNSUPPORTED`), the held rows' rank, ``z`` and the rows passed."""
     k, d = H.shape
     z = np.zeros(d)
     passed = np.zeros(C.shape[0], dtype=np.int8)
-    if k == 0 or d < 2 or D.shape[0] < 2:
+    levels = ends.size - 1
+    if k == 0 or d < 2:
         return UNSUPPORTED, 0, z, passed
+    for i in range(levels):
+        if ends[i + 1] - ends[i] < 2:
+            return UNSUPPORTED, 0, z, passed
     A = np.empty((k, d))
     b = np.empty(k)
     for i in range(k):
@@ -270,24 +275,35 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, scale: floa
         residual[i] -= b[i]
     if _largest_abs(residual) > FEASIBILITY * (1.0 + _largest_abs(b)):
         return INCONSISTENT, rank, z, passed
-    free = N.shape[1]
-    if free == 1:
-        return UNSUPPORTED, rank, z, passed
-    if free:
-        DN = np.empty((D.shape[0], free))
-        if not matmul(D, N, DN):
+    for level in range(levels):
+        free = N.shape[1]
+        if free == 0:  # (nothing left to move: the levels below are skipped, as numpy's)
+            break
+        if free == 1:
             return UNSUPPORTED, rank, z, passed
-        rhs = np.empty(D.shape[0])
-        matvec(D, z, rhs)
-        for i in range(rhs.size):
-            rhs[i] = r[i] - rhs[i]
-        m = D.shape[0]
+        Di, ri = D[ends[level] : ends[level + 1]], r[ends[level] : ends[level + 1]]
+        m = Di.shape[0]
+        DN = np.empty((m, free))
+        if not matmul(Di, N, DN):
+            return UNSUPPORTED, rank, z, passed
+        rhs = np.empty(m)
+        matvec(Di, z, rhs)
+        for i in range(m):
+            rhs[i] = ri[i] - rhs[i]
         qr2, jpvt2, tau2, w = np.empty((m, free)), np.empty(m, dtype=np.int32), np.empty(min(m, free)), np.empty(free)
-        _min_norm(DN, rhs, scale, qr2, jpvt2, tau2, w)
+        level_rank = _min_norm(DN, rhs, scales[level], qr2, jpvt2, tau2, w)
         step = np.empty(d)
         matvec(N, w, step)
         for j in range(d):
             z[j] += step[j]
+        if level < levels - 1:  # the null space of the levels so far, for the next (F order, as min_norm's)
+            space = np.empty((free - level_rank, free)).T
+            if free > level_rank:
+                _null_basis(qr2, tau2, level_rank, space)
+            below = np.empty((d, free - level_rank))
+            if not matmul(N, space, below):
+                return UNSUPPORTED, rank, z, passed
+            N = below[:, 0 : free - level_rank]
     cz = np.empty(C.shape[0])
     matvec(C, z, cz)
     size = np.sqrt(dot(z, z))
@@ -310,8 +326,8 @@ def _warm_up() -> None:
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
-    held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), 1.0, np.eye(3), -np.ones(3), np.ones(3),
-               np.ones(3))
+    held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
+               -np.ones(3), np.ones(3), np.ones(3))
 
 
 _warm_up()
