@@ -311,6 +311,69 @@ def test_the_compiled_held_solve_of_several_levels_is_numpys_bit_for_bit(seed: i
     assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))
 
 
+@given(seed=st.integers(0, 10**6), h=st.integers(0, 8), n=st.integers(0, 70), spread=st.floats(0.0, 300.0))
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_row_norms_are_einsums_bit_for_bit(seed: int, h: int, n: int, spread: float) -> None:
+    """The kernels' row norms (``np.einsum("ij,ij->i")``'s sums, emulated lane by lane) are
+    :func:`wbc.qp.nullspace.row_norms`' bit for bit, over lengths across the SIMD blocks and the rest, rows of
+    widely different sizes and a product's rows; on an x86-64 numpy wheel that einsum is the one emulated."""
+    import platform
+
+    compiled = kernels.floating_kernels()
+    if platform.machine() in ("x86_64", "AMD64"):
+        assert compiled.EINSUM_ROWS
+    if not compiled.EINSUM_ROWS:
+        pytest.skip("this numpy's einsum sums in another order: the kernels that need it are not used")
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((h, n)) * np.exp(rng.uniform(-spread, spread, (h, 1)) / 10.0)
+    for rows in (X, X @ rng.standard_normal((n, n))):
+        mine = np.empty(h)
+        compiled._row_norms(rows, mine)
+        assert mine.tobytes() == nullspace.row_norms(rows).tobytes()
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 30), sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3),
+       held=st.integers(0, 6), settle=st.booleans(),
+       kind=st.sampled_from(["random", "dependent held", "dependent level", "optimal"]))
+@settings(max_examples=500, deadline=None)
+def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, sizes: list[int], held: int,
+                                                           settle: bool, kind: str) -> None:
+    """The exact start's proof in one call (``compiled_floating.proof``) says "no row pulls" only where
+    ``active_set._pulling`` from the first stage finds none, and, where every level has two rows or more and no
+    stage is left one free direction, says it wherever that is so: the same gradients, multipliers, pulls and
+    null spaces, bit for bit (rank-deficient levels and held rows, settled rows, starts that are optimal)."""
+    from wbc.qp import active_set
+
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for size in sizes:
+        D = rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0)
+        if kind == "dependent level" and size > 2:
+            D[2] = D[0] - 2.0 * D[1]
+        blocks.append((D, rng.standard_normal(size)))
+    H = rng.standard_normal((held, d)) * rng.uniform(0.1, 10.0, (held, 1))
+    if kind == "dependent held" and held > 1:
+        H[1] = -3.0 * H[0]
+    sides = rng.choice([-1.0, 1.0], held)
+    z = rng.standard_normal(d)
+    if kind == "optimal":  # the metric's minimiser on the held rows alone: the last stage's multipliers are exact
+        z = np.linalg.lstsq(H, rng.standard_normal(held), rcond=None)[0] if held else np.zeros(d)
+        blocks = [(D, D @ z) for D, _ in blocks]  # every level met at z: its gradient is zero
+        mu = np.linalg.lstsq(H.T, -z, rcond=None)[0] if held else np.zeros(0)
+        sides = np.where(mu > 0, -1.0, 1.0)  # the sides at which these multipliers hold their rows
+    settled = rng.random(held) < 0.3 if settle else np.zeros(held, dtype=bool)
+    stage, _, _ = active_set._pulling(blocks, 0, H, sides, z, settled, [None])
+    compiled = kernels.floating_kernels()
+    verdict = compiled.proof(*nullspace.stack_rows(blocks), z, H, sides, settled, active_set.CLEAR_RANK)
+    assert verdict in (compiled.NO_PULL, compiled.DECLINED)
+    if verdict == compiled.NO_PULL:
+        assert stage == -1
+    elif stage == -1:  # declined without a pull: only for the shapes it leaves to numpy
+        above = [np.linalg.matrix_rank(np.vstack([np.zeros((0, d)), *(D for D, _ in blocks[:i])]))
+                 for i in range(len(blocks) + 1)]
+        assert min(sizes) < 2 or 1 in [d - a for a in above] or held > min(d - a for a in above if a < d)
+
+
 @pytest.mark.parametrize("robot", ["panda", "talos"])
 def test_a_controller_makes_the_kernels_its_ticks_may_run(robot: str) -> None:
     """A fixed base's tick reaches the held start's kernel too, where a bound binds: the controller imports it when

@@ -69,11 +69,13 @@ from wbc.qp.nullspace import (
     Reducer,
     Reduction,
     Rows,
+    StackedRows,
     divisor_norms,
     norm,
     row_norms,
     row_scale,
     solve_equalities,
+    stack_rows,
 )
 from wbc.qp.problem import QPProblem
 from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
@@ -253,10 +255,12 @@ class _Run:
         previous = self.memory.rows.get(slot) if inequality is not None else None
         start: tuple[Array, Sides, bool] | None = None
         nulls: tuple[Array, ...] = ()
+        stacked = None  # the blocks for the compiled kernels, once the bounds bind
         if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
                 and previous.any():
             C, lo, hi = self._in_z(inequality, reduction)
-            start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms())
+            stacked = _stacked(blocks)
+            start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms(), stacked)
         if start is None:
             try:
                 solution = solve_equalities(reduction, rows, "lexicographic", blocks=blocks)
@@ -268,16 +272,18 @@ class _Run:
                 return solution.x
             C, lo, hi = self._in_z(inequality, reduction)
             nulls = solution.nulls  # (the levels' own null spaces, whatever the start: the steps read them)
+            if stacked is None:
+                stacked = _stacked(blocks)
             if previous is None or not previous.any():  # before a QP: the rows the answer passes, held
                 passed = _passed((C, lo, hi), solution.z, self._z_norms())
-                start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), tries=1)
+                start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), stacked, tries=1)
             if start is None:
                 start = self._qp_start(reduction, blocks, C, lo, hi, slot)
         z, working, exact = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls, self._z_norms())
+                              nulls, self._z_norms(), stacked)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
@@ -317,24 +323,20 @@ class _Run:
 
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
-                    previous: Sides, norms: Array, tries: int = 2) -> tuple[Array, Sides, bool] | None:
+                    previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2
+                    ) -> tuple[Array, Sides, bool] | None:
         """The exact answer with the rows ``previous`` held (the previous tick's working set), where it is within
         the bounds (no QP at all); else the same with the rows it passes held too, at the bound they pass, up to
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
-        missing); None when none is within them."""
+        missing); None when none is within them. ``stacked``: ``blocks`` for the compiled solve (None: numpy's)."""
         held = previous
-        compiled = floating_kernels() if blocks else None
-        if compiled is not None:  # the levels stacked for it (one level as it is)
-            D, r = blocks[0] if len(blocks) == 1 else (np.concatenate([D for D, _ in blocks]),
-                                                       np.concatenate([r for _, r in blocks]))
-            ends = np.cumsum([0, *(D.shape[0] for D, _ in blocks)])
-            scales = np.array([row_scale(D) for D, _ in blocks])
+        compiled = floating_kernels() if stacked is not None else None
         for _ in range(tries):
             H, h = held_rows(C, lo, hi, held)
             solved = False
             if compiled is not None:  # the solve and the test in one compiled call (the same floats)
-                status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, C, lo, hi,
-                                                              norms)
+                assert stacked is not None
+                status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), *stacked, C, lo, hi, norms)
                 if status == compiled.INCONSISTENT:
                     return None
                 solved = status == compiled.SOLVED
@@ -389,6 +391,12 @@ def _normalised(problem: QPProblem) -> QPProblem:
     c_norm = divisor_norms(C)
     return QPProblem(scale * H, scale * g, A / a_norm[:, None], b / a_norm, C / c_norm[:, None], lo / c_norm,
                      hi / c_norm)
+
+
+def _stacked(blocks: list[Rows]) -> StackedRows | None:
+    """``blocks`` stacked for the compiled kernels (:func:`~wbc.qp.nullspace.stack_rows`), None where they do not
+    run or there are no levels."""
+    return stack_rows(blocks) if blocks and floating_kernels() is not None else None
 
 
 def _passed(inequality: tuple[Array, Array, Array], x: Array, norms: Array) -> Sides:

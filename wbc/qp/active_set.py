@@ -53,11 +53,12 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 from scipy.optimize import nnls
 
-from wbc.qp.kernels import compiled_module
+from wbc.qp.kernels import compiled_module, floating_kernels
 from wbc.qp.nullspace import (
     UPPER,
     Reduction,
     Rows,
+    StackedRows,
     identity,
     min_norm,
     norm,
@@ -300,14 +301,19 @@ def _complement(N: Array) -> Array:
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
-           nulls: Sequence[Array], norms: Array) -> Polished:
+           nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
     ``exact``: ``z`` is already that solve's answer with ``working`` held, and the rows of ``working`` are
     independent (the first step then reads the multipliers at once). ``nulls``: the null spaces of the
     levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known (else empty);
-    ``norms`` the ``|C_i|``."""
+    ``norms`` the ``|C_i|``; ``stacked``: ``stages`` for the compiled kernels (:func:`wbc.qp.nullspace.stack_rows`),
+    whose :func:`~wbc.qp.compiled_floating.proof` then reads the stages from the first where nothing pulls (most
+    answers: the same verdict in one call)."""
+    proof = floating_kernels() if stacked is not None else None
+    if proof is not None and not proof.EINSUM_ROWS:
+        proof = None
     if not exact:
         working = independent(C, working)
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
@@ -346,6 +352,9 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
         visits.add(visit)
         H, sides = C[held], working[held].astype(float)
+        if first == 0 and proof is not None and stacked is not None and proof.proof(
+                *stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK) == proof.NO_PULL:
+            return Polished(z, working, True, solves, False)
         stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
         outside: Sides | None = None  # the rows at a bound outside W, where a held row pulls
         while stage >= 0:

@@ -29,15 +29,18 @@ from wbc.qp.compiled import (
     _F1,
     _F2,
     _OUT,
+    UNCLEAR,
+    _factor,
     _jit,
     _lapack,
     _larger,
     _min_norm,
     _null_basis,
     announce_compile,
+    pulled_row,
 )
 from wbc.qp.numpy_blas import dot, matmul, matvec
-from wbc.tolerances import FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
+from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
@@ -315,6 +318,188 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, ends: npt.N
     return SOLVED, rank, z, passed
 
 
+@_jit
+def _square_sum(x: Array) -> float:
+    """``np.einsum("ij,ij->i", X, X)`` of one C-ordered row ``x``, bit for bit: numpy's
+    ``sum_of_products_contig_contig_outstride0_two`` in its baseline SIMD (two lanes of doubles, four vectors a
+    block, each block added last vector first, the rest by pairs; no fused multiply-add), the lanes then added
+    and the sum added to the output's 0. :data:`EINSUM_ROWS` says whether this numpy's einsum is that."""
+    n = x.size
+    lane0, lane1, i = 0.0, 0.0, 0
+    while n - i >= 8:
+        for block in range(3, -1, -1):
+            lane0 = x[i + 2 * block] * x[i + 2 * block] + lane0
+            lane1 = x[i + 2 * block + 1] * x[i + 2 * block + 1] + lane1
+        i += 8
+    while i < n:
+        lane0 = x[i] * x[i] + lane0
+        lane1 = (x[i + 1] * x[i + 1] if i + 1 < n else 0.0) + lane1
+        i += 2
+    return 0.0 + (lane0 + lane1)
+
+
+@_jit
+def _row_norms(X: Array, norms: Array) -> None:
+    """:func:`wbc.qp.nullspace.row_norms` of the C-ordered ``X`` into ``norms`` (where :data:`EINSUM_ROWS`)."""
+    for i in range(X.shape[0]):
+        norms[i] = np.sqrt(_square_sum(X[i]))
+
+
+def _einsum_rows() -> bool:
+    """Whether :func:`_square_sum` is this numpy's einsum, on random rows of 0 to 40 entries (a numpy built for
+    other SIMD sums in another order: then the kernels that take row norms are not used)."""
+    from wbc.qp.nullspace import row_norms
+
+    rng = np.random.default_rng(0)
+    for n in range(41):
+        X = rng.standard_normal((3, n)) * rng.uniform(0.01, 100.0, (3, 1))
+        mine = np.empty(3)
+        _row_norms(X, mine)
+        if mine.tobytes() != row_norms(X).tobytes():
+            return False
+    return True
+
+
+EINSUM_ROWS = _einsum_rows()
+"""numpy's einsum sums a row as :func:`_square_sum` does (:func:`proof` is then used)"""
+
+NO_PULL, DECLINED = -1, -2
+""":func:`proof`'s answers: no held row pulls at any stage (the start is optimal); the numpy path decides"""
+
+
+@_jit
+def _pull_of_one(mu: float, part: float, side: float, settled: bool, g_norm: float) -> int:
+    """:func:`wbc.qp.active_set._one_pulled_row`: 0 where the one held row pulls, else -1."""
+    mu *= part
+    pull = -math.inf if settled else (-mu if side > 0 else mu)
+    tol = DUAL_TOLERANCE * (1.0 + g_norm + abs(mu))
+    return 0 if pull > tol else -1
+
+
+@_jit
+def _pull_of_many(mu: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float) -> int:
+    """:func:`wbc.qp.active_set.numpy_pulled_row` of the multipliers ``mu`` (scaled here in place): the row that
+    pulls hardest (argmax's first), -1 where none pulls past the tolerance (a NaN pulls nothing)."""
+    largest = 0.0
+    for i in range(mu.size):
+        mu[i] *= parts[i]
+        largest = _larger(largest, abs(mu[i]))
+    tol = DUAL_TOLERANCE * (1.0 + g_norm + largest)
+    row, best = 0, -math.inf
+    for i in range(mu.size):
+        pull = -math.inf if settled[i] else (-mu[i] if sides[i] > 0 else mu[i])
+        if pull != pull:  # (argmax stops at the first NaN: it does not pass the tolerance)
+            return -1
+        if pull > best:
+            row, best = i, pull
+    return row if best > tol else -1
+
+
+_B1 = types.Array(types.boolean, 1, "A", readonly=True)
+
+
+@partial(_jit, signature=types.int64(_F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
+def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
+          settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
+    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull: the stages the
+    levels ``D z = r`` (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the
+    metric; ``H`` the held rows, ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull.
+    At each stage the gradient, the held rows' normals and the gradient in the null space of the stages above,
+    their multipliers and the test of their pull, then that null space for the next stage. Answers
+    :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to the numpy path (which then reads
+    the stages itself, to the same floats). ``clear_rank``: :data:`wbc.qp.active_set.CLEAR_RANK`."""
+    h, d = H.shape
+    if h == 0:
+        return NO_PULL
+    levels = ends.size - 1
+    whole = True  # the null space so far is everything (N the identity: its products skipped, as numpy's)
+    N = np.eye(d)[:, 0:d]
+    parts = np.empty(h)
+    for stage in range(levels + 1):
+        free = d if whole else N.shape[1]
+        if free == 0:
+            break
+        if stage == levels:
+            g = z.copy()
+        else:
+            Dj, rj = D[ends[stage] : ends[stage + 1]], r[ends[stage] : ends[stage + 1]]
+            residual = np.empty(Dj.shape[0])
+            matvec(Dj, z, residual)
+            for i in range(residual.size):
+                residual[i] -= rj[i]
+            g = np.empty(d)
+            matvec(Dj.T, residual, g)
+        b = np.empty(free)
+        normals = np.empty((h, free))
+        if whole:
+            normals[:, :] = H
+            for i in range(d):
+                b[i] = -g[i]
+        else:
+            if not matmul(H, N, normals):
+                return DECLINED
+            matvec(N.T, g, b)
+            for i in range(free):
+                b[i] = -b[i]
+        g_norm = np.sqrt(dot(g, g))
+        _row_norms(normals, parts)
+        scale = parts[0]
+        for i in range(1, h):
+            scale = _larger(scale, parts[i])
+        if h == 1:  # min_norm's closed form of one unknown
+            a = normals[0]
+            mu = 0.0
+            if _largest_abs(a) > PINV_RCOND * scale and scale > 0:
+                mu = dot(a, b) / dot(a, a)
+            row = _pull_of_one(mu, parts[0], sides[0], settled[0], g_norm)
+        else:
+            row = UNCLEAR
+            if h <= free and scale > 0:
+                row = pulled_row(normals.T, b, parts, sides, settled, g_norm, clear_rank * scale, DUAL_TOLERANCE)
+            if row == UNCLEAR:  # min_norm's multipliers (a rank decision close, or more rows than directions)
+                if free < 2:
+                    return DECLINED
+                qr, jpvt, tau = np.empty((free, h)), np.empty(free, dtype=np.int32), np.empty(min(free, h))
+                multipliers = np.empty(h)
+                _min_norm(normals.T, b, scale, qr, jpvt, tau, multipliers)
+                row = _pull_of_many(multipliers, parts, sides, settled, g_norm)
+        if row != -1:  # a pull: the numpy path takes it from here
+            return DECLINED
+        if stage < levels:
+            Dj = D[ends[stage] : ends[stage + 1]]
+            m = Dj.shape[0]
+            if m == 0:
+                continue
+            if whole:
+                if m < 2 or d < 2:
+                    return DECLINED
+                qr, jpvt, tau = np.empty((m, d)), np.empty(m, dtype=np.int32), np.empty(min(m, d))
+                rank = _factor(Dj, scales[stage], qr, jpvt, tau)
+                basis = np.empty((d - rank, d)).T
+                if d > rank:
+                    _null_basis(qr, tau, rank, basis)
+                contiguous = np.empty((d, d - rank))
+                contiguous[:, :] = basis
+                N = contiguous[:, 0 : d - rank]
+                whole = False
+            else:
+                if m < 2 or free < 2:
+                    return DECLINED
+                DN = np.empty((m, free))
+                if not matmul(Dj, N, DN):
+                    return DECLINED
+                qr, jpvt, tau = np.empty((m, free)), np.empty(m, dtype=np.int32), np.empty(min(m, free))
+                rank = _factor(DN, scales[stage], qr, jpvt, tau)
+                basis = np.empty((free - rank, free)).T
+                if free > rank:
+                    _null_basis(qr, tau, rank, basis)
+                below = np.empty((d, free - rank))
+                if not matmul(N, basis, below):
+                    return DECLINED
+                N = below[:, 0 : free - rank]
+    return NO_PULL
+
+
 def _warm_up() -> None:
     """One call of each kernel (a one-joint base standing on one point; two hard rows, or one held row and a
     two-row level, in three unknowns) when the module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call
@@ -328,6 +513,8 @@ def _warm_up() -> None:
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
     held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
                -np.ones(3), np.ones(3), np.ones(3))
+    proof(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),
+          np.zeros(1, dtype=np.bool_), 1e-6)
 
 
 _warm_up()

@@ -84,6 +84,24 @@ class EqualitySolution(NamedTuple):
     :func:`~wbc.qp.active_set.independent`); as many as there are, they are independent"""
 
 
+class StackedRows(NamedTuple):
+    """A step's levels in ``z`` stacked for the compiled kernels: level ``i`` the rows ``ends[i]:ends[i + 1]`` of
+    ``D z = r``, ``scales[i]`` its :func:`row_scale`."""
+
+    D: Array
+    r: Array
+    ends: npt.NDArray[np.int64]
+    scales: Array
+
+
+def stack_rows(blocks: Sequence[Rows]) -> StackedRows:
+    """``blocks`` (each ``(D_i, r_i)``) as :class:`StackedRows` (one level as it is, not copied)."""
+    D, r = blocks[0] if len(blocks) == 1 else (np.concatenate([rows for rows, _ in blocks]),
+                                               np.concatenate([rhs for _, rhs in blocks]))
+    return StackedRows(D, r, np.cumsum([0, *(rows.shape[0] for rows, _ in blocks)]),
+                       np.array([row_scale(rows) for rows, _ in blocks]))
+
+
 def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
     """The minimum-norm least-squares solution ``w`` of ``A w = b`` (``A`` of shape ``(k, d)``), its rank, and
     (with ``null``) an orthonormal basis ``(d, d - rank)`` of the null space of ``A``. Pivots below
