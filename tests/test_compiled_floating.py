@@ -374,6 +374,74 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
         assert min(sizes) < 2 or 1 in [d - a for a in above] or held > min(d - a for a in above if a < d)
 
 
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 30), held=st.integers(1, 6),
+       sizes=st.lists(st.integers(2, 20), min_size=1, max_size=3), wide=st.booleans(),
+       kind=st.sampled_from(["random", "dependent held", "contradictory", "optimal"]))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_held_start_is_the_numpy_try_and_proof(seed: int, d: int, held: int, sizes: list[int],
+                                                            wide: bool, kind: str) -> None:
+    """One try of the held start with its proof in one call (``compiled_floating.held_start``) is the numpy path's:
+    the same verdict on contradictory held rows, the same rows passed, else the same ``z`` bit for bit, and
+    "proved" only where the held rows are independent and ``active_set._pulling`` finds no row pulling (wide
+    bounds make answers within them, where the proof is read)."""
+    from wbc.qp import active_set
+
+    rng = np.random.default_rng(seed)
+    held = min(held, d - 1)
+    C = rng.standard_normal((held + 6, d)) * rng.uniform(0.1, 10.0, (held + 6, 1))
+    width = 100.0 if wide else 2.0
+    lo, hi = -rng.uniform(0.0, width, held + 6), rng.uniform(0.0, width, held + 6)
+    sides = np.zeros(held + 6, dtype=np.int8)
+    sides[rng.permutation(held + 6)[:held]] = rng.choice([-1, 1], held).astype(np.int8)
+    if kind in ("dependent held", "contradictory") and held > 1:
+        first, second = np.flatnonzero(sides)[:2]
+        C[second], sides[second] = 3.0 * C[first], sides[first]
+        bound = hi if sides[first] > 0 else lo
+        bound[second] = 3.0 * bound[first] + (0.5 if kind == "contradictory" else 0.0)
+    blocks = [(rng.standard_normal((size, d)), rng.standard_normal(size)) for size in sizes]
+    kept = sides != 0
+    if kind == "optimal":  # held rows with equal bounds (the same z whatever their sides), each side turned until
+        lo[kept] = hi[kept]  # no multiplier pulls it, the other rows far: an answer the proof reads to the end
+        lo[~kept], hi[~kept] = -1e6, 1e6
+        H, h = held_rows(C, lo, hi, sides)
+        answer = nullspace.solve_equalities(nullspace.Reduction(np.zeros(d), np.eye(d)), (), "lexicographic",
+                                            (H, h), blocks=blocks).z
+        for _ in range(2 * held):
+            stage, k, _ = active_set._pulling(blocks, 0, H, sides[kept].astype(float), answer,
+                                              np.zeros(held, dtype=bool), [None])
+            if stage < 0:
+                break
+            sides[np.flatnonzero(kept)[k]] *= -1
+    norms = nullspace.row_norms(C)
+    compiled = kernels.floating_kernels()
+    status, rank, z, passed = compiled.held_start(C, lo, hi, sides, norms, *nullspace.stack_rows(blocks),
+                                                  active_set.CLEAR_RANK)
+    if status == compiled.UNSUPPORTED:  # (the numpy path then tries)
+        return
+    H, h = held_rows(C, lo, hi, sides)
+    try:
+        want = nullspace.solve_equalities(nullspace.Reduction(np.zeros(d), np.eye(d)), (), "lexicographic", (H, h),
+                                          blocks=blocks)
+    except nullspace.Inconsistent:
+        assert status == compiled.INCONSISTENT
+        return
+    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
+    want_passed = _passed((C, lo, hi), want.z, norms)
+    assert np.array_equal(passed, want_passed)
+    assert (status == compiled.PASSED) == bool(want_passed.any())
+    if status == compiled.PASSED:
+        return
+    stage, _, _ = active_set._pulling(blocks, 0, C[kept], sides[kept].astype(float), want.z,
+                                      np.zeros(held, dtype=bool), [None])
+    if status == compiled.PROVED:
+        assert rank == held and stage == -1
+    else:  # not read, a row pulls, or a shape the proof leaves to numpy (the levels leave one free direction)
+        above = [np.linalg.matrix_rank(np.vstack([np.zeros((0, d)), *(D for D, _ in blocks[:i])]))
+                 for i in range(len(blocks) + 1)]
+        assert status == compiled.SOLVED and (rank < held or stage >= 0 or 1 in [d - a for a in above]
+                                              or held > min(d - a for a in above if a < d))
+
+
 @pytest.mark.parametrize("robot", ["panda", "talos"])
 def test_a_controller_makes_the_kernels_its_ticks_may_run(robot: str) -> None:
     """A fixed base's tick reaches the held start's kernel too, where a bound binds: the controller imports it when

@@ -61,7 +61,7 @@ from scipy.linalg import lapack
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
-from wbc.qp.active_set import Sides, at_bounds, held_rows, independent, polish
+from wbc.qp.active_set import CLEAR_RANK, Polished, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import (
@@ -253,7 +253,7 @@ class _Run:
         blocks = [reduction.rows(E, e) for E, e in rows]  # in z, once for every solve of the step
         inequality = h.inequality if bounded else None
         previous = self.memory.rows.get(slot) if inequality is not None else None
-        start: tuple[Array, Sides, bool] | None = None
+        start: tuple[Array, Sides, bool, bool] | None = None
         nulls: tuple[Array, ...] = ()
         stacked = None  # the blocks for the compiled kernels, once the bounds bind
         if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
@@ -278,14 +278,17 @@ class _Run:
                 passed = _passed((C, lo, hi), solution.z, self._z_norms())
                 start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), stacked, tries=1)
             if start is None:
-                start = self._qp_start(reduction, blocks, C, lo, hi, slot)
-        z, working, exact = start
+                start = (*self._qp_start(reduction, blocks, C, lo, hi, slot), False)
+        z, working, exact, proved = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
-        try:
-            polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls, self._z_norms(), stacked)
-        except Inconsistent as exc:
-            raise _Failed(f"{slot}: {exc}") from None
+        if proved:  # (the held start's kernel read the multipliers: polish's exact start, done)
+            polished = Polished(z, working, True, 1)
+        else:
+            try:
+                polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step,
+                                  exact, nulls, self._z_norms(), stacked)
+            except Inconsistent as exc:
+                raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
         # the rows at their bound at z (the dependent ones left out) pin it by themselves (at the optimum every
         # stage is stationary on them), unless two are nearly dependent: then that held start fails, and a QP
@@ -324,14 +327,27 @@ class _Run:
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
                     previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2
-                    ) -> tuple[Array, Sides, bool] | None:
+                    ) -> tuple[Array, Sides, bool, bool] | None:
         """The exact answer with the rows ``previous`` held (the previous tick's working set), where it is within
         the bounds (no QP at all); else the same with the rows it passes held too, at the bound they pass, up to
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
-        missing); None when none is within them. ``stacked``: ``blocks`` for the compiled solve (None: numpy's)."""
+        missing); None when none is within them. Answers ``z``, the rows held, whether they are independent (the
+        answer is then exact) and whether it is proved optimal already (the compiled kernel reads the stages'
+        multipliers at once, as :func:`~wbc.qp.active_set.polish` would). ``stacked``: ``blocks`` for the compiled
+        kernels (None: numpy's path)."""
         held = previous
         compiled = floating_kernels() if stacked is not None else None
         for _ in range(tries):
+            if compiled is not None and compiled.EINSUM_ROWS:  # the try and the proof in one call (the same floats)
+                assert stacked is not None
+                status, rank, z, passed = compiled.held_start(C, lo, hi, held, norms, *stacked, CLEAR_RANK)
+                if status == compiled.INCONSISTENT:
+                    return None
+                if status in (compiled.SOLVED, compiled.PROVED):
+                    return z, held.copy(), rank == np.count_nonzero(held), status == compiled.PROVED
+                if status == compiled.PASSED:
+                    held = np.where(held != 0, held, passed)
+                    continue
             H, h = held_rows(C, lo, hi, held)
             solved = False
             if compiled is not None:  # the solve and the test in one compiled call (the same floats)
@@ -347,7 +363,7 @@ class _Run:
                     return None
                 z, rank, passed = again.z, again.held_rank, _passed((C, lo, hi), again.z, norms)
             if not passed.any():
-                return z, held.copy(), rank == np.count_nonzero(held)  # exact if independent
+                return z, held.copy(), rank == np.count_nonzero(held), False  # exact if independent
             held = np.where(held != 0, held, passed)
         return None
 

@@ -500,6 +500,52 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
     return NO_PULL
 
 
+PASSED, PROVED = 6, 7
+""":func:`held_start`'s answers besides :func:`held_solve`'s: the answer passes some bounds (the rows passed come
+back); the answer is within them and proved optimal (no held row pulls at any stage)"""
+
+
+@partial(_jit, signature=types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8))(
+    _F2, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1, _I64, _F1, types.float64))
+def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_norms: Array, D: Array, r: Array,
+               ends: npt.NDArray[np.int64], scales: Array, clear_rank: float
+               ) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
+    """One try of ``wbc.cascade._Run._held_start`` and, where it holds, the proof of ``polish``'s exact start, bit
+    for bit: the rows of ``working`` held at their bounds (:func:`wbc.qp.active_set.held_rows`, each divided by its
+    norm), :func:`held_solve` of the levels ``D z = r`` with them, the test of ``lo <= C z <= hi``, and, where
+    the answer is within the bounds and the held rows independent, :func:`proof` of it. Answers the status
+    (:func:`held_solve`'s where it is not :data:`SOLVED`; :data:`PASSED` with the rows passed; :data:`PROVED`;
+    :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z`` and the rows passed. Only where
+    :data:`EINSUM_ROWS` (the held rows' norms are taken here)."""
+    m, d = C.shape
+    k = 0
+    for i in range(m):
+        if working[i] != 0:
+            k += 1
+    H, h, norms, sides = np.empty((k, d)), np.empty(k), np.empty(k), np.empty(k)
+    settled = np.zeros(k, dtype=np.bool_)
+    row = 0
+    for i in range(m):
+        if working[i] != 0:
+            H[row, :] = C[i]
+            h[row] = hi[i] if working[i] > 0 else lo[i]
+            sides[row] = float(working[i])
+            row += 1
+    _row_norms(H, norms)
+    for i in range(k):
+        if norms[i] == 0.0:
+            norms[i] = 1.0
+    status, rank, z, passed = held_solve(H, h, norms, D, r, ends, scales, C, lo, hi, C_norms)
+    if status != SOLVED:
+        return status, rank, z, passed
+    for i in range(m):
+        if passed[i] != 0:
+            return PASSED, rank, z, passed
+    if rank == k and proof(D, r, ends, scales, z, H, sides, settled, clear_rank) == NO_PULL:
+        return PROVED, rank, z, passed
+    return SOLVED, rank, z, passed
+
+
 def _warm_up() -> None:
     """One call of each kernel (a one-joint base standing on one point; two hard rows, or one held row and a
     two-row level, in three unknowns) when the module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call
@@ -515,6 +561,8 @@ def _warm_up() -> None:
                -np.ones(3), np.ones(3), np.ones(3))
     proof(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),
           np.zeros(1, dtype=np.bool_), 1e-6)
+    held_start(np.eye(3), -np.ones(3), np.ones(3), np.array([1, 0, 0], dtype=np.int8), np.ones(3), np.eye(2, 3),
+               np.ones(2), np.array([0, 2]), np.ones(1), 1e-6)
 
 
 _warm_up()
