@@ -211,6 +211,26 @@ def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int,
             assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous and a.tobytes() == b.tobytes()
 
 
+@given(seed=st.integers(0, 10**6), k=st.integers(1, 20), n=st.integers(2, 50), linear=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_minimiser_on_the_hard_set_is_numpys_bit_for_bit(seed: int, k: int, n: int,
+                                                                       linear: bool) -> None:
+    """The reduction's ``x0`` about a reference or from the cost's linear term (``Reducer.around`` /
+    ``minimising``) in one compiled call, equal to the numpy steps bit for bit (hard rows that leave no freedom
+    too)."""
+    rng = np.random.default_rng(seed)
+    k = min(k, n)
+    E, e = rng.standard_normal((k, n)), rng.standard_normal(k)
+    root = rng.standard_normal((n, n))
+    W = root @ root.T + 0.1 * np.eye(n)
+    reducer = nullspace.Reducer(W, (E, e))
+    v = rng.standard_normal(n) * 10.0
+    got = reducer.minimising(v) if linear else reducer.around(v)
+    want = reducer._on_hard_set(v - W @ reducer.x_p if linear else W @ (v - reducer.x_p))
+    assert reducer._compiled(v)
+    assert got.x0.tobytes() == want.x0.tobytes() and got.B is want.B
+
+
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 10), rows=st.integers(1, 40),
        kind=st.sampled_from(["independent", "dependent", "contradictory", "zero row", "pinned", "one free"]))
 @settings(max_examples=400, deadline=None)

@@ -208,6 +208,39 @@ def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float,
     return SOLVED, off, x_p, Z, L, B
 
 
+_dpotrs = _lapack("dpotrs", 8)  # uplo n nrhs a lda b ldb info
+
+
+@partial(_jit, signature=types.void(_F2, _F1, _F2, _F2, _F1, types.boolean, _OUT))
+def on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool, x0: Array) -> None:
+    """:class:`wbc.qp.nullspace.Reducer`'s ``x0 = x_p + Z y1``, ``y1 = (L L^T)^-1 Z^T pull`` (``dpotrs``, as
+    scipy's wrapper calls it on ``L`` as it lies, Fortran), into ``x0``, bit for bit: ``pull = v - W x_p`` where
+    ``linear`` (``v`` the cost's linear term: :meth:`~wbc.qp.nullspace.Reducer.minimising`), else
+    ``W (v - x_p)`` (``v`` the reference: :meth:`~wbc.qp.nullspace.Reducer.around`)."""
+    n, r = Z.shape
+    pull = np.empty(n)
+    if linear:
+        matvec(W, x_p, pull)
+        for i in range(n):
+            pull[i] = v[i] - pull[i]
+    else:
+        offset = np.empty(n)
+        for i in range(n):
+            offset[i] = v[i] - x_p[i]
+        matvec(W, offset, pull)
+    y = np.empty(r)
+    matvec(Z.T, pull, y)
+    if r:
+        ints = np.zeros(4, dtype=np.int32)
+        ints[0], ints[1], ints[2] = r, 1, r
+        chars = np.array([ord("L")], dtype=np.uint8)
+        _dpotrs(chars.ctypes.data, ints[0:].ctypes.data, ints[1:].ctypes.data, L.ctypes.data, ints[2:].ctypes.data,
+                y.ctypes.data, ints[2:].ctypes.data, ints[3:].ctypes.data)
+    matvec(Z, y, x0)
+    for i in range(n):
+        x0[i] += x_p[i]
+
+
 UNSUPPORTED = 5
 """:func:`held_solve`'s answer for shapes it leaves to the numpy path (a level of fewer than two rows, one unknown)"""
 

@@ -296,18 +296,32 @@ class Reducer:
         """``x0 = argmin ||x - x_ref||_W`` on the hard set, and ``B``."""
         if not self.hard:
             return Reduction(x_ref, self.B)
+        if self._compiled(x_ref):
+            x0 = np.empty(x_ref.size)
+            floating_kernels().on_hard_set(self.W, self.x_p, self.Z, self.L, x_ref, False, x0)
+            return Reduction(x0, self.B)
         return self._on_hard_set(self.W @ (x_ref - self.x_p))
 
     def minimising(self, linear: Array) -> Reduction:
         """:meth:`around` ``W^-1 linear`` (``linear = W x_ref``, the cost's linear term), with a hard equality:
         the same ``x0`` without a solve with ``W``."""
         assert self.hard
+        if self._compiled(linear):
+            x0 = np.empty(linear.size)
+            floating_kernels().on_hard_set(self.W, self.x_p, self.Z, self.L, linear, True, x0)
+            return Reduction(x0, self.B)
         return self._on_hard_set(linear - self.W @ self.x_p)
+
+    def _compiled(self, v: Array) -> bool:
+        """Whether :func:`wbc.qp.compiled_floating.on_hard_set` makes ``x0`` (the same floats in one call): where
+        numba runs, on floats, with ``W`` C-ordered (the assembly's own cost) and ``L`` Fortran (LAPACK's)."""
+        return (floating_kernels() is not None and v.dtype == self.W.dtype == float
+                and self.W.flags.c_contiguous and self.L.flags.f_contiguous and v.ndim == 1)
 
     def _on_hard_set(self, pull: Array) -> Reduction:
         """``x0 = x_p + Z y1`` with ``pull = W (x_ref - x_p)``: ``y1 = argmin ||x_p + Z y - x_ref||_W =
         (Z^T W Z)^-1 Z^T pull``."""
-        y1 = lapack.dpotrs(self.L, self.Z.T @ pull, LOWER)[0]
+        y1 = lapack.dpotrs(self.L, self.Z.T @ pull, LOWER)[0] if self.L.size else np.zeros(0)  # (no freedom left)
         return Reduction(self.x_p + self.Z @ y1, self.B)
 
 
