@@ -350,6 +350,11 @@ def test_the_compiled_row_norms_are_einsums_bit_for_bit(seed: int, h: int, n: in
         mine = np.empty(h)
         compiled._row_norms(rows, mine)
         assert mine.tobytes() == nullspace.row_norms(rows).tobytes()
+    cut = sorted(rng.integers(0, h + 1, 2))  # three levels of these rows (some without any)
+    levels = [X[: cut[0]], X[cut[0] : cut[1]], X[cut[1] :]]
+    scales = np.empty(3)
+    compiled.level_scales(X, np.array([0, *cut, h]), scales)
+    assert scales.tobytes() == np.array([nullspace.row_scale(level) for level in levels]).tobytes()
 
 
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 30), sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3),

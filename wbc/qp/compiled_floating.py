@@ -378,6 +378,20 @@ def _row_norms(X: Array, norms: Array) -> None:
         norms[i] = np.sqrt(_square_sum(X[i]))
 
 
+@partial(_jit, signature=types.void(_F2, _I64, _OUT))
+def level_scales(D: Array, ends: npt.NDArray[np.int64], scales: Array) -> None:
+    """:func:`wbc.qp.nullspace.row_scale` of each level of ``D`` (the rows ``ends[i]:ends[i + 1]``) into
+    ``scales``, bit for bit where :data:`EINSUM_ROWS`: the square root of the largest row sum (0 for a level
+    without rows or columns)."""
+    for level in range(ends.size - 1):
+        largest = 0.0
+        if ends[level + 1] > ends[level] and D.shape[1]:
+            largest = _square_sum(D[ends[level]])
+            for i in range(ends[level] + 1, ends[level + 1]):
+                largest = _larger(largest, _square_sum(D[i]))
+        scales[level] = np.sqrt(largest)
+
+
 def _einsum_rows() -> bool:
     """Whether :func:`_square_sum` is this numpy's einsum, on random rows of 0 to 40 entries (a numpy built for
     other SIMD sums in another order: then the kernels that take row norms are not used)."""

@@ -98,8 +98,17 @@ def stack_rows(blocks: Sequence[Rows]) -> StackedRows:
     """``blocks`` (each ``(D_i, r_i)``) as :class:`StackedRows` (one level as it is, not copied)."""
     D, r = blocks[0] if len(blocks) == 1 else (np.concatenate([rows for rows, _ in blocks]),
                                                np.concatenate([rhs for _, rhs in blocks]))
-    return StackedRows(D, r, np.cumsum([0, *(rows.shape[0] for rows, _ in blocks)]),
-                       np.array([row_scale(rows) for rows, _ in blocks]))
+    ends = [0]
+    for rows, _ in blocks:
+        ends.append(ends[-1] + rows.shape[0])
+    at = np.array(ends, dtype=np.int64)
+    compiled = floating_kernels()
+    if compiled is not None and compiled.EINSUM_ROWS and D.flags.c_contiguous:  # (one call: the same floats)
+        scales = np.empty(len(blocks))
+        compiled.level_scales(D, at, scales)
+    else:
+        scales = np.array([row_scale(rows) for rows, _ in blocks])
+    return StackedRows(D, r, at, scales)
 
 
 def min_norm(A: Array, b: Array, scale: float, null: bool = True) -> tuple[Array, int, Array | None]:
