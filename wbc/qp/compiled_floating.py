@@ -1,20 +1,24 @@
 """A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the assembly
 (:func:`assemble`, :func:`wbc.floating.numpy_assembly`), the hard rows' reduction (:func:`reduce_hard`,
-:class:`wbc.qp.nullspace.Reducer`) and the held start's solve with its test of the bounds (:func:`held_solve`,
-``wbc.cascade._Run._held_start``).
+:class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the held start's solve of the levels
+with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``) and the proof of the exact
+start (:func:`proof`, ``wbc.qp.active_set._pulling`` where nothing pulls), the two together in
+:func:`held_start`.
 
 The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
 ``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
 its regularisation and the linear term ``(N T)^T (tau_1 - t_0)``; the reduction a pivoted QR of the hard rows, the
-metric on their null space and its Cholesky factor; the held start a minimum-norm solve in the held rows' null
-space. Here they are loops, LAPACK and BLAS calls in one compiled call; each product calls numpy's own BLAS as
-numpy's matmul would (:mod:`wbc.qp.numpy_blas`), each factorisation scipy's LAPACK as its wrapper does (as
-:mod:`wbc.qp.compiled`'s kernels, whose :func:`~wbc.qp.compiled.min_norm` steps they reuse), so the floats are the
-numpy path's, bit for bit. Each kernel answers a status where the numpy path must go on (an operand numpy would
-copy, a shape left to it). Imported by :func:`wbc.qp.kernels.floating_kernels` where numba runs and numpy's BLAS is
-found; else the numpy path runs.
+metric on their null space and its Cholesky factor; the held start a minimum-norm solve of each level in the null
+space of the held rows and the levels above it; the proof, at every stage, the gradient, the held rows'
+multipliers in the null space of the stages above and the test of their pull. Here they are loops, LAPACK and BLAS
+calls in one compiled call; each product calls numpy's own BLAS as numpy's matmul would (:mod:`wbc.qp.numpy_blas`),
+each factorisation scipy's LAPACK as its wrapper does (as :mod:`wbc.qp.compiled`'s kernels, whose
+:func:`~wbc.qp.compiled.min_norm` steps they reuse), and each row norm is numpy's einsum's sum, emulated lane by
+lane (:func:`_square_sum`, checked against this numpy's einsum at import: :data:`EINSUM_ROWS`), so the floats are
+the numpy path's, bit for bit. Each kernel answers a status where the numpy path must go on (an operand numpy would
+copy, a shape left to it, a row that pulls). Imported by :func:`wbc.qp.kernels.floating_kernels` where numba runs
+and numpy's BLAS is found; else the numpy path runs.
 """
-
 from __future__ import annotations
 
 import math
