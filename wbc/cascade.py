@@ -61,7 +61,7 @@ from scipy.linalg import lapack
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
-from wbc.qp.active_set import CLEAR_RANK, Polished, Sides, at_bounds, held_rows, independent, polish
+from wbc.qp.active_set import CLEAR_RANK, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import (
@@ -281,14 +281,11 @@ class _Run:
                 start = (*self._qp_start(reduction, blocks, C, lo, hi, slot), False)
         z, working, exact, proved = start
         steps = ACTIVE_SET_STEPS + 2 * lo.size
-        if proved:  # (the held start's kernel read the multipliers: polish's exact start, done)
-            polished = Polished(z, working, True, 1)
-        else:
-            try:
-                polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step,
-                                  exact, nulls, self._z_norms(), stacked)
-            except Inconsistent as exc:
-                raise _Failed(f"{slot}: {exc}") from None
+        try:
+            polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
+                              nulls, self._z_norms(), stacked, proved)
+        except Inconsistent as exc:
+            raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
         # the rows at their bound at z (the dependent ones left out) pin it by themselves (at the optimum every
         # stage is stationary on them), unless two are nearly dependent: then that held start fails, and a QP

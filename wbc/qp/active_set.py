@@ -301,7 +301,8 @@ def _complement(N: Array) -> Array:
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
-           nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None) -> Polished:
+           nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None, proved: bool = False
+           ) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
@@ -310,7 +311,10 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known (else empty);
     ``norms`` the ``|C_i|``; ``stacked``: ``stages`` for the compiled kernels (:func:`wbc.qp.nullspace.stack_rows`),
     whose :func:`~wbc.qp.compiled_floating.proof` then reads the stages from the first where nothing pulls (most
-    answers: the same verdict in one call)."""
+    answers: the same verdict in one call); ``proved``: that proof of the exact start is read already
+    (:func:`~wbc.qp.compiled_floating.held_start`), ``z`` is the answer."""
+    if proved:
+        return Polished(z, working, True, 1)
     proof = floating_kernels() if stacked is not None else None
     if proof is not None and not proof.EINSUM_ROWS:
         proof = None
