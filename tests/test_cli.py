@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from wbc import cli
 from wbc.arguments import positive, whole
 
 BAD = Path(__file__).parent / "data" / "bad_stacks"
@@ -149,3 +150,21 @@ def test_bench_ab_runs_a_commit_beside_this_checkout(tmp_path: Path) -> None:
     (run,) = json.loads(figures.read_text())["runs"]
     assert run["statuses"] == "solved 600; solved 600"
     assert 0.0 < run["this"]["median_us"] < math.inf and 0.0 < run["other"]["median_us"] < math.inf
+
+
+def test_a_floating_base_on_pinocchio_is_refused_in_one_plain_sentence(capsys: pytest.CaptureFixture[str]) -> None:
+    """``wbc run talos_stand --plant pinocchio`` exits 2 naming the plant, why, and the valid one (the message once
+    repeated its whole reason as the name of a choice)."""
+    assert cli.main(["run", "talos_stand", "--plant", "pinocchio"]) == 2
+    err = capsys.readouterr().err
+    assert "'pinocchio' cannot carry the floating-base robot talos" in err
+    assert "valid plants for it are: 'mujoco'" in err
+    assert "free-fall)s" not in err
+
+
+def test_a_torque_peak_at_its_limit_by_round_off_is_not_called_past_it(capsys: pytest.CaptureFixture[str]) -> None:
+    """With torque limits on, ``talos_arm_eight_M-2``'s peak sits at a joint's effort limit (7e-14 N m above it,
+    round-off): the run's summary does not call it past the limit."""
+    assert cli.main(["run", "talos_arm_eight_M-2", "--duration", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "torque peak |u|" in out and "past its effort limit" not in out

@@ -344,3 +344,21 @@ def test_a_too_coarse_plant_diverges() -> None:
     with pytest.raises(PlantDiverged) as info:
         run_closed_loop(figure_eight_controller(robot, "M^-1"), PinocchioPlant(robot, dt=1.0), 1000.0)
     assert 0 < len(info.value.record) < 1000
+
+
+def test_a_joint_whose_effort_limit_is_the_largest_float_is_watched_without_a_warning() -> None:
+    """pinocchio's default effort limit of a model made by hand is the largest float (finite): watching it made
+    its margin overflow, with numpy's warning on every such run (examples/example1_prismatic.py); the margin is
+    inf, and a command past nothing is never flagged."""
+    import warnings
+
+    from wbc.sim.runner import _EffortWatch
+
+    robot = shipped_robot("panda")
+    robot.effort_limit = np.full(robot.nu, np.finfo(float).max)
+    ctrl = wbc.Controller(robot, torque_limits=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        watch = _EffortWatch(ctrl)
+        watch.check(np.full(robot.nu, 1e300), 0.0)
+    assert watch.armed and np.all(np.isinf(watch.margin))

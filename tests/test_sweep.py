@@ -248,7 +248,20 @@ def test_resume_refuses_a_table_of_another_sweep(grid_reference: list[dict[str, 
 
 
 # -- the report ----------------------------------------------------------------------------------------------------
-def _write_sweep(folder: Path, parameters: list[str], tasks: list[str], rows: list[dict[str, Any]]) -> None:
+def test_a_shipped_sweep_is_found_beside_its_own_results_folder(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """After a first ``wbc sweep push_map`` the folder ``./push_map`` (its ``--out``) is there: ``wbc sweep push_map
+    --resume``, which the interrupted run prints, still reads the shipped sweep (it took the folder for the file)."""
+    from wbc.sweep.file import sweep_path, sweeps_dir
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "push_map").mkdir()
+    assert sweep_path("push_map") == sweeps_dir() / "push_map.yaml"
+    assert load_sweep("push_map").description
+
+
+def _write_sweep(folder: Path, parameters: list[str], tasks: list[str], rows: list[dict[str, Any]],
+                 fell_at: float = 1.2) -> None:
     folder.mkdir(parents=True)
     meta = {"sweep": folder.name, "description": "made up", "base": "stack x", "stack_file": "x.yaml",
             "parameters": parameters, "axes": [{"name": p, "keys": [p], "size": 2} for p in parameters],
@@ -256,7 +269,7 @@ def _write_sweep(folder: Path, parameters: list[str], tasks: list[str], rows: li
     (folder / "sweep.json").write_text(json.dumps(meta))
     for i, row in enumerate(rows):
         row.update(index=i, run_id=f"r{i}", reason="" if row["ok"] else "it fell", wall_s=1.0, tick_median_us=100.0,
-                   failure="" if row["ok"] else "fell", t_end=3.0 if row["ok"] else 1.2)
+                   failure="" if row["ok"] else "fell", t_end=3.0 if row["ok"] else fell_at)
     ResultTable(folder, [], rows).write()
 
 
@@ -272,7 +285,8 @@ def test_report_draws_box_plots_and_survival_maps(tmp_path: Path) -> None:
 
     pushes = [{"cascade": c, "push.direction": d, "push.impulse": j, "ok": j < (20 if c == "gauss" else 30) - d / 10}
               for c in ("gauss", "lexicographic") for d in (0.0, 90.0) for j in (5.0, 10.0, 15.0, 20.0, 25.0)]
-    _write_sweep(tmp_path / "pushes", ["cascade", "push.direction", "push.impulse"], ["com"], pushes)
+    _write_sweep(tmp_path / "pushes", ["cascade", "push.direction", "push.impulse"], ["com"], pushes,
+                 fell_at=1.2000000000000002)  # (a time as the ticks add it up: printed as a person reads it)
     text = write_report(tmp_path / "pushes").read_text()
     assert "![survival](survival.png)" in text and "### cascade = gauss" in text
     assert "| 0 | 15 | 20 | fell at t = 1.2 |" in text and "| 90 | 10 | 15 | fell at t = 1.2 |" in text

@@ -27,7 +27,7 @@ from wbc import config
 from wbc.arguments import positive, whole
 from wbc.cascade import CASCADE_NAMES
 from wbc.controller import Controller, TickStatus
-from wbc.errors import EffortLimitWarning, FallbackWarning, UnknownChoiceError, WbcError
+from wbc.errors import ConfigurationError, EffortLimitWarning, FallbackWarning, UnknownChoiceError, WbcError
 from wbc.metrics import METRIC_NAMES
 from wbc.qp.backends import SOLVER_NAMES, check_solver
 from wbc.registry import CONTACTS, JOINT_SPACES, SURFACES, TASKS, TRAJECTORIES, Param, Registry
@@ -192,8 +192,8 @@ def _plant_name(args: argparse.Namespace, ctrl: Controller) -> str:
     (:func:`wbc.sim.default_plant`); a floating base on pinocchio is refused (it has no floor)."""
     name: str | None = getattr(args, "plant", None)
     if ctrl.robot.floating_base and name == "pinocchio":
-        raise UnknownChoiceError("plant for a floating-base robot (pinocchio's ABA has no floor: "
-                                 f"{ctrl.robot.name} would free-fall)", name, ("mujoco",))
+        raise ConfigurationError(f"plant 'pinocchio' cannot carry the floating-base robot {ctrl.robot.name} (its "
+                                 "ABA has no floor: the robot would free-fall); valid plants for it are: 'mujoco'")
     return _simulation(ctrl).plant_name(ctrl.robot, name)
 
 
@@ -386,7 +386,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             text.append(f"  muscle force peak |u| {summary['torque_peak']:.4g} N ({joint})")
         else:
             limit = float(ctrl.robot.effort_limit[record.joint_names.index(joint)])
-            past = f", past its effort limit {limit:.4g} N m" if summary["torque_peak"] > limit else ""
+            beyond = summary["torque_peak"] > limit + FEASIBILITY * (1.0 + limit)  # (round-off past it: within)
+            past = f", past its effort limit {limit:.4g} N m" if beyond else ""
             text.append(f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {joint}{past})")
     if summary["ticks"]:
         text += [f"  tick time median {summary['tick_median_us']:.1f} µs, p99 {summary['tick_p99_us']:.1f} µs",

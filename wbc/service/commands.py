@@ -97,8 +97,9 @@ def serve(args: argparse.Namespace) -> int:
     finally:
         status = server.status()
         server.close()
-    print(f"wbc serve: stopped after {status['ticks']} ticks: {status['deadline_misses']} deadline misses, "
-          f"{status['fallbacks']} fallbacks, {status['holds']} hold commands, {status['errors']} error replies"
+    print(f"wbc serve: stopped after {status['ticks']} ticks: {status['deadline_misses']} deadline misses and "
+          f"{status['fallbacks']} fallbacks (each answered with the hold command), {status['holds']} idle replies "
+          f"(the watchdog's hold command), {status['errors']} error replies"
           f"{f', {n} ticks without a wrench the stack reads (zero)' if (n := status['unsensed_ticks']) else ''}",
           flush=True)
     return 0

@@ -245,7 +245,8 @@ class _EffortWatch:
         self.armed = not controller.torque_limits and robot.muscles is None and bool(np.any(watched))
         self.joints = coordinate_names(robot).joints if self.armed else ()
         self.limit = np.where(watched, limit, np.inf)
-        self.margin = self.limit + FEASIBILITY * (1.0 + np.where(watched, limit, 0.0))
+        with np.errstate(over="ignore"):  # (pinocchio's default limit, the largest float: its margin is inf)
+            self.margin = self.limit + FEASIBILITY * (1.0 + np.where(watched, limit, 0.0))
 
     def check(self, u: Array, t: float) -> None:
         if not self.armed:

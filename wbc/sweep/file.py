@@ -105,9 +105,10 @@ def shipped_sweeps() -> list[str]:
 
 
 def sweep_path(name: str | Path) -> Path:
-    """The sweep file ``name``: a path, or the name of a shipped sweep (``push_map``)."""
+    """The sweep file ``name``: a path, or the name of a shipped sweep (``push_map``), also where a folder of that
+    name is here (the sweep's own results, ``--out`` by default: ``wbc sweep push_map --resume`` reads it)."""
     path = Path(name)
-    if not path.exists() and not path.suffix and (sweeps_dir() / f"{path}.yaml").is_file():
+    if not path.is_file() and not path.suffix and (sweeps_dir() / f"{path}.yaml").is_file():
         return sweeps_dir() / f"{path}.yaml"
     return path
 

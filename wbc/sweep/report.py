@@ -194,7 +194,7 @@ def _survival_section(rows: Sequence[Row], meta: dict[str, Any], plt: Any, folde
                     first_failure = failed[0]
                 if first_failure is None:
                     best = impulse
-            why = "-" if first_failure is None else f"{first_failure['failure']} at t = {first_failure['t_end']}"
+            why = "-" if first_failure is None else f"{first_failure['failure']} at t = {first_failure['t_end']:.4g}"
             lines.append(f"| {_text(direction)} | {'-' if best is None else _text(best)} | "
                          f"{'-' if first_failure is None else _text(first_failure['push.impulse'])} | {why} |")
         lines.append("")
