@@ -335,8 +335,9 @@ class _Run:
         held = previous
         compiled = floating_kernels() if stacked is not None else None
         for _ in range(tries):
-            if compiled is not None and compiled.EINSUM_ROWS:  # the try and the proof in one call (the same floats)
-                assert stacked is not None
+            fused = compiled is not None and compiled.EINSUM_ROWS
+            if fused:  # the try and the proof in one call (the same floats)
+                assert compiled is not None and stacked is not None
                 status, rank, z, passed = compiled.held_start(C, lo, hi, held, norms, *stacked, CLEAR_RANK)
                 if status == compiled.INCONSISTENT:
                     return None
@@ -347,7 +348,7 @@ class _Run:
                     continue
             H, h = held_rows(C, lo, hi, held)
             solved = False
-            if compiled is not None:  # the solve and the test in one compiled call (the same floats)
+            if compiled is not None and not fused:  # the solve and the test in one compiled call (the same floats)
                 assert stacked is not None
                 status, rank, z, passed = compiled.held_solve(H, h, divisor_norms(H), *stacked, C, lo, hi, norms)
                 if status == compiled.INCONSISTENT:
