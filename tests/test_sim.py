@@ -354,7 +354,7 @@ def test_a_joint_whose_effort_limit_is_the_largest_float_is_watched_without_a_wa
 
     from wbc.sim.runner import _EffortWatch
 
-    robot = shipped_robot("panda")
+    robot = wbc.load_robot("panda")  # (its own: the shipped one of conftest is shared by the tests)
     robot.effort_limit = np.full(robot.nu, np.finfo(float).max)
     ctrl = wbc.Controller(robot, torque_limits=False)
     with warnings.catch_warnings():
