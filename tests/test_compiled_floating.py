@@ -1,7 +1,9 @@
-"""The floating base's kernels (wbc.qp.compiled_floating: the assembly, the hard rows' reduction, the held start) are
-the numpy path's bit for bit, on random floating bases, random hard rows and held rows, and in closed loop on Talos;
-and so is every product they make with numpy's own BLAS (wbc.qp.numpy_blas), whatever the shapes (zeros and ones
-among them) and the operands' layouts. Bit for bit is compared as bytes (signed zeros too)."""
+"""The floating base's kernels (wbc.qp.compiled_floating: the assembly, the hard rows' reduction and its minimiser,
+the held start of one level or several, the proof of its answer, the two in one call) are the numpy path's bit for
+bit, on random floating bases, random hard rows, held rows and levels, and in closed loop on Talos; and so is every
+product they make with numpy's own BLAS (wbc.qp.numpy_blas), whatever the shapes (zeros and ones among them) and
+the operands' layouts, and every row norm (numpy's einsum's sums, emulated). Bit for bit is compared as bytes
+(signed zeros too)."""
 
 from __future__ import annotations
 
