@@ -624,19 +624,13 @@ UNCLEAR = -2
 """:func:`pulled_row`'s answer where a pivot of the multipliers' QR is not clear (:func:`clear_multipliers` None)"""
 
 
-@partial(_jit, signature=types.int64(_F2, _F1, _F1, _F1, types.Array(types.boolean, 1, "A", readonly=True),
-                                     types.float64, types.float64, types.float64))
-def pulled_row(A: Array, b: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float,
-               threshold: float, dual_tolerance: float) -> int:
-    """:func:`wbc.qp.active_set.numpy_pulled_row` on :func:`clear_multipliers`' ``mu``, in one call: the held row
-    that pulls hardest, -1 where none pulls, or :data:`UNCLEAR` (then the caller's min_norm gives ``mu``). The same
-    floats (the multipliers bit for bit, then products and comparisons one by one), so the same row."""
-    h = A.shape[1]
-    mu = np.empty(h)
-    if not _clear_multipliers(A, b, threshold, mu):
-        return UNCLEAR
+@_jit
+def pulling_row(mu: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float,
+                dual_tolerance: float) -> int:
+    """:func:`wbc.qp.active_set.numpy_pulled_row` of the multipliers ``mu`` (scaled here in place by ``parts``):
+    the held row that pulls hardest, -1 where none pulls (products and comparisons one by one: the same row)."""
     largest = 0.0
-    for i in range(h):
+    for i in range(mu.size):
         mu[i] *= parts[i]
         size = abs(mu[i])
         if size != size:  # NaN: so is the tolerance, and nothing pulls past it
@@ -644,11 +638,25 @@ def pulled_row(A: Array, b: Array, parts: Array, sides: Array, settled: npt.NDAr
         largest = max(largest, size)
     tol = dual_tolerance * (1.0 + g_norm + largest)
     row, best = 0, -np.inf
-    for i in range(h):
+    for i in range(mu.size):
         pull = -np.inf if settled[i] else (-mu[i] if sides[i] > 0 else mu[i])
         if pull > best:  # (the first of equal pulls, as argmax)
             row, best = i, pull
     return row if best > tol else -1
+
+
+@partial(_jit, signature=types.int64(_F2, _F1, _F1, _F1, types.Array(types.boolean, 1, "A", readonly=True),
+                                     types.float64, types.float64, types.float64))
+def pulled_row(A: Array, b: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float,
+               threshold: float, dual_tolerance: float) -> int:
+    """:func:`wbc.qp.active_set.numpy_pulled_row` on :func:`clear_multipliers`' ``mu``, in one call: the held row
+    that pulls hardest, -1 where none pulls, or :data:`UNCLEAR` (then the caller's min_norm gives ``mu``). The same
+    floats (the multipliers bit for bit, then products and comparisons one by one), so the same row."""
+    mu = np.empty(A.shape[1])
+    if not _clear_multipliers(A, b, threshold, mu):
+        return UNCLEAR
+    row: int = pulling_row(mu, parts, sides, settled, g_norm, dual_tolerance)
+    return row
 
 
 def null_space(A: Array, scale: float) -> Array:

@@ -42,6 +42,7 @@ from wbc.qp.compiled import (
     _null_basis,
     announce_compile,
     pulled_row,
+    pulling_row,
 )
 from wbc.qp.numpy_blas import dot, matmul, matvec
 from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
@@ -428,22 +429,16 @@ def _pull_of_one(mu: float, part: float, side: float, settled: bool, g_norm: flo
 
 
 @_jit
-def _pull_of_many(mu: Array, parts: Array, sides: Array, settled: npt.NDArray[np.bool_], g_norm: float) -> int:
-    """:func:`wbc.qp.active_set.numpy_pulled_row` of the multipliers ``mu`` (scaled here in place): the row that
-    pulls hardest (argmax's first), -1 where none pulls past the tolerance (a NaN pulls nothing)."""
-    largest = 0.0
-    for i in range(mu.size):
-        mu[i] *= parts[i]
-        largest = _larger(largest, abs(mu[i]))
-    tol = DUAL_TOLERANCE * (1.0 + g_norm + largest)
-    row, best = 0, -math.inf
-    for i in range(mu.size):
-        pull = -math.inf if settled[i] else (-mu[i] if sides[i] > 0 else mu[i])
-        if pull != pull:  # (argmax stops at the first NaN: it does not pass the tolerance)
-            return -1
-        if pull > best:
-            row, best = i, pull
-    return row if best > tol else -1
+def _level_null_space(A: Array, scale: float) -> Array:
+    """:func:`wbc.qp.compiled.null_space` of ``A`` (``k >= 2`` rows in ``d >= 2`` unknowns) inside a kernel: the
+    Fortran-ordered basis of its pivoted QR's null space."""
+    k, d = A.shape
+    qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
+    rank = _factor(A, scale, qr, jpvt, tau)
+    basis = np.empty((d - rank, d)).T
+    if d > rank:
+        _null_basis(qr, tau, rank, basis)
+    return basis
 
 
 _B1 = types.Array(types.boolean, 1, "A", readonly=True)
@@ -513,7 +508,7 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
                 qr, jpvt, tau = np.empty((free, h)), np.empty(free, dtype=np.int32), np.empty(min(free, h))
                 multipliers = np.empty(h)
                 _min_norm(normals.T, b, scale, qr, jpvt, tau, multipliers)
-                row = _pull_of_many(multipliers, parts, sides, settled, g_norm)
+                row = pulling_row(multipliers, parts, sides, settled, g_norm, DUAL_TOLERANCE)
         if row != -1:  # a pull: the numpy path takes it from here
             return DECLINED
         if stage < levels:
@@ -521,33 +516,22 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
             m = Dj.shape[0]
             if m == 0:
                 continue
-            if whole:
-                if m < 2 or d < 2:
-                    return DECLINED
-                qr, jpvt, tau = np.empty((m, d)), np.empty(m, dtype=np.int32), np.empty(min(m, d))
-                rank = _factor(Dj, scales[stage], qr, jpvt, tau)
-                basis = np.empty((d - rank, d)).T
-                if d > rank:
-                    _null_basis(qr, tau, rank, basis)
-                contiguous = np.empty((d, d - rank))
-                contiguous[:, :] = basis
-                N = contiguous[:, 0 : d - rank]
-                whole = False
-            else:
-                if m < 2 or free < 2:
-                    return DECLINED
+            if m < 2 or free < 2:
+                return DECLINED
+            if whole:  # (the null space of the level itself, C-ordered as numpy's ascontiguousarray makes it)
+                basis = _level_null_space(Dj, scales[stage])
+                below = np.empty(basis.shape)
+                below[:, :] = basis
+            else:  # N times the null space of the level in N
                 DN = np.empty((m, free))
                 if not matmul(Dj, N, DN):
                     return DECLINED
-                qr, jpvt, tau = np.empty((m, free)), np.empty(m, dtype=np.int32), np.empty(min(m, free))
-                rank = _factor(DN, scales[stage], qr, jpvt, tau)
-                basis = np.empty((free - rank, free)).T
-                if free > rank:
-                    _null_basis(qr, tau, rank, basis)
-                below = np.empty((d, free - rank))
+                basis = _level_null_space(DN, scales[stage])
+                below = np.empty((d, basis.shape[1]))
                 if not matmul(N, basis, below):
                     return DECLINED
-                N = below[:, 0 : free - rank]
+            N = below[:, 0 : below.shape[1]]
+            whole = False
     return NO_PULL
 
 
