@@ -233,6 +233,25 @@ def test_the_compiled_minimiser_on_the_hard_set_is_numpys_bit_for_bit(seed: int,
     assert got.x0.tobytes() == want.x0.tobytes() and got.B is want.B
 
 
+def assert_held_solve_is_numpys(answer: tuple, H: np.ndarray, h: np.ndarray, blocks: list, bounds: tuple,
+                                norms: np.ndarray) -> None:
+    """``held_solve``'s ``answer`` (status, rank, z, rows passed) is the numpy path's for the held rows ``H z = h``
+    and the levels ``blocks`` in ``z`` (the identity reduction): the same verdict on contradictory held rows, else
+    ``z`` as bytes, the held rows' rank and the rows of ``bounds`` passed."""
+    compiled = kernels.floating_kernels()
+    status, rank, z, passed = answer
+    d = H.shape[1]
+    try:
+        want = nullspace.solve_equalities(nullspace.Reduction(np.zeros(d), np.eye(d)), (), "lexicographic", (H, h),
+                                          blocks=blocks)
+    except nullspace.Inconsistent:
+        assert status == compiled.INCONSISTENT
+        return
+    assert status == compiled.SOLVED
+    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
+    assert np.array_equal(passed, _passed(bounds, want.z, norms))
+
+
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 10), rows=st.integers(1, 40),
        kind=st.sampled_from(["independent", "dependent", "contradictory", "zero row", "pinned", "one free"]))
 @settings(max_examples=400, deadline=None)
@@ -268,15 +287,7 @@ def test_the_compiled_held_solve_is_numpys_bit_for_bit(seed: int, d: int, held: 
     if status == compiled.UNSUPPORTED:  # (the numpy path then runs)
         assert rows < 2 or d - rank == 1
         return
-    reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
-    try:
-        want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=[(D, r)])
-    except nullspace.Inconsistent:
-        assert status == compiled.INCONSISTENT
-        return
-    assert status == compiled.SOLVED
-    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
-    assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))
+    assert_held_solve_is_numpys((status, rank, z, passed), H, h, [(D, r)], (C, lo, hi), norms)
 
 
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 8),
@@ -322,15 +333,7 @@ def test_the_compiled_held_solve_of_several_levels_is_numpys_bit_for_bit(seed: i
         above = [np.linalg.matrix_rank(np.vstack([H, *(D for D, _ in blocks[:i])])) for i in range(len(blocks))]
         assert min(sizes) < 2 or 1 in [d - a for a in above]
         return
-    reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
-    try:
-        want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=blocks)
-    except nullspace.Inconsistent:
-        assert status == compiled.INCONSISTENT
-        return
-    assert status == compiled.SOLVED
-    assert z.tobytes() == want.z.tobytes() and rank == want.held_rank
-    assert np.array_equal(passed, _passed((C, lo, hi), want.z, norms))
+    assert_held_solve_is_numpys((status, rank, z, passed), H, h, blocks, (C, lo, hi), norms)
 
 
 @given(seed=st.integers(0, 10**6), h=st.integers(0, 8), n=st.integers(0, 70), spread=st.floats(0.0, 300.0))
