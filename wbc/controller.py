@@ -543,8 +543,6 @@ class Controller:
         if self._contacts:
             self._drop_finished_contacts(t)
         rows = self.level_rows(terms, t)
-        nv = self.robot.nv
-        task_levels = [_stacked(level.motion, nv) for level in rows]
         u1 = self.joint_space_command(terms, t)
         h, u1 = self._external(terms, rows, u1)
         F = None if h is terms.h else -h
@@ -556,13 +554,14 @@ class Controller:
                 bounds = (self._joint_limits.v, lo, hi)
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
-            problem = TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, F=F)
-            hierarchy, layout, self._support = floating_hierarchy(
-                terms, task_levels, self.active_contacts(t), problem.metric, u1, limit, carry_weight=self.compensate,
-                force_levels=force_rows, h=h, joint_bounds=bounds, support=self._support,
+            problem = TickProblem(terms, [], u1, self.metric, None, self._joint_limits, dt, F=F)
+            hierarchy, layout, self._support, problem.task_levels = floating_hierarchy(
+                terms, [level.motion for level in rows], self.active_contacts(t), problem.metric, u1, limit,
+                carry_weight=self.compensate, force_levels=force_rows, h=h, joint_bounds=bounds, support=self._support,
             )
             problem.layout, problem.built = layout, hierarchy
             return problem
+        task_levels = [_stacked(level.motion, self.robot.nv) for level in rows]
         return TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, None,
                            self._fixed_hierarchy, F)
 

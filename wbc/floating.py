@@ -38,6 +38,7 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -253,9 +254,33 @@ def assembly(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return out
 
 
+def padded_level(tasks: list[tuple[tuple[Array, Array], float]], nv: int, n: int) -> tuple[Array, Array]:
+    """One level's rows over ``x = (qdd, f)`` (``n`` values, ``nv`` of them ``qdd``): its tasks' ``A`` stacked, each
+    scaled by ``sqrt(weight)``, with zero columns on ``f``, and their ``b`` so scaled (one task of weight 1: its
+    ``b`` as it is). Written in place, the same floats as stacking the scaled rows and padding them."""
+    E = np.empty((sum(A.shape[0] for (A, _), _ in tasks), n))
+    E[:, nv:] = 0.0
+    if len(tasks) == 1 and tasks[0][1] == 1.0:
+        (A, b), _ = tasks[0]
+        E[:, :nv] = A
+        return E, b
+    e = np.empty(E.shape[0])
+    start = 0
+    for (A, b), weight in tasks:
+        stop = start + A.shape[0]
+        scale = math.sqrt(weight)
+        if scale == 1.0:  # (1.0 * x is x)
+            E[start:stop, :nv], e[start:stop] = A, b
+        else:
+            np.multiply(A, scale, out=E[start:stop, :nv])
+            np.multiply(b, scale, out=e[start:stop])
+        start = stop
+    return E, e
+
+
 def floating_hierarchy(
     terms: Terms,
-    task_levels: list[tuple[Array, Array]],
+    task_rows: list[list[tuple[tuple[Array, Array], float]]],
     contacts: list[tuple[str, Contact, float]],
     N: Array,
     tau1: Array,
@@ -265,9 +290,12 @@ def floating_hierarchy(
     h: Array | None = None,
     joint_bounds: tuple[npt.NDArray[np.intp], Array, Array] | None = None,
     support: Support | None = None,
-) -> tuple[Hierarchy, Layout, Support]:
-    """The hierarchy of one floating-base tick in ``x = (qdd, f)``, its layout, and its :class:`Support`.
+) -> tuple[Hierarchy, Layout, Support, list[tuple[Array, Array]]]:
+    """The hierarchy of one floating-base tick in ``x = (qdd, f)``, its layout, its :class:`Support`, and each
+    level's ``(A, b)`` over ``qdd`` (views of the hierarchy's levels).
 
+    ``task_rows[i]`` are the rows ``(A, b)`` of level ``i``'s motion tasks with their weights (see
+    :func:`padded_level`).
     ``contacts`` are ``(name, contact, alpha)``: ``alpha`` in ``[0, 1]`` scales the force bounds
     and the contact's static share. ``carry_weight`` subtracts ``J_{c,a}^T f_0`` from ``tau1``
     (gravity compensation with the contacts carrying the static share). ``force_levels[i]`` are
@@ -292,11 +320,8 @@ def floating_hierarchy(
     f0, T, t0, E, e, cost, linear = assembly(terms.M, h, Jc, drift, N, tau1, support.weights, nu, carry_weight)
     layout = Layout(nv, nu, list(forces), T, t0, f0)  # the tick's own list
     equality = Level(E, e)
-    levels = []
-    for A, b in task_levels:
-        padded = np.zeros((A.shape[0], n))  # no columns on f
-        padded[:, :nv] = A
-        levels.append(Level(padded, b))
+    levels = [Level(*padded_level(tasks, nv, n)) for tasks in task_rows]
+    task_levels = [(level.E[:, :nv], level.e) for level in levels]
     slices = dict(forces)
     for i, tasks in enumerate(force_levels or []):
         rows, rhs = [levels[i].E], [levels[i].e]
@@ -323,4 +348,4 @@ def floating_hierarchy(
             lo[support.joints], hi[support.joints] = joint_bounds[1], joint_bounds[2]
         inequality = (C, lo, hi)
     hierarchy = Hierarchy(levels, cost, None, equality, inequality, bound_every_level=True, linear=linear)
-    return hierarchy, layout, support
+    return hierarchy, layout, support, task_levels

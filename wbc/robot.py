@@ -268,14 +268,13 @@ class Robot:
         qd = self.check_v(qd).copy()
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
-        M, h = data.M, data.nle
+        M, h = data.M.copy(order="K"), data.nle.copy()  # (each read of data.M or data.nle makes a new view)
         ones = self._ones_v  # (BLAS products: a NaN or an infinity, or an overflow, makes the sum one; no warning)
         if not math.isfinite(h.dot(h) + ones.dot(M.dot(ones))):
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
-        return Terms(robot=self, q=q, qd=qd, M=M.copy(order="K"), h=h.copy(), g=data.g.copy(),
-                     wrenches=wrenches)
+        return Terms(self, q, qd, M, h, data.g.copy(), wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
