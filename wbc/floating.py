@@ -39,6 +39,7 @@ carry, and a coupled metric such as ``S M^-1 S^T`` turns that gap into accelerat
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -254,7 +255,7 @@ def assembly(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return out
 
 
-def padded_level(tasks: list[tuple[tuple[Array, Array], float]], nv: int, n: int) -> tuple[Array, Array]:
+def padded_level(tasks: Sequence[tuple[tuple[Array, Array], float]], nv: int, n: int) -> tuple[Array, Array]:
     """One level's rows over ``x = (qdd, f)`` (``n`` values, ``nv`` of them ``qdd``): its tasks' ``A`` stacked, each
     scaled by ``sqrt(weight)``, with zero columns on ``f``, and their ``b`` so scaled (one task of weight 1: its
     ``b`` as it is). Written in place, the same floats as stacking the scaled rows and padding them."""
@@ -280,7 +281,7 @@ def padded_level(tasks: list[tuple[tuple[Array, Array], float]], nv: int, n: int
 
 def floating_hierarchy(
     terms: Terms,
-    task_rows: list[list[tuple[tuple[Array, Array], float]]],
+    task_rows: Sequence[Sequence[tuple[tuple[Array, Array], float]]],
     contacts: list[tuple[str, Contact, float]],
     N: Array,
     tau1: Array,
