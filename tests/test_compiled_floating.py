@@ -162,6 +162,32 @@ def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.
     assert len(made) == 600 and all(made) and len(calls) >= 600
 
 
+def test_a_talos_closed_loop_bounds_its_rows_as_numpy_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each tick of Talos balancing (300 ticks on its own ``qdd``, torque and joint limits on) writes its inequality
+    in one compiled call (the support's rows, the torque rows, the joint limits' bounds at the tick's state), the
+    numpy path's on that tick, output for output."""
+    inequality, made = floating._inequality, []
+
+    def compared(*args: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        got = inequality(*args)  # type: ignore[arg-type]
+        with monkeypatch.context() as numpy_only:
+            numpy_only.setattr(floating, "floating_kernels", lambda: None)
+            expected = inequality(*args)  # type: ignore[arg-type]
+        made.append(all(a.tobytes() == b.tobytes() for a, b in zip(got, expected, strict=True)))
+        return got
+
+    monkeypatch.setattr(floating, "_inequality", compared)
+    ctrl = wbc.load_stack("talos_balance")
+    assert ctrl.torque_limits and ctrl.joint_limits is not None
+    robot, dt = ctrl.robot, 1.0 / ctrl.rate
+    q, qd = robot.standing_start(), np.zeros(robot.nv)
+    for k in range(300):
+        result = ctrl.solve(q, qd, k * dt)
+        qd_next = qd + dt * result.qdd
+        q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+    assert len(made) == 300 and all(made)
+
+
 def test_wbc_numba_0_assembles_on_numpy_with_the_same_torques(monkeypatch: pytest.MonkeyPatch) -> None:
     start_of = wbc.load_stack("talos_stand")
     start = (start_of.robot.standing_start(), np.zeros(start_of.robot.nv), 0.0)

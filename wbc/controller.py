@@ -548,16 +548,13 @@ class Controller:
         F = None if h is terms.h else -h
         dt = 1.0 / self.rate
         if self.robot.floating_base:
-            bounds = None
-            if self._joint_limits is not None:
-                lo, hi = self._joint_limits.bounds(terms.q, terms.qd, dt)
-                bounds = (self._joint_limits.v, lo, hi)
             limit = self.robot.effort_limit if self.torque_limits else None
             force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
             problem = TickProblem(terms, [], u1, self.metric, None, self._joint_limits, dt, F=F)
             hierarchy, layout, self._support, problem.task_levels = floating_hierarchy(
                 terms, [level.motion for level in rows], self.active_contacts(t), problem.metric, u1, limit,
-                carry_weight=self.compensate, force_levels=force_rows, h=h, joint_bounds=bounds, support=self._support,
+                carry_weight=self.compensate, force_levels=force_rows, h=h, joint_limits=self._joint_limits, dt=dt,
+                support=self._support,
             )
             problem.layout, problem.built = layout, hierarchy
             return problem

@@ -49,6 +49,7 @@ import scipy.linalg.lapack
 
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
+from wbc.joint_limits import JointLimits
 from wbc.qp.kernels import floating_kernels
 from wbc.robot import Terms
 from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
@@ -124,7 +125,7 @@ class Support:
     the inequality rows that do not move with the state, in the order ``floating_hierarchy`` stacks them
     (force bounds, then the torque rows ``T`` as zeros, then the joint-limit selection ``qdd[v]``)."""
 
-    key: tuple[object, ...]
+    key: tuple[tuple[str, ...], tuple[float, ...], bool]
     """the contacts' names and ``alpha`` and whether there are torque limits"""
     objects: tuple[object, ...]
     """the contacts, their bound arrays and the joint-limit indices it was made from (compared by identity:
@@ -143,10 +144,10 @@ class Support:
         """The support of ``contacts`` (``(name, contact, alpha)``) with the force-bound ``cap`` [N], torque-limit
         rows if ``torque``, and joint-limit rows on ``qdd[joints]``: ``last`` itself when nothing changed."""
         bounds = [contact.force_bounds(alpha, cap) for _, contact, alpha in contacts]
+        if last is not None and last._made_of(contacts, bounds, torque, joints):
+            return last
         key = (tuple(name for name, _, _ in contacts), tuple(alpha for _, _, alpha in contacts), torque)
         objects = (*(contact for _, contact, _ in contacts), *bounds, joints)
-        if last is not None and last.key == key and all(a is b for a, b in zip(last.objects, objects, strict=True)):
-            return last
         forces, weights, start = [], [], nv
         for name, contact, alpha in contacts:
             forces.append((name, slice(start, start + contact.dim)))
@@ -182,6 +183,20 @@ class Support:
         for arr in (share, rows, low, high):
             arr.setflags(write=False)  # shared by the ticks (which copy the rows and bounds)
         return Support(key, objects, forces, share, rows, low, high, torque_rows, joint_rows)
+
+
+    def _made_of(self, contacts: list[tuple[str, Contact, float]], bounds: list[tuple[Array, Array, Array]],
+                 torque: bool, joints: npt.NDArray[np.intp] | None) -> bool:
+        """Whether this support is the one :meth:`of` would make: the same key, and the same objects by identity."""
+        names, alphas, had_torque = self.key
+        objects, count = self.objects, len(contacts)
+        if len(names) != count or had_torque != torque or objects[-1] is not joints:
+            return False
+        for i, (name, contact, alpha) in enumerate(contacts):
+            if (name != names[i] or alpha != alphas[i] or contact is not objects[i]
+                    or bounds[i] is not objects[count + i]):
+                return False
+        return True
 
 
 class Assembly(NamedTuple):
@@ -289,7 +304,8 @@ def floating_hierarchy(
     carry_weight: bool = False,
     force_levels: list[list[ForceRows]] | None = None,
     h: Array | None = None,
-    joint_bounds: tuple[npt.NDArray[np.intp], Array, Array] | None = None,
+    joint_limits: JointLimits | None = None,
+    dt: float = 0.0,
     support: Support | None = None,
 ) -> tuple[Hierarchy, Layout, Support, list[tuple[Array, Array]]]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)``, its layout, its :class:`Support`, and each
@@ -303,13 +319,13 @@ def floating_hierarchy(
     the contact-force tasks of level ``i`` with their weights: rows ``sqrt(w) f_c = sqrt(w) f_ref``
     stacked under the level's motion rows (none for a contact not active at this tick). ``h`` is the model's
     ``C + G - sum J^T f_ext`` with the external wrenches (:mod:`wbc.wrenches`); default ``terms.h``.
-    ``joint_bounds`` ``(v, lo, hi)`` bound ``qdd[v]`` (the joint limits, :mod:`wbc.joint_limits`).
+    ``joint_limits`` bound ``qdd`` over a tick of ``dt`` [s] (:meth:`~wbc.joint_limits.JointLimits.bounds`).
     ``support``: the previous tick's, reused where the contacts and bounds are the same.
     """
     robot = terms.robot
     nv, nu = robot.nv, robot.nu
     support = Support.of(contacts, nv, nu, robot.weight, torque_limit is not None,
-                         None if joint_bounds is None else joint_bounds[0], support)
+                         None if joint_limits is None else joint_limits.v, support)
     forces = support.forces
     n = forces[-1][1].stop if forces else nv
     nf = n - nv
@@ -338,15 +354,38 @@ def floating_hierarchy(
             levels[i] = Level(np.concatenate(rows), np.concatenate(rhs))
     inequality = None
     if support.rows.shape[0]:  # contact forces, torque limits, joint limits
-        C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
-        if support.torque is not None:
-            assert torque_limit is not None
-            C[support.torque] = T
-            np.subtract(-torque_limit, t0, out=lo[support.torque])
-            np.subtract(torque_limit, t0, out=hi[support.torque])
-        if support.joints is not None:
-            assert joint_bounds is not None
-            lo[support.joints], hi[support.joints] = joint_bounds[1], joint_bounds[2]
-        inequality = (C, lo, hi)
+        inequality = _inequality(support, T, t0, torque_limit, terms, joint_limits, dt)
     hierarchy = Hierarchy(levels, cost, None, equality, inequality, bound_every_level=True, linear=linear)
     return hierarchy, layout, support, task_levels
+
+
+def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | None, terms: Terms,
+                joint_limits: JointLimits | None, dt: float) -> tuple[Array, Array, Array]:
+    """The tick's ``lo <= C x <= hi``: the support's rows and bounds (the tick's own copies), the torque rows
+    ``|T x + t_0| <= tau_max`` and the joint limits' bounds on ``qdd`` at the tick's state (one compiled call
+    where numba runs: :func:`wbc.qp.compiled_floating.inequality`, the same floats)."""
+    torque, joints = support.torque, support.joints
+    compiled = floating_kernels()
+    if compiled is not None:
+        rows = support.rows
+        C, lo, hi = np.empty(rows.shape), np.empty(rows.shape[0]), np.empty(rows.shape[0])
+        limits = _NO_JOINT_LIMITS if joint_limits is None else joint_limits.arrays
+        compiled.inequality(rows, support.lows, support.highs, T, t0, -1 if torque is None else torque.start,
+                            _NONE if torque_limit is None else torque_limit, -1 if joints is None else joints.start,
+                            terms.q, terms.qd, dt, *limits, C, lo, hi)
+        return C, lo, hi
+    C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
+    if torque is not None:
+        assert torque_limit is not None
+        C[torque] = T
+        np.subtract(-torque_limit, t0, out=lo[torque])
+        np.subtract(torque_limit, t0, out=hi[torque])
+    if joints is not None:
+        assert joint_limits is not None
+        lo[joints], hi[joints] = joint_limits.bounds(terms.q, terms.qd, dt)
+    return C, lo, hi
+
+
+_NONE: Array = np.zeros(0)
+_NONE.flags.writeable = False
+_NO_JOINT_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), _NONE, _NONE, _NONE, _NONE)

@@ -326,16 +326,17 @@ def _upper_bound(x: float, v: float, v_max: float, x_max: float, a: float, dt: f
     return bound
 
 
-@partial(_jit, signature=types.void(_F1, _F1, types.float64, _I1, _I1, _F1, _F1, _F1, _F1, _OUT, _OUT))
+@partial(_jit, signature=types.void(_F1, _F1, types.float64, _I1, _I1, _F1, _F1, _F1, _F1, _OUT, _OUT, types.int64))
 def _joint_bounds(q: Array, qd: Array, dt: float, iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64],
-                  q_min: Array, q_max: Array, v_max: Array, a_max: Array, lo: Array, hi: Array) -> None:
+                  q_min: Array, q_max: Array, v_max: Array, a_max: Array, lo: Array, hi: Array, at: int) -> None:
+    """:func:`joint_bounds` into ``lo[at:]`` and ``hi[at:]``."""
     for j in range(iq.size):
         x, v = q[iq[j]], qd[iv[j]]
         high = _upper_bound(x, v, v_max[j], q_max[j], a_max[j], dt)
         low = -_upper_bound(-x, -v, v_max[j], -q_min[j], a_max[j], dt)  # the mirrored joint's upper side
         if low > high:
             low = high = 0.5 * (low + high)
-        lo[j], hi[j] = low, high
+        lo[at + j], hi[at + j] = low, high
 
 
 def joint_bounds(q: Array, qd: Array, dt: float,
@@ -344,7 +345,7 @@ def joint_bounds(q: Array, qd: Array, dt: float,
     """:meth:`wbc.joint_limits.JointLimits.bounds` in one call, bit for bit: ``(lo, hi)`` on ``qdd[v]`` for one
     tick of ``dt`` [s] from ``(q, qd)``; ``limits`` the limits' :attr:`~wbc.joint_limits.JointLimits.arrays`."""
     lo, hi = np.empty(limits[0].size), np.empty(limits[0].size)  # (filled by the kernel: no boxing)
-    _joint_bounds(q, qd, dt, *limits, lo, hi)
+    _joint_bounds(q, qd, dt, *limits, lo, hi, 0)
     return lo, hi
 
 

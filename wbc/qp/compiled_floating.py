@@ -32,10 +32,12 @@ from wbc.qp.compiled import (
     _C2,
     _F1,
     _F2,
+    _I1,
     _OUT,
     UNCLEAR,
     _factor,
     _jit,
+    _joint_bounds,
     _lapack,
     _larger,
     _min_norm,
@@ -148,6 +150,29 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     for j in range(nf):
         linear[nv + j] += eps * f0[j]
     return SOLVED
+
+
+@partial(_jit, signature=types.void(_F2, _F1, _F1, _F2, _F1, types.int64, _F1, types.int64, _F1, _F1, types.float64,
+                                     _I1, _I1, _F1, _F1, _F1, _F1, _C2, _OUT, _OUT))
+def inequality(rows: Array, lows: Array, highs: Array, T: Array, t0: Array, torque: int, effort: Array, joints: int,
+               q: Array, qd: Array, dt: float, iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array,
+               q_max: Array, v_max: Array, a_max: Array, C: Array, lo: Array, hi: Array) -> None:
+    """:func:`wbc.floating.floating_hierarchy`'s inequality ``lo <= C x <= hi`` into ``C, lo, hi``, bit for bit: the
+    support's rows and bounds, then from row ``torque`` the torque rows ``-tau_max - t_0 <= T x <= tau_max - t_0``
+    (``effort`` ``tau_max``) and from row ``joints`` the joint limits' bounds on ``qdd`` at ``(q, qd)`` over ``dt``
+    (:meth:`wbc.joint_limits.JointLimits.bounds` of the limits' ``iq ... a_max``); a negative row: none."""
+    C[:, :] = rows
+    lo[:] = lows
+    hi[:] = highs
+    if torque >= 0:
+        nu, n = T.shape
+        for i in range(nu):
+            for j in range(n):
+                C[torque + i, j] = T[i, j]
+            lo[torque + i] = -effort[i] - t0[i]
+            hi[torque + i] = effort[i] - t0[i]
+    if joints >= 0:
+        _joint_bounds(q, qd, dt, iq, iv, q_min, q_max, v_max, a_max, lo, hi, joints)
 
 
 INCONSISTENT, NOT_DEFINITE = 3, 4
