@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import wbc
 import wbc.floating as floating
 from wbc.cascade import _passed
-from wbc.qp import kernels, nullspace
+from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.active_set import held_rows
 
 pytest.importorskip("numba")
@@ -397,7 +397,9 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
     """The exact start's proof in one call (``compiled_floating.proof``) says "no row pulls" only where
     ``active_set._pulling`` from the first stage finds none, and, where every level has two rows or more and no
     stage is left one free direction, says it wherever that is so: the same gradients, multipliers, pulls and
-    null spaces, bit for bit (rank-deficient levels and held rows, settled rows, starts that are optimal)."""
+    null spaces, bit for bit (rank-deficient levels and held rows, settled rows, starts that are optimal); where
+    a row pulls, ``compiled_floating.pulling`` names the stage, the row and the null space above it as
+    ``_pulling`` does."""
     from wbc.qp import active_set
 
     rng = np.random.default_rng(seed)
@@ -418,10 +420,17 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
         mu = np.linalg.lstsq(H.T, -z, rcond=None)[0] if held else np.zeros(0)
         sides = np.where(mu > 0, -1.0, 1.0)  # the sides at which these multipliers hold their rows
     settled = rng.random(held) < 0.3 if settle else np.zeros(held, dtype=bool)
-    stage, _, _ = active_set._pulling(blocks, 0, H, sides, z, settled, [None])
+    stage, row, N = active_set._pulling(blocks, 0, H, sides, z, settled, [None])
     compiled = kernels.floating_kernels()
-    verdict = compiled.proof(*nullspace.stack_rows(blocks), z, H, sides, settled, active_set.CLEAR_RANK)
+    stacked = nullspace.stack_rows(blocks)
+    verdict = compiled.proof(*stacked, z, H, sides, settled, active_set.CLEAR_RANK)
     assert verdict in (compiled.NO_PULL, compiled.DECLINED)
+    reading, pull_stage, pull_row, pull_N = compiled.pulling(*stacked, z, H, sides, settled, active_set.CLEAR_RANK)
+    assert (reading == compiled.NO_PULL) == (verdict == compiled.NO_PULL)
+    if reading == compiled.PULLS:  # the pull _pulling finds: its stage, its row, the null space above, as bytes
+        assert (pull_stage, pull_row) == (stage, row) and pull_N.shape == N.shape
+        assert np.ascontiguousarray(pull_N).tobytes() == np.ascontiguousarray(N).tobytes()
+        assert pull_N.flags.c_contiguous == N.flags.c_contiguous
     if verdict == compiled.NO_PULL:
         assert stage == -1
     elif stage == -1:  # declined without a pull: only for the shapes it leaves to numpy
@@ -509,3 +518,60 @@ def test_a_controller_makes_the_kernels_its_ticks_may_run(robot: str) -> None:
         assert kernels.floating_kernels() is not None
     finally:
         kernels.forget()
+
+
+@given(seed=st.integers(0, 10**6), m=st.integers(1, 40), d=st.integers(1, 12),
+       kind=st.sampled_from(["inside", "touching", "unbounded", "along the rows"]))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_ratio_test_is_numpys(seed: int, m: int, d: int, kind: str) -> None:
+    """The active-set step's ratio test (how far ``z`` moves along ``step`` before a row outside the working set
+    blocks, which row and which side) is the numpy path's, the step length as bytes: rows at their bound, rows
+    without a finite bound, rows the step does not move (round-off changes), rows in the working set."""
+    rng = np.random.default_rng(seed)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.01, 100.0, (m, 1))
+    z, step = rng.standard_normal(d), rng.standard_normal(d) * rng.uniform(0.01, 10.0)
+    cz = C @ z
+    lo, hi = cz - rng.uniform(0.0, 3.0, m), cz + rng.uniform(0.0, 3.0, m)
+    if kind == "touching":  # some rows at a bound, some a round-off away
+        at = rng.random(m) < 0.5
+        hi[at] = cz[at] + rng.choice([0.0, 1e-12, -1e-12], int(at.sum()))
+    if kind == "unbounded":
+        lo[rng.random(m) < 0.4], hi[rng.random(m) < 0.4] = -2e19, 2e19
+    if kind == "along the rows" and d > 1:  # a step the rows barely see
+        step = np.linalg.svd(C)[2][-1] * 5.0 if m < d else step * 1e-12
+    working = np.where(rng.random(m) < 0.3, rng.choice([-1, 1], m), 0).astype(np.int8)
+    norms = nullspace.row_norms(C)
+    got = active_set._ratio(C, lo, hi, z, step, working, norms)
+    with pytest.MonkeyPatch.context() as numpy_only:
+        numpy_only.setattr(active_set, "floating_kernels", lambda: None)
+        want = active_set._ratio(C, lo, hi, z, step, working, norms)
+    assert got[1:] == want[1:] and np.float64(got[0]).tobytes() == np.float64(want[0]).tobytes()
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 30), held=st.integers(1, 8),
+       sizes=st.lists(st.integers(1, 20), min_size=1, max_size=4), first=st.integers(0, 3),
+       frozen=st.integers(0, 4))
+@settings(max_examples=300, deadline=None)
+def test_the_active_set_steps_held_answer_is_numpys(seed: int, d: int, held: int, sizes: list[int], first: int,
+                                                     frozen: int) -> None:
+    """An active-set step's answer with its working set held (and the frozen stages' orthonormal rows ``F``), over
+    the stages from ``first`` on, is numpy's ``solve_equalities`` of them, bit for bit, in the compiled call or the
+    numpy path it leaves to; the same verdict on held rows that contradict each other."""
+    rng = np.random.default_rng(seed)
+    first = min(first, len(sizes) - 1)
+    stages = [(rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))
+              for size in sizes]
+    stacked = nullspace.stack_rows(stages)
+    H = rng.standard_normal((min(held, d), d))
+    h = H @ rng.standard_normal(d)
+    if frozen:
+        F = np.linalg.qr(rng.standard_normal((d, min(frozen, d))))[0].T
+        H, h = np.concatenate([H, F]), np.concatenate([h, F @ rng.standard_normal(d)])
+    reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
+    try:
+        want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=stages[first:]).z
+    except nullspace.Inconsistent:
+        with pytest.raises(nullspace.Inconsistent):
+            active_set._held_answer(reduction, stages, first, H, h, stacked)
+        return
+    assert active_set._held_answer(reduction, stages, first, H, h, stacked).tobytes() == want.tobytes()

@@ -59,6 +59,7 @@ from wbc.qp.nullspace import (
     Reduction,
     Rows,
     StackedRows,
+    divisor_norms,
     identity,
     min_norm,
     norm,
@@ -125,13 +126,20 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
     return kept
 
 
-def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, free: npt.NDArray[np.bool_],
+def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, working: Sides,
            norms: Array) -> tuple[float, int, int]:
-    """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the free rows' bounds, the blocking row and its
+    """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the bounds of the rows outside ``working``, the
+    blocking row and its
     side (``-1`` row when nothing blocks). A row whose change along the whole step is round-off does not block:
     ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
     ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade);
-    ``norms`` the ``|C_i|``."""
+    ``norms`` the ``|C_i|``. In one compiled call where numba runs (:func:`wbc.qp.compiled_floating.ratio`, the
+    same floats)."""
+    compiled = floating_kernels()
+    if compiled is not None:
+        alpha, row, side = compiled.ratio(C, lo, hi, z, step, working, norms)
+        return alpha, row, side
+    free = working == 0
     cz, cd = C @ z, C @ step
     moves = (np.abs(cd) > PINV_RCOND * norms * norm(step)) & (
         np.abs(cd) > FEASIBILITY * (1.0 + np.abs(cz)))
@@ -145,6 +153,29 @@ def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, free: npt.NDAr
     if down[j] < alpha:
         alpha, row, side = float(down[j]), j, -1
     return alpha, row, side
+
+
+def _held_answer(reduction: Reduction, stages: Sequence[Rows], first: int, H: Array, h: Array,
+                 stacked: StackedRows | None) -> Array:
+    """``z`` of the stages from ``first`` on with the rows ``H z = h`` held (:func:`solve_equalities`); in one
+    compiled call where it runs (:func:`wbc.qp.compiled_floating.held_solve`, the same floats), ``stacked`` the
+    stages stacked (None: numpy's path)."""
+    compiled = floating_kernels() if stacked is not None else None
+    if compiled is not None and H.shape[0]:
+        assert stacked is not None
+        D, r, ends, scales = stacked
+        if first:  # (the stages from `first` on: their rows, ends and scales)
+            D, r, ends, scales = D[ends[first]:], r[ends[first]:], ends[first:] - ends[first], scales[first:]
+        d = H.shape[1]
+        status, _, z, _ = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, np.zeros((0, d)), _NONE,
+                                              _NONE, _NONE)
+        if status == compiled.SOLVED:
+            return np.asarray(z)
+    return solve_equalities(reduction, (), "lexicographic", (H, h), blocks=stages[first:]).z
+
+
+_NONE: Array = np.zeros(0)
+_NONE.flags.writeable = False
 
 
 def _null_space(D: Array, N: Array | None) -> Array | None:
@@ -333,13 +364,12 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             z_w = z
         else:
             H, h = held_rows(C, lo, hi, working)
-            hard = np.concatenate([H, F]), np.concatenate([h, f])
-            z_w = solve_equalities(reduction, (), "lexicographic", hard, blocks=stages[first:]).z
+            z_w = _held_answer(reduction, stages, first, np.concatenate([H, F]), np.concatenate([h, f]), stacked)
         step = z_w - z
         if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
             alpha, row, side, moved = 1.0, -1, 0, False
         else:
-            alpha, row, side = _ratio(C, lo, hi, z, step, working == 0, norms)
+            alpha, row, side = _ratio(C, lo, hi, z, step, working, norms)
             moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
         if moved:
             settled[:] = False
@@ -356,10 +386,14 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
         visits.add(visit)
         H, sides = C[held], working[held].astype(float)
-        if first == 0 and proof is not None and stacked is not None and proof.proof(
-                *stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK) == proof.NO_PULL:
-            return Polished(z, working, True, solves, False)
-        stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
+        read = False
+        if first == 0 and proof is not None and stacked is not None:  # (one compiled call: the same reading)
+            verdict, stage, k, N = proof.pulling(*stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK)
+            if verdict == proof.NO_PULL:
+                return Polished(z, working, True, solves, False)
+            read = verdict == proof.PULLS
+        if not read:
+            stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
         outside: Sides | None = None  # the rows at a bound outside W, where a held row pulls
         while stage >= 0:
             if again:  # a cycle: this row's multiplier is round-off, it is not released again

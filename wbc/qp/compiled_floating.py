@@ -47,7 +47,7 @@ from wbc.qp.compiled import (
     pulling_row,
 )
 from wbc.qp.numpy_blas import dot, matmul, matvec
-from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
+from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
 
 Array = npt.NDArray[np.float64]
 
@@ -440,8 +440,9 @@ def _einsum_rows() -> bool:
 EINSUM_ROWS = _einsum_rows()
 """numpy's einsum sums a row as :func:`_square_sum` does (:func:`proof` is then used)"""
 
-NO_PULL, DECLINED = -1, -2
-""":func:`proof`'s answers: no held row pulls at any stage (the start is optimal); the numpy path decides"""
+NO_PULL, DECLINED, PULLS = -1, -2, -3
+""":func:`proof`'s and :func:`pulling`'s answers: no held row pulls at any stage (the start is optimal); the numpy
+path decides; a held row pulls (:func:`pulling`)"""
 
 
 @_jit
@@ -469,22 +470,24 @@ def _level_null_space(A: Array, scale: float) -> Array:
 _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 
 
-@partial(_jit, signature=types.int64(_F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
-def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
-          settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
+@_jit
+def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
+                 settled: npt.NDArray[np.bool_], clear_rank: float) -> tuple[int, int, int, Array]:
     """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull: the stages the
     levels ``D z = r`` (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the
     metric; ``H`` the held rows, ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull.
     At each stage the gradient, the held rows' normals and the gradient in the null space of the stages above,
     their multipliers and the test of their pull, then that null space for the next stage. Answers
-    :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to the numpy path (which then reads
-    the stages itself, to the same floats). ``clear_rank``: :data:`wbc.qp.active_set.CLEAR_RANK`."""
+    ``(NO_PULL, -1, -1, N)``; ``(PULLS, stage, row, N)`` where held row ``row`` pulls at ``stage`` (the first where
+    one does; ``N`` the null space of the stages above it, the identity above the first, as ``_pulling``'s); or
+    ``(DECLINED, ...)`` where a shape is left to the numpy path (which then reads the stages itself, to the same
+    floats). ``clear_rank``: :data:`wbc.qp.active_set.CLEAR_RANK`."""
     h, d = H.shape
-    if h == 0:
-        return NO_PULL
     levels = ends.size - 1
     whole = True  # the null space so far is everything (N the identity: its products skipped, as numpy's)
     N = np.eye(d)[:, 0:d]
+    if h == 0:
+        return NO_PULL, -1, -1, N
     parts = np.empty(h)
     for stage in range(levels + 1):
         free = d if whole else N.shape[1]
@@ -508,7 +511,7 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
                 b[i] = -g[i]
         else:
             if not matmul(H, N, normals):
-                return DECLINED
+                return DECLINED, -1, -1, N
             matvec(N.T, g, b)
             for i in range(free):
                 b[i] = -b[i]
@@ -529,20 +532,20 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
                 row = pulled_row(normals.T, b, parts, sides, settled, g_norm, clear_rank * scale, DUAL_TOLERANCE)
             if row == UNCLEAR:  # min_norm's multipliers (a rank decision close, or more rows than directions)
                 if free < 2:
-                    return DECLINED
+                    return DECLINED, -1, -1, N
                 qr, jpvt, tau = np.empty((free, h)), np.empty(free, dtype=np.int32), np.empty(min(free, h))
                 multipliers = np.empty(h)
                 _min_norm(normals.T, b, scale, qr, jpvt, tau, multipliers)
                 row = pulling_row(multipliers, parts, sides, settled, g_norm, DUAL_TOLERANCE)
-        if row != -1:  # a pull: the numpy path takes it from here
-            return DECLINED
+        if row != -1:  # a pull
+            return PULLS, stage, row, N
         if stage < levels:
             Dj = D[ends[stage] : ends[stage + 1]]
             m = Dj.shape[0]
             if m == 0:
                 continue
             if m < 2 or free < 2:
-                return DECLINED
+                return DECLINED, -1, -1, N
             if whole:  # (the null space of the level itself, C-ordered as numpy's ascontiguousarray makes it)
                 basis = _level_null_space(Dj, scales[stage])
                 below = np.empty(basis.shape)
@@ -550,14 +553,74 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
             else:  # N times the null space of the level in N
                 DN = np.empty((m, free))
                 if not matmul(Dj, N, DN):
-                    return DECLINED
+                    return DECLINED, -1, -1, N
                 basis = _level_null_space(DN, scales[stage])
                 below = np.empty((d, basis.shape[1]))
                 if not matmul(N, basis, below):
-                    return DECLINED
+                    return DECLINED, -1, -1, N
             N = below[:, 0 : below.shape[1]]
             whole = False
-    return NO_PULL
+    return NO_PULL, -1, -1, N
+
+
+@partial(_jit, signature=types.int64(_F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
+def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
+          settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
+    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull
+    (:func:`_read_stages`): :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to numpy."""
+    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank)[0]
+    return NO_PULL if verdict == NO_PULL else DECLINED
+
+
+@partial(_jit, signature=types.Tuple((types.int64, types.int64, types.int64, types.Array(types.float64, 2, "A")))(
+    _F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
+def pulling(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
+            settled: npt.NDArray[np.bool_], clear_rank: float) -> tuple[int, int, int, Array]:
+    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit: :func:`_read_stages`' answer."""
+    return _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank)  # type: ignore[no-any-return]
+
+
+@_jit
+def _first_least(x: Array) -> int:
+    """``np.argmin(x)``'s choice: the first of the smallest entries, or the first NaN."""
+    best = 0
+    for i in range(x.size):
+        if x[i] != x[i]:
+            return i
+        if x[i] < x[best]:
+            best = i
+    return best
+
+
+@partial(_jit, signature=types.Tuple((types.float64, types.int64, types.int64))(
+    _F2, _F1, _F1, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1))
+def ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, working: npt.NDArray[np.int8],
+          norms: Array) -> tuple[float, int, int]:
+    """:func:`wbc.qp.active_set._ratio` over the rows outside ``working``, bit for bit: ``C z`` and ``C step``, the
+    rows that move, each side's ratio and numpy's choice of the smallest. Answers ``(alpha, row, side)``."""
+    m = C.shape[0]
+    cz, cd = np.empty(m), np.empty(m)
+    matvec(C, z, cz)
+    matvec(C, step, cd)
+    size = np.sqrt(dot(step, step))
+    up, down = np.full(m, np.inf), np.full(m, np.inf)
+    for i in range(m):
+        if working[i] != 0:
+            continue
+        change = abs(cd[i])
+        if not (change > PINV_RCOND * norms[i] * size and change > FEASIBILITY * (1.0 + abs(cz[i]))):
+            continue
+        if cd[i] > 0 and abs(hi[i]) < INF:
+            up[i] = _larger(hi[i] - cz[i], 0.0) / cd[i]
+        if cd[i] < 0 and abs(lo[i]) < INF:
+            down[i] = _larger(cz[i] - lo[i], 0.0) / -cd[i]
+    alpha, row, side = 1.0, -1, 0
+    i, j = _first_least(up), _first_least(down)
+    if m and up[i] < alpha:
+        alpha, row, side = up[i], i, 1
+    if m and down[j] < alpha:
+        alpha, row, side = down[j], j, -1
+    return alpha, row, side
 
 
 PASSED, PROVED = 6, 7
