@@ -575,3 +575,38 @@ def test_the_active_set_steps_held_answer_is_numpys(seed: int, d: int, held: int
             active_set._held_answer(reduction, stages, first, H, h, stacked)
         return
     assert active_set._held_answer(reduction, stages, first, H, h, stacked).tobytes() == want.tobytes()
+
+
+@given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.integers(2, 30),
+       sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3), m=st.integers(1, 30), known=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: int, sizes: list[int], m: int,
+                                                         known: bool) -> None:
+    """A cascade step's work in ``z`` and its first held start in one call (``compiled_floating.held_step``) are the
+    steps it replaces, output for output: each level's rows in ``z`` and their scales (``Reduction.rows``,
+    ``stack_rows``), the bounds in ``z`` and their norms (given, as a later step of the tick has them, or made),
+    and the held start's try (``compiled_floating.held_start``) from the same working set."""
+    rng = np.random.default_rng(seed)
+    d = min(d, n)
+    reduction = nullspace.Reduction(rng.standard_normal(n), rng.standard_normal((n, d)))
+    levels = [(rng.standard_normal((size, n)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))
+              for size in sizes]
+    C = rng.standard_normal((m, n)) * rng.uniform(0.1, 10.0, (m, 1))
+    cx = C @ reduction.x0
+    lo, hi = cx - rng.uniform(0.0, 2.0, m), cx + rng.uniform(0.0, 2.0, m)
+    working = np.where(rng.random(m) < 0.3, rng.choice([-1, 1], m), 0).astype(np.int8)
+    blocks = [reduction.rows(E, e) for E, e in levels]
+    stacked = nullspace.stack_rows(blocks)
+    CB = C @ reduction.B
+    norms = nullspace.row_norms(CB)
+    compiled = kernels.floating_kernels()
+    E, e = np.concatenate([E for E, _ in levels]), np.concatenate([e for _, e in levels])
+    got = compiled.held_step(E, e, stacked.ends, reduction.B, reduction.x0, C, lo, hi,
+                             CB if known else np.zeros((0, d)), norms if known else np.zeros(0), working,
+                             active_set.CLEAR_RANK)
+    want = compiled.held_start(CB, lo - cx, hi - cx, working, norms, *stacked, active_set.CLEAR_RANK)
+    assert got[0] == want[0] and got[1] == want[1]
+    for a, b in zip(got[2:4], want[2:], strict=True):
+        assert a.tobytes() == b.tobytes()
+    for a, b in zip(got[4:], (stacked.D, stacked.r, stacked.scales, CB, norms, lo - cx, hi - cx), strict=True):
+        assert a.shape == b.shape and a.tobytes() == b.tobytes()

@@ -52,6 +52,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import accumulate, pairwise
 from pathlib import Path
 from typing import NamedTuple
 
@@ -250,17 +251,26 @@ class _Run:
         h = self.hierarchy
         reduction = self.reduction(x_ref)
         rows = [(lv.E, lv.e) for lv in levels]
-        blocks = [reduction.rows(E, e) for E, e in rows]  # in z, once for every solve of the step
         inequality = h.inequality if bounded else None
         previous = self.memory.rows.get(slot) if inequality is not None else None
         start: tuple[Array, Sides, bool, bool] | None = None
         nulls: tuple[Array, ...] = ()
         stacked = None  # the blocks for the compiled kernels, once the bounds bind
-        if inequality is not None and previous is not None and previous.shape == inequality[1].shape \
-                and previous.any():
-            C, lo, hi = self._in_z(inequality, reduction)
-            stacked = _stacked(blocks)
-            start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms(), stacked)
+        blocks: list[Rows] | None = None  # in z, once for every solve of the step
+        held_first = inequality is not None and previous is not None and previous.shape == inequality[1].shape \
+            and bool(previous.any())
+        if held_first:  # (the step's work in z and the first try in one compiled call, where it runs)
+            assert inequality is not None and previous is not None
+            prepared = self._held_step(rows, reduction, inequality, previous)
+            if prepared is not None:
+                blocks, (C, lo, hi), stacked, start = prepared
+        if blocks is None:
+            blocks = [reduction.rows(E, e) for E, e in rows]
+            if held_first:
+                assert inequality is not None and previous is not None
+                C, lo, hi = self._in_z(inequality, reduction)
+                stacked = _stacked(blocks)
+                start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms(), stacked)
         if start is None:
             try:
                 solution = solve_equalities(reduction, rows, "lexicographic", blocks=blocks)
@@ -299,6 +309,43 @@ class _Run:
             self.met = False
         self._note_met(levels, blocks, polished.z)
         return x
+
+    def _held_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array],
+                   previous: Sides) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows,
+                                             tuple[Array, Sides, bool, bool] | None] | None:
+        """The levels ``rows`` in ``z``, the bounds in ``z``, the levels stacked and :meth:`_held_start` from the
+        rows ``previous``, its first try in one compiled call with the rest
+        (:func:`wbc.qp.compiled_floating.held_step`, the same floats); None where that call does not run (no
+        kernels or no levels, an operand numpy would copy): the caller's steps then make them."""
+        compiled = floating_kernels()
+        if compiled is None or not compiled.EINSUM_ROWS or not rows:
+            return None
+        at = [0, *accumulate(E.shape[0] for E, _ in rows)]
+        ends = np.array(at, dtype=np.int64)
+        if len(rows) == 1:
+            E, e = rows[0]
+        else:
+            E, e = np.concatenate([E for E, _ in rows]), np.concatenate([e for _, e in rows])
+        C, lo, hi = inequality
+        known = self.bounds_in_z is not None and self.row_norms_in_z is not None
+        status, rank, z, passed, D, r, scales, CB, norms, low, high = compiled.held_step(
+            E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
+            self.row_norms_in_z if known else _NONE, previous, CLEAR_RANK)
+        if status == compiled.NOT_BLASABLE:
+            return None
+        if not known:
+            self.bounds_in_z, self.row_norms_in_z = CB, norms
+        blocks = [(D, r)] if len(rows) == 1 else [(D[a:b], r[a:b]) for a, b in pairwise(at)]
+        bounds, stacked = (CB, low, high), StackedRows(D, r, ends, scales)
+        start: tuple[Array, Sides, bool, bool] | None = None
+        if status in (compiled.SOLVED, compiled.PROVED):  # (as _held_start's first try answers)
+            start = z, previous.copy(), rank == np.count_nonzero(previous), status == compiled.PROVED
+        elif status == compiled.PASSED:
+            start = self._held_start(reduction, blocks, CB, low, high, np.where(previous != 0, previous, passed),
+                                     norms, stacked, tries=1)
+        elif status != compiled.INCONSISTENT:  # (shapes held_start leaves to numpy: its tries from the start)
+            start = self._held_start(reduction, blocks, CB, low, high, previous, norms, stacked)
+        return blocks, bounds, stacked, start
 
     def _in_z(self, inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
         """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0`` (``C B`` once a tick)."""
@@ -394,6 +441,12 @@ class _Run:
             for level, (D, r) in zip(levels, blocks, strict=True):
                 if not norm(D @ z - r) <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
+
+
+_NONE: Array = np.zeros(0)
+_NONE.flags.writeable = False
+_NO_ROWS: Array = np.zeros((0, 0))
+_NO_ROWS.flags.writeable = False
 
 
 def _normalised(problem: QPProblem) -> QPProblem:

@@ -669,6 +669,54 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     return SOLVED, rank, z, passed
 
 
+_STEP = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, _C2, _OUT, _OUT, _C2, _OUT,
+                     _OUT, _OUT))
+
+
+@partial(_jit, signature=_STEP(_F2, _F1, _I64, _F2, _F1, _F2, _F1, _F1, _F2, _F1,
+                               types.Array(types.int8, 1, "A", readonly=True), types.float64))
+def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Array, C: Array, lo: Array, hi: Array,
+              CB: Array, CB_norms: Array, working: npt.NDArray[np.int8], clear_rank: float
+              ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array]:
+    """A cascade step's work in ``z`` up to its first held start, bit for bit as ``wbc.cascade._Run.step``: each
+    level's rows ``E_i x = e_i`` (stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``) in ``z``,
+    ``(E_i B, e_i - E_i x0)`` (:meth:`~wbc.qp.nullspace.Reduction.rows`), their row scales
+    (:func:`level_scales`), the bounds ``lo <= C x <= hi`` in ``z``: ``C B`` (given where the tick has it: ``CB``
+    with as many rows as ``C``, then copied; else made) and their norms (likewise), ``lo - C x0`` and ``hi - C x0``,
+    then one try
+    of the held start with the rows of ``working`` (:func:`held_start`). Answers the try's status, rank, ``z`` and
+    rows passed, then ``D, r``, the scales, ``C B``, its norms, and the bounds in ``z``; :data:`NOT_BLASABLE` first
+    where an operand is one numpy would copy (the numpy path then runs)."""
+    k, d, m = E.shape[0], B.shape[1], C.shape[0]
+    levels = ends.size - 1
+    D, r, scales = np.empty((k, d)), np.empty(k), np.empty(levels)
+    rows, norms, low, high = np.empty((m, d)), np.empty(m), np.empty(m), np.empty(m)
+    z, passed = np.zeros(d), np.zeros(m, dtype=np.int8)
+    for level in range(levels):
+        a, b = ends[level], ends[level + 1]
+        if not matmul(E[a:b], B, D[a:b]):
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high
+        product = np.empty(b - a)
+        matvec(E[a:b], x0, product)
+        for i in range(b - a):
+            r[a + i] = e[a + i] - product[i]
+    level_scales(D, ends, scales)
+    if CB.shape[0] != m:
+        if not matmul(C, B, rows):
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high
+        _row_norms(rows, norms)
+    else:  # (the tick's, copied)
+        rows[:, :] = CB
+        norms[:] = CB_norms
+    cx = np.empty(m)
+    matvec(C, x0, cx)
+    for i in range(m):
+        low[i] = lo[i] - cx[i]
+        high[i] = hi[i] - cx[i]
+    status, rank, z, passed = held_start(rows, low, high, working, norms, D, r, ends, scales, clear_rank)
+    return status, rank, z, passed, D, r, scales, rows, norms, low, high
+
+
 def _warm_up() -> None:
     """One call of each kernel (a one-joint base standing on one point; two hard rows, or one held row and a
     two-row level, in three unknowns) when the module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call
