@@ -18,6 +18,7 @@ import wbc.floating as floating
 from wbc.cascade import _passed
 from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.active_set import held_rows
+from wbc.tolerances import LEVEL_MET
 
 pytest.importorskip("numba")
 numpy_blas = pytest.importorskip("wbc.qp.numpy_blas", reason="numpy's own BLAS is not a wheel's here")
@@ -585,7 +586,8 @@ def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
     """A cascade step's work in ``z`` and its first held start in one call (``compiled_floating.held_step``) are the
     steps it replaces, output for output: each level's rows in ``z`` and their scales (``Reduction.rows``,
     ``stack_rows``), the bounds in ``z`` and their norms (given, as a later step of the tick has them, or made),
-    and the held start's try (``compiled_floating.held_start``) from the same working set."""
+    the held start's try (``compiled_floating.held_start``) from the same working set, and whether its answer
+    meets every level."""
     rng = np.random.default_rng(seed)
     d = min(d, n)
     reduction = nullspace.Reduction(rng.standard_normal(n), rng.standard_normal((n, d)))
@@ -608,5 +610,9 @@ def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
     assert got[0] == want[0] and got[1] == want[1]
     for a, b in zip(got[2:4], want[2:], strict=True):
         assert a.tobytes() == b.tobytes()
-    for a, b in zip(got[4:], (stacked.D, stacked.r, stacked.scales, CB, norms, lo - cx, hi - cx), strict=True):
+    for a, b in zip(got[4:11], (stacked.D, stacked.r, stacked.scales, CB, norms, lo - cx, hi - cx), strict=True):
         assert a.shape == b.shape and a.tobytes() == b.tobytes()
+    if got[0] in (compiled.SOLVED, compiled.PROVED):  # each level met at the answer, as the cascade tests it
+        met = all(nullspace.norm(D @ got[2] - r) <= LEVEL_MET * (1.0 + nullspace.norm(e))
+                  for (D, r), (_, e) in zip(blocks, levels, strict=True))
+        assert got[11] == met

@@ -259,11 +259,12 @@ class _Run:
         blocks: list[Rows] | None = None  # in z, once for every solve of the step
         held_first = inequality is not None and previous is not None and previous.shape == inequality[1].shape \
             and bool(previous.any())
+        met: bool | None = None  # whether the levels are met at the start's z, where the compiled call says
         if held_first:  # (the step's work in z and the first try in one compiled call, where it runs)
             assert inequality is not None and previous is not None
             prepared = self._held_step(rows, reduction, inequality, previous)
             if prepared is not None:
-                blocks, (C, lo, hi), stacked, start = prepared
+                blocks, (C, lo, hi), stacked, start, met = prepared
         if blocks is None:
             blocks = [reduction.rows(E, e) for E, e in rows]
             if held_first:
@@ -307,15 +308,19 @@ class _Run:
             self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "
                               "feasible point is kept")
             self.met = False
-        self._note_met(levels, blocks, polished.z)
+        if met is not None and start is not None and polished.z is start[0]:  # (read with the start)
+            self.met = self.met and met
+        else:
+            self._note_met(levels, blocks, polished.z)
         return x
 
     def _held_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array],
                    previous: Sides) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows,
-                                             tuple[Array, Sides, bool, bool] | None] | None:
+                                             tuple[Array, Sides, bool, bool] | None, bool | None] | None:
         """The levels ``rows`` in ``z``, the bounds in ``z``, the levels stacked and :meth:`_held_start` from the
         rows ``previous``, its first try in one compiled call with the rest
-        (:func:`wbc.qp.compiled_floating.held_step`, the same floats); None where that call does not run (no
+        (:func:`wbc.qp.compiled_floating.held_step`, the same floats), and whether the levels are met at the first
+        try's answer (:meth:`_note_met`; None where a later try answers); None where that call does not run (no
         kernels or no levels, an operand numpy would copy): the caller's steps then make them."""
         compiled = floating_kernels()
         if compiled is None or not compiled.EINSUM_ROWS or not rows:
@@ -328,7 +333,7 @@ class _Run:
             E, e = np.concatenate([E for E, _ in rows]), np.concatenate([e for _, e in rows])
         C, lo, hi = inequality
         known = self.bounds_in_z is not None and self.row_norms_in_z is not None
-        status, rank, z, passed, D, r, scales, CB, norms, low, high = compiled.held_step(
+        status, rank, z, passed, D, r, scales, CB, norms, low, high, met = compiled.held_step(
             E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
             self.row_norms_in_z if known else _NONE, previous, CLEAR_RANK)
         if status == compiled.NOT_BLASABLE:
@@ -340,12 +345,13 @@ class _Run:
         start: tuple[Array, Sides, bool, bool] | None = None
         if status in (compiled.SOLVED, compiled.PROVED):  # (as _held_start's first try answers)
             start = z, previous.copy(), rank == np.count_nonzero(previous), status == compiled.PROVED
-        elif status == compiled.PASSED:
+            return blocks, bounds, stacked, start, met
+        if status == compiled.PASSED:
             start = self._held_start(reduction, blocks, CB, low, high, np.where(previous != 0, previous, passed),
                                      norms, stacked, tries=1)
         elif status != compiled.INCONSISTENT:  # (shapes held_start leaves to numpy: its tries from the start)
             start = self._held_start(reduction, blocks, CB, low, high, previous, norms, stacked)
-        return blocks, bounds, stacked, start
+        return blocks, bounds, stacked, start, None
 
     def _in_z(self, inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
         """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0`` (``C B`` once a tick)."""

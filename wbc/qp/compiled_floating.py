@@ -47,7 +47,15 @@ from wbc.qp.compiled import (
     pulling_row,
 )
 from wbc.qp.numpy_blas import dot, matmul, matvec
-from wbc.tolerances import DUAL_TOLERANCE, FEASIBILITY, INF, PINV_RCOND, REGULARIZATION, STATIC_SHARE_RESIDUAL
+from wbc.tolerances import (
+    DUAL_TOLERANCE,
+    FEASIBILITY,
+    INF,
+    LEVEL_MET,
+    PINV_RCOND,
+    REGULARIZATION,
+    STATIC_SHARE_RESIDUAL,
+)
 
 Array = npt.NDArray[np.float64]
 
@@ -670,23 +678,24 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
 
 
 _STEP = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, _C2, _OUT, _OUT, _C2, _OUT,
-                     _OUT, _OUT))
+                     _OUT, _OUT, types.boolean))
 
 
 @partial(_jit, signature=_STEP(_F2, _F1, _I64, _F2, _F1, _F2, _F1, _F1, _F2, _F1,
                                types.Array(types.int8, 1, "A", readonly=True), types.float64))
 def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Array, C: Array, lo: Array, hi: Array,
               CB: Array, CB_norms: Array, working: npt.NDArray[np.int8], clear_rank: float
-              ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array]:
+              ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array, bool]:
     """A cascade step's work in ``z`` up to its first held start, bit for bit as ``wbc.cascade._Run.step``: each
     level's rows ``E_i x = e_i`` (stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``) in ``z``,
     ``(E_i B, e_i - E_i x0)`` (:meth:`~wbc.qp.nullspace.Reduction.rows`), their row scales
     (:func:`level_scales`), the bounds ``lo <= C x <= hi`` in ``z``: ``C B`` (given where the tick has it: ``CB``
     with as many rows as ``C``, then copied; else made) and their norms (likewise), ``lo - C x0`` and ``hi - C x0``,
-    then one try
-    of the held start with the rows of ``working`` (:func:`held_start`). Answers the try's status, rank, ``z`` and
-    rows passed, then ``D, r``, the scales, ``C B``, its norms, and the bounds in ``z``; :data:`NOT_BLASABLE` first
-    where an operand is one numpy would copy (the numpy path then runs)."""
+    then one try of the held start with the rows of ``working`` (:func:`held_start`) and, where it is within the
+    bounds, whether every level is met at its ``z`` (``wbc.cascade._Run._note_met``: ``|D_i z - r_i|`` within
+    :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e_i|``). Answers the try's status, rank, ``z`` and rows passed,
+    then ``D, r``, the scales, ``C B``, its norms, the bounds in ``z`` and whether the levels are met;
+    :data:`NOT_BLASABLE` first where an operand is one numpy would copy (the numpy path then runs)."""
     k, d, m = E.shape[0], B.shape[1], C.shape[0]
     levels = ends.size - 1
     D, r, scales = np.empty((k, d)), np.empty(k), np.empty(levels)
@@ -695,7 +704,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     for level in range(levels):
         a, b = ends[level], ends[level + 1]
         if not matmul(E[a:b], B, D[a:b]):
-            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False
         product = np.empty(b - a)
         matvec(E[a:b], x0, product)
         for i in range(b - a):
@@ -703,7 +712,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     level_scales(D, ends, scales)
     if CB.shape[0] != m:
         if not matmul(C, B, rows):
-            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False
         _row_norms(rows, norms)
     else:  # (the tick's, copied)
         rows[:, :] = CB
@@ -714,7 +723,16 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
         low[i] = lo[i] - cx[i]
         high[i] = hi[i] - cx[i]
     status, rank, z, passed = held_start(rows, low, high, working, norms, D, r, ends, scales, clear_rank)
-    return status, rank, z, passed, D, r, scales, rows, norms, low, high
+    met = status in (SOLVED, PROVED)
+    for level in range(levels if met else 0):
+        a, b = ends[level], ends[level + 1]
+        off = np.empty(b - a)
+        matvec(D[a:b], z, off)
+        for i in range(b - a):
+            off[i] -= r[a + i]
+        if not np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e[a:b], e[a:b]))):
+            met = False
+    return status, rank, z, passed, D, r, scales, rows, norms, low, high, met
 
 
 def _warm_up() -> None:
