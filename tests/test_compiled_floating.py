@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import wbc
 import wbc.floating as floating
-from wbc.cascade import _passed
+from wbc.cascade import _passed, _within
 from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.active_set import held_rows
 from wbc.tolerances import LEVEL_MET
@@ -616,3 +616,35 @@ def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
         met = all(nullspace.norm(D @ got[2] - r) <= LEVEL_MET * (1.0 + nullspace.norm(e))
                   for (D, r), (_, e) in zip(blocks, levels, strict=True))
         assert got[11] == met
+
+
+@given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.integers(2, 30), k=st.integers(1, 20),
+       m=st.integers(1, 30), wide=st.booleans(), known=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_free_step_is_the_steps_bit_for_bit(seed: int, n: int, d: int, k: int, m: int, wide: bool,
+                                                         known: bool) -> None:
+    """A cascade step of one level without a held start in one call (``compiled_floating.free_step``) is the steps
+    it replaces: the level in ``z`` and its scale, ``solve_equalities``' ``z`` and ``x`` as bytes, ``_within``'s
+    verdict on the bounds (their norms given or made) and ``_note_met``'s on the level; shapes left to numpy only
+    where the level has fewer than two rows."""
+    rng = np.random.default_rng(seed)
+    d = min(d, n)
+    reduction = nullspace.Reduction(rng.standard_normal(n), rng.standard_normal((n, d)))
+    E, e = rng.standard_normal((k, n)) * rng.uniform(0.01, 100.0), rng.standard_normal(k)
+    C = rng.standard_normal((m, n)) * rng.uniform(0.1, 10.0, (m, 1))
+    width = rng.uniform(0.0, 50.0 if wide else 0.5, m)
+    lo, hi = -width, width
+    compiled = kernels.floating_kernels()
+    C_norms = nullspace.row_norms(C)
+    status, x, z, D, r, scales, norms, within, met = compiled.free_step(
+        E, e, reduction.B, reduction.x0, C, lo, hi, C_norms if known else np.zeros(0))
+    if status == compiled.UNSUPPORTED:
+        assert k < 2
+        return
+    D0, r0 = reduction.rows(E, e)
+    want = nullspace.solve_equalities(reduction, [(E, e)], "lexicographic", blocks=[(D0, r0)])
+    assert D.tobytes() == D0.tobytes() and r.tobytes() == r0.tobytes()
+    assert scales[0] == nullspace.row_scale(D0) and norms.tobytes() == C_norms.tobytes()
+    assert z.tobytes() == want.z.tobytes() and x.tobytes() == want.x.tobytes()
+    assert within == _within((C, lo, hi), want.x, C_norms)
+    assert met == (nullspace.norm(D0 @ want.z - r0) <= LEVEL_MET * (1.0 + nullspace.norm(e)))

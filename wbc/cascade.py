@@ -66,12 +66,14 @@ from wbc.qp.active_set import CLEAR_RANK, Sides, at_bounds, held_rows, independe
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import (
+    EqualitySolution,
     Inconsistent,
     Reducer,
     Reduction,
     Rows,
     StackedRows,
     divisor_norms,
+    identity,
     norm,
     row_norms,
     row_scale,
@@ -265,22 +267,33 @@ class _Run:
             prepared = self._held_step(rows, reduction, inequality, previous)
             if prepared is not None:
                 blocks, (C, lo, hi), stacked, start, met = prepared
-        if blocks is None:
+        if blocks is None and held_first:
+            assert inequality is not None and previous is not None
             blocks = [reduction.rows(E, e) for E, e in rows]
-            if held_first:
-                assert inequality is not None and previous is not None
-                C, lo, hi = self._in_z(inequality, reduction)
-                stacked = _stacked(blocks)
-                start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms(), stacked)
+            C, lo, hi = self._in_z(inequality, reduction)
+            stacked = _stacked(blocks)
+            start = self._held_start(reduction, blocks, C, lo, hi, previous, self._z_norms(), stacked)
         if start is None:
-            try:
-                solution = solve_equalities(reduction, rows, "lexicographic", blocks=blocks)
-            except Inconsistent as exc:
-                raise _Failed(str(exc)) from None
-            if inequality is None or _within(inequality, solution.x, self._x_norms()):
+            free = self._free_step(rows, reduction, inequality) if blocks is None else None
+            if free is not None:  # (the unconstrained answer and its tests in one compiled call)
+                solution, blocks, within, met = free
+            else:
+                if blocks is None:
+                    blocks = [reduction.rows(E, e) for E, e in rows]
+                try:
+                    solution = solve_equalities(reduction, rows, "lexicographic", blocks=blocks)
+                except Inconsistent as exc:
+                    raise _Failed(str(exc)) from None
+                within = inequality is None or _within(inequality, solution.x, self._x_norms())
+                met = None
+            if within:
                 self.memory.rows.pop(slot, None)
-                self._note_met(levels, blocks, solution.z)
+                if met is None:
+                    self._note_met(levels, blocks, solution.z)
+                else:
+                    self.met = self.met and met
                 return solution.x
+            assert inequality is not None
             C, lo, hi = self._in_z(inequality, reduction)
             nulls = solution.nulls  # (the levels' own null spaces, whatever the start: the steps read them)
             if stacked is None:
@@ -291,6 +304,7 @@ class _Run:
             if start is None:
                 start = (*self._qp_start(reduction, blocks, C, lo, hi, slot), False)
         z, working, exact, proved = start
+        assert blocks is not None
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
@@ -352,6 +366,27 @@ class _Run:
         elif status != compiled.INCONSISTENT:  # (shapes held_start leaves to numpy: its tries from the start)
             start = self._held_start(reduction, blocks, CB, low, high, previous, norms, stacked)
         return blocks, bounds, stacked, start, None
+
+    def _free_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array] | None
+                   ) -> tuple[EqualitySolution, list[Rows], bool, bool] | None:
+        """The unconstrained answer of one level ``rows`` (:func:`solve_equalities`), the level in ``z``, whether the
+        answer is within the bounds (:func:`_within`) and whether it meets the level (:meth:`_note_met`), in one
+        compiled call (:func:`wbc.qp.compiled_floating.free_step`, the same floats); None where that call does not
+        run (no kernels, no bounds, several levels, shapes it leaves to numpy)."""
+        compiled = floating_kernels()
+        if compiled is None or not compiled.EINSUM_ROWS or inequality is None or len(rows) != 1:
+            return None
+        C, lo, hi = inequality
+        if self.row_norms is None and not C.flags.c_contiguous:
+            self.row_norms = row_norms(C)
+        E, e = rows[0]
+        status, x, z, D, r, _, norms, within, met = compiled.free_step(
+            E, e, reduction.B, reduction.x0, C, lo, hi, _NONE if self.row_norms is None else self.row_norms)
+        if status != compiled.SOLVED:
+            return None
+        if self.row_norms is None:
+            self.row_norms = norms
+        return EqualitySolution(x, z, (identity(z.size),)), [(D, r)], within, met
 
     def _in_z(self, inequality: tuple[Array, Array, Array], reduction: Reduction) -> tuple[Array, Array, Array]:
         """``lo <= C x <= hi`` in the reduction's ``z``: ``lo - C x0 <= C B z <= hi - C x0`` (``C B`` once a tick)."""

@@ -735,6 +735,61 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     return status, rank, z, passed, D, r, scales, rows, norms, low, high, met
 
 
+_FREE = types.Tuple((types.int64, _OUT, _OUT, _C2, _OUT, _OUT, _OUT, types.boolean, types.boolean))
+
+
+@partial(_jit, signature=_FREE(_F2, _F1, _F2, _F1, _F2, _F1, _F1, _F1))
+def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: Array, C_norms: Array
+              ) -> tuple[int, Array, Array, Array, Array, Array, Array, bool, bool]:
+    """A cascade step of one level ``E x = e`` without a held start, bit for bit as ``wbc.cascade._Run.step``: its
+    rows in ``z`` (:meth:`~wbc.qp.nullspace.Reduction.rows`) and their row scale, the level's minimum-norm
+    least-squares ``z`` (:func:`wbc.qp.nullspace.solve_equalities`), ``x = x0 + B z``, whether ``x`` is within
+    ``lo <= C x <= hi`` (``wbc.cascade._within``; ``C_norms`` the ``|C_i|``, given where the tick has them, else
+    made from the C-ordered ``C``) and whether it meets the level (``_note_met``). Answers :data:`SOLVED`, ``x``,
+    ``z``, ``D, r``, the scale (one), the norms of ``C``, within, met; :data:`UNSUPPORTED` for shapes it leaves to
+    numpy (fewer than two rows or unknowns), :data:`NOT_BLASABLE` for an operand numpy would copy."""
+    k, n = E.shape
+    d, m = B.shape[1], C.shape[0]
+    D, r, scales, norms = np.empty((k, d)), np.empty(k), np.empty(1), np.empty(m)
+    x, z = np.empty(n), np.zeros(d)
+    if k < 2 or d < 2:
+        return UNSUPPORTED, x, z, D, r, scales, norms, False, False
+    if not matmul(E, B, D):
+        return NOT_BLASABLE, x, z, D, r, scales, norms, False, False
+    product = np.empty(k)
+    matvec(E, x0, product)
+    for i in range(k):
+        r[i] = e[i] - product[i]
+    ends = np.zeros(2, dtype=np.int64)
+    ends[1] = k
+    level_scales(D, ends, scales)
+    qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
+    _min_norm(D, r, scales[0], qr, jpvt, tau, z)
+    matvec(B, z, x)
+    for i in range(n):
+        x[i] = x0[i] + x[i]
+    if C_norms.size == m:
+        norms[:] = C_norms
+    else:
+        _row_norms(C, norms)
+    cx = np.empty(m)
+    matvec(C, x, cx)
+    size = np.sqrt(dot(x, x))
+    within = True
+    for i in range(m):
+        tol = norms[i] * size
+        tol += 1.0
+        tol *= FEASIBILITY
+        if cx[i] > hi[i] + tol or cx[i] < lo[i] - tol:
+            within = False
+    off = np.empty(k)
+    matvec(D, z, off)
+    for i in range(k):
+        off[i] -= r[i]
+    met = np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e)))
+    return SOLVED, x, z, D, r, scales, norms, within, met
+
+
 def _warm_up() -> None:
     """One call of each kernel (a one-joint base standing on one point; two hard rows, or one held row and a
     two-row level, in three unknowns) when the module is imported (as :mod:`wbc.qp.compiled`'s): numba's first call
