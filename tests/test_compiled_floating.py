@@ -1,9 +1,10 @@
-"""The floating base's kernels (wbc.qp.compiled_floating: the assembly, the hard rows' reduction and its minimiser,
-the held start of one level or several, the proof of its answer, the two in one call) are the numpy path's bit for
-bit, on random floating bases, random hard rows, held rows and levels, and in closed loop on Talos; and so is every
-product they make with numpy's own BLAS (wbc.qp.numpy_blas), whatever the shapes (zeros and ones among them) and
-the operands' layouts, and every row norm (numpy's einsum's sums, emulated). Bit for bit is compared as bytes
-(signed zeros too)."""
+"""The floating base's kernels (wbc.qp.compiled_floating: the assembly and the inequality rows, the hard rows'
+reduction and its minimiser, the held start of one level or several, the proof of its answer, the two in one call,
+with a step's work in z before it, a step without a held start, the active-set steps' ratio test, held answer and
+reading of the pull) are the numpy path's bit for bit, on random floating bases, random hard rows, held rows and
+levels, and in closed loop on Talos; and so is every product they make with numpy's own BLAS (wbc.qp.numpy_blas),
+whatever the shapes (zeros and ones among them) and the operands' layouts, and every row norm (numpy's einsum's
+sums, emulated). Bit for bit is compared as bytes (signed zeros too)."""
 
 from __future__ import annotations
 
@@ -648,3 +649,33 @@ def test_the_compiled_free_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
     assert z.tobytes() == want.z.tobytes() and x.tobytes() == want.x.tobytes()
     assert within == _within((C, lo, hi), want.x, C_norms)
     assert met == (nullspace.norm(D0 @ want.z - r0) <= LEVEL_MET * (1.0 + nullspace.norm(e)))
+
+
+@pytest.mark.parametrize("cascade, ticks", [("gauss", 3000), ("lexicographic", 1000)])
+def test_the_fused_steps_change_no_tick(cascade: str, ticks: int) -> None:
+    """Example 2 (talos_balance) in closed loop on its own ``qdd``, with a cascade step's work fused into one call
+    (``held_step``, ``free_step``) and without (the steps they replace, each its own call): the same torques as
+    bytes and the same status at every tick (under gauss, its three steps: a level met or not is read where the
+    step's answer is, not at an answer the step left behind)."""
+    from wbc import cascade as cascade_module
+
+    def run(fused: bool) -> list[tuple[str, bytes]]:
+        with pytest.MonkeyPatch.context() as patch:
+            if not fused:
+                patch.setattr(cascade_module._Run, "_held_step", lambda *args: None)
+                patch.setattr(cascade_module._Run, "_free_step", lambda *args: None)
+            ctrl = wbc.load_stack("talos_balance")
+            ctrl.cascade = cascade
+            robot, dt = ctrl.robot, 1.0 / ctrl.rate
+            q, qd = robot.standing_start(), np.zeros(robot.nv)
+            out = []
+            for k in range(ticks):
+                result = ctrl.solve(q, qd, k * dt)
+                out.append((result.status.value, result.u.tobytes()))
+                qd_next = qd + dt * result.qdd
+                q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+            return out
+
+    fused, apart = run(True), run(False)
+    assert fused == apart
+    assert len({status for status, _ in fused}) == (2 if cascade == "gauss" else 1)  # (both statuses are met)

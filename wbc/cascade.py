@@ -294,6 +294,7 @@ class _Run:
                     self.met = self.met and met
                 return solution.x
             assert inequality is not None
+            met = None  # (the unconstrained answer's: not the start's)
             C, lo, hi = self._in_z(inequality, reduction)
             nulls = solution.nulls  # (the levels' own null spaces, whatever the start: the steps read them)
             if stacked is None:

@@ -184,7 +184,6 @@ class Support:
             arr.setflags(write=False)  # shared by the ticks (which copy the rows and bounds)
         return Support(key, objects, forces, share, rows, low, high, torque_rows, joint_rows)
 
-
     def _made_of(self, contacts: list[tuple[str, Contact, float]], bounds: list[tuple[Array, Array, Array]],
                  torque: bool, joints: npt.NDArray[np.intp] | None) -> bool:
         """Whether this support is the one :meth:`of` would make: the same key, and the same objects by identity."""
@@ -305,7 +304,7 @@ def floating_hierarchy(
     force_levels: list[list[ForceRows]] | None = None,
     h: Array | None = None,
     joint_limits: JointLimits | None = None,
-    dt: float = 0.0,
+    dt: float | None = None,
     support: Support | None = None,
 ) -> tuple[Hierarchy, Layout, Support, list[tuple[Array, Array]]]:
     """The hierarchy of one floating-base tick in ``x = (qdd, f)``, its layout, its :class:`Support`, and each
@@ -319,7 +318,8 @@ def floating_hierarchy(
     the contact-force tasks of level ``i`` with their weights: rows ``sqrt(w) f_c = sqrt(w) f_ref``
     stacked under the level's motion rows (none for a contact not active at this tick). ``h`` is the model's
     ``C + G - sum J^T f_ext`` with the external wrenches (:mod:`wbc.wrenches`); default ``terms.h``.
-    ``joint_limits`` bound ``qdd`` over a tick of ``dt`` [s] (:meth:`~wbc.joint_limits.JointLimits.bounds`).
+    ``joint_limits`` bound ``qdd`` over a tick of ``dt`` [s] (:meth:`~wbc.joint_limits.JointLimits.bounds`; ``dt``
+    is needed with them).
     ``support``: the previous tick's, reused where the contacts and bounds are the same.
     """
     robot = terms.robot
@@ -360,11 +360,12 @@ def floating_hierarchy(
 
 
 def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | None, terms: Terms,
-                joint_limits: JointLimits | None, dt: float) -> tuple[Array, Array, Array]:
+                joint_limits: JointLimits | None, dt: float | None) -> tuple[Array, Array, Array]:
     """The tick's ``lo <= C x <= hi``: the support's rows and bounds (the tick's own copies), the torque rows
     ``|T x + t_0| <= tau_max`` and the joint limits' bounds on ``qdd`` at the tick's state (one compiled call
     where numba runs: :func:`wbc.qp.compiled_floating.inequality`, the same floats)."""
     torque, joints = support.torque, support.joints
+    assert joints is None or (joint_limits is not None and dt is not None), "joint limits need the tick's dt"
     compiled = floating_kernels()
     if compiled is not None:
         rows = support.rows
@@ -372,7 +373,7 @@ def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | Non
         limits = _NO_JOINT_LIMITS if joint_limits is None else joint_limits.arrays
         compiled.inequality(rows, support.lows, support.highs, T, t0, -1 if torque is None else torque.start,
                             _NONE if torque_limit is None else torque_limit, -1 if joints is None else joints.start,
-                            terms.q, terms.qd, dt, *limits, C, lo, hi)
+                            terms.q, terms.qd, 0.0 if dt is None else dt, *limits, C, lo, hi)
         return C, lo, hi
     C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
     if torque is not None:
@@ -381,7 +382,7 @@ def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | Non
         np.subtract(-torque_limit, t0, out=lo[torque])
         np.subtract(torque_limit, t0, out=hi[torque])
     if joints is not None:
-        assert joint_limits is not None
+        assert joint_limits is not None and dt is not None
         lo[joints], hi[joints] = joint_limits.bounds(terms.q, terms.qd, dt)
     return C, lo, hi
 

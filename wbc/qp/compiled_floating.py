@@ -1,9 +1,11 @@
 """A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the assembly
-(:func:`assemble`, :func:`wbc.floating.numpy_assembly`), the hard rows' reduction (:func:`reduce_hard`,
-:class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the held start's solve of the levels
-with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``) and the proof of the exact
-start (:func:`proof`, ``wbc.qp.active_set._pulling`` where nothing pulls), the two together in
-:func:`held_start`.
+(:func:`assemble`, :func:`wbc.floating.numpy_assembly`) and the inequality rows (:func:`inequality`), the hard rows'
+reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the
+held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
+and the proof of the exact start (:func:`proof`, ``wbc.qp.active_set._pulling`` where nothing pulls), the two
+together in :func:`held_start`, and with a cascade step's work in ``z`` before it in :func:`held_step`; a step
+without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`) and reading of the
+stages where a row pulls (:func:`pulling`).
 
 The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
 ``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
@@ -481,15 +483,15 @@ _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 @_jit
 def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
                  settled: npt.NDArray[np.bool_], clear_rank: float) -> tuple[int, int, int, Array]:
-    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull: the stages the
-    levels ``D z = r`` (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the
-    metric; ``H`` the held rows, ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull.
-    At each stage the gradient, the held rows' normals and the gradient in the null space of the stages above,
-    their multipliers and the test of their pull, then that null space for the next stage. Answers
-    ``(NO_PULL, -1, -1, N)``; ``(PULLS, stage, row, N)`` where held row ``row`` pulls at ``stage`` (the first where
-    one does; ``N`` the null space of the stages above it, the identity above the first, as ``_pulling``'s); or
-    ``(DECLINED, ...)`` where a shape is left to the numpy path (which then reads the stages itself, to the same
-    floats). ``clear_rank``: :data:`wbc.qp.active_set.CLEAR_RANK`."""
+    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit: the stages the levels ``D z = r``
+    (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the metric; ``H`` the held rows,
+    ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull. At each stage the gradient, the
+    held rows' normals and the gradient in the null space of the stages above, their multipliers and the test of
+    their pull, then that null space for the next stage. Answers ``(NO_PULL, -1, -1, N)``; ``(PULLS, stage, row,
+    N)`` where held row ``row`` pulls at ``stage`` (the first where one does; ``N`` the null space of the stages
+    above it, the identity above the first, as ``_pulling``'s); or ``(DECLINED, ...)`` where a shape is left to the
+    numpy path (which then reads the stages itself, to the same floats). ``clear_rank``:
+    :data:`wbc.qp.active_set.CLEAR_RANK`."""
     h, d = H.shape
     levels = ends.size - 1
     whole = True  # the null space so far is everything (N the identity: its products skipped, as numpy's)
