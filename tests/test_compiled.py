@@ -27,7 +27,7 @@ from wbc import joint_limits
 from wbc.joint_limits import JointLimits
 from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
-from wbc.qp.kernels import compiled_module
+from wbc.qp.kernels import compiled_module, floating_kernels
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 
@@ -290,14 +290,17 @@ def test_one_held_rows_pull_is_the_numpy_paths(k: int, seed: int, size: float, s
 
 def test_a_tick_reaches_the_compiled_min_norm_and_wbc_numba_0_the_numpy_one(monkeypatch: pytest.MonkeyPatch
                                                                              ) -> None:
-    """A floating-base tick's exact solves run the kernel; with ``WBC_NUMBA=0`` they do not, and the tick's torques
-    are the same bit for bit."""
+    """A floating-base tick's exact solves run the kernel (``min_norm``, or a cascade step's own kernel that solves
+    the level in one call with the rest); with ``WBC_NUMBA=0`` they do not, and the tick's torques are the same bit
+    for bit."""
     ctrl = wbc.load_stack("talos_stand")
     start = (ctrl.robot.standing_start(), np.zeros(ctrl.robot.nv), 0.0)
     compiled_u = ctrl.solve(*start).u
     calls: list[int] = []
-    kernel = compiled_module().min_norm
-    monkeypatch.setattr(compiled_module(), "min_norm", lambda *args: calls.append(1) or kernel(*args))
+    for module, name in ((compiled_module(), "min_norm"), (floating_kernels(), "free_step"),
+                         (floating_kernels(), "held_step")):
+        kernel = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda *args, kernel=kernel: calls.append(1) or kernel(*args))
     assert np.array_equal(wbc.load_stack("talos_stand").solve(*start).u, compiled_u)
     assert calls
     forget_the_kernels()
