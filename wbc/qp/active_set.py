@@ -129,12 +129,11 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
 def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, working: Sides,
            norms: Array) -> tuple[float, int, int]:
     """The largest ``alpha <= 1`` keeping ``z + alpha step`` within the bounds of the rows outside ``working``, the
-    blocking row and its
-    side (``-1`` row when nothing blocks). A row whose change along the whole step is round-off does not block:
-    ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row dependent on the held
-    ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of the cascade);
-    ``norms`` the ``|C_i|``. In one compiled call where numba runs (:func:`wbc.qp.compiled_floating.ratio`, the
-    same floats)."""
+    blocking row and its side (``-1`` row when nothing blocks). A row whose change along the whole step is
+    round-off does not block: ``|C_i step|`` within :data:`~wbc.tolerances.PINV_RCOND` of ``|C_i| |step|`` (a row
+    dependent on the held ones) or within :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i z|`` (the checks of
+    the cascade); ``norms`` the ``|C_i|``. In one compiled call where numba runs
+    (:func:`wbc.qp.compiled_floating.ratio`, the same floats)."""
     compiled = floating_kernels()
     if compiled is not None:
         alpha, row, side = compiled.ratio(C, lo, hi, z, step, working, norms)
