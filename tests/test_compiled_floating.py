@@ -136,6 +136,22 @@ def test_the_compiled_assembly_is_numpys_bit_for_bit(seed: int, nu: int, points:
         assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
+def balance_loop(cascade: str, ticks: int) -> list[wbc.TickResult]:
+    """``ticks`` ticks of Talos balancing (``talos_balance``, Example 2) under ``cascade`` from its standing start,
+    closed on each tick's own ``qdd``; the results."""
+    ctrl = wbc.load_stack("talos_balance")
+    ctrl.cascade = cascade
+    robot, dt = ctrl.robot, 1.0 / ctrl.rate
+    q, qd = robot.standing_start(), np.zeros(robot.nv)
+    results = []
+    for k in range(ticks):
+        result = ctrl.solve(q, qd, k * dt)
+        results.append(result)
+        qd_next = qd + dt * result.qdd
+        q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+    return results
+
+
 def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
     """Each tick of Talos balancing (both cascades, 300 ticks on its own ``qdd``) runs the kernel, whose assembly is
     the numpy path's on that tick's state, output for output."""
@@ -153,14 +169,7 @@ def test_a_talos_closed_loop_assembles_as_numpy_bit_for_bit(monkeypatch: pytest.
     assemble = compiled.assemble
     monkeypatch.setattr(compiled, "assemble", lambda *args: calls.append(1) or assemble(*args))
     for cascade in ("gauss", "lexicographic"):
-        ctrl = wbc.load_stack("talos_balance")
-        ctrl.cascade = cascade
-        robot, dt = ctrl.robot, 1.0 / ctrl.rate
-        q, qd = robot.standing_start(), np.zeros(robot.nv)
-        for k in range(300):
-            result = ctrl.solve(q, qd, k * dt)
-            qd_next = qd + dt * result.qdd
-            q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+        balance_loop(cascade, 300)
     assert len(made) == 600 and all(made) and len(calls) >= 600
 
 
@@ -180,13 +189,8 @@ def test_a_talos_closed_loop_bounds_its_rows_as_numpy_bit_for_bit(monkeypatch: p
 
     monkeypatch.setattr(floating, "_inequality", compared)
     ctrl = wbc.load_stack("talos_balance")
-    assert ctrl.torque_limits and ctrl.joint_limits is not None
-    robot, dt = ctrl.robot, 1.0 / ctrl.rate
-    q, qd = robot.standing_start(), np.zeros(robot.nv)
-    for k in range(300):
-        result = ctrl.solve(q, qd, k * dt)
-        qd_next = qd + dt * result.qdd
-        q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+    assert ctrl.torque_limits and ctrl.joint_limits
+    balance_loop("lexicographic", 300)
     assert len(made) == 300 and all(made)
 
 
@@ -664,17 +668,7 @@ def test_the_fused_steps_change_no_tick(cascade: str, ticks: int) -> None:
             if not fused:
                 patch.setattr(cascade_module._Run, "_held_step", lambda *args: None)
                 patch.setattr(cascade_module._Run, "_free_step", lambda *args: None)
-            ctrl = wbc.load_stack("talos_balance")
-            ctrl.cascade = cascade
-            robot, dt = ctrl.robot, 1.0 / ctrl.rate
-            q, qd = robot.standing_start(), np.zeros(robot.nv)
-            out = []
-            for k in range(ticks):
-                result = ctrl.solve(q, qd, k * dt)
-                out.append((result.status.value, result.u.tobytes()))
-                qd_next = qd + dt * result.qdd
-                q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
-            return out
+            return [(result.status.value, result.u.tobytes()) for result in balance_loop(cascade, ticks)]
 
     fused, apart = run(True), run(False)
     assert fused == apart

@@ -64,7 +64,7 @@ from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import CLEAR_RANK, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
-from wbc.qp.kernels import floating_kernels
+from wbc.qp.kernels import NONE, floating_kernels
 from wbc.qp.nullspace import (
     EqualitySolution,
     Inconsistent,
@@ -350,7 +350,7 @@ class _Run:
         known = self.bounds_in_z is not None and self.row_norms_in_z is not None
         status, rank, z, passed, D, r, scales, CB, norms, low, high, met = compiled.held_step(
             E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
-            self.row_norms_in_z if known else _NONE, previous, CLEAR_RANK)
+            self.row_norms_in_z if known else NONE, previous, CLEAR_RANK)
         if status == compiled.NOT_BLASABLE:
             return None
         if not known:
@@ -382,7 +382,7 @@ class _Run:
             self.row_norms = row_norms(C)
         E, e = rows[0]
         status, x, z, D, r, _, norms, within, met = compiled.free_step(
-            E, e, reduction.B, reduction.x0, C, lo, hi, _NONE if self.row_norms is None else self.row_norms)
+            E, e, reduction.B, reduction.x0, C, lo, hi, NONE if self.row_norms is None else self.row_norms)
         if status != compiled.SOLVED:
             return None
         if self.row_norms is None:
@@ -485,8 +485,6 @@ class _Run:
                     self.met = False
 
 
-_NONE: Array = np.zeros(0)
-_NONE.flags.writeable = False
 _NO_ROWS: Array = np.zeros((0, 0))
 _NO_ROWS.flags.writeable = False
 

@@ -63,7 +63,7 @@ from wbc.qp.direct import (
     compiled_tick,
     solve_direct,
 )
-from wbc.qp.kernels import compiled_module, floating_kernels
+from wbc.qp.kernels import NO_JOINT_LIMITS, NONE, compiled_module, floating_kernels
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 from wbc.tolerances import FEASIBILITY
@@ -720,12 +720,12 @@ class Controller:
         elif levels:
             A, b = np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])
         else:
-            A, b = np.zeros((0, self.robot.nv)), _NONE
+            A, b = np.zeros((0, self.robot.nv)), NONE
         answer = kernel(
             terms.M, h, problem.u1, A, b, _level_ends(tuple(a.shape[0] for a, _ in levels)), code,
             terms.M if S is None else S, self.cascade == "lexicographic", DIRECT_RCOND,
-            self.robot.effort_limit if self.torque_limits else _NONE,
-            terms.q, terms.qd, problem.dt, _NO_LIMITS if problem.limits is None else problem.limits.arrays)
+            self.robot.effort_limit if self.torque_limits else NONE,
+            terms.q, terms.qd, problem.dt, NO_JOINT_LIMITS if problem.limits is None else problem.limits.arrays)
         return None if answer is None else DirectSolution(*answer)
 
     def tick(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> Array:
@@ -792,10 +792,6 @@ class Controller:
 
 
 _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
-_NONE: Array = np.zeros(0)
-_NONE.flags.writeable = False
-_NO_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), _NONE, _NONE, _NONE, _NONE)
-"""no torque limits, no joint limits (the compiled tick's empty arrays)"""
 
 
 @cache

@@ -50,7 +50,7 @@ import scipy.linalg.lapack
 from wbc.cascade import Hierarchy, Level
 from wbc.contacts import Contact
 from wbc.joint_limits import JointLimits
-from wbc.qp.kernels import floating_kernels
+from wbc.qp.kernels import NO_JOINT_LIMITS, NONE, floating_kernels
 from wbc.robot import Terms
 from wbc.tolerances import REGULARIZATION, STATIC_SHARE_RESIDUAL
 
@@ -370,9 +370,9 @@ def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | Non
     if compiled is not None:
         rows = support.rows
         C, lo, hi = np.empty(rows.shape), np.empty(rows.shape[0]), np.empty(rows.shape[0])
-        limits = _NO_JOINT_LIMITS if joint_limits is None else joint_limits.arrays
+        limits = NO_JOINT_LIMITS if joint_limits is None else joint_limits.arrays
         compiled.inequality(rows, support.lows, support.highs, T, t0, -1 if torque is None else torque.start,
-                            _NONE if torque_limit is None else torque_limit, -1 if joints is None else joints.start,
+                            NONE if torque_limit is None else torque_limit, -1 if joints is None else joints.start,
                             terms.q, terms.qd, 0.0 if dt is None else dt, *limits, C, lo, hi)
         return C, lo, hi
     C, lo, hi = support.rows.copy(), support.lows.copy(), support.highs.copy()
@@ -385,8 +385,3 @@ def _inequality(support: Support, T: Array, t0: Array, torque_limit: Array | Non
         assert joint_limits is not None and dt is not None
         lo[joints], hi[joints] = joint_limits.bounds(terms.q, terms.qd, dt)
     return C, lo, hi
-
-
-_NONE: Array = np.zeros(0)
-_NONE.flags.writeable = False
-_NO_JOINT_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), _NONE, _NONE, _NONE, _NONE)

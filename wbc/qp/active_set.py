@@ -53,7 +53,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 from scipy.optimize import nnls
 
-from wbc.qp.kernels import compiled_module, floating_kernels
+from wbc.qp.kernels import NONE, compiled_module, floating_kernels
 from wbc.qp.nullspace import (
     UPPER,
     Reduction,
@@ -166,15 +166,11 @@ def _held_answer(reduction: Reduction, stages: Sequence[Rows], first: int, H: Ar
         if first:  # (the stages from `first` on: their rows, ends and scales)
             D, r, ends, scales = D[ends[first]:], r[ends[first]:], ends[first:] - ends[first], scales[first:]
         d = H.shape[1]
-        status, _, z, _ = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, np.zeros((0, d)), _NONE,
-                                              _NONE, _NONE)
+        status, _, z, _ = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, np.zeros((0, d)), NONE,
+                                              NONE, NONE)
         if status == compiled.SOLVED:
-            return np.asarray(z)
+            return z  # type: ignore[no-any-return]
     return solve_equalities(reduction, (), "lexicographic", (H, h), blocks=stages[first:]).z
-
-
-_NONE: Array = np.zeros(0)
-_NONE.flags.writeable = False
 
 
 def _null_space(D: Array, N: Array | None) -> Array | None:

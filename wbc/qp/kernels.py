@@ -1,7 +1,8 @@
 """Where numba's kernels are looked up (:mod:`wbc.qp.compiled`, and :mod:`wbc.qp.compiled_floating`, which calls
 numpy's own BLAS): one cached look-up for every module that runs one (the direct tick, the joint limits' bounds,
 the exact solve's minimum-norm solves, the floating base's assembly), so that ``WBC_NUMBA`` is read once and a test
-can clear it in one place (:func:`forget`)."""
+can clear it in one place (:func:`forget`); and the empty operands those kernels are given where a tick has none
+(:data:`NONE`, :data:`NO_JOINT_LIMITS`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ import os
 import warnings
 from functools import cache
 from typing import Any
+
+import numpy as np
+import numpy.typing as npt
 
 
 @cache
@@ -50,3 +54,11 @@ def forget() -> None:
     """Drop the looked-up kernels, so that the next look-up reads ``WBC_NUMBA`` and imports anew (for tests)."""
     compiled_module.cache_clear()
     floating_kernels.cache_clear()
+
+
+NONE: npt.NDArray[np.float64] = np.zeros(0)
+"""an empty float vector (read only): a kernel's operand that a tick does not have (no torque limits, no norms
+known yet)"""
+NONE.flags.writeable = False
+NO_JOINT_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), NONE, NONE, NONE, NONE)
+"""no joint limits, as the kernels read them (:attr:`wbc.joint_limits.JointLimits.arrays`' empty form)"""
