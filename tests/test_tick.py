@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import random_chain
 from hypothesis import given, settings
@@ -304,3 +305,67 @@ def test_a_problem_built_before_another_build_is_still_its_own() -> None:
         first = ctrl.build(q + 0.1, qd + 0.2, 0.3)
         ctrl.build(q - 0.2, qd - 0.3, 0.4)
         np.testing.assert_array_equal(ctrl.solve_problem(first).u, fresh.solve(q + 0.1, qd + 0.2, 0.3).u)
+
+
+def test_the_stack_plan_follows_every_change_of_an_entry() -> None:
+    """The enabled entries by level (wbc.stack_plan) are planned again after any change: a weight set, an entry's
+    level, weight or switch set directly, a task removed and added back elsewhere; each tick then equals a fresh
+    controller's on the changed stack."""
+    rng = np.random.default_rng(6)
+    ctrl = wbc.load_stack("panda_three_levels")
+    robot = ctrl.robot
+
+    def entry(c: wbc.Controller, name: str) -> wbc.StackEntry:
+        return next(e for e in c.entries if e.name == name)
+
+    def move(c: wbc.Controller) -> None:
+        c.add_task(c.remove_task("swivel"), level=0, weight=3.0, name="swivel")
+
+    changes: list[Callable[[wbc.Controller], None]] = [
+        lambda c: c.set_weight("swivel", 4.0),
+        lambda c: setattr(entry(c, "point_down"), "level", 0),
+        lambda c: setattr(entry(c, "point_down"), "weight", 0.25),
+        lambda c: setattr(entry(c, "point_down"), "enabled", False),
+        move,
+    ]
+    for change in changes:
+        q, qd = robot.random_state(rng, speed=0.3)
+        ctrl.solve(q, qd, 0.2)
+        before = ctrl.stack_plan()
+        change(ctrl)
+        assert ctrl.stack_plan() is not before
+        fresh = wbc.load_stack(wbc.dump_stack(ctrl))
+        a, b = ctrl.solve(q, qd, 0.5), fresh.solve(q, qd, 0.5)
+        assert a.status is b.status
+        np.testing.assert_array_equal(a.u, b.u)
+    assert ctrl.stack_plan() is ctrl.stack_plan()  # (no change: the same plan)
+
+
+PLANNED = [name for name in shipped_stacks() if wbc.load_stack(name).stack_plan().motion_only]
+"""the shipped stacks of motion tasks only: their build reads the tasks' rows straight from the plan"""
+
+
+@pytest.mark.parametrize("name", PLANNED)
+def test_a_planned_build_is_the_levels_rows_bit_for_bit(name: str) -> None:
+    """A stack of motion tasks only is built from its plan (each task's rows, no level collecting them): over 30
+    closed-loop ticks its levels, torques and statuses equal, as bytes, those of the same stack built through
+    every task's ``contribute`` (the path of stacks with force tasks or presses); every other entry weighs 0.3."""
+    planned, collected = wbc.load_stack(name), wbc.load_stack(name)
+    for ctrl in (planned, collected):
+        for i, entry in enumerate(ctrl.entries):
+            ctrl.set_weight(entry.name, 1.0 if i % 2 == 0 else 0.3)
+    collected.stack_plan().motion_only = False
+    robot = planned.robot
+    q = robot.standing_start() if robot.floating_base else robot.q_rest.copy()
+    qd = np.zeros(robot.nv)
+    for k in range(30):
+        a, b = planned.build(q, qd, 0.01 * k), collected.build(q, qd, 0.01 * k)
+        assert len(a.task_levels) == len(b.task_levels) > 0
+        for (A1, b1), (A2, b2) in zip(a.task_levels, b.task_levels, strict=True):
+            assert A1.tobytes() == A2.tobytes() and b1.tobytes() == b2.tobytes()
+        first, second = planned.solve_problem(a), collected.solve_problem(b)
+        assert first.status is second.status and first.u.tobytes() == second.u.tobytes()
+        if np.all(np.isfinite(first.qdd)):  # (a fallback's qdd on a floating base is not known)
+            qd = qd + 0.01 * first.qdd
+        q = pin.integrate(robot.model, q, 0.01 * qd)
+    assert len(PLANNED) >= 10

@@ -9,10 +9,11 @@ must match.
 from wbc import errors, oracle, tasks, trajectories
 from wbc.cascade import Hierarchy, Level, solve_cascade
 from wbc.config import StackError, dump_stack, load_stack, write_stack
-from wbc.controller import Controller, StackEntry, TickResult, TickStatus
+from wbc.controller import Controller, TickResult, TickStatus
 from wbc.metrics import Metric
 from wbc.robot import Robot, RobotInfo, Terms
 from wbc.robots import load_robot, shipped_robots
+from wbc.stack_plan import StackEntry
 
 __version__ = "0.1.0"
 

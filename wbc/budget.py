@@ -31,30 +31,49 @@ FALLBACK = "fallback"
 """the site of the stretch from a checkpoint that stopped the tick to its end (the fallback command)"""
 
 
+class Stretches:
+    """The last :data:`WINDOW` stretches after one checkpoint [s] and the longest of them (0: none seen)."""
+
+    __slots__ = ("longest", "seen")
+
+    def __init__(self) -> None:
+        self.seen: deque[float] = deque(maxlen=WINDOW)
+        self.longest = 0.0
+
+    def add(self, stretch: float) -> None:
+        """One more stretch [s]; the oldest leaves a full window."""
+        seen = self.seen
+        dropped = seen[0] if len(seen) == WINDOW else -1.0
+        seen.append(stretch)
+        if stretch >= self.longest:
+            self.longest = stretch
+        elif dropped >= self.longest:  # the longest left the window
+            self.longest = max(seen)
+
+
 class WorkClock:
     """The estimates of a controller's stretches, by checkpoint (module docstring); :meth:`tick` starts a
     tick's clock."""
 
     def __init__(self) -> None:
-        self._stretches: dict[str, deque[float]] = {}
-        self._longest: dict[str, float] = {}
+        self._sites: dict[str, Stretches] = {}
+        self.fallback = self.site(FALLBACK)
+
+    def site(self, name: str) -> Stretches:
+        """The stretches after checkpoint ``name`` (none yet at first)."""
+        stretches = self._sites.get(name)
+        if stretches is None:
+            stretches = self._sites[name] = Stretches()
+        return stretches
 
     def estimate(self, site: str) -> float:
         """The longest of the last :data:`WINDOW` stretches after checkpoint ``site`` [s] (0: none seen)."""
-        return self._longest.get(site, 0.0)
+        stretches = self._sites.get(site)
+        return 0.0 if stretches is None else stretches.longest
 
     def record(self, site: str, stretch: float) -> None:
         """One stretch [s] that followed checkpoint ``site``."""
-        seen = self._stretches.get(site)
-        if seen is None:
-            seen = self._stretches[site] = deque(maxlen=WINDOW)
-        dropped = seen[0] if len(seen) == WINDOW else -1.0
-        seen.append(stretch)
-        longest = self._longest.get(site, 0.0)
-        if stretch >= longest:
-            self._longest[site] = stretch
-        elif dropped >= longest:  # the longest left the window
-            self._longest[site] = max(seen)
+        self.site(site).add(stretch)
 
     def tick(self, start: float, budget: float) -> TickClock:
         """The clock of a tick that began at ``start`` with ``budget`` [s]."""
@@ -69,7 +88,7 @@ class TickClock:
     def __init__(self, clock: WorkClock, deadline: float, start: float) -> None:
         self._clock = clock
         self.deadline = deadline
-        self._site = "start"
+        self._site = clock.site("start")
         self._since = start
 
     def go_on(self, site: str) -> bool:
@@ -77,13 +96,14 @@ class TickClock:
         the last checkpoint is recorded and ``site`` becomes the current one). False: stop now, the rest of
         the tick is the fallback."""
         now = time.perf_counter()
-        clock = self._clock
-        clock.record(self._site, now - self._since)
+        self._site.add(now - self._since)
         self._since = now
-        if now + clock.estimate(site) + clock.estimate(FALLBACK) > self.deadline:
-            self._site = FALLBACK
+        clock = self._clock
+        following = clock.site(site)
+        if now + following.longest + clock.fallback.longest > self.deadline:
+            self._site = clock.fallback
             return False
-        self._site = site
+        self._site = following
         return True
 
     def left(self) -> float:
@@ -92,4 +112,4 @@ class TickClock:
 
     def finish(self) -> None:
         """The tick's end: the stretch since the last checkpoint is recorded."""
-        self._clock.record(self._site, time.perf_counter() - self._since)
+        self._site.add(time.perf_counter() - self._since)

@@ -33,7 +33,7 @@ from wbc.qp.backends import SOLVER_NAMES, check_solver
 from wbc.registry import CONTACTS, JOINT_SPACES, SURFACES, TASKS, TRAJECTORIES, Param, Registry
 from wbc.robots import load_robot, shipped_robots
 from wbc.sim.setup import Simulation
-from wbc.tolerances import FEASIBILITY
+from wbc.tolerances import FEASIBILITY, effort_margin
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_BROKEN_PIPE = 0, 1, 2, 141  # (141: 128 + SIGPIPE, as the shell's)
 
@@ -386,7 +386,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             text.append(f"  muscle force peak |u| {summary['torque_peak']:.4g} N ({joint})")
         else:
             limit = float(ctrl.robot.effort_limit[record.joint_names.index(joint)])
-            beyond = summary["torque_peak"] > limit + FEASIBILITY * (1.0 + limit)  # (round-off past it: within)
+            beyond = summary["torque_peak"] > effort_margin(limit)
             past = f", past its effort limit {limit:.4g} N m" if beyond else ""
             text.append(f"  torque peak |u| {summary['torque_peak']:.4g} N m (joint {joint}{past})")
     if summary["ticks"]:

@@ -65,24 +65,12 @@ from wbc.qp.direct import (
 )
 from wbc.qp.kernels import NO_JOINT_LIMITS, NONE, compiled_module, floating_kernels
 from wbc.robot import ActuatorSpace, Robot, Terms
+from wbc.stack_plan import StackEntry, StackPlan, stacked
 from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
 from wbc.tolerances import FEASIBILITY
 from wbc.wrenches import WrenchReadings, check_wrenches, joint_torque
 
 Array = npt.NDArray[np.float64]
-
-
-@dataclass
-class StackEntry:
-    """A task's place in a stack: its name, priority level, weight within the level, and switch."""
-
-    name: str
-    task: StackTask
-    level: int
-    weight: float
-    enabled: bool = True
-    started: bool = False
-    """the entry has acted in a build since it was added or last enabled (its start checks passed)"""
 
 
 class _LevelRows:
@@ -329,6 +317,7 @@ class Controller:
         self._active_sets = ActiveSets()
         self._backend: Backend | None = None if solver == "oracle" else make_backend(solver)
         self._entries: dict[str, StackEntry] = {}
+        self._plan: StackPlan | None = None  # the enabled entries by level, as of StackEntry.edits (wbc.stack_plan)
         self._contacts: dict[str, tuple[Contact, Ramp | None]] = {}
         self.joint_space: JointCommand | None = None
         self.compensate = False
@@ -382,7 +371,9 @@ class Controller:
 
     def remove_task(self, name: str) -> StackTask:
         """Take the task called ``name`` out of the stack and return it."""
-        return self._entries.pop(self._entry(name).name).task
+        entry = self._entries.pop(self._entry(name).name)
+        StackEntry.edits += 1
+        return entry.task
 
     def task(self, name: str) -> StackTask:
         """The task called ``name`` (to retarget it live with ``set_target``)."""
@@ -517,21 +508,27 @@ class Controller:
         k = self.robot.n_unactuated
         return u1 + (terms.h if k == 0 else terms.h[k:])
 
+    def stack_plan(self) -> StackPlan:
+        """The enabled entries by level as they are now (:mod:`wbc.stack_plan`: made again after a change)."""
+        plan = self._plan
+        if plan is None or plan.edits != StackEntry.edits:
+            plan = self._plan = StackPlan(self._entries.values(), StackEntry.edits)
+        return plan
+
     def level_rows(self, terms: Terms, t: float) -> list[_LevelRows]:
         """The rows of every non-empty level at this tick, highest priority first (see :meth:`Task.contribute`)."""
-        by_level: dict[int, _LevelRows] = {}
-        for entry in self._entries.values():
-            if entry.enabled:
-                rows = by_level.get(entry.level)
-                if rows is None:
-                    rows = by_level[entry.level] = _LevelRows()
-                entry.task.contribute(rows, terms, t, entry.weight)
-        return [by_level[key] for key in sorted(by_level)]
+        out = []
+        for level in self.stack_plan().levels:
+            rows = _LevelRows()
+            for task, weight in level:
+                task.contribute(rows, terms, t, weight)
+            out.append(rows)
+        return out
 
     def task_levels(self, terms: Terms, t: float) -> list[tuple[Array, Array]]:
         """``(A_i, b_i)`` of every non-empty level, highest priority first, weights applied (a level of
         contact-force tasks only has no rows here: they act on the forces, see :mod:`wbc.floating`)."""
-        return [_stacked(level.motion, self.robot.nv) for level in self.level_rows(terms, t)]
+        return [stacked(level.motion, self.robot.nv) for level in self.level_rows(terms, t)]
 
     def build(self, q: npt.ArrayLike, qd: npt.ArrayLike, t: float, f_ext: WrenchReadings | None = None) -> TickProblem:
         """Assemble the tick's problem without solving it (see :class:`TickProblem`); ``f_ext`` the measured
@@ -539,28 +536,36 @@ class Controller:
         t = check_real("t", t, "s")
         wrenches = check_wrenches(self.robot, f_ext)
         terms = self.robot.terms(q, qd, wrenches)
-        self._start_entries(terms, t)
+        plan = self.stack_plan()
+        if plan.needs_start:
+            self._start_entries(plan, terms, t)
         if self._contacts:
             self._drop_finished_contacts(t)
-        rows = self.level_rows(terms, t)
-        u1 = self.joint_space_command(terms, t)
-        h, u1 = self._external(terms, rows, u1)
-        F = None if h is terms.h else -h
         dt = 1.0 / self.rate
-        if self.robot.floating_base:
-            limit = self.robot.effort_limit if self.torque_limits else None
-            force_rows: list[list[ForceRows]] = [list(level.forces) for level in rows]
-            problem = TickProblem(terms, [], u1, self.metric, None, self._joint_limits, dt, F=F)
-            hierarchy, layout, self._support, problem.task_levels = floating_hierarchy(
-                terms, [level.motion for level in rows], self.active_contacts(t), problem.metric, u1, limit,
-                carry_weight=self.compensate, force_levels=force_rows, h=h, joint_limits=self._joint_limits, dt=dt,
-                support=self._support,
-            )
-            problem.layout, problem.built = layout, hierarchy
-            return problem
-        task_levels = [_stacked(level.motion, self.robot.nv) for level in rows]
-        return TickProblem(terms, task_levels, u1, self.metric, None, self._joint_limits, dt, None,
-                           self._fixed_hierarchy, F)
+        if plan.motion_only and not wrenches:  # (the rows are the tasks' own: no force row, no press, no wrench)
+            h, F = terms.h, None
+            if not self.robot.floating_base:
+                return TickProblem(terms, plan.task_levels(terms, t), self.joint_space_command(terms, t), self.metric,
+                                   None, self._joint_limits, dt, None, self._fixed_hierarchy, None)
+            motion, u1 = plan.motion_rows(terms, t), self.joint_space_command(terms, t)
+            force_rows: list[list[ForceRows]] = [[] for _ in motion]
+        else:
+            rows = self.level_rows(terms, t)
+            u1 = self.joint_space_command(terms, t)
+            h, u1 = self._external(terms, rows, u1)
+            F = None if h is terms.h else -h
+            if not self.robot.floating_base:
+                return TickProblem(terms, [stacked(level.motion, self.robot.nv) for level in rows], u1, self.metric,
+                                   None, self._joint_limits, dt, None, self._fixed_hierarchy, F)
+            motion, force_rows = [level.motion for level in rows], [list(level.forces) for level in rows]
+        limit = self.robot.effort_limit if self.torque_limits else None
+        problem = TickProblem(terms, [], u1, self.metric, None, self._joint_limits, dt, F=F)
+        hierarchy, layout, self._support, problem.task_levels = floating_hierarchy(
+            terms, motion, self.active_contacts(t), problem.metric, u1, limit, carry_weight=self.compensate,
+            force_levels=force_rows, h=h, joint_limits=self._joint_limits, dt=dt, support=self._support,
+        )
+        problem.layout, problem.built = layout, hierarchy
+        return problem
 
     def _fixed_hierarchy(self, problem: TickProblem) -> Hierarchy:
         """A fixed base's QP hierarchy over ``u`` (module docstring), or over a muscle robot's forces."""
@@ -583,14 +588,16 @@ class Controller:
                 np.concatenate([a, b]) for a, b in zip(inequality, joint, strict=True))
         return Hierarchy(levels, N, u1, None, inequality, problem.factor)
 
-    def _start_entries(self, terms: Terms, t: float) -> None:
-        """Run the start checks of the enabled entries that have not acted since they were added or enabled
+    @staticmethod
+    def _start_entries(plan: StackPlan, terms: Terms, t: float) -> None:
+        """Run the start checks of the plan's entries that have not acted since they were added or enabled
         (all of them, before any is marked started: a failing check changes nothing)."""
-        fresh = [e for e in self._entries.values() if e.enabled and not e.started]
+        fresh = [e for e in plan.entries if not e.started]
         for entry in fresh:
             entry.task.check_start(terms, t)
         for entry in fresh:
             entry.started = True
+        plan.needs_start = False
 
     def _external(self, terms: Terms, rows: list[_LevelRows], u1: Array) -> tuple[Array, Array]:
         """The model's ``h - sum J^T f`` (eq. 32) and ``u1`` with the presses (eq. 40) at this tick.
@@ -683,12 +690,13 @@ class Controller:
         bound (to :data:`~wbc.tolerances.FEASIBILITY`): the cascade's answer, in fewer steps. None otherwise, and
         always for a muscle robot (its decision is the muscle forces, bounded by ``0 <= f <= f_max``). The
         model force is the tick's (``-F``, with the external wrenches and presses of eq. 32, in place of ``h``)."""
-        if not self.has_direct_tick:
+        kernel = self._direct_kernel  # (made where has_direct_tick, if numba is there)
+        if kernel is None and not self.has_direct_tick:
             return None
         terms = problem.terms
         h = terms.h if problem.F is None else -problem.F  # (-(-h) is h, bit for bit)
-        if self._direct_kernel is not None:
-            return self._compiled_direct(problem, h, self._direct_kernel)
+        if kernel is not None:
+            return self._compiled_direct(problem, h, kernel)
         direct = solve_direct(terms.M, h, problem.u1, problem.task_levels, problem.factor, problem.metric_of.name,
                               self.cascade)
         if direct is None:
@@ -713,16 +721,16 @@ class Controller:
         if metric.is_function:  # the general path factors it
             return None
         S = metric.constant_factor
-        code = _METRIC_CODES[metric.name] if S is None else CONSTANT
         terms, levels = problem.terms, problem.task_levels
         if len(levels) == 1:
             A, b = levels[0]
-        elif levels:
-            A, b = np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])
+            ends = _level_ends((A.shape[0],))
         else:
-            A, b = np.zeros((0, self.robot.nv)), NONE
+            ends = _level_ends(tuple(a.shape[0] for a, _ in levels))
+            A, b = ((np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])) if levels
+                    else (np.zeros((0, self.robot.nv)), NONE))
         answer = kernel(
-            terms.M, h, problem.u1, A, b, _level_ends(tuple(a.shape[0] for a, _ in levels)), code,
+            terms.M, h, problem.u1, A, b, ends, CONSTANT if S is not None else _METRIC_CODES[metric.name],
             terms.M if S is None else S, self.cascade == "lexicographic", DIRECT_RCOND,
             self.robot.effort_limit if self.torque_limits else NONE,
             terms.q, terms.qd, problem.dt, NO_JOINT_LIMITS if problem.limits is None else problem.limits.arrays)
@@ -816,15 +824,3 @@ def _check_tone(robot: Robot, tone: npt.ArrayLike | None) -> Array:
         raise ConfigurationError(f"tone must be one force >= 0 [N] or {nm} of them (one per muscle: "
                                  f"{', '.join(robot.muscles.names)}), got {tone!r}")
     return arr
-
-
-def _stacked(rows: list[tuple[TaskRows, float]], nv: int) -> tuple[Array, Array]:
-    """One level's ``(A, b)``: its tasks' rows stacked, each scaled by ``sqrt(weight)`` (one task of weight 1
-    as it is; no rows: shape ``(0, nv)``)."""
-    if len(rows) == 1 and rows[0][1] == 1.0:
-        return rows[0][0].A, rows[0][0].b
-    if not rows:
-        return np.zeros((0, nv)), np.zeros(0)
-    scale = [math.sqrt(w) for _, w in rows]  # a weight of 1 leaves its rows as they are (1.0 * x is x)
-    return (np.vstack([r.A if s == 1.0 else s * r.A for (r, _), s in zip(rows, scale, strict=True)]),
-            np.concatenate([r.b if s == 1.0 else s * r.b for (r, _), s in zip(rows, scale, strict=True)]))

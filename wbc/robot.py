@@ -312,8 +312,8 @@ class Terms:
     (a floating base with a diagonal metric never needs ``Minv``).
     """
 
-    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_jacobians", "g", "h", "q", "qd", "robot",
-                 "wrenches")
+    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_drifts", "_jacobians", "g", "h", "q", "qd",
+                 "robot", "wrenches")
 
     def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array,
                  wrenches: dict[int, Array] | None = None) -> None:
@@ -327,6 +327,7 @@ class Terms:
         self.h = h
         self.g = g
         self._jacobians: dict[int, Array] = {}
+        self._drifts: dict[int, Array] = {}
         self._com_drift: Array | None = None
         self._centroidal_drift: Array | None = None
 
@@ -373,11 +374,15 @@ class Terms:
         """``Jdot qd`` of the frame (classical acceleration at ``qdd = 0``), shape ``(6,)``.
 
         The linear part includes the ``omega x v`` term, so that
-        ``xdd = J qdd + Jdot qd`` holds for the frame origin [m/s^2, rad/s^2].
+        ``xdd = J qdd + Jdot qd`` holds for the frame origin [m/s^2, rad/s^2]. Computed once a tick (a frame's
+        position and orientation tasks read the same).
         """
-        robot = self.robot
-        acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
-        return np.asarray(acc.vector)
+        drift = self._drifts.get(frame)
+        if drift is None:
+            robot = self.robot
+            acc = pin.getFrameClassicalAcceleration(robot.model, robot.data, frame, pin.LOCAL_WORLD_ALIGNED)
+            drift = self._drifts[frame] = np.asarray(acc.vector)
+        return drift
 
     def com(self) -> Array:
         """Centre of mass in world coordinates [m]."""

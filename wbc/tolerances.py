@@ -7,6 +7,11 @@ torques (``tests/reference``) all rest on them.
 
 from __future__ import annotations
 
+from typing import TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
 #: pivots or singular values below this fraction of a row block's size count as zero, in the oracle's
 #: pseudo-inverses and the exact solve alike: without it the projected matrices of the lexicographic
 #: recursion, whose null directions carry round-off of order 1e-15, would be inverted along those directions
@@ -41,8 +46,13 @@ REGULARIZATION = 1e-8
 #: of ``1 +`` the size of its terms, ``|C_i| |x|`` (what round-off in evaluating the row can reach)
 FEASIBILITY = 1e-9
 
+Limit = TypeVar("Limit", float, npt.NDArray[np.float64])
 
 
+def effort_margin(limit: Limit) -> Limit:
+    """The largest ``|u|`` [N m] within the effort limit ``limit`` (a number, or one per joint): ``limit`` plus
+    :data:`FEASIBILITY` of ``1 + limit`` (round-off past a limit is within it)."""
+    return limit + FEASIBILITY * (1.0 + limit)
 
 #: the static share's residual ``|J_b^T f - h_b|^2 / (1 + |h_b|^2)`` below which the support carries the
 #: robot exactly (else the least-squares share is used)

@@ -41,7 +41,7 @@ from wbc.sim.failure import EXCEPTIONS, FALL_DROP, Reason, RunFailure, diverged,
 from wbc.sim.plant import Array, Plant, SensingPlant
 from wbc.sim.progress import Progress, ProgressCallback
 from wbc.sim.record import SAVE_FORMATS, Record, coordinate_names
-from wbc.tolerances import FEASIBILITY
+from wbc.tolerances import effort_margin
 
 
 @dataclass(frozen=True)
@@ -233,9 +233,8 @@ def _record_wrenches(record: Record, k: int, f_ext: dict[str, Array]) -> None:
 
 class _EffortWatch:
     """Warns (:class:`~wbc.errors.EffortLimitWarning`) at the first command past a joint's URDF effort limit in a
-    run whose controller has its torque limits off, and never again in that run. Past means beyond the limit by
-    more than :data:`~wbc.tolerances.FEASIBILITY` of ``1 +`` the limit; joints without a finite positive limit
-    are not watched."""
+    run whose controller has its torque limits off, and never again in that run. Past means beyond
+    :func:`~wbc.tolerances.effort_margin`; joints without a finite positive limit are not watched."""
 
     def __init__(self, controller: Controller) -> None:
         robot = controller.robot
@@ -246,7 +245,7 @@ class _EffortWatch:
         self.joints = coordinate_names(robot).joints if self.armed else ()
         self.limit = np.where(watched, limit, np.inf)
         with np.errstate(over="ignore"):  # (pinocchio's default limit, the largest float: its margin is inf)
-            self.margin = self.limit + FEASIBILITY * (1.0 + np.where(watched, limit, 0.0))
+            self.margin = effort_margin(self.limit)
 
     def check(self, u: Array, t: float) -> None:
         if not self.armed:

@@ -45,7 +45,8 @@ class JointTrajectory(Task):
     """Track ``q_d(t)`` on some joints: ``A = S_j`` (rows of the identity), eq. (16), and
 
     ``b = qdd_d + Kd (qd_d - qd) + Kp (q_d - q)``, eq. (17) (with the sign of
-    eq. (15); ``q_d - q`` is ``pin.difference`` on the configuration manifold).
+    eq. (15); the tracked joints' configurations are vectors, ``nq == nv``, where ``q_d - q`` on the
+    configuration manifold, pinocchio's ``difference``, is the subtraction).
 
     ``joints`` names the tracked joints (default: every actuated joint); the
     trajectory gives their configuration values in order (one value per
@@ -85,7 +86,6 @@ class JointTrajectory(Task):
             )
         self._v_idx, self._q_idx = v_idx, q_idx
         self._A = np.eye(robot.nv)[v_idx]
-        self._q_full = robot.q_neutral.copy()
         super().bind(robot)
 
     def set_target(self, trajectory: Trajectory | npt.ArrayLike) -> None:
@@ -101,11 +101,9 @@ class JointTrajectory(Task):
         return self._error_to(terms, self.trajectory.sample(t).position)
 
     def _error_to(self, terms: Terms, position: Array) -> Array:
-        """``q_d - q`` on the tracked joints for their target values ``position``."""
-        q_full = self._q_full
-        q_full[:] = terms.q
-        q_full[self._q_idx] = position
-        return np.asarray(pin.difference(terms.robot.model, terms.q, q_full)[self._v_idx])
+        """``q_d - q`` on the tracked joints for their target values ``position``: their configurations are
+        vectors (``nq == nv``, checked at :meth:`bind`), where pinocchio's ``difference`` is the subtraction."""
+        return position - terms.q[self._q_idx]
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
@@ -190,6 +188,7 @@ class RestPosture(JointCommand):
         self.kp = check_number("RestPosture gain kp", kp, allow_zero=True)
         self.kd = check_number("RestPosture gain kd", kd, allow_zero=True)
         self._robot: Robot | None = None
+        self._vectors = False
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> RestPosture:
@@ -204,10 +203,14 @@ class RestPosture(JointCommand):
     def bind(self, robot: Robot) -> None:
         self.q_rest = robot.check_q(self.q_rest, "q_rest")
         self._robot = robot
+        self._vectors = robot.nq == robot.nv
+        """every joint's configuration is a vector (nq == nv), where ``q_rest - q``, pinocchio's ``difference``
+        on the configuration manifold, is the subtraction"""
 
     def compute(self, terms: Terms, t: float) -> Array:
         robot = terms.robot
-        acc = self.kp * pin.difference(robot.model, terms.q, self.q_rest) - self.kd * terms.qd
+        error = self.q_rest - terms.q if self._vectors else pin.difference(robot.model, terms.q, self.q_rest)
+        acc = self.kp * error - self.kd * terms.qd
         k = robot.n_unactuated
         if k:
             acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
