@@ -1,10 +1,11 @@
 """The floating base's kernels (wbc.qp.compiled_floating: the assembly and the inequality rows, the hard rows'
 reduction and its minimiser, the held start of one level or several, the proof of its answer, the two in one call,
-with a step's work in z before it, a step without a held start, the active-set steps' ratio test, held answer and
-reading of the pull) are the numpy path's bit for bit, on random floating bases, random hard rows, held rows and
-levels, and in closed loop on Talos; and so is every product they make with numpy's own BLAS (wbc.qp.numpy_blas),
-whatever the shapes (zeros and ones among them) and the operands' layouts, and every row norm (numpy's einsum's
-sums, emulated). Bit for bit is compared as bytes (signed zeros too)."""
+with a step's work in z before it, a step without a held start, the active-set steps' ratio test, held answer,
+reading of the pull, rows at their bounds, independent rows and a null space's complement) are the numpy path's
+bit for bit, on random floating bases, random hard rows, held rows and levels, and in closed loop on Talos; and so
+is every product they make with numpy's own BLAS (wbc.qp.numpy_blas), whatever the shapes (zeros and ones among
+them) and the operands' layouts, and every row norm (numpy's einsum's sums, emulated). Bit for bit is compared as
+bytes (signed zeros too)."""
 
 from __future__ import annotations
 
@@ -405,7 +406,7 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
     stage is left one free direction, says it wherever that is so: the same gradients, multipliers, pulls and
     null spaces, bit for bit (rank-deficient levels and held rows, settled rows, starts that are optimal); where
     a row pulls, ``compiled_floating.pulling`` names the stage, the row and the null space above it as
-    ``_pulling`` does."""
+    ``_pulling`` does, from the first stage and from each later one (the stages above it frozen)."""
     from wbc.qp import active_set
 
     rng = np.random.default_rng(seed)
@@ -431,12 +432,24 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
     stacked = nullspace.stack_rows(blocks)
     verdict = compiled.proof(*stacked, z, H, sides, settled, active_set.CLEAR_RANK)
     assert verdict in (compiled.NO_PULL, compiled.DECLINED)
-    reading, pull_stage, pull_row, pull_N = compiled.pulling(*stacked, z, H, sides, settled, active_set.CLEAR_RANK)
+    reading, pull_stage, pull_row, pull_N = compiled.pulling(*stacked, z, H, sides, settled, active_set.CLEAR_RANK,
+                                                             0, np.zeros((0, 0)))
     assert (reading == compiled.NO_PULL) == (verdict == compiled.NO_PULL)
     if reading == compiled.PULLS:  # the pull _pulling finds: its stage, its row, the null space above, as bytes
         assert (pull_stage, pull_row) == (stage, row) and pull_N.shape == N.shape
         assert np.ascontiguousarray(pull_N).tobytes() == np.ascontiguousarray(N).tobytes()
         assert pull_N.flags.c_contiguous == N.flags.c_contiguous
+    nulls: list[np.ndarray | None] = [None]
+    for first in range(1, len(blocks) + 1):  # from a later stage, the stages above it frozen (as polish reads them)
+        frozen = active_set._above(blocks, first, nulls)  # (None: the stages above have no rows, not read)
+        later = active_set._pulling(blocks, first, H, sides, z, settled, nulls)
+        reading, pull_stage, pull_row, pull_N = compiled.pulling(*stacked, z, H, sides, settled, active_set.CLEAR_RANK,
+                                                                 first, np.zeros((0, 0)) if frozen is None else frozen)
+        if reading == compiled.NO_PULL:
+            assert later[0] == -1
+        if reading == compiled.PULLS:
+            assert (pull_stage, pull_row) == later[:2] and pull_N.shape == later[2].shape
+            assert np.ascontiguousarray(pull_N).tobytes() == np.ascontiguousarray(later[2]).tobytes()
     if verdict == compiled.NO_PULL:
         assert stage == -1
     elif stage == -1:  # declined without a pull: only for the shapes it leaves to numpy
@@ -554,6 +567,85 @@ def test_the_compiled_ratio_test_is_numpys(seed: int, m: int, d: int, kind: str)
     assert got[1:] == want[1:] and np.float64(got[0]).tobytes() == np.float64(want[0]).tobytes()
 
 
+@given(seed=st.integers(0, 10**6), m=st.integers(1, 40), d=st.integers(1, 30), touching=st.booleans(),
+       unbounded=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_rows_at_their_bounds_are_numpys(seed: int, m: int, d: int, touching: bool,
+                                                        unbounded: bool) -> None:
+    """The rows at (or past) a bound, and their sides, are the numpy path's: rows exactly at a bound, a round-off
+    inside or outside it, at both bounds (an equality), past one, and rows without a finite bound."""
+    rng = np.random.default_rng(seed)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.01, 100.0, (m, 1))
+    z = rng.standard_normal(d)
+    cz = C @ z
+    lo, hi = cz - rng.uniform(0.0, 2.0, m), cz + rng.uniform(0.0, 2.0, m)
+    if touching:
+        at = rng.random(m) < 0.6
+        shift = rng.choice([0.0, 1e-12, -1e-12, 1e-7, -1e-3], m) * (1.0 + np.abs(cz))
+        hi[at] = (cz + shift)[at]
+        both = at & (rng.random(m) < 0.5)
+        lo[both] = hi[both]
+        below = rng.random(m) < 0.2
+        lo[below] = (cz - shift)[below]
+    if unbounded:
+        lo[rng.random(m) < 0.4], hi[rng.random(m) < 0.4] = -2e19, 2e19
+    compiled = kernels.floating_kernels()
+    got = compiled.at_bounds(C, lo, hi, z)
+    assert got.tobytes() == active_set.numpy_at_bounds(C, lo, hi, z).tobytes()
+    assert got.dtype == np.int8
+
+
+@given(seed=st.integers(0, 10**6), m=st.integers(2, 30), d=st.integers(1, 30), projected=st.booleans(),
+       kind=st.sampled_from(["random", "dependent", "zero row", "nearly dependent"]))
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_independent_rows_are_numpys(seed: int, m: int, d: int, projected: bool, kind: str) -> None:
+    """The held rows kept as independent (of each other, and of the frozen rows whose null space is ``N``) are the
+    numpy path's: rows dependent on others, zero rows, rows dependent to round-off, more held rows than
+    directions, and a null space of no direction."""
+    rng = np.random.default_rng(seed)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.01, 100.0, (m, 1))
+    if kind == "dependent" and m > 2:
+        C[2] = 2.0 * C[0] - C[1]
+    if kind == "zero row":
+        C[rng.integers(m)] = 0.0
+    if kind == "nearly dependent" and m > 2:
+        C[2] = C[0] - 3.0 * C[1] + 1e-11 * rng.standard_normal(d)
+    working = np.where(rng.random(m) < 0.7, rng.choice([-1, 1], m), 0).astype(np.int8)
+    working[:2] = (1, -1)  # (two held rows at least: fewer never reach the kernel unprojected)
+    N = None
+    if projected:
+        N = np.linalg.qr(rng.standard_normal((d, rng.integers(0, d + 1))))[0]
+        if rng.random() < 0.3:  # a null space as the stage reading leaves it: a view of a larger array
+            N = np.asfortranarray(np.hstack([N, rng.standard_normal((d, 2))]))[:, : N.shape[1]]
+    compiled = kernels.floating_kernels()
+    status, kept = compiled.independent(C, working, np.zeros((0, 0)) if N is None else N, N is not None)
+    want = active_set.numpy_independent(C, working, N)
+    if status == compiled.SOLVED:
+        assert kept.tobytes() == want.tobytes()
+    else:  # an N numpy copies for its product: the numpy path answers
+        assert status == compiled.NOT_BLASABLE and N is not None
+    assert active_set.independent(C, working, N).tobytes() == want.tobytes()
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(1, 45), free=st.integers(0, 45), view=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_complement_is_numpys(seed: int, d: int, free: int, view: bool) -> None:
+    """The rows spanning the complement of a null space (the frozen stages' rows of the active-set steps) are the
+    numpy path's, as bytes and in its layout (the held rows stacked on them are laid out from it): null spaces of
+    every size up to the whole space, as arrays of their own or views of a larger one."""
+    rng = np.random.default_rng(seed)
+    k = min(free, d)
+    N = np.linalg.qr(rng.standard_normal((d, k)))[0]
+    if view:
+        N = np.asfortranarray(np.hstack([N, rng.standard_normal((d, 2))]))[:, :k]
+    got = active_set._complement(N)
+    with pytest.MonkeyPatch.context() as numpy_only:
+        numpy_only.setattr(active_set, "floating_kernels", lambda: None)
+        want = active_set._complement(N)
+    assert got.shape == want.shape == (d - k, d) and got.tobytes() == want.tobytes()
+    assert got.strides == want.strides or d - k <= 1
+
+
 @given(seed=st.integers(0, 10**6), d=st.integers(2, 30), held=st.integers(1, 8),
        sizes=st.lists(st.integers(1, 20), min_size=1, max_size=4), first=st.integers(0, 3),
        frozen=st.integers(0, 4))
@@ -568,19 +660,33 @@ def test_the_active_set_steps_held_answer_is_numpys(seed: int, d: int, held: int
     stages = [(rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))
               for size in sizes]
     stacked = nullspace.stack_rows(stages)
-    H = rng.standard_normal((min(held, d), d))
-    h = H @ rng.standard_normal(d)
-    if frozen:
-        F = np.linalg.qr(rng.standard_normal((d, min(frozen, d))))[0].T
-        H, h = np.concatenate([H, F]), np.concatenate([h, F @ rng.standard_normal(d)])
+    m = min(held, d) + 3  # (the bounds: the held rows among rows outside the working set)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.1, 10.0, (m, 1))
+    C[rng.integers(m)] = 0.0  # (a zero row, held or not: its norm counts as 1)
+    cz = C @ rng.standard_normal(d)
+    lo, hi = cz - rng.uniform(0.0, 1.0, m), cz + rng.uniform(0.0, 1.0, m)
+    working = np.zeros(m, dtype=np.int8)
+    working[rng.permutation(m)[: min(held, d)]] = rng.choice([-1, 1], min(held, d))
+    F, f = np.zeros((0, d)), np.zeros(0)
+    if frozen:  # (the complement of the free stages' null space, as polish makes it)
+        F = active_set._complement(np.linalg.qr(rng.standard_normal((d, d - min(frozen, d))))[0])
+        f = F @ rng.standard_normal(d)
+    H, h = held_rows(C, lo, hi, working)
+    H, h = np.concatenate([H, F]), np.concatenate([h, f])
     reduction = nullspace.Reduction(np.zeros(d), np.eye(d))
     try:
         want = nullspace.solve_equalities(reduction, (), "lexicographic", (H, h), blocks=stages[first:]).z
     except nullspace.Inconsistent:
         with pytest.raises(nullspace.Inconsistent):
-            active_set._held_answer(reduction, stages, first, H, h, stacked)
+            active_set._held_answer(reduction, stages, first, C, lo, hi, working, F, f, stacked)
         return
-    assert active_set._held_answer(reduction, stages, first, H, h, stacked).tobytes() == want.tobytes()
+    got = active_set._held_answer(reduction, stages, first, C, lo, hi, working, F, f, stacked)
+    assert got.tobytes() == want.tobytes()
+    compiled = kernels.floating_kernels()
+    status, _, z, _ = compiled.held_answer(C, lo, hi, working, F, f, *stacked, first)
+    assert status in (compiled.SOLVED, compiled.UNSUPPORTED, compiled.INCONSISTENT)
+    if status == compiled.SOLVED:  # (the kernel's own answer, not the numpy path's after it)
+        assert z.tobytes() == want.tobytes()
 
 
 @given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.integers(2, 30),

@@ -53,13 +53,12 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 from scipy.optimize import nnls
 
-from wbc.qp.kernels import NONE, compiled_module, floating_kernels
+from wbc.qp.kernels import compiled_module, floating_kernels
 from wbc.qp.nullspace import (
     UPPER,
     Reduction,
     Rows,
     StackedRows,
-    divisor_norms,
     identity,
     min_norm,
     norm,
@@ -90,6 +89,10 @@ class Polished(NamedTuple):
     """a stage was frozen: ``working`` alone (without the frozen rows ``F``) does not pin ``z``"""
 
 
+_NO_BASIS = np.zeros((0, 0))
+"""a null space not given (the stages' before any is frozen, ``N`` None): not read"""
+
+
 def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
     """The rows of ``working`` as equalities at their bounds."""
     held = working != 0
@@ -98,7 +101,15 @@ def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
 
 def at_bounds(C: Array, lo: Array, hi: Array, z: Array) -> Sides:
     """The rows of ``C z`` at (or past) a finite bound, to 10 :data:`~wbc.tolerances.FEASIBILITY` of
-    ``1 + |C z|``: +1 upper, -1 lower."""
+    ``1 + |C z|``: +1 upper, -1 lower (in one compiled call where numba runs: the same floats)."""
+    compiled = floating_kernels()
+    if compiled is not None:
+        return compiled.at_bounds(C, lo, hi, z)  # type: ignore[no-any-return]
+    return numpy_at_bounds(C, lo, hi, z)
+
+
+def numpy_at_bounds(C: Array, lo: Array, hi: Array, z: Array) -> Sides:
+    """:func:`at_bounds` on numpy (the path without numba, and the kernel's reference)."""
     cz = C @ z
     tol = 10 * FEASIBILITY * (1.0 + np.abs(cz))
     upper = (hi - cz <= tol) & (np.abs(hi) < INF)
@@ -115,6 +126,18 @@ def independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
         return working
     if held.size == 1 and N is None:  # one row, scaled to unit norm: independent unless it is zero
         return working if bool(C[held[0]].any()) else np.zeros_like(working)
+    compiled = floating_kernels()
+    if compiled is not None and compiled.EINSUM_ROWS:  # (one compiled call: the same floats)
+        status, kept = compiled.independent(C, working, _NO_BASIS if N is None else N, N is not None)
+        if status == compiled.SOLVED:
+            return kept  # type: ignore[no-any-return]
+    return numpy_independent(C, working, N)
+
+
+def numpy_independent(C: Array, working: Sides, N: Array | None = None) -> Sides:
+    """:func:`independent` of two held rows or more (or of rows projected on ``N``) on numpy (the path without numba,
+    and the kernel's reference)."""
+    held = np.flatnonzero(working)
     rows = C[held] if N is None else C[held] @ N
     rows = rows / np.maximum(row_norms(C[held]), 1e-300)[:, None]
     if not rows.shape[1]:
@@ -154,22 +177,20 @@ def _ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, working: Sides
     return alpha, row, side
 
 
-def _held_answer(reduction: Reduction, stages: Sequence[Rows], first: int, H: Array, h: Array,
-                 stacked: StackedRows | None) -> Array:
-    """``z`` of the stages from ``first`` on with the rows ``H z = h`` held (:func:`solve_equalities`); in one
-    compiled call where it runs (:func:`wbc.qp.compiled_floating.held_solve`, the same floats), ``stacked`` the
-    stages stacked (None: numpy's path)."""
+def _held_answer(reduction: Reduction, stages: Sequence[Rows], first: int, C: Array, lo: Array, hi: Array,
+                 working: Sides, F: Array, f: Array, stacked: StackedRows | None) -> Array:
+    """``z`` of the stages from ``first`` on with the rows of ``working`` held at their bounds and the frozen rows
+    ``F z = f`` under them (:func:`solve_equalities`); in one compiled call where it runs
+    (:func:`wbc.qp.compiled_floating.held_answer`, the same floats), ``stacked`` the stages stacked (None: numpy's
+    path)."""
     compiled = floating_kernels() if stacked is not None else None
-    if compiled is not None and H.shape[0]:
+    if compiled is not None and compiled.EINSUM_ROWS and (F.shape[0] or working.any()):
         assert stacked is not None
-        D, r, ends, scales = stacked
-        if first:  # (the stages from `first` on: their rows, ends and scales)
-            D, r, ends, scales = D[ends[first]:], r[ends[first]:], ends[first:] - ends[first], scales[first:]
-        d = H.shape[1]
-        status, _, z, _ = compiled.held_solve(H, h, divisor_norms(H), D, r, ends, scales, np.zeros((0, d)), NONE,
-                                              NONE, NONE)
+        status, _, z, _ = compiled.held_answer(C, lo, hi, working, F, f, *stacked, first)
         if status == compiled.SOLVED:
             return z  # type: ignore[no-any-return]
+    H, h = held_rows(C, lo, hi, working)
+    H, h = np.concatenate([H, F]), np.concatenate([h, f])
     return solve_equalities(reduction, (), "lexicographic", (H, h), blocks=stages[first:]).z
 
 
@@ -317,12 +338,20 @@ def numpy_clear_multipliers(A: Array, b: Array, threshold: float) -> Array | Non
 
 
 def _complement(N: Array) -> Array:
-    """Orthonormal rows spanning the orthogonal complement of ``N``'s (orthonormal) columns."""
+    """Orthonormal rows spanning the orthogonal complement of ``N``'s (orthonormal) columns: the last ``d - k`` columns
+    of the complete ``Q`` of ``N = Q R`` (``dgeqrf``, then ``dorgqr`` of all ``d`` columns: the LAPACK calls of
+    ``np.linalg.qr(N, "complete")``, the same floats and layout in half its time)."""
     d, k = N.shape
     if k == 0:
         return np.eye(d)
-    Q, _ = np.linalg.qr(N, mode="complete")
-    return np.asarray(Q[:, k:].T)
+    compiled = floating_kernels()
+    if compiled is not None:  # (one compiled call: the same floats and layout)
+        return compiled.complement(N)  # type: ignore[no-any-return]
+    qr, tau, _, _ = lapack.dgeqrf(N)
+    reflectors = np.zeros((d, d), order="F")
+    reflectors[:, :k] = qr
+    Q = np.ascontiguousarray(lapack.dorgqr(reflectors, tau, overwrite_a=True)[0])
+    return Q[:, k:].T
 
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
@@ -336,8 +365,8 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     independent (the first step then reads the multipliers at once). ``nulls``: the null spaces of the
     levels above each level (:attr:`~wbc.qp.nullspace.EqualitySolution.nulls`), where known (else empty);
     ``norms`` the ``|C_i|``; ``stacked``: ``stages`` for the compiled kernels (:func:`wbc.qp.nullspace.stack_rows`),
-    whose :func:`~wbc.qp.compiled_floating.proof` then reads the stages from the first where nothing pulls (most
-    answers: the same verdict in one call); ``proved``: that proof of the exact start is read already
+    whose :func:`~wbc.qp.compiled_floating.pulling` then reads the stages from the first not frozen (the same
+    verdict, the same floats, in one call); ``proved``: that proof of the exact start is read already
     (:func:`~wbc.qp.compiled_floating.held_start`), ``z`` is the answer."""
     if proved:
         return Polished(z, working, True, 1)
@@ -349,17 +378,14 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     first = 0  # the stages above it are proved optimal and frozen: F z = F z_frozen
     known: list[Array | None] = [None, *nulls[1:]]  # the null spaces above each stage, as _pulling makes them
     F, f = np.zeros((0, z.size)), np.zeros(0)
+    frozen_null = _NO_BASIS  # the null space of the frozen stages (F's complement), once some are
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
     settled = np.zeros(working.size, dtype=bool)
     stuck = np.zeros(working.size, dtype=bool)  # rows a cycle proved round-off, for the rest of the step
     visits: set[tuple[int, bytes]] = set()  # the working sets (with the frozen stages) whose z_W was reached
     for solves in range(1, max_steps + 1):
         check_time()
-        if exact and solves == 1:
-            z_w = z
-        else:
-            H, h = held_rows(C, lo, hi, working)
-            z_w = _held_answer(reduction, stages, first, np.concatenate([H, F]), np.concatenate([h, f]), stacked)
+        z_w = z if exact and solves == 1 else _held_answer(reduction, stages, first, C, lo, hi, working, F, f, stacked)
         step = z_w - z
         if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
             alpha, row, side, moved = 1.0, -1, 0, False
@@ -382,10 +408,11 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         visits.add(visit)
         H, sides = C[held], working[held].astype(float)
         read = False
-        if first == 0 and proof is not None and stacked is not None:  # (one compiled call: the same reading)
-            verdict, stage, k, N = proof.pulling(*stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK)
+        if proof is not None and stacked is not None:  # (one compiled call: the same reading)
+            verdict, stage, k, N = proof.pulling(*stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK, first,
+                                                 frozen_null)
             if verdict == proof.NO_PULL:
-                return Polished(z, working, True, solves, False)
+                return Polished(z, working, True, solves, first > 0)
             read = verdict == proof.PULLS
         if not read:
             stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
@@ -411,7 +438,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
         working[row] = 0
         released[row] = True
         if stage > first:
-            first = stage
+            first, frozen_null = stage, N
             F = _complement(N)
             f = F @ z
             working = independent(C, working, N)

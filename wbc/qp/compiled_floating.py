@@ -249,6 +249,8 @@ def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float,
 
 
 _dpotrs = _lapack("dpotrs", 8)  # uplo n nrhs a lda b ldb info
+_dgeqrf = _lapack("dgeqrf", 8)  # m n a lda tau work lwork info
+_dorgqr = _lapack("dorgqr", 9)  # m n k a lda tau work lwork info
 
 
 @partial(_jit, signature=types.void(_F2, _F1, _F2, _F2, _F1, types.boolean, _OUT))
@@ -482,10 +484,12 @@ _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 
 @_jit
 def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
-                 settled: npt.NDArray[np.bool_], clear_rank: float) -> tuple[int, int, int, Array]:
-    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit: the stages the levels ``D z = r``
+                 settled: npt.NDArray[np.bool_], clear_rank: float, first: int, above: Array
+                 ) -> tuple[int, int, int, Array]:
+    """:func:`wbc.qp.active_set._pulling` from stage ``first``, bit for bit: the stages the levels ``D z = r``
     (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the metric; ``H`` the held rows,
-    ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull. At each stage the gradient, the
+    ``sides`` their sides (+1 upper, -1 lower), ``settled`` those that do not pull; ``above`` the null space of the
+    stages above ``first`` (read where they have rows: as ``_pulling`` makes it). At each stage the gradient, the
     held rows' normals and the gradient in the null space of the stages above, their multipliers and the test of
     their pull, then that null space for the next stage. Answers ``(NO_PULL, -1, -1, N)``; ``(PULLS, stage, row,
     N)`` where held row ``row`` pulls at ``stage`` (the first where one does; ``N`` the null space of the stages
@@ -494,12 +498,12 @@ def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
     :data:`wbc.qp.active_set.CLEAR_RANK`."""
     h, d = H.shape
     levels = ends.size - 1
-    whole = True  # the null space so far is everything (N the identity: its products skipped, as numpy's)
-    N = np.eye(d)[:, 0:d]
+    whole = ends[first] == 0  # no rows above: the null space so far is everything (N the identity: its products
+    N = np.eye(d)[:, 0:d] if whole else above[:, 0 : above.shape[1]]  # skipped, as numpy's)
     if h == 0:
         return NO_PULL, -1, -1, N
     parts = np.empty(h)
-    for stage in range(levels + 1):
+    for stage in range(first, levels + 1):
         free = d if whole else N.shape[1]
         if free == 0:
             break
@@ -578,16 +582,19 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
           settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
     """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull
     (:func:`_read_stages`): :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to numpy."""
-    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank)[0]
+    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, 0, H)[0]
     return NO_PULL if verdict == NO_PULL else DECLINED
 
 
 @partial(_jit, signature=types.Tuple((types.int64, types.int64, types.int64, types.Array(types.float64, 2, "A")))(
-    _F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
+    _F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64, types.int64, types.Array(types.float64, 2, "A")))
 def pulling(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
-            settled: npt.NDArray[np.bool_], clear_rank: float) -> tuple[int, int, int, Array]:
-    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit: :func:`_read_stages`' answer."""
-    return _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank)  # type: ignore[no-any-return]
+            settled: npt.NDArray[np.bool_], clear_rank: float, first: int, above: Array
+            ) -> tuple[int, int, int, Array]:
+    """:func:`wbc.qp.active_set._pulling` from stage ``first`` (``above`` the null space of the stages above it,
+    read where they have rows), bit for bit: :func:`_read_stages`' answer."""
+    return _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, first,  # type: ignore[no-any-return]
+                        above)
 
 
 @_jit
@@ -631,6 +638,128 @@ def ratio(C: Array, lo: Array, hi: Array, z: Array, step: Array, working: npt.ND
     if m and down[j] < alpha:
         alpha, row, side = down[j], j, -1
     return alpha, row, side
+
+
+@partial(_jit, signature=_I8(_F2, _F1, _F1, _F1))
+def at_bounds(C: Array, lo: Array, hi: Array, z: Array) -> npt.NDArray[np.int8]:
+    """:func:`wbc.qp.active_set.at_bounds`, bit for bit: the rows of ``C z`` at (or past) a finite bound, to 10
+    :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C z|``; +1 upper, -1 lower."""
+    m = C.shape[0]
+    cz = np.empty(m)
+    matvec(C, z, cz)
+    sides = np.zeros(m, dtype=np.int8)
+    for i in range(m):
+        tol = 10 * FEASIBILITY * (1.0 + abs(cz[i]))
+        if hi[i] - cz[i] <= tol and abs(hi[i]) < INF:
+            sides[i] = 1
+        elif cz[i] - lo[i] <= tol and abs(lo[i]) < INF:
+            sides[i] = -1
+    return sides
+
+
+@partial(_jit, signature=types.Tuple((types.int64, _I8))(_F2, types.Array(types.int8, 1, "A", readonly=True),
+                                                        types.Array(types.float64, 2, "A"), types.boolean))
+def independent(C: Array, working: npt.NDArray[np.int8], N: Array, projected: bool
+                ) -> tuple[int, npt.NDArray[np.int8]]:
+    """:func:`wbc.qp.active_set.independent` of two held rows or more, bit for bit: the held rows (projected on
+    ``N`` where ``projected``), each divided by its norm, their pivoted QR and the rows past its rank dropped.
+    Answers :data:`SOLVED` and the rows kept, or :data:`NOT_BLASABLE` where numpy would copy ``N`` for its product.
+    Only where :data:`EINSUM_ROWS` (the rows' norms are taken here)."""
+    d = C.shape[1]
+    kept = working.copy()
+    held = np.flatnonzero(working)
+    k = held.size
+    H, norms = np.empty((k, d)), np.empty(k)
+    for row in range(k):
+        H[row, :] = C[held[row]]
+    _row_norms(H, norms)
+    f = N.shape[1] if projected else d
+    rows = np.empty((k, f))
+    if not projected:
+        rows[:, :] = H
+    elif not matmul(H, N, rows):
+        return NOT_BLASABLE, kept
+    for row in range(k):
+        size = _larger(norms[row], 1e-300)
+        for j in range(f):
+            rows[row, j] /= size
+    if f == 0:
+        kept[:] = 0
+        return SOLVED, kept
+    qr, jpvt, tau = np.empty((k, f)), np.empty(k, dtype=np.int32), np.empty(min(k, f))
+    rank = _factor(rows, 1.0, qr, jpvt, tau)
+    for j in range(rank, k):
+        kept[held[jpvt[j] - 1]] = 0
+    return SOLVED, kept
+
+
+@partial(_jit, signature=_HELD(_F2, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F2, _F1, _F2, _F1,
+                               _I64, _F1, types.int64))
+def held_answer(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], F: Array, f: Array, D: Array,
+                r: Array, ends: npt.NDArray[np.int64], scales: Array, first: int
+                ) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
+    """An active-set step's answer, bit for bit as ``wbc.qp.active_set._held_answer``: the rows of ``working`` at
+    their bounds (:func:`wbc.qp.active_set.held_rows`) and the frozen stages' rows ``F z = f`` under them, their
+    :func:`~wbc.qp.nullspace.divisor_norms`, and :func:`held_solve` of the levels from ``first`` on (``D z = r``
+    stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``) with them held. Answers :func:`held_solve`'s status,
+    rank, ``z`` and (no bounds tested) no rows passed. Only where :data:`EINSUM_ROWS`; the norms are those of the rows
+    stacked as ``np.concatenate`` lays them out (C order, or Fortran order where one held row meets an ``F`` of
+    several rows lying in Fortran order, as polish's complements do)."""
+    m, d = C.shape
+    k = 0
+    for i in range(m):
+        if working[i] != 0:
+            k += 1
+    frozen = F.shape[0]
+    H, h, norms = np.empty((k + frozen, d)), np.empty(k + frozen), np.empty(k + frozen)
+    row = 0
+    for i in range(m):
+        if working[i] != 0:
+            H[row, :] = C[i]
+            h[row] = hi[i] if working[i] > 0 else lo[i]
+            row += 1
+    for i in range(frozen):
+        H[k + i, :] = F[i]
+        h[k + i] = f[i]
+    if k == 1 and frozen > 1 and F.strides[0] < F.strides[1]:  # numpy stacks them in Fortran order (F decides,
+        for i in range(k + frozen):  # the one held row cannot), where einsum adds each row's squares in turn
+            total = 0.0
+            for j in range(d):
+                total += H[i, j] * H[i, j]
+            norms[i] = np.sqrt(total)
+    else:
+        _row_norms(H, norms)
+    for i in range(k + frozen):
+        if norms[i] == 0.0:
+            norms[i] = 1.0
+    start = ends[first]
+    below = ends[first:] - start
+    return held_solve(H, h, norms, D[start:], r[start:], below, scales[first:],  # type: ignore[no-any-return]
+                      np.zeros((0, d)), np.empty(0), np.empty(0), np.empty(0))
+
+
+@partial(_jit, signature=types.Array(types.float64, 2, "A")(types.Array(types.float64, 2, "A", readonly=True)))
+def complement(N: Array) -> Array:
+    """:func:`wbc.qp.active_set._complement` of ``N`` (``d x k``, ``k >= 1`` orthonormal columns), bit for bit and in
+    its layout: ``dgeqrf`` of ``N``, ``dorgqr`` of all ``d`` columns of ``Q`` (each with scipy's default ``lwork``),
+    ``Q`` C-ordered and the rows of its last ``d - k`` columns (a view)."""
+    d, k = N.shape
+    qr = np.empty((k, d))  # Fortran (d, k): N
+    for i in range(d):
+        for j in range(k):
+            qr[j, i] = N[i, j]
+    tau = np.empty(min(d, k))
+    ints = np.zeros(6, dtype=np.int32)
+    ints[0], ints[1], ints[2], ints[3] = d, k, max(3 * k, 1), max(3 * d, 1)
+    work = np.empty(max(3 * k, 3 * d, 1))
+    _dgeqrf(ints[0:].ctypes.data, ints[1:].ctypes.data, qr.ctypes.data, ints[0:].ctypes.data, tau.ctypes.data,
+            work.ctypes.data, ints[2:].ctypes.data, ints[4:].ctypes.data)
+    Q = np.zeros((d, d))  # Fortran (d, d): the reflectors in its first k columns
+    Q[:k, :] = qr
+    _dorgqr(ints[0:].ctypes.data, ints[0:].ctypes.data, ints[1:].ctypes.data, Q.ctypes.data, ints[0:].ctypes.data,
+            tau.ctypes.data, work.ctypes.data, ints[3:].ctypes.data, ints[5:].ctypes.data)
+    C_ordered = np.ascontiguousarray(Q.T)
+    return C_ordered[:, k:].T
 
 
 PASSED, PROVED = 6, 7
