@@ -297,9 +297,15 @@ def test_a_wrench_that_overflows_the_model_is_rejected_not_solved() -> None:
     assert np.isfinite(ctrl.solve(q, qd, 0.0, f_ext={"panda_hand": [1.0] * 6}).u).all()
 
 
+COM_AND_MOMENTUM = {"robot": "panda", "stack": [[{"name": "c", "type": "com", "kp": 10, "kd": 6, "target": "initial"}],
+                                                  [{"name": "m", "type": "angular_momentum", "kd": 5}]]}
+"""tasks whose rows are the CoM Jacobian and the centroidal matrix, all their rows (not copied by a selection)"""
+
+
 def test_a_problem_built_before_another_build_is_still_its_own() -> None:
-    """build(s1), build(s2), solve_problem(first): the first state's answer (the tick keeps its own M, h, q, qd)."""
-    for name in ("panda_eight_M-1", "panda_eight_I"):
+    """build(s1), build(s2), solve_problem(first): the first state's answer (the tick keeps its own M, h, q, qd, and
+    its own task rows: the CoM Jacobian and the centroidal matrix are copied, not views of pinocchio's data)."""
+    for name in ("panda_eight_M-1", "panda_eight_I", COM_AND_MOMENTUM):
         ctrl, fresh = wbc.load_stack(name), wbc.load_stack(name)
         q, qd = ctrl.robot.q_rest, np.zeros(7)
         first = ctrl.build(q + 0.1, qd + 0.2, 0.3)

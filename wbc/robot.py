@@ -312,8 +312,8 @@ class Terms:
     (a floating base with a diagonal metric never needs ``Minv``).
     """
 
-    __slots__ = ("M", "_Minv", "_centroidal_drift", "_com_drift", "_drifts", "_jacobians", "g", "h", "q", "qd",
-                 "robot", "wrenches")
+    __slots__ = ("M", "_Minv", "_centroidal", "_centroidal_drift", "_com_drift", "_com_jacobian", "_drifts",
+                 "_jacobians", "g", "h", "q", "qd", "robot", "wrenches")
 
     def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array,
                  wrenches: dict[int, Array] | None = None) -> None:
@@ -329,6 +329,8 @@ class Terms:
         self._jacobians: dict[int, Array] = {}
         self._drifts: dict[int, Array] = {}
         self._com_drift: Array | None = None
+        self._com_jacobian: Array | None = None
+        self._centroidal: Array | None = None
         self._centroidal_drift: Array | None = None
 
     def wrench(self, frame: int) -> Array | None:
@@ -389,13 +391,18 @@ class Terms:
         return np.asarray(self.robot.data.com[0])
 
     def com_jacobian(self) -> Array:
-        """CoM Jacobian, shape ``(3, nv)``."""
-        return np.asarray(self.robot.data.Jcom)
+        """CoM Jacobian, shape ``(3, nv)``: the tick's own copy (a task's rows, which a problem keeps after the
+        robot's next :meth:`Robot.terms`), made on first use."""
+        if self._com_jacobian is None:
+            self._com_jacobian = np.array(self.robot.data.Jcom)
+        return self._com_jacobian
 
     def centroidal_matrix(self) -> Array:
         """The centroidal momentum matrix ``A_g`` (6, nv): ``A_g qd`` is the momentum about the CoM,
-        linear [kg m/s] then angular [kg m^2/s], world axes."""
-        return np.asarray(self.robot.data.Ag)
+        linear [kg m/s] then angular [kg m^2/s], world axes; the tick's own copy, as :meth:`com_jacobian`."""
+        if self._centroidal is None:
+            self._centroidal = np.array(self.robot.data.Ag)
+        return self._centroidal
 
     def centroidal_drift(self) -> Array:
         """``Adot_g qd`` (6,): the momentum rate at ``qdd = 0`` [N, N m] (computed on first use)."""

@@ -171,8 +171,8 @@ class Sinusoid(Trajectory):
         arg = w * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
         a = self.amplitude
-        if self.fade_in == 0.0:  # e = 1, de = dde = 0: the same values as below in 9 array operations, not 16
-            return TrajectoryPoint(self.center + a * s, a * (w * c), a * (-(w * w) * s))
+        if self.fade_in == 0.0 or t >= self.fade_in:  # e = 1, de = dde = 0: the same values as below in 9 array
+            return TrajectoryPoint(self.center + a * s, a * (w * c), a * (-(w * w) * s))  # operations, not 16
         e, de, dde = self.envelope(t)
         return TrajectoryPoint(self.center + e * a * s, a * (de * s + e * w * c),
                                a * (dde * s + 2.0 * de * w * c - e * w * w * s))
