@@ -582,7 +582,8 @@ def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Arr
           settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
     """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull
     (:func:`_read_stages`): :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to numpy."""
-    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, 0, H)[0]
+    first, unread = ends[0], np.empty((0, 0))[:, 0:0]  # (0, and nothing: typed as pulling's, a literal 0 would not
+    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, first, unread)[0]  # be: one compile)
     return NO_PULL if verdict == NO_PULL else DECLINED
 
 
