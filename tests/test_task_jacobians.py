@@ -747,3 +747,29 @@ def test_trajectory_derivatives_property(seed: int) -> None:
     plane = str(rng.choice(["xy", "xz", "yz", "yx", "zx", "zy"]))
     assert_derivatives_match(FigureEight(rng.normal(size=3), rng.uniform(0.05, 1), rng.uniform(0.05, 1),
                                          rng.uniform(0.5, 5), plane=plane), times)
+
+
+def test_the_joint_tasks_error_is_pinocchios_difference_on_every_vector_joint() -> None:
+    """The joint tasks (joint_trajectory, posture, rest_posture) take ``q_d - q`` as the subtraction where the joints'
+    configurations are vectors (``nq == nv``): for every joint type of pinocchio with ``nq == nv``, its
+    ``difference`` between random configurations is that subtraction, bit for bit (else the tasks would be wrong
+    on it). Types with ``nq != nv`` (free flyer, spherical, planar, unbounded revolute) keep ``difference``."""
+    pin.seed(7)  # (randomConfiguration's generator)
+    seen = []
+    for name in dir(pin):
+        if not name.startswith("JointModel") or any(part in name for part in ("Composite", "Mimic", "Vector")):
+            continue
+        try:
+            joint = getattr(pin, name)()
+            model = pin.Model()
+            model.addJoint(0, joint, pin.SE3.Identity(), "joint")
+        except Exception:  # (a joint type that needs arguments, or not a joint type)
+            continue
+        if model.nq != model.nv or model.nq == 0:
+            continue
+        seen.append(name)
+        for _ in range(50):
+            q0 = pin.randomConfiguration(model, -3.0 * np.ones(model.nq), 3.0 * np.ones(model.nq))
+            q1 = pin.randomConfiguration(model, -3.0 * np.ones(model.nq), 3.0 * np.ones(model.nq))
+            assert pin.difference(model, q0, q1).tobytes() == (q1 - q0).tobytes(), name
+    assert {"JointModelRX", "JointModelPZ", "JointModelRevoluteUnaligned", "JointModelTranslation"} <= set(seen)

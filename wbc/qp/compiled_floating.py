@@ -4,8 +4,10 @@ reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minim
 held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
 and the proof of the exact start (:func:`proof`, ``wbc.qp.active_set._pulling`` where nothing pulls), the two
 together in :func:`held_start`, and with a cascade step's work in ``z`` before it in :func:`held_step`; a step
-without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`) and reading of the
-stages where a row pulls (:func:`pulling`).
+without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`), answer with the
+working set held (:func:`held_answer`), reading of the stages where a row pulls, from any stage (:func:`pulling`),
+rows at their bounds (:func:`at_bounds`), independent held rows (:func:`independent`) and the frozen stages' rows
+(:func:`complement`).
 
 The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
 ``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
