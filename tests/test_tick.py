@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import wbc
-from wbc.budget import WINDOW, WorkClock
+from wbc.budget import WINDOW, Stretches, WorkClock
 from wbc.cascade import Hierarchy, Level, solve_cascade
 from wbc.config import shipped_stacks
 from wbc.qp.backends import DaqpBackend
@@ -213,6 +213,57 @@ def test_a_checkpoints_estimate_is_the_longest_of_its_last_stretches() -> None:
     assert clock.estimate("step") == 2.0
     clock.record("step", 4.0)
     assert clock.estimate("step") == 4.0 and clock.estimate("other") == 0.0
+
+
+def test_a_stopped_checkpoint_forgets_a_spike_first_else_its_oldest_stretch() -> None:
+    """The work after a checkpoint that stopped a tick is not measured: the checkpoint forgets one stretch per such
+    tick, a spike (more than SPIKE times the window's median) at once, else the oldest, down to no estimate."""
+    stretches = Stretches()
+    for stretch in [*([1.0] * (WINDOW - 1)), 10.0]:
+        stretches.add(stretch)
+    assert stretches.longest == 10.0
+    stretches.forget()  # the spike, at once
+    assert stretches.longest == 1.0 and len(stretches.seen) == WINDOW - 1
+    steady = Stretches()
+    for stretch in [2.0, *([1.5] * (WINDOW - 1))]:  # a longest that is no spike: the oldest goes, in turn
+        steady.add(stretch)
+    steady.forget()
+    assert steady.longest == 1.5
+    for _ in range(WINDOW):
+        steady.forget()
+    assert steady.longest == 0.0 and not steady.seen  # measured again at the next tick
+
+
+def test_one_stalled_tick_does_not_stop_the_ticks_after_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cascade step stalled once (60 ms, the OS taking the CPU, say) under a 20 ms budget: that tick and at most one
+    after it return the fallback (status deadline); the ticks after them solve again (before, the stall's stretch
+    stayed the step's estimate, and every later tick stopped at it)."""
+    import wbc.cascade
+
+    ctrl = wbc.load_stack("talos_balance")
+    ctrl.deadline = 0.02
+    step = wbc.cascade._Run.step
+    tick = [0]
+
+    def stalled(self: object, *args: object) -> object:
+        if tick[0] == 10:
+            time.sleep(0.06)
+        return step(self, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(wbc.cascade._Run, "step", stalled)
+    robot = ctrl.robot
+    q, qd = robot.standing_start(), np.zeros(robot.nv)
+    statuses = []
+    for k in range(40):
+        tick[0] = k
+        result = ctrl.solve(q, qd, k * 1e-3)
+        statuses.append(result.status)
+        if result.status is not wbc.TickStatus.DEADLINE:
+            qd = qd + 1e-3 * result.qdd
+            q = pin.integrate(robot.model, q, 1e-3 * qd)
+    assert statuses[10] is wbc.TickStatus.DEADLINE
+    assert ctrl.deadline_misses <= 2
+    assert all(status is not wbc.TickStatus.DEADLINE for status in statuses[12:])
 
 
 @pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])

@@ -14,6 +14,12 @@ and returns the fallback (status ``deadline``). The tick then passes its budget 
 longer than every one of the last :data:`WINDOW` after the same checkpoint, or the OS preempts the
 process; ``benchmarks/bench_deadline.py`` measures how often and by how much.
 
+The work after a checkpoint that stopped the tick is not run, so not measured: each such tick makes the
+checkpoint forget one stretch (:meth:`Stretches.forget`), a spike at once (a stretch more than :data:`SPIKE`
+times the median of its window: the OS took the CPU, say), else the oldest. One spike then stops one tick, not
+every tick after it; and a checkpoint whose work is too long for the budget measures it again after at most
+:data:`WINDOW` stopped ticks (that tick may pass the budget: the work may have become shorter, a contact gone).
+
 The stretches are measured on every tick, with a budget or without (a budget set later finds them known).
 A checkpoint never passed before has no estimate (0): a controller's first ticks only ask whether the
 deadline has passed. Times are ``time.perf_counter()`` [s]; a tick without a budget has an infinite one.
@@ -26,6 +32,9 @@ from collections import deque
 
 WINDOW = 64
 """the stretches after a checkpoint that its estimate remembers (the largest of them is the estimate)"""
+
+SPIKE = 3.0
+"""a stretch longer than this many times the median of its checkpoint's window is a spike, forgotten first"""
 
 FALLBACK = "fallback"
 """the site of the stretch from a checkpoint that stopped the tick to its end (the fallback command)"""
@@ -49,6 +58,18 @@ class Stretches:
             self.longest = stretch
         elif dropped >= self.longest:  # the longest left the window
             self.longest = max(seen)
+
+    def forget(self) -> None:
+        """A tick this checkpoint stopped (module docstring): the window forgets its longest stretch where it is a
+        spike (more than :data:`SPIKE` times the window's median), else its oldest."""
+        seen = self.seen
+        if not seen:
+            return
+        if self.longest > SPIKE * sorted(seen)[len(seen) // 2]:
+            seen.remove(self.longest)
+        else:
+            seen.popleft()
+        self.longest = max(seen, default=0.0)
 
 
 class WorkClock:
@@ -101,6 +122,7 @@ class TickClock:
         clock = self._clock
         following = clock.site(site)
         if now + following.longest + clock.fallback.longest > self.deadline:
+            following.forget()  # (its work is not run here: not measured)
             self._site = clock.fallback
             return False
         self._site = following
