@@ -653,34 +653,3 @@ def test_the_cache_folders_of_earlier_sources_are_swept_once_unused(tmp_path: Pa
     assert time.time() - current.stat().st_mtime < compiled.STALE_AFTER  # marked in use
     compiled._sweep(str(tmp_path / "elsewhere" / "numba-x"), tmp_path)  # a folder not under root sweeps nothing
     assert recent.exists()
-
-
-@given(seed=st.integers(0, 10**6), n=st.integers(1, 40), drift=st.sampled_from(["vector", "number", "view"]),
-       frozen=st.booleans())
-@settings(max_examples=300, deadline=None)
-def test_a_tasks_right_hand_side_is_numpys(seed: int, n: int, drift: str, frozen: bool) -> None:
-    """A motion task's ``b = xdd_d + Kd (xd_d - xd) + Kp e - drift`` in one compiled call is numpy's, as bytes: a
-    drift per row, one number (a joint task's), rows that are views of larger arrays, read-only operands; and
-    operands it does not take (integers) are numpy's path."""
-    compiled = kernels.compiled_module()
-    if compiled is None:
-        pytest.skip("numba is not installed")
-    rng = np.random.default_rng(seed)
-    xdd, xd_d, xd, error = (rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3) for _ in range(4))
-    kp, kd = np.full(n, rng.uniform(0, 500)), rng.uniform(0, 50, n)
-    d: np.ndarray | float = rng.standard_normal(n)
-    if drift == "number":
-        d = float(rng.standard_normal())
-    if drift == "view":
-        d = rng.standard_normal(2 * n)[::2]  # (every other entry: neither contiguous)
-    if frozen:
-        for array in (xdd, xd_d):
-            array.flags.writeable = False
-    task = wbc.tasks.CoM(1.0, 1.0)
-    task.kp, task.kd = kp, kd  # (n rows: the gains of a task of n rows)
-    want = xdd + kd * (xd_d - xd) + kp * error - d
-    assert compiled.attractor(xdd, xd_d, xd, error, d, kp, kd).tobytes() == want.tobytes()
-    assert task.attractor(xdd, xd_d, xd, error, d).tobytes() == want.tobytes()
-    integers = np.arange(n)
-    assert task.attractor(integers, xd_d, xd, error, d).tobytes() == (integers + kd * (xd_d - xd) + kp * error
-                                                                       - d).tobytes()

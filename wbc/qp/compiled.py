@@ -1,8 +1,7 @@
 """A fixed base's direct tick compiled by numba: :mod:`wbc.qp.direct`'s solve and the checks of its answer, in one
 call; the joint limits' bounds of every tick (:func:`joint_bounds`); the exact solve's minimum-norm solution and
 null space (:func:`min_norm`, :func:`null_space`), which every floating-base tick runs some ten times; and the proof
-of optimality's multipliers and its decision at a stage (:func:`clear_multipliers`, :func:`pulled_row`); a motion
-task's right-hand side (:func:`attractor`). The kernels
+of optimality's multipliers and its decision at a stage (:func:`clear_multipliers`, :func:`pulled_row`). The kernels
 that also make products (a floating base's assembly, its reduction and its held start) are
 :mod:`wbc.qp.compiled_floating`'s: they call numpy's own BLAS (:mod:`wbc.qp.numpy_blas`). Optional
 (``pip install 'wbc[fast]'``):
@@ -338,25 +337,6 @@ def _joint_bounds(q: Array, qd: Array, dt: float, iq: npt.NDArray[np.int64], iv:
         if low > high:
             low = high = 0.5 * (low + high)
         lo[at + j], hi[at + j] = low, high
-
-
-_R1 = types.Array(types.float64, 1, "A", readonly=True)
-
-
-@partial(_jit, signature=[_OUT(_R1, _R1, _R1, _R1, _R1, _R1, _R1), _OUT(_R1, _R1, _R1, _R1, types.float64, _R1, _R1)])
-def attractor(xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array | float, kp: Array,
-              kd: Array) -> Array:
-    """:meth:`wbc.tasks.base.Task.attractor` in one call, bit for bit: ``xdd_d + Kd (xd_d - xd) + Kp error - drift``
-    per row, in numpy's order (``drift`` a row each, or one number)."""
-    n = xdd_d.size
-    b = np.empty(n)
-    if isinstance(drift, float):
-        for i in range(n):
-            b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * error[i] - drift
-    else:
-        for i in range(n):
-            b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * error[i] - drift[i]
-    return b
 
 
 def joint_bounds(q: Array, qd: Array, dt: float,

@@ -26,15 +26,13 @@ with its YAML form: ``type_name``, ``summary``, ``parameters``, ``from_spec`` an
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
-from functools import cache
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, TaskError, check_gain
-from wbc.qp.kernels import compiled_module
 from wbc.registry import BuildContext, Param
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -184,14 +182,7 @@ class Task(StackTask):
         self.kp, self.kd = new_kp, new_kd
 
     def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array | float) -> Array:
-        """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28); in one compiled call where numba
-        runs (:func:`wbc.qp.compiled.attractor`, the same floats), on numpy for the operands it does not take."""
-        kernel = _attractor_kernel()
-        if kernel is not None:
-            try:
-                return kernel(xdd_d, xd_d, xd, error, drift, self.kp, self.kd)  # type: ignore[no-any-return]
-            except TypeError:  # (not float64 vectors: a trajectory of integers, a drift given as an integer)
-                pass
+        """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift
 
     def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:
@@ -208,13 +199,6 @@ class Task(StackTask):
 def gain_spec(values: Array) -> float | list[float]:
     """A gain for a YAML file: one number when every row has the same, else the list."""
     return float(values[0]) if np.all(values == values[0]) else values.tolist()
-
-
-@cache
-def _attractor_kernel() -> Callable[..., Array] | None:
-    """:func:`wbc.qp.compiled.attractor` where the kernels are (:func:`wbc.qp.kernels.compiled_module`), else None."""
-    compiled = compiled_module()
-    return None if compiled is None else compiled.attractor  # type: ignore[no-any-return]
 
 
 class ForceTask(StackTask):
