@@ -317,6 +317,39 @@ def _one_row(a: Array, b: float, scale: float, w: Array) -> tuple[int, Array]:
     return 1, basis[:, 0 : d - 1]
 
 
+@_jit
+def _held(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], F: Array, f: Array
+          ) -> tuple[Array, Array, Array]:
+    """:func:`wbc.qp.active_set.held_rows` of ``working`` with the rows ``F z = f`` stacked under them: ``H``, ``h``
+    and the held rows' sides (+1 upper, -1 lower; ``F``'s rows have none)."""
+    m, d = C.shape
+    k = 0
+    for i in range(m):
+        if working[i] != 0:
+            k += 1
+    frozen = F.shape[0]
+    H, h, sides = np.empty((k + frozen, d)), np.empty(k + frozen), np.empty(k)
+    row = 0
+    for i in range(m):
+        if working[i] != 0:
+            H[row, :] = C[i]
+            h[row] = hi[i] if working[i] > 0 else lo[i]
+            sides[row] = float(working[i])
+            row += 1
+    for i in range(frozen):
+        H[k + i, :] = F[i]
+        h[k + i] = f[i]
+    return H, h, sides
+
+
+@_jit
+def _as_divisors(norms: Array) -> None:
+    """:func:`wbc.qp.nullspace.divisor_norms` of row norms, in place: a zero row's counts as 1."""
+    for i in range(norms.size):
+        if norms[i] == 0.0:
+            norms[i] = 1.0
+
+
 @partial(_jit, signature=_HELD(_F2, _F1, _F1, _F2, _F1, _I64, _F1, _F2, _F1, _F1, _F1))
 def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
                C: Array, lo: Array, hi: Array, C_norms: Array) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
@@ -708,22 +741,10 @@ def held_answer(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], F
     rank, ``z`` and (no bounds tested) no rows passed. Only where :data:`EINSUM_ROWS`; the norms are those of the rows
     stacked as ``np.concatenate`` lays them out (C order, or Fortran order where one held row meets an ``F`` of
     several rows lying in Fortran order, as polish's complements do)."""
-    m, d = C.shape
-    k = 0
-    for i in range(m):
-        if working[i] != 0:
-            k += 1
-    frozen = F.shape[0]
-    H, h, norms = np.empty((k + frozen, d)), np.empty(k + frozen), np.empty(k + frozen)
-    row = 0
-    for i in range(m):
-        if working[i] != 0:
-            H[row, :] = C[i]
-            h[row] = hi[i] if working[i] > 0 else lo[i]
-            row += 1
-    for i in range(frozen):
-        H[k + i, :] = F[i]
-        h[k + i] = f[i]
+    d = C.shape[1]
+    H, h, sides = _held(C, lo, hi, working, F, f)
+    k, frozen = sides.size, F.shape[0]
+    norms = np.empty(k + frozen)
     if k == 1 and frozen > 1 and F.strides[0] < F.strides[1]:  # numpy stacks them in Fortran order (F decides,
         for i in range(k + frozen):  # the one held row cannot), where einsum adds each row's squares in turn
             total = 0.0
@@ -732,9 +753,7 @@ def held_answer(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], F
             norms[i] = np.sqrt(total)
     else:
         _row_norms(H, norms)
-    for i in range(k + frozen):
-        if norms[i] == 0.0:
-            norms[i] = 1.0
+    _as_divisors(norms)
     start = ends[first]
     below = ends[first:] - start
     return held_solve(H, h, norms, D[start:], r[start:], below, scales[first:],  # type: ignore[no-any-return]
@@ -782,24 +801,13 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     (:func:`held_solve`'s where it is not :data:`SOLVED`; :data:`PASSED` with the rows passed; :data:`PROVED`;
     :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z`` and the rows passed. Only where
     :data:`EINSUM_ROWS` (the held rows' norms are taken here)."""
-    m, d = C.shape
-    k = 0
-    for i in range(m):
-        if working[i] != 0:
-            k += 1
-    H, h, norms, sides = np.empty((k, d)), np.empty(k), np.empty(k), np.empty(k)
+    m = C.shape[0]
+    H, h, sides = _held(C, lo, hi, working, C[0:0], lo[0:0])
+    k = sides.size
+    norms = np.empty(k)
     settled = np.zeros(k, dtype=np.bool_)
-    row = 0
-    for i in range(m):
-        if working[i] != 0:
-            H[row, :] = C[i]
-            h[row] = hi[i] if working[i] > 0 else lo[i]
-            sides[row] = float(working[i])
-            row += 1
     _row_norms(H, norms)
-    for i in range(k):
-        if norms[i] == 0.0:
-            norms[i] = 1.0
+    _as_divisors(norms)
     status, rank, z, passed = held_solve(H, h, norms, D, r, ends, scales, C, lo, hi, C_norms)
     if status != SOLVED:
         return status, rank, z, passed
