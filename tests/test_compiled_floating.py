@@ -689,6 +689,109 @@ def test_the_active_set_steps_held_answer_is_numpys(seed: int, d: int, held: int
         assert z.tobytes() == want.tobytes()
 
 
+class CappedSteps:
+    """A budget (``active_set.StepBudget``) that lets at most ``cap`` active-set steps run in one compiled call."""
+
+    def __init__(self, cap: int) -> None:
+        self.cap, self.calls, self.ran_steps = cap, 0, 0
+
+    def allow(self, most: int) -> int:
+        self.calls += 1
+        return min(most, self.cap)
+
+    def ran(self, steps: int) -> None:
+        self.ran_steps += steps
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(3, 14), m=st.integers(2, 20),
+       sizes=st.lists(st.integers(1, 8), min_size=1, max_size=3), held=st.integers(1, 5), touching=st.booleans(),
+       cap=st.sampled_from([1, 2, 1000]))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_active_set_steps_are_polishs_bit_for_bit(seed: int, d: int, m: int, sizes: list[int],
+                                                               held: int, touching: bool, cap: int) -> None:
+    """``polish`` with its steps in compiled calls (``compiled_floating.steps``, a budget letting ``cap`` run in
+    each) ends where its Python loop ends, bit for bit: the same ``z``, working set, step count, verdict and
+    frozen stages, whatever the kernel hands back to Python (a held answer or a reading it leaves to numpy, a
+    degenerate vertex, a cycle) and wherever the budget cuts its run. Starts: some rows held at their bound
+    (the exact answer with them held where it is within the bounds), the stages' unconstrained minimum outside
+    them; ``touching``: more rows at their bound at the start (degenerate vertices)."""
+    rng = np.random.default_rng(seed)
+    z0 = rng.standard_normal(d)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.1, 10.0, (m, 1))
+    cz = C @ z0
+    lo, hi = cz - rng.uniform(0.05, 1.0, m), cz + rng.uniform(0.05, 1.0, m)
+    lo[rng.random(m) < 0.2] = -1e20  # (some rows bounded on one side only)
+    working = np.zeros(m, dtype=np.int8)
+    for i in rng.permutation(m)[: held + (3 if touching else 0)]:
+        side = 1 if rng.random() < 0.5 or lo[i] < -1e19 else -1
+        if side > 0:
+            hi[i] = cz[i]
+        else:
+            lo[i] = cz[i]
+        if np.count_nonzero(working) < held:
+            working[i] = side
+    stages = [(rng.standard_normal((size, d)) * rng.uniform(0.1, 10.0), rng.standard_normal(size)) for size in sizes]
+    stages = [(D, D @ (z0 + 3.0 * rng.standard_normal(d))) for D, _ in stages]
+    stacked = nullspace.stack_rows(stages)
+    reduction, norms = nullspace.Reduction(np.zeros(d), np.eye(d)), nullspace.row_norms(C)
+    z, exact = z0, False
+    if working.any():  # the answer with the rows held, where it is a feasible start (independent rows: exact)
+        F, f = np.zeros((0, d)), np.zeros(0)
+        try:
+            answer = active_set._held_answer(reduction, stages, 0, C, lo, hi, working, F, f, stacked)
+        except nullspace.Inconsistent:
+            answer = None
+        if answer is not None and _within((C, lo, hi), answer, norms):
+            z = answer
+            exact = bool(np.array_equal(active_set.independent(C, working), working))
+    steps = 20 + 2 * m
+
+    def run(budget: CappedSteps | None) -> active_set.Polished:
+        try:
+            return active_set.polish(reduction, stages, C, lo, hi, z.copy(), working.copy(), steps, lambda: None,
+                                     exact, (), norms, stacked, False, budget)
+        except nullspace.Inconsistent as exc:
+            return active_set.Polished(np.zeros(0), np.zeros(0, dtype=np.int8), False, -1, bool(str(exc)))
+
+    python, budget = run(None), CappedSteps(cap)
+    compiled = run(budget)
+    assert (compiled.optimal, compiled.solves, compiled.frozen) == (python.optimal, python.solves, python.frozen)
+    assert compiled.z.tobytes() == python.z.tobytes()
+    assert compiled.working.tobytes() == python.working.tobytes()
+    assert budget.calls >= 1 and budget.ran_steps >= budget.calls  # (each call ran a step, or began one)
+
+
+def test_the_compiled_active_set_steps_change_no_tick() -> None:
+    """Example 2 under gauss in closed loop (3000 ticks, 1900 or so of them with active-set steps past a proved
+    start), its steps in compiled calls and in polish's Python loop: the same torques as bytes and the same status
+    at every tick; the compiled calls prove most answers themselves."""
+    import collections
+
+    from wbc import cascade as cascade_module
+
+    compiled = kernels.floating_kernels()
+    answers: collections.Counter[int] = collections.Counter()
+    steps = compiled.steps
+
+    def counted(*args: object) -> tuple:  # type: ignore[type-arg]
+        answer = steps(*args)
+        answers[answer[0]] += 1
+        return answer  # type: ignore[no-any-return]
+
+    def run(in_kernel: bool) -> list[tuple[str, bytes]]:
+        with pytest.MonkeyPatch.context() as patch:
+            polish = cascade_module.polish
+            if in_kernel:
+                patch.setattr(compiled, "steps", counted)
+            else:  # (no budget given: polish's own loop, each step its own calls)
+                patch.setattr(cascade_module, "polish", lambda *args: polish(*args[:14]))
+            return [(result.status.value, result.u.tobytes()) for result in balance_loop("gauss", 3000)]
+
+    in_kernel, in_python = run(True), run(False)
+    assert in_kernel == in_python
+    assert answers[compiled.OPTIMAL] > 5 * (answers[compiled.HANDED_OVER] + answers[compiled.ANSWERED])
+
+
 @given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.integers(2, 30),
        sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3), m=st.integers(1, 30), known=st.booleans())
 @settings(max_examples=300, deadline=None)

@@ -4,6 +4,7 @@ its deadline returns the fallback with status deadline, and the next tick solves
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -232,6 +233,33 @@ def test_a_stopped_checkpoint_forgets_a_spike_first_else_its_oldest_stretch() ->
     for _ in range(WINDOW):
         steady.forget()
     assert steady.longest == 0.0 and not steady.seen  # measured again at the next tick
+
+
+def test_a_checkpoint_before_several_steps_lets_run_as_many_as_fit_and_shares_their_stretch(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``TickClock.steps``: before up to ``most`` stretches of one site's work in one call (the compiled active-set
+    steps), as many as fit in the budget with the fallback's after them (none: the tick stops, as ``go_on``); the
+    stretch to the next checkpoint is then recorded as the steps ``ran`` says, in equal parts."""
+    import wbc.budget
+
+    now = [0.0]
+    monkeypatch.setattr(wbc.budget.time, "perf_counter", lambda: now[0])
+    clock = WorkClock()
+    clock.record("step", 2.0)
+    clock.record("fallback", 1.0)
+    tick = clock.tick(0.0, 10.0)
+    now[0] = 1.0
+    assert tick.steps("step", 8) == 4  # 1 + 4 * 2 + 1 <= 10 < 1 + 5 * 2 + 1
+    assert tick.steps("step", 3) == 3  # (a stretch of 0 recorded: the step's window holds 2.0 and 0.0)
+    tick.ran(3)
+    now[0] = 7.0
+    assert tick.steps("step", 5) == 1  # 7 + 2 + 1 <= 10
+    assert list(clock.site("step").seen) == [2.0, 0.0, 2.0, 2.0, 2.0]  # the 6 s of three steps, each 2
+    now[0] = 9.0
+    assert tick.steps("step", 5) == 0  # 9 + 2 + 1 > 10: stop; the one step that ran recorded, the oldest forgotten
+    assert list(clock.site("step").seen) == [0.0, 2.0, 2.0, 2.0, 2.0]
+    endless = clock.tick(9.0, math.inf)
+    assert endless.steps("step", 250) == 250
 
 
 def test_one_stalled_tick_does_not_stop_the_ticks_after_it(monkeypatch: pytest.MonkeyPatch) -> None:

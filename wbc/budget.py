@@ -104,21 +104,21 @@ class WorkClock:
 class TickClock:
     """One tick's checkpoints against its ``deadline`` (an absolute ``time.perf_counter()`` time)."""
 
-    __slots__ = ("_clock", "_since", "_site", "deadline")
+    __slots__ = ("_clock", "_count", "_since", "_site", "deadline")
 
     def __init__(self, clock: WorkClock, deadline: float, start: float) -> None:
         self._clock = clock
         self.deadline = deadline
         self._site = clock.site("start")
         self._since = start
+        self._count = 1
 
     def go_on(self, site: str) -> bool:
         """At checkpoint ``site``: whether the work that follows it fits in the budget (then the stretch since
         the last checkpoint is recorded and ``site`` becomes the current one). False: stop now, the rest of
         the tick is the fallback."""
         now = time.perf_counter()
-        self._site.add(now - self._since)
-        self._since = now
+        self._record(now)
         clock = self._clock
         following = clock.site(site)
         if now + following.longest + clock.fallback.longest > self.deadline:
@@ -128,10 +128,44 @@ class TickClock:
         self._site = following
         return True
 
+    def steps(self, site: str, most: int) -> int:
+        """At checkpoint ``site`` before up to ``most`` stretches of its work in one call (the compiled
+        active-set steps): how many fit in the budget, ``n`` where ``t_now + n w_site + w_fallback`` does (then
+        as :meth:`go_on`'s True: :meth:`ran` then says how many ran); 0 as :meth:`go_on`'s False."""
+        now = time.perf_counter()
+        self._record(now)
+        clock = self._clock
+        following = clock.site(site)
+        room = self.deadline - now - clock.fallback.longest
+        if room < most * following.longest:  # (then longest > 0)
+            most = int(room // following.longest) if room >= 0 else 0
+        if most < 1:
+            following.forget()  # (its work is not run here: not measured)
+            self._site = clock.fallback
+            return 0
+        self._site = following
+        return most
+
+    def ran(self, stretches: int) -> None:
+        """The work since the last checkpoint was ``stretches`` of its site's (:meth:`steps`): the stretch to the
+        next checkpoint is recorded as that many equal ones."""
+        self._count = max(stretches, 1)
+
+    def _record(self, now: float) -> None:
+        """The stretch since the last checkpoint, in :meth:`ran`'s parts, to its site."""
+        count, stretch = self._count, now - self._since
+        if count == 1:
+            self._site.add(stretch)
+        else:
+            for _ in range(count):
+                self._site.add(stretch / count)
+            self._count = 1
+        self._since = now
+
     def left(self) -> float:
         """The time left before the deadline [s] (negative once it has passed)."""
         return self.deadline - time.perf_counter()
 
     def finish(self) -> None:
         """The tick's end: the stretch since the last checkpoint is recorded."""
-        self._site.add(time.perf_counter() - self._since)
+        self._record(time.perf_counter())

@@ -224,6 +224,20 @@ class _Run:
     def _check_active_set_step(self) -> None:
         self.check_time("active-set step")
 
+    def allow(self, most: int) -> int:
+        """The checkpoint before up to ``most`` active-set steps in one compiled call
+        (:class:`~wbc.qp.active_set.StepBudget`): how many fit in the tick's budget; stops where none does."""
+        if self.clock is None:
+            return most
+        fits = self.clock.steps("active-set step", most)
+        if not fits:
+            raise _Deadline
+        return fits
+
+    def ran(self, steps: int) -> None:
+        if self.clock is not None:
+            self.clock.ran(steps)
+
     def reduction(self, x_ref: Array | None) -> Reduction:
         """The hard equality eliminated (once per tick) and the metric around ``x_ref`` (None: the hierarchy's
         reference, read as ``W x1`` where it has that and a hard equality)."""
@@ -309,7 +323,7 @@ class _Run:
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls, self._z_norms(), stacked, proved)
+                              nulls, self._z_norms(), stacked, proved, self)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;

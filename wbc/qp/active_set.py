@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -87,6 +87,16 @@ class Polished(NamedTuple):
     solves: int
     frozen: bool = False
     """a stage was frozen: ``working`` alone (without the frozen rows ``F``) does not pin ``z``"""
+
+
+class StepBudget(Protocol):
+    """A tick's checkpoints before several active-set steps run in one compiled call (:mod:`wbc.budget`)."""
+
+    def allow(self, most: int) -> int:
+        """How many of the next ``most`` steps may run (at least one; raises where none may)."""
+
+    def ran(self, steps: int) -> None:
+        """The call let run by the last :meth:`allow` ran ``steps`` steps."""
 
 
 _NO_BASIS = np.zeros((0, 0))
@@ -356,8 +366,8 @@ def _complement(N: Array) -> Array:
 
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
-           nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None, proved: bool = False
-           ) -> Polished:
+           nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None, proved: bool = False,
+           budget: StepBudget | None = None) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
@@ -367,7 +377,9 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     ``norms`` the ``|C_i|``; ``stacked``: ``stages`` for the compiled kernels (:func:`wbc.qp.nullspace.stack_rows`),
     whose :func:`~wbc.qp.compiled_floating.pulling` then reads the stages from the first not frozen (the same
     verdict, the same floats, in one call); ``proved``: that proof of the exact start is read already
-    (:func:`~wbc.qp.compiled_floating.held_start`), ``z`` is the answer."""
+    (:func:`~wbc.qp.compiled_floating.held_start`), ``z`` is the answer. ``budget``: the tick's checkpoints of
+    several steps at once, where the compiled steps run (:func:`~wbc.qp.compiled_floating.steps`: the same floats,
+    the steps' Python left out; each call ``budget.allow`` lets run); None: ``check_time`` before each step, here."""
     if proved:
         return Polished(z, working, True, 1)
     proof = floating_kernels() if stacked is not None else None
@@ -383,9 +395,31 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     settled = np.zeros(working.size, dtype=bool)
     stuck = np.zeros(working.size, dtype=bool)  # rows a cycle proved round-off, for the rest of the step
     visits: set[tuple[int, bytes]] = set()  # the working sets (with the frozen stages) whose z_W was reached
-    for solves in range(1, max_steps + 1):
-        check_time()
-        z_w = z if exact and solves == 1 else _held_answer(reduction, stages, first, C, lo, hi, working, F, f, stacked)
+    start, given = 1, None  # the step the loop below starts from, and its z_W where the compiled steps made it
+    if budget is not None and proof is not None and stacked is not None:
+        firsts, sets, seen = np.empty(max_steps, dtype=np.int64), np.empty((max_steps, working.size), np.int8), 0
+        while True:
+            allowed = budget.allow(max_steps - start + 1)
+            status, solves, first, z, working, F, f, frozen_null, seen, z_w = proof.steps(
+                C, lo, hi, z, working, norms, *stacked, F, f, frozen_null, first, released, settled, stuck, firsts,
+                sets, seen, start, start + allowed - 1, exact, CLEAR_RANK)
+            budget.ran(max(solves - start, 1))
+            if status == proof.OPTIMAL:
+                return Polished(z, working, True, solves, first > 0)
+            start = solves
+            if status != proof.STEPS_RUN or start > max_steps:
+                break
+        visits = {(int(firsts[i]), sets[i].tobytes()) for i in range(seen)}
+        if status == proof.DEPENDENT:
+            working = independent(C, working, frozen_null)
+        given = z_w if status == proof.ANSWERED else None
+    for solves in range(start, max_steps + 1):
+        if given is None:
+            check_time()  # (a step handed over from the compiled steps was let run there)
+            z_w = z if exact and solves == 1 else _held_answer(reduction, stages, first, C, lo, hi, working, F, f,
+                                                                 stacked)
+        else:
+            z_w, given = given, None
         step = z_w - z
         if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
             alpha, row, side, moved = 1.0, -1, 0, False

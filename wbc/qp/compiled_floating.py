@@ -784,6 +784,126 @@ def complement(N: Array) -> Array:
     return C_ordered[:, k:].T
 
 
+OPTIMAL, STEPS_RUN, HANDED_OVER, ANSWERED, DEPENDENT = 8, 9, 10, 11, 12
+""":func:`steps`' answers: the point is proved optimal; the steps allowed have run (the next is to come); the numpy
+path goes on from this step (:data:`HANDED_OVER`: from its start; :data:`ANSWERED`: with its answer ``z_W`` made);
+a stage was frozen and the independence of the rows held is the numpy path's to decide (then the next step)"""
+
+_A2 = types.Array(types.float64, 2, "A")
+_BOOLS = types.Array(types.boolean, 1, "C")
+_STEPS = types.Tuple((types.int64, types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, _A2,
+                      types.Array(types.float64, 1, "C"), _A2, types.int64, types.Array(types.float64, 1, "C")))
+
+
+@partial(_jit, signature=_STEPS(_F2, _F1, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1,
+                                _I64, _F1, _A2, _F1, _A2, types.int64, _BOOLS, _BOOLS, _BOOLS, _I64,
+                                types.Array(types.int8, 2, "C"), types.int64, types.int64, types.int64,
+                                types.boolean, types.float64))
+def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8], norms: Array, D: Array, r: Array,
+          ends: npt.NDArray[np.int64], scales: Array, F: Array, f: Array, frozen_null: Array, first: int,
+          released: npt.NDArray[np.bool_], settled: npt.NDArray[np.bool_], stuck: npt.NDArray[np.bool_],
+          visit_firsts: npt.NDArray[np.int64], visit_sets: npt.NDArray[np.int8], visits: int, solves: int, last: int,
+          exact: bool, clear_rank: float
+          ) -> tuple[int, int, int, Array, npt.NDArray[np.int8], Array, Array, Array, int, Array]:
+    """The active-set steps ``solves`` to ``last`` of ``wbc.qp.active_set.polish``, bit for bit, in one call: each
+    step's answer with the working set held (:func:`held_answer`), the ratio test (:func:`ratio`), the move or the
+    block, the reading of the stages from the first not frozen (:func:`pulling`) and the release of the row that
+    pulls, with the stages above it frozen (:func:`complement`, ``F z = f``, :func:`independent`). The state is
+    polish's: ``z``, ``working``, the frozen rows ``F z = f`` and their null space ``frozen_null``, the first stage
+    not frozen, the rows ``released``, ``settled`` and ``stuck`` (changed in place), and the working sets whose
+    answer was reached (``visit_firsts[:visits]`` with ``visit_sets[:visits]``, added to in place). What polish
+    leaves to numpy, or decides in Python, is handed over at the step where it comes: a held answer numpy makes (no
+    row held, a shape it leaves to numpy), a working set reached before (a cycle), a reading declined, a pull at a
+    degenerate vertex (rows at a bound outside the working set), the independence of the rows held after a freeze
+    where numpy would copy. Answers the status (:data:`OPTIMAL`, :data:`STEPS_RUN`, :data:`HANDED_OVER`,
+    :data:`ANSWERED`, :data:`DEPENDENT`), the step polish goes on from (at :data:`OPTIMAL`: the step that proved it),
+    the first stage not frozen, ``z`` and ``working`` at that step's start, ``F``, ``f``, ``frozen_null``, the
+    visits and (:data:`ANSWERED`) that step's ``z_W``. Only where :data:`EINSUM_ROWS`."""
+    m, d = C.shape
+    z, working, f, none = z.copy(), working.copy(), f.copy(), np.empty(0)
+    move = np.zeros(d)
+    step = solves
+    while step <= last:
+        at_z = exact and step == 1  # (the exact start: its answer is z, no step, nothing blocks)
+        if at_z:
+            z_w = z
+        else:
+            held_any = False
+            for i in range(m):
+                if working[i] != 0:
+                    held_any = True
+                    break
+            if F.shape[0] == 0 and not held_any:
+                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none
+            status, _, z_w, _ = held_answer(C, lo, hi, working, F, f, D, r, ends, scales, first)
+            if status != SOLVED:
+                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none
+        alpha, row, side, moved = 1.0, -1, 0, False
+        if not at_z:
+            for i in range(d):
+                move[i] = z_w[i] - z[i]
+            alpha, row, side = ratio(C, lo, hi, z, move, working, norms)
+            moved = alpha * np.sqrt(dot(move, move)) > PINV_RCOND * (1.0 + np.sqrt(dot(z, z)))
+        if moved:
+            settled[:] = False
+            released[:] = False
+        if row >= 0:
+            scaled = alpha * move
+            z = z + scaled
+            working[row] = side
+            if released[row] and not moved:
+                settled[row] = True
+            step += 1
+            continue
+        handed = ANSWERED if not at_z else HANDED_OVER  # (from here on: z_W is the step's answer)
+        for v in range(visits):  # a working set reached before: polish marks the row stuck
+            if visit_firsts[v] == first:
+                same = True
+                for i in range(m):
+                    if visit_sets[v, i] != working[i]:
+                        same = False
+                        break
+                if same:
+                    return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+        held = np.flatnonzero(working)
+        k = held.size
+        H, sides, kept = np.empty((k, d)), np.empty(k), np.empty(k, dtype=np.bool_)
+        for i in range(k):
+            H[i, :] = C[held[i]]
+            sides[i] = float(working[held[i]])
+            kept[i] = settled[held[i]] or stuck[held[i]]
+        verdict, stage, pulled, N = pulling(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first, frozen_null)
+        if verdict == NO_PULL:
+            return OPTIMAL, step, first, z_w, working, F, f, frozen_null, visits, none
+        if verdict != PULLS:
+            return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+        outside = at_bounds(C, lo, hi, z_w)
+        for i in range(k):
+            outside[held[i]] = 0
+        for i in range(m):
+            if outside[i] != 0:  # a degenerate vertex: polish reads the rows at their bounds
+                return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+        z = z_w
+        visit_firsts[visits] = first
+        visit_sets[visits, :] = working
+        visits += 1
+        row = held[pulled]
+        working[row] = 0
+        released[row] = True
+        step += 1
+        if stage > first:  # the stages above `stage` are optimal: frozen
+            first, frozen_null = stage, N
+            F = complement(N)
+            f = np.empty(F.shape[0])
+            matvec(F, z, f)
+            if k > 1:
+                status, independent_rows = independent(C, working, N, True)
+                if status != SOLVED:
+                    return DEPENDENT, step, first, z, working, F, f, frozen_null, visits, none
+                working = independent_rows
+    return STEPS_RUN, step, first, z, working, F, f, frozen_null, visits, none
+
+
 PASSED, PROVED = 6, 7
 """:func:`held_start`'s answers besides :func:`held_solve`'s: the answer passes some bounds (the rows passed come
 back); the answer is within them and proved optimal (no held row pulls at any stage)"""
