@@ -394,59 +394,78 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     released = np.zeros(working.size, dtype=bool)  # rows released since z last moved
     settled = np.zeros(working.size, dtype=bool)
     stuck = np.zeros(working.size, dtype=bool)  # rows a cycle proved round-off, for the rest of the step
-    visits: set[tuple[int, bytes]] = set()  # the working sets (with the frozen stages) whose z_W was reached
-    start, given = 1, None  # the step the loop below starts from, and its z_W where the compiled steps made it
-    if budget is not None and proof is not None and stacked is not None:
-        firsts, sets, seen = np.empty(max_steps, dtype=np.int64), np.empty((max_steps, working.size), np.int8), 0
-        while True:
-            allowed = budget.allow(max_steps - start + 1)
-            status, solves, first, z, working, F, f, frozen_null, seen, z_w = proof.steps(
+    firsts, sets, seen = np.empty(max_steps, dtype=np.int64), np.empty((max_steps, working.size), np.int8), 0
+    """the working sets (with the first stage not frozen) whose z_W was reached: ``sets[:seen]``, ``firsts[:seen]``"""
+    compiled = budget is not None and proof is not None and stacked is not None  # (the steps in compiled calls)
+    solves, handed = 1, False
+    given: Array | None = None  # z_W of a step handed back, made in the compiled call
+    reading: tuple[int, int, Array] | None = None  # and its stages' reading, where made there
+    while solves <= max_steps:
+        if compiled and not handed:
+            assert budget is not None and proof is not None and stacked is not None
+            allowed = budget.allow(max_steps - solves + 1)
+            status, after, first, z, working, F, f, frozen_null, seen, z_w, stage, k, N = proof.steps(
                 C, lo, hi, z, working, norms, *stacked, F, f, frozen_null, first, released, settled, stuck, firsts,
-                sets, seen, start, start + allowed - 1, exact, CLEAR_RANK)
-            budget.ran(max(solves - start, 1))
+                sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK)
+            budget.ran(max(after - solves, 1))
             if status == proof.OPTIMAL:
-                return Polished(z, working, True, solves, first > 0)
-            start = solves
-            if status != proof.STEPS_RUN or start > max_steps:
-                break
-        visits = {(int(firsts[i]), sets[i].tobytes()) for i in range(seen)}
-        if status == proof.DEPENDENT:
-            working = independent(C, working, frozen_null)
-        given = z_w if status == proof.ANSWERED else None
-    for solves in range(start, max_steps + 1):
-        if given is None:
-            check_time()  # (a step handed over from the compiled steps was let run there)
-            z_w = z if exact and solves == 1 else _held_answer(reduction, stages, first, C, lo, hi, working, F, f,
-                                                                 stacked)
-        else:
-            z_w, given = given, None
-        step = z_w - z
-        if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
-            alpha, row, side, moved = 1.0, -1, 0, False
-        else:
-            alpha, row, side = _ratio(C, lo, hi, z, step, working, norms)
-            moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
-        if moved:
-            settled[:] = False
-            released[:] = False
-        if row >= 0:
-            z = z + alpha * step
-            working[row] = side
-            if released[row] and not moved:
-                settled[row] = True  # released and back before z moved: its multiplier was round-off
-            continue
-        z = z_w
+                return Polished(z, working, True, after, first > 0)
+            solves = after
+            if status == proof.DEPENDENT:
+                working = independent(C, working, frozen_null)
+            if status in (proof.STEPS_RUN, proof.DEPENDENT):
+                continue
+            handed = True  # (this step in Python, let run in the call)
+            if status in (proof.ANSWERED, proof.READ):
+                given = z_w
+            if status == proof.READ:
+                reading = stage, k, N
+        elif not handed:
+            check_time()
+        handed = False
+        if reading is None:
+            if given is not None:
+                z_w, given = given, None
+            else:
+                z_w = z if exact and solves == 1 else _held_answer(reduction, stages, first, C, lo, hi, working, F,
+                                                                     f, stacked)
+            step = z_w - z
+            if z_w is z:  # the exact start: no step, nothing blocks and nothing moves
+                alpha, row, side, moved = 1.0, -1, 0, False
+            else:
+                alpha, row, side = _ratio(C, lo, hi, z, step, working, norms)
+                moved = alpha * norm(step) > PINV_RCOND * (1.0 + norm(z))
+            if moved:
+                settled[:] = False
+                released[:] = False
+            if row >= 0:
+                solves += 1
+                z = z + alpha * step
+                working[row] = side
+                if released[row] and not moved:
+                    settled[row] = True  # released and back before z moved: its multiplier was round-off
+                continue
+            z = z_w
+        else:  # (z_W made and not blocked, the moves' marks set, the stages read: in the compiled call)
+            assert given is not None
+            z, given = given, None
+        solves += 1
         held = np.flatnonzero(working)
-        visit = (first, working.tobytes())
-        again = visit in visits  # z_W of this working set, met before: the releases since bought nothing
-        visits.add(visit)
+        # z_W of this working set, met before: the releases since bought nothing
+        again = bool(seen) and bool(((firsts[:seen] == first) & (sets[:seen] == working).all(axis=1)).any())
+        firsts[seen], sets[seen] = first, working
+        seen += 1
         H, sides = C[held], working[held].astype(float)
-        read = False
-        if proof is not None and stacked is not None:  # (one compiled call: the same reading)
+        read = reading is not None
+        if read:
+            assert reading is not None
+            stage, k, N = reading
+            reading = None
+        elif proof is not None and stacked is not None:  # (one compiled call: the same reading)
             verdict, stage, k, N = proof.pulling(*stacked, z, H, sides, (settled | stuck)[held], CLEAR_RANK, first,
                                                  frozen_null)
             if verdict == proof.NO_PULL:
-                return Polished(z, working, True, solves, first > 0)
+                return Polished(z, working, True, solves - 1, first > 0)
             read = verdict == proof.PULLS
         if not read:
             stage, k, N = _pulling(stages, first, H, sides, z, (settled | stuck)[held], known)
@@ -467,7 +486,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             # (after a row is stuck the stages above `stage` still pull none: the read goes on from it)
             stage, k, N = _pulling(stages, stage if again else stage + 1, H, sides, z, (settled | stuck)[held], known)
         if stage < 0:
-            return Polished(z, working, True, solves, first > 0)
+            return Polished(z, working, True, solves - 1, first > 0)
         row = int(held[k])
         working[row] = 0
         released[row] = True

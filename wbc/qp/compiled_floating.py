@@ -784,15 +784,17 @@ def complement(N: Array) -> Array:
     return C_ordered[:, k:].T
 
 
-OPTIMAL, STEPS_RUN, HANDED_OVER, ANSWERED, DEPENDENT = 8, 9, 10, 11, 12
+OPTIMAL, STEPS_RUN, HANDED_OVER, ANSWERED, READ, DEPENDENT = 8, 9, 10, 11, 12, 13
 """:func:`steps`' answers: the point is proved optimal; the steps allowed have run (the next is to come); the numpy
-path goes on from this step (:data:`HANDED_OVER`: from its start; :data:`ANSWERED`: with its answer ``z_W`` made);
-a stage was frozen and the independence of the rows held is the numpy path's to decide (then the next step)"""
+path goes on from this step (:data:`HANDED_OVER`: from its start; :data:`ANSWERED`: with its answer ``z_W`` made,
+not blocked; :data:`READ`: with the reading of its stages made too, a pull at a degenerate vertex); a stage was
+frozen and the independence of the rows held is the numpy path's to decide (then the next step)"""
 
 _A2 = types.Array(types.float64, 2, "A")
 _BOOLS = types.Array(types.boolean, 1, "C")
 _STEPS = types.Tuple((types.int64, types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, _A2,
-                      types.Array(types.float64, 1, "C"), _A2, types.int64, types.Array(types.float64, 1, "C")))
+                      types.Array(types.float64, 1, "C"), _A2, types.int64, types.Array(types.float64, 1, "C"),
+                      types.int64, types.int64, _A2))
 
 
 @partial(_jit, signature=_STEPS(_F2, _F1, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1,
@@ -804,7 +806,7 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
           released: npt.NDArray[np.bool_], settled: npt.NDArray[np.bool_], stuck: npt.NDArray[np.bool_],
           visit_firsts: npt.NDArray[np.int64], visit_sets: npt.NDArray[np.int8], visits: int, solves: int, last: int,
           exact: bool, clear_rank: float
-          ) -> tuple[int, int, int, Array, npt.NDArray[np.int8], Array, Array, Array, int, Array]:
+          ) -> tuple[int, int, int, Array, npt.NDArray[np.int8], Array, Array, Array, int, Array, int, int, Array]:
     """The active-set steps ``solves`` to ``last`` of ``wbc.qp.active_set.polish``, bit for bit, in one call: each
     step's answer with the working set held (:func:`held_answer`), the ratio test (:func:`ratio`), the move or the
     block, the reading of the stages from the first not frozen (:func:`pulling`) and the release of the row that
@@ -818,7 +820,9 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
     where numpy would copy. Answers the status (:data:`OPTIMAL`, :data:`STEPS_RUN`, :data:`HANDED_OVER`,
     :data:`ANSWERED`, :data:`DEPENDENT`), the step polish goes on from (at :data:`OPTIMAL`: the step that proved it),
     the first stage not frozen, ``z`` and ``working`` at that step's start, ``F``, ``f``, ``frozen_null``, the
-    visits and (:data:`ANSWERED`) that step's ``z_W``. Only where :data:`EINSUM_ROWS`."""
+    visits, (:data:`ANSWERED`, :data:`READ`) that step's ``z_W`` and (:data:`READ`) its reading: the stage, the row
+    (of the held ones) that pulls and the null space above the stage, as :func:`pulling` answers them. Only where
+    :data:`EINSUM_ROWS`."""
     m, d = C.shape
     z, working, f, none = z.copy(), working.copy(), f.copy(), np.empty(0)
     move = np.zeros(d)
@@ -834,10 +838,10 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
                     held_any = True
                     break
             if F.shape[0] == 0 and not held_any:
-                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none
+                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
             status, _, z_w, _ = held_answer(C, lo, hi, working, F, f, D, r, ends, scales, first)
             if status != SOLVED:
-                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none
+                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
         alpha, row, side, moved = 1.0, -1, 0, False
         if not at_z:
             for i in range(d):
@@ -864,7 +868,7 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
                         same = False
                         break
                 if same:
-                    return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+                    return handed, step, first, z, working, F, f, frozen_null, visits, z_w, -1, -1, frozen_null
         held = np.flatnonzero(working)
         k = held.size
         H, sides, kept = np.empty((k, d)), np.empty(k), np.empty(k, dtype=np.bool_)
@@ -874,15 +878,15 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
             kept[i] = settled[held[i]] or stuck[held[i]]
         verdict, stage, pulled, N = pulling(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first, frozen_null)
         if verdict == NO_PULL:
-            return OPTIMAL, step, first, z_w, working, F, f, frozen_null, visits, none
+            return OPTIMAL, step, first, z_w, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
         if verdict != PULLS:
-            return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+            return handed, step, first, z, working, F, f, frozen_null, visits, z_w, -1, -1, frozen_null
         outside = at_bounds(C, lo, hi, z_w)
         for i in range(k):
             outside[held[i]] = 0
         for i in range(m):
             if outside[i] != 0:  # a degenerate vertex: polish reads the rows at their bounds
-                return handed, step, first, z, working, F, f, frozen_null, visits, z_w
+                return READ, step, first, z, working, F, f, frozen_null, visits, z_w, stage, pulled, N
         z = z_w
         visit_firsts[visits] = first
         visit_sets[visits, :] = working
@@ -899,9 +903,9 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
             if k > 1:
                 status, independent_rows = independent(C, working, N, True)
                 if status != SOLVED:
-                    return DEPENDENT, step, first, z, working, F, f, frozen_null, visits, none
+                    return DEPENDENT, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
                 working = independent_rows
-    return STEPS_RUN, step, first, z, working, F, f, frozen_null, visits, none
+    return STEPS_RUN, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
 
 
 PASSED, PROVED = 6, 7
