@@ -498,8 +498,8 @@ def test_the_compiled_held_start_is_the_numpy_try_and_proof(seed: int, d: int, h
             sides[np.flatnonzero(kept)[k]] *= -1
     norms = nullspace.row_norms(C)
     compiled = kernels.floating_kernels()
-    status, rank, z, passed = compiled.held_start(C, lo, hi, sides, norms, *nullspace.stack_rows(blocks),
-                                                  active_set.CLEAR_RANK)
+    status, rank, z, passed, read_stage, read_row, read_null = compiled.held_start(
+        C, lo, hi, sides, norms, *nullspace.stack_rows(blocks), active_set.CLEAR_RANK)
     if status == compiled.UNSUPPORTED:  # (the numpy path then tries)
         return
     H, h = held_rows(C, lo, hi, sides)
@@ -515,8 +515,12 @@ def test_the_compiled_held_start_is_the_numpy_try_and_proof(seed: int, d: int, h
     assert (status == compiled.PASSED) == bool(want_passed.any())
     if status == compiled.PASSED:
         return
-    stage, _, _ = active_set._pulling(blocks, 0, C[kept], sides[kept].astype(float), want.z,
-                                      np.zeros(held, dtype=bool), [None])
+    stage, row, N = active_set._pulling(blocks, 0, C[kept], sides[kept].astype(float), want.z,
+                                        np.zeros(held, dtype=bool), [None])
+    if read_stage >= 0:  # the proof's pull, handed to the steps: _pulling's stage, row and null space, as bytes
+        assert status == compiled.SOLVED and rank == held and (read_stage, read_row) == (stage, row)
+        assert read_null.shape == N.shape
+        assert np.ascontiguousarray(read_null).tobytes() == np.ascontiguousarray(N).tobytes()
     if status == compiled.PROVED:
         assert rank == held and stage == -1
     else:  # not read, a row pulls, or a shape the proof leaves to numpy (the levels leave one free direction)
@@ -822,8 +826,9 @@ def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
                              active_set.CLEAR_RANK)
     want = compiled.held_start(CB, lo - cx, hi - cx, working, norms, *stacked, active_set.CLEAR_RANK)
     assert got[0] == want[0] and got[1] == want[1]
-    for a, b in zip(got[2:4], want[2:], strict=True):
+    for a, b in zip(got[2:4], want[2:4], strict=True):
         assert a.tobytes() == b.tobytes()
+    assert got[12:14] == want[4:6] and got[14].tobytes() == want[6].tobytes()  # (the start's reading of a pull)
     for a, b in zip(got[4:11], (stacked.D, stacked.r, stacked.scales, CB, norms, lo - cx, hi - cx), strict=True):
         assert a.shape == b.shape and a.tobytes() == b.tobytes()
     if got[0] in (compiled.SOLVED, compiled.PROVED):  # each level met at the answer, as the cascade tests it

@@ -62,7 +62,7 @@ from scipy.linalg import lapack
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
-from wbc.qp.active_set import CLEAR_RANK, Sides, at_bounds, held_rows, independent, polish
+from wbc.qp.active_set import CLEAR_RANK, Reading, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import NONE, floating_kernels
 from wbc.qp.nullspace import (
@@ -84,6 +84,10 @@ from wbc.qp.problem import QPProblem
 from wbc.tolerances import ACTIVE_SET_STEPS, DIVERGED, FEASIBILITY, LEVEL_MET, START_REGULARIZATION
 
 Array = npt.NDArray[np.float64]
+
+Start = tuple[Array, Sides, bool, bool, Reading | None]
+"""a start of the active-set steps: ``z``, the rows held, whether ``z`` is the exact answer with them held (they are
+independent), whether it is proved optimal, and where a held row pulls there, that reading (made with it)"""
 
 CASCADE_NAMES = ("gauss", "lexicographic")
 
@@ -269,7 +273,7 @@ class _Run:
         rows = [(lv.E, lv.e) for lv in levels]
         inequality = h.inequality if bounded else None
         previous = self.memory.rows.get(slot) if inequality is not None else None
-        start: tuple[Array, Sides, bool, bool] | None = None
+        start: Start | None = None
         nulls: tuple[Array, ...] = ()
         stacked = None  # the blocks for the compiled kernels, once the bounds bind
         blocks: list[Rows] | None = None  # in z, once for every solve of the step
@@ -317,13 +321,13 @@ class _Run:
                 passed = _passed((C, lo, hi), solution.z, self._z_norms())
                 start = self._held_start(reduction, blocks, C, lo, hi, passed, self._z_norms(), stacked, tries=1)
             if start is None:
-                start = (*self._qp_start(reduction, blocks, C, lo, hi, slot), False)
-        z, working, exact, proved = start
+                start = (*self._qp_start(reduction, blocks, C, lo, hi, slot), False, None)
+        z, working, exact, proved, read = start
         assert blocks is not None
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls, self._z_norms(), stacked, proved, self)
+                              nulls, self._z_norms(), stacked, proved, self, read)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
@@ -344,8 +348,8 @@ class _Run:
         return x
 
     def _held_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array],
-                   previous: Sides) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows,
-                                             tuple[Array, Sides, bool, bool] | None, bool | None] | None:
+                   previous: Sides) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows, Start | None,
+                                             bool | None] | None:
         """The levels ``rows`` in ``z``, the bounds in ``z``, the levels stacked and :meth:`_held_start` from the
         rows ``previous``, its first try in one compiled call with the rest
         (:func:`wbc.qp.compiled_floating.held_step`, the same floats), and whether the levels are met at the first
@@ -362,7 +366,7 @@ class _Run:
             E, e = np.concatenate([E for E, _ in rows]), np.concatenate([e for _, e in rows])
         C, lo, hi = inequality
         known = self.bounds_in_z is not None and self.row_norms_in_z is not None
-        status, rank, z, passed, D, r, scales, CB, norms, low, high, met = compiled.held_step(
+        status, rank, z, passed, D, r, scales, CB, norms, low, high, met, stage, row, N = compiled.held_step(
             E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
             self.row_norms_in_z if known else NONE, previous, CLEAR_RANK)
         if status == compiled.NOT_BLASABLE:
@@ -371,9 +375,10 @@ class _Run:
             self.bounds_in_z, self.row_norms_in_z = CB, norms
         blocks = [(D, r)] if len(rows) == 1 else [(D[a:b], r[a:b]) for a, b in pairwise(at)]
         bounds, stacked = (CB, low, high), StackedRows(D, r, ends, scales)
-        start: tuple[Array, Sides, bool, bool] | None = None
+        start: Start | None = None
         if status in (compiled.SOLVED, compiled.PROVED):  # (as _held_start's first try answers)
-            start = z, previous.copy(), rank == np.count_nonzero(previous), status == compiled.PROVED
+            start = (z, previous.copy(), rank == np.count_nonzero(previous), status == compiled.PROVED,
+                     (stage, row, N) if stage >= 0 else None)
             return blocks, bounds, stacked, start, met
         if status == compiled.PASSED:
             start = self._held_start(reduction, blocks, CB, low, high, np.where(previous != 0, previous, passed),
@@ -426,26 +431,27 @@ class _Run:
 
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
-                    previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2
-                    ) -> tuple[Array, Sides, bool, bool] | None:
+                    previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2) -> Start | None:
         """The exact answer with the rows ``previous`` held (the previous tick's working set), where it is within
         the bounds (no QP at all); else the same with the rows it passes held too, at the bound they pass, up to
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
-        missing); None when none is within them. Answers ``z``, the rows held, whether they are independent (the
-        answer is then exact) and whether it is proved optimal already (the compiled kernel reads the stages'
-        multipliers at once, as :func:`~wbc.qp.active_set.polish` would). ``stacked``: ``blocks`` for the compiled
-        kernels (None: numpy's path)."""
+        missing); None when none is within them. Answers the :data:`Start`: ``z``, the rows held, whether they
+        are independent (the answer is then exact), whether it is proved optimal already (the compiled kernel reads
+        the stages' multipliers at once, as :func:`~wbc.qp.active_set.polish` would) and that reading where a held
+        row pulls. ``stacked``: ``blocks`` for the compiled kernels (None: numpy's path)."""
         held = previous
         compiled = floating_kernels() if stacked is not None else None
         for _ in range(tries):
             fused = compiled is not None and compiled.EINSUM_ROWS
             if fused:  # the try and the proof in one call (the same floats)
                 assert compiled is not None and stacked is not None
-                status, rank, z, passed = compiled.held_start(C, lo, hi, held, norms, *stacked, CLEAR_RANK)
+                status, rank, z, passed, stage, row, N = compiled.held_start(C, lo, hi, held, norms, *stacked,
+                                                                             CLEAR_RANK)
                 if status == compiled.INCONSISTENT:
                     return None
                 if status in (compiled.SOLVED, compiled.PROVED):
-                    return z, held.copy(), rank == np.count_nonzero(held), status == compiled.PROVED
+                    return (z, held.copy(), rank == np.count_nonzero(held), status == compiled.PROVED,
+                            (stage, row, N) if stage >= 0 else None)
                 if status == compiled.PASSED:
                     held = np.where(held != 0, held, passed)
                     continue
@@ -464,7 +470,7 @@ class _Run:
                     return None
                 z, rank, passed = again.z, again.held_rank, _passed((C, lo, hi), again.z, norms)
             if not passed.any():
-                return z, held.copy(), rank == np.count_nonzero(held), False  # exact if independent
+                return z, held.copy(), rank == np.count_nonzero(held), False, None  # exact if independent
             held = np.where(held != 0, held, passed)
         return None
 

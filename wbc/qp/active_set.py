@@ -99,8 +99,14 @@ class StepBudget(Protocol):
         """The call let run by the last :meth:`allow` ran ``steps`` steps."""
 
 
+Reading = tuple[int, int, Array]
+"""a reading of the stages where a held row pulls: the stage, the row (of the held ones), the null space above the
+stage (:func:`~wbc.qp.compiled_floating.pulling`'s)"""
+
 _NO_BASIS = np.zeros((0, 0))
 """a null space not given (the stages' before any is frozen, ``N`` None): not read"""
+
+_UNREAD: Reading = (-1, -1, _NO_BASIS)
 
 
 def held_rows(C: Array, lo: Array, hi: Array, working: Sides) -> Rows:
@@ -367,7 +373,7 @@ def _complement(N: Array) -> Array:
 def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi: Array, z: Array,
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
            nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None, proved: bool = False,
-           budget: StepBudget | None = None) -> Polished:
+           budget: StepBudget | None = None, start_reading: Reading | None = None) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
@@ -379,7 +385,9 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     verdict, the same floats, in one call); ``proved``: that proof of the exact start is read already
     (:func:`~wbc.qp.compiled_floating.held_start`), ``z`` is the answer. ``budget``: the tick's checkpoints of
     several steps at once, where the compiled steps run (:func:`~wbc.qp.compiled_floating.steps`: the same floats,
-    the steps' Python left out; each call ``budget.allow`` lets run); None: ``check_time`` before each step, here."""
+    the steps' Python left out; each call ``budget.allow`` lets run); None: ``check_time`` before each step, here.
+    ``start_reading``: the reading of the exact start where a row pulls, made with it
+    (:func:`~wbc.qp.compiled_floating.held_start`: the first step's, the same), for the compiled steps."""
     if proved:
         return Polished(z, working, True, 1)
     proof = floating_kernels() if stacked is not None else None
@@ -406,7 +414,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             allowed = budget.allow(max_steps - solves + 1)
             status, after, first, z, working, F, f, frozen_null, seen, z_w, stage, k, N = proof.steps(
                 C, lo, hi, z, working, norms, *stacked, F, f, frozen_null, first, released, settled, stuck, firsts,
-                sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK)
+                sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK, *(start_reading or _UNREAD))
             budget.ran(max(after - solves, 1))
             if status == proof.OPTIMAL:
                 return Polished(z, working, True, after, first > 0)

@@ -800,12 +800,12 @@ _STEPS = types.Tuple((types.int64, types.int64, types.int64, types.Array(types.f
 @partial(_jit, signature=_STEPS(_F2, _F1, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1,
                                 _I64, _F1, _A2, _F1, _A2, types.int64, _BOOLS, _BOOLS, _BOOLS, _I64,
                                 types.Array(types.int8, 2, "C"), types.int64, types.int64, types.int64,
-                                types.boolean, types.float64))
+                                types.boolean, types.float64, types.int64, types.int64, _A2))
 def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8], norms: Array, D: Array, r: Array,
           ends: npt.NDArray[np.int64], scales: Array, F: Array, f: Array, frozen_null: Array, first: int,
           released: npt.NDArray[np.bool_], settled: npt.NDArray[np.bool_], stuck: npt.NDArray[np.bool_],
           visit_firsts: npt.NDArray[np.int64], visit_sets: npt.NDArray[np.int8], visits: int, solves: int, last: int,
-          exact: bool, clear_rank: float
+          exact: bool, clear_rank: float, read_stage: int, read_row: int, read_null: Array
           ) -> tuple[int, int, int, Array, npt.NDArray[np.int8], Array, Array, Array, int, Array, int, int, Array]:
     """The active-set steps ``solves`` to ``last`` of ``wbc.qp.active_set.polish``, bit for bit, in one call: each
     step's answer with the working set held (:func:`held_answer`), the ratio test (:func:`ratio`), the move or the
@@ -821,8 +821,9 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
     :data:`ANSWERED`, :data:`DEPENDENT`), the step polish goes on from (at :data:`OPTIMAL`: the step that proved it),
     the first stage not frozen, ``z`` and ``working`` at that step's start, ``F``, ``f``, ``frozen_null``, the
     visits, (:data:`ANSWERED`, :data:`READ`) that step's ``z_W`` and (:data:`READ`) its reading: the stage, the row
-    (of the held ones) that pulls and the null space above the stage, as :func:`pulling` answers them. Only where
-    :data:`EINSUM_ROWS`."""
+    (of the held ones) that pulls and the null space above the stage, as :func:`pulling` answers them. ``read_stage``,
+    ``read_row``, ``read_null``: that reading of the exact start (step 1), made already (:func:`held_start`), or
+    ``-1``. Only where :data:`EINSUM_ROWS`."""
     m, d = C.shape
     z, working, f, none = z.copy(), working.copy(), f.copy(), np.empty(0)
     move = np.zeros(d)
@@ -876,7 +877,11 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
             H[i, :] = C[held[i]]
             sides[i] = float(working[held[i]])
             kept[i] = settled[held[i]] or stuck[held[i]]
-        verdict, stage, pulled, N = pulling(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first, frozen_null)
+        if at_z and read_stage >= 0:  # (the start's reading, made with it)
+            verdict, stage, pulled, N = PULLS, read_stage, read_row, read_null
+        else:
+            verdict, stage, pulled, N = pulling(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first,
+                                                frozen_null)
         if verdict == NO_PULL:
             return OPTIMAL, step, first, z_w, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
         if verdict != PULLS:
@@ -913,18 +918,24 @@ PASSED, PROVED = 6, 7
 back); the answer is within them and proved optimal (no held row pulls at any stage)"""
 
 
-@partial(_jit, signature=types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8))(
-    _F2, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1, _I64, _F1, types.float64))
+_START = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, types.int64, types.int64,
+                      types.Array(types.float64, 2, "A")))
+
+
+@partial(_jit, signature=_START(_F2, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1, _I64,
+                                _F1, types.float64))
 def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_norms: Array, D: Array, r: Array,
                ends: npt.NDArray[np.int64], scales: Array, clear_rank: float
-               ) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
+               ) -> tuple[int, int, Array, npt.NDArray[np.int8], int, int, Array]:
     """One try of ``wbc.cascade._Run._held_start`` and, where it holds, the proof of ``polish``'s exact start, bit
     for bit: the rows of ``working`` held at their bounds (:func:`wbc.qp.active_set.held_rows`, each divided by its
     norm), :func:`held_solve` of the levels ``D z = r`` with them, the test of ``lo <= C z <= hi``, and, where
     the answer is within the bounds and the held rows independent, :func:`proof` of it. Answers the status
     (:func:`held_solve`'s where it is not :data:`SOLVED`; :data:`PASSED` with the rows passed; :data:`PROVED`;
-    :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z`` and the rows passed. Only where
-    :data:`EINSUM_ROWS` (the held rows' norms are taken here)."""
+    :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z``, the rows passed and, where the
+    proof found a held row pulling, its reading as :func:`pulling` answers it (the stage, the row, the null space
+    above the stage; else ``-1, -1``): polish's first step reads the same. Only where :data:`EINSUM_ROWS` (the
+    held rows' norms are taken here)."""
     m = C.shape[0]
     H, h, sides = _held(C, lo, hi, working, C[0:0], lo[0:0])
     k = sides.size
@@ -933,25 +944,31 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     _row_norms(H, norms)
     _as_divisors(norms)
     status, rank, z, passed = held_solve(H, h, norms, D, r, ends, scales, C, lo, hi, C_norms)
+    unread = np.empty((0, 0))[:, 0:0]
     if status != SOLVED:
-        return status, rank, z, passed
+        return status, rank, z, passed, -1, -1, unread
     for i in range(m):
         if passed[i] != 0:
-            return PASSED, rank, z, passed
-    if rank == k and proof(D, r, ends, scales, z, H, sides, settled, clear_rank) == NO_PULL:
-        return PROVED, rank, z, passed
-    return SOLVED, rank, z, passed
+            return PASSED, rank, z, passed, -1, -1, unread
+    if rank == k:  # (proof's reading, with its pull where it finds one)
+        verdict, stage, row, N = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, ends[0], unread)
+        if verdict == NO_PULL:
+            return PROVED, rank, z, passed, -1, -1, unread
+        if verdict == PULLS:
+            return SOLVED, rank, z, passed, stage, row, N
+    return SOLVED, rank, z, passed, -1, -1, unread
 
 
 _STEP = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"), _I8, _C2, _OUT, _OUT, _C2, _OUT,
-                     _OUT, _OUT, types.boolean))
+                     _OUT, _OUT, types.boolean, types.int64, types.int64, types.Array(types.float64, 2, "A")))
 
 
 @partial(_jit, signature=_STEP(_F2, _F1, _I64, _F2, _F1, _F2, _F1, _F1, _F2, _F1,
                                types.Array(types.int8, 1, "A", readonly=True), types.float64))
 def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Array, C: Array, lo: Array, hi: Array,
               CB: Array, CB_norms: Array, working: npt.NDArray[np.int8], clear_rank: float
-              ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array, bool]:
+              ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array, bool,
+                         int, int, Array]:
     """A cascade step's work in ``z`` up to its first held start, bit for bit as ``wbc.cascade._Run.step``: each
     level's rows ``E_i x = e_i`` (stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``) in ``z``,
     ``(E_i B, e_i - E_i x0)`` (:meth:`~wbc.qp.nullspace.Reduction.rows`), their row scales
@@ -960,17 +977,18 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     then one try of the held start with the rows of ``working`` (:func:`held_start`) and, where it is within the
     bounds, whether every level is met at its ``z`` (``wbc.cascade._Run._note_met``: ``|D_i z - r_i|`` within
     :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e_i|``). Answers the try's status, rank, ``z`` and rows passed,
-    then ``D, r``, the scales, ``C B``, its norms, the bounds in ``z`` and whether the levels are met;
-    :data:`NOT_BLASABLE` first where an operand is one numpy would copy (the numpy path then runs)."""
+    then ``D, r``, the scales, ``C B``, its norms, the bounds in ``z``, whether the levels are met and the try's
+    reading of a pull (:func:`held_start`); :data:`NOT_BLASABLE` first where an operand is one numpy would copy
+    (the numpy path then runs)."""
     k, d, m = E.shape[0], B.shape[1], C.shape[0]
     levels = ends.size - 1
     D, r, scales = np.empty((k, d)), np.empty(k), np.empty(levels)
     rows, norms, low, high = np.empty((m, d)), np.empty(m), np.empty(m), np.empty(m)
-    z, passed = np.zeros(d), np.zeros(m, dtype=np.int8)
+    z, passed, none = np.zeros(d), np.zeros(m, dtype=np.int8), np.empty((0, 0))[:, 0:0]
     for level in range(levels):
         a, b = ends[level], ends[level + 1]
         if not matmul(E[a:b], B, D[a:b]):
-            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False, -1, -1, none
         product = np.empty(b - a)
         matvec(E[a:b], x0, product)
         for i in range(b - a):
@@ -978,7 +996,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     level_scales(D, ends, scales)
     if CB.shape[0] != m:
         if not matmul(C, B, rows):
-            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False
+            return NOT_BLASABLE, 0, z, passed, D, r, scales, rows, norms, low, high, False, -1, -1, none
         _row_norms(rows, norms)
     else:  # (the tick's, copied)
         rows[:, :] = CB
@@ -988,7 +1006,8 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     for i in range(m):
         low[i] = lo[i] - cx[i]
         high[i] = hi[i] - cx[i]
-    status, rank, z, passed = held_start(rows, low, high, working, norms, D, r, ends, scales, clear_rank)
+    status, rank, z, passed, stage, row, N = held_start(rows, low, high, working, norms, D, r, ends, scales,
+                                                        clear_rank)
     met = status in (SOLVED, PROVED)
     for level in range(levels if met else 0):
         a, b = ends[level], ends[level + 1]
@@ -998,7 +1017,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
             off[i] -= r[a + i]
         if not np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e[a:b], e[a:b]))):
             met = False
-    return status, rank, z, passed, D, r, scales, rows, norms, low, high, met
+    return status, rank, z, passed, D, r, scales, rows, norms, low, high, met, stage, row, N
 
 
 _FREE = types.Tuple((types.int64, _OUT, _OUT, _C2, _OUT, _OUT, _OUT, types.boolean, types.boolean))
