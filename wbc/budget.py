@@ -118,7 +118,11 @@ class TickClock:
         the last checkpoint is recorded and ``site`` becomes the current one). False: stop now, the rest of
         the tick is the fallback."""
         now = time.perf_counter()
-        self._record(now)
+        if self._count == 1:  # (_record's common case, inline: a tick passes several checkpoints)
+            self._site.add(now - self._since)
+            self._since = now
+        else:
+            self._record(now)
         clock = self._clock
         following = clock.site(site)
         if now + following.longest + clock.fallback.longest > self.deadline:

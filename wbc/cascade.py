@@ -230,10 +230,12 @@ class _Run:
 
     def allow(self, most: int) -> int:
         """The checkpoint before up to ``most`` active-set steps in one compiled call
-        (:class:`~wbc.qp.active_set.StepBudget`): how many fit in the tick's budget; stops where none does."""
+        (:class:`~wbc.qp.active_set.StepBudget`): how many fit in the tick's budget, each as long as the longest
+        of the last such calls' steps (a checkpoint of its own: a step in Python, with its glue, is longer);
+        stops where none does."""
         if self.clock is None:
             return most
-        fits = self.clock.steps("active-set step", most)
+        fits = self.clock.steps("compiled active-set steps", most)
         if not fits:
             raise _Deadline
         return fits

@@ -405,17 +405,18 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     firsts, sets, seen = np.empty(max_steps, dtype=np.int64), np.empty((max_steps, working.size), np.int8), 0
     """the working sets (with the first stage not frozen) whose z_W was reached: ``sets[:seen]``, ``firsts[:seen]``"""
     compiled = budget is not None and proof is not None and stacked is not None  # (the steps in compiled calls)
-    solves, handed = 1, False
+    solves = 1
     given: Array | None = None  # z_W of a step handed back, made in the compiled call
     reading: tuple[int, int, Array] | None = None  # and its stages' reading, where made there
     while solves <= max_steps:
-        if compiled and not handed:
+        if compiled:  # (the steps it makes; the one it hands back, if any, below)
             assert budget is not None and proof is not None and stacked is not None
             allowed = budget.allow(max_steps - solves + 1)
             status, after, first, z, working, F, f, frozen_null, seen, z_w, stage, k, N = proof.steps(
                 C, lo, hi, z, working, norms, *stacked, F, f, frozen_null, first, released, settled, stuck, firsts,
                 sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK, *(start_reading or _UNREAD))
-            budget.ran(max(after - solves, 1))
+            begun = status in (proof.OPTIMAL, proof.ANSWERED, proof.READ)  # (the last step made, or begun, there)
+            budget.ran(max(after - solves + begun, 1))
             if status == proof.OPTIMAL:
                 return Polished(z, working, True, after, first > 0)
             solves = after
@@ -423,14 +424,11 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
                 working = independent(C, working, frozen_null)
             if status in (proof.STEPS_RUN, proof.DEPENDENT):
                 continue
-            handed = True  # (this step in Python, let run in the call)
             if status in (proof.ANSWERED, proof.READ):
                 given = z_w
             if status == proof.READ:
                 reading = stage, k, N
-        elif not handed:
-            check_time()
-        handed = False
+        check_time()  # (a step in Python: a checkpoint of its own)
         if reading is None:
             if given is not None:
                 z_w, given = given, None
