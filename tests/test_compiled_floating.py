@@ -323,7 +323,7 @@ def test_the_compiled_held_solve_is_numpys_bit_for_bit(seed: int, d: int, held: 
     assert_held_solve_is_numpys((status, rank, z, passed), H, h, [(D, r)], (C, lo, hi), norms)
 
 
-@given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(1, 8),
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 40), held=st.integers(0, 8),
        sizes=st.lists(st.integers(1, 30), min_size=2, max_size=4),
        kind=st.sampled_from(["independent", "dependent level", "filling level", "one left", "contradictory"]))
 @settings(max_examples=400, deadline=None)
@@ -331,7 +331,8 @@ def test_the_compiled_held_solve_of_several_levels_is_numpys_bit_for_bit(seed: i
                                                                          sizes: list[int], kind: str) -> None:
     """The held start's lexicographic solve of several levels (each in the null space of the held rows and the
     levels above it) and its test of the bounds, equal to the numpy path's bit for bit: rank-deficient levels, a
-    level that leaves no freedom to those below, one free direction left (left to numpy), contradictory held rows."""
+    level that leaves no freedom to those below, one free direction left (left to numpy), contradictory held rows,
+    no row held (the levels alone)."""
     rng = np.random.default_rng(seed)
     held = min(held, d - 1)
     C = rng.standard_normal((held + 6, d)) * rng.uniform(0.1, 10.0, (held + 6, 1))
@@ -650,7 +651,7 @@ def test_the_compiled_complement_is_numpys(seed: int, d: int, free: int, view: b
     assert got.strides == want.strides or d - k <= 1
 
 
-@given(seed=st.integers(0, 10**6), d=st.integers(2, 30), held=st.integers(1, 8),
+@given(seed=st.integers(0, 10**6), d=st.integers(2, 30), held=st.integers(0, 8),
        sizes=st.lists(st.integers(1, 20), min_size=1, max_size=4), first=st.integers(0, 3),
        frozen=st.integers(0, 4))
 @settings(max_examples=300, deadline=None)
@@ -658,7 +659,8 @@ def test_the_active_set_steps_held_answer_is_numpys(seed: int, d: int, held: int
                                                      frozen: int) -> None:
     """An active-set step's answer with its working set held (and the frozen stages' orthonormal rows ``F``), over
     the stages from ``first`` on, is numpy's ``solve_equalities`` of them, bit for bit, in the compiled call or the
-    numpy path it leaves to; the same verdict on held rows that contradict each other."""
+    numpy path it leaves to (no row held and none frozen too); the same verdict on held rows that contradict each
+    other."""
     rng = np.random.default_rng(seed)
     first = min(first, len(sizes) - 1)
     stages = [(rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))

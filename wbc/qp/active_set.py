@@ -200,7 +200,7 @@ def _held_answer(reduction: Reduction, stages: Sequence[Rows], first: int, C: Ar
     (:func:`wbc.qp.compiled_floating.held_answer`, the same floats), ``stacked`` the stages stacked (None: numpy's
     path)."""
     compiled = floating_kernels() if stacked is not None else None
-    if compiled is not None and compiled.EINSUM_ROWS and (F.shape[0] or working.any()):
+    if compiled is not None and compiled.EINSUM_ROWS:
         assert stacked is not None
         status, _, z, _ = compiled.held_answer(C, lo, hi, working, F, f, *stacked, first)
         if status == compiled.SOLVED:

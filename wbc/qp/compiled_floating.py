@@ -286,7 +286,8 @@ def on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool
 
 
 UNSUPPORTED = 5
-""":func:`held_solve`'s answer for shapes it leaves to the numpy path (a level of fewer than two rows, one unknown)"""
+""":func:`held_solve`'s answer for shapes it leaves to the numpy path (a level of fewer than two rows, one unknown
+left, no level and no row held)"""
 
 _I8 = types.Array(types.int8, 1, "C")
 _I64 = types.Array(types.int64, 1, "C")
@@ -355,40 +356,53 @@ def held_solve(H: Array, h: Array, norms: Array, D: Array, r: Array, ends: npt.N
                C: Array, lo: Array, hi: Array, C_norms: Array) -> tuple[int, int, Array, npt.NDArray[np.int8]]:
     """:func:`wbc.qp.nullspace.solve_equalities`' lexicographic ``z`` for the levels ``D z = r`` (level ``i`` the
     rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale) with the held rows ``H z = h`` (``norms`` their
-    :func:`~wbc.qp.nullspace.divisor_norms`), then the rows of ``lo <= C z <= hi`` the answer passes
-    (:func:`wbc.cascade._passed`, ``C_norms`` the ``|C_i|``), bit for bit. Answers the status (:data:`SOLVED`,
-    :data:`INCONSISTENT` held rows, :data:`UNSUPPORTED`), the held rows' rank, ``z`` and the rows passed."""
+    :func:`~wbc.qp.nullspace.divisor_norms`; none: the levels alone), then the rows of ``lo <= C z <= hi`` the
+    answer passes (:func:`wbc.cascade._passed`, ``C_norms`` the ``|C_i|``), bit for bit. Answers the status
+    (:data:`SOLVED`, :data:`INCONSISTENT` held rows, :data:`UNSUPPORTED`), the held rows' rank, ``z`` and the rows
+    passed."""
     k, d = H.shape
     z = np.zeros(d)
     passed = np.zeros(C.shape[0], dtype=np.int8)
     levels = ends.size - 1
-    if k == 0 or d < 2:
+    if d < 2 or (k == 0 and levels == 0):
         return UNSUPPORTED, 0, z, passed
     for i in range(levels):
         if ends[i + 1] - ends[i] < 2:
             return UNSUPPORTED, 0, z, passed
-    A = np.empty((k, d))
-    b = np.empty(k)
-    for i in range(k):
-        for j in range(d):
-            A[i, j] = H[i, j] / norms[i]
-        b[i] = h[i] / norms[i]
-    if k == 1:
-        rank, N = _one_row(A[0], b[0], 1.0, z)
+    rank, start = 0, 0
+    if k == 0:  # no row held: the first level's minimum-norm z and null space as numpy's (C order), z zero before
+        m = ends[1]
+        qr, jpvt, tau = np.empty((m, d)), np.empty(m, dtype=np.int32), np.empty(min(m, d))
+        first_rank = _min_norm(D[0:m], r[0:m], scales[0], qr, jpvt, tau, z)
+        basis = np.empty((d - first_rank, d)).T
+        if levels > 1 and d > first_rank:
+            _null_basis(qr, tau, first_rank, basis)
+        space = np.empty((d, d - first_rank))
+        space[:, :] = basis
+        N, start = space[:, 0 : d - first_rank], 1
     else:
-        qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
-        rank = _min_norm(A, b, 1.0, qr, jpvt, tau, z)
-        Nf = np.empty((d - rank, d)).T
-        if d > rank:
-            _null_basis(qr, tau, rank, Nf)
-        N = Nf[:, 0 : d - rank]
-    residual = np.empty(k)
-    matvec(A, z, residual)
-    for i in range(k):
-        residual[i] -= b[i]
-    if _largest_abs(residual) > FEASIBILITY * (1.0 + _largest_abs(b)):
-        return INCONSISTENT, rank, z, passed
-    for level in range(levels):
+        A = np.empty((k, d))
+        b = np.empty(k)
+        for i in range(k):
+            for j in range(d):
+                A[i, j] = H[i, j] / norms[i]
+            b[i] = h[i] / norms[i]
+        if k == 1:
+            rank, N = _one_row(A[0], b[0], 1.0, z)
+        else:
+            qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
+            rank = _min_norm(A, b, 1.0, qr, jpvt, tau, z)
+            Nf = np.empty((d - rank, d)).T
+            if d > rank:
+                _null_basis(qr, tau, rank, Nf)
+            N = Nf[:, 0 : d - rank]
+        residual = np.empty(k)
+        matvec(A, z, residual)
+        for i in range(k):
+            residual[i] -= b[i]
+        if _largest_abs(residual) > FEASIBILITY * (1.0 + _largest_abs(b)):
+            return INCONSISTENT, rank, z, passed
+    for level in range(start, levels):
         free = N.shape[1]
         if free == 0:  # (nothing left to move: the levels below are skipped, as numpy's)
             break
@@ -833,13 +847,6 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
         if at_z:
             z_w = z
         else:
-            held_any = False
-            for i in range(m):
-                if working[i] != 0:
-                    held_any = True
-                    break
-            if F.shape[0] == 0 and not held_any:
-                return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
             status, _, z_w, _ = held_answer(C, lo, hi, working, F, f, D, r, ends, scales, first)
             if status != SOLVED:
                 return HANDED_OVER, step, first, z, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
