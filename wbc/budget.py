@@ -20,6 +20,11 @@ times the median of its window: the OS took the CPU, say), else the oldest. One 
 every tick after it; and a checkpoint whose work is too long for the budget measures it again after at most
 :data:`WINDOW` stopped ticks (that tick may pass the budget: the work may have become shorter, a contact gone).
 
+Where several stretches of one site's work run in one call (the compiled active-set steps), the checkpoint before
+the call lets run as many as fit, ``n`` where ``t_now + n w_site + w_fallback`` does (:meth:`TickClock.steps`), and
+the stretch to the next checkpoint is recorded as that many equal ones (:meth:`TickClock.ran`): the estimate is then
+the longest of their means, and a call whose steps differ much can pass the budget by their difference.
+
 The stretches are measured on every tick, with a budget or without (a budget set later finds them known).
 A checkpoint never passed before has no estimate (0): a controller's first ticks only ask whether the
 deadline has passed. Times are ``time.perf_counter()`` [s]; a tick without a budget has an infinite one.

@@ -25,7 +25,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
+from functools import cache
 from itertools import accumulate
 from typing import NamedTuple
 
@@ -803,10 +803,8 @@ _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
 
 
 @cache
-@lru_cache(maxsize=64)
 def _level_ends(sizes: tuple[int, ...]) -> npt.NDArray[np.int64]:
-    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only: made once for each
-    set of sizes, as a stack's levels keep theirs from tick to tick)."""
+    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only)."""
     ends = np.array([0, *accumulate(sizes)], dtype=np.int64)
     ends.flags.writeable = False
     return ends

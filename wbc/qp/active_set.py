@@ -407,7 +407,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     compiled = budget is not None and proof is not None and stacked is not None  # (the steps in compiled calls)
     solves = 1
     given: Array | None = None  # z_W of a step handed back, made in the compiled call
-    reading: tuple[int, int, Array] | None = None  # and its stages' reading, where made there
+    reading: Reading | None = None  # and its stages' reading, where made there
     while solves <= max_steps:
         if compiled:  # (the steps it makes; the one it hands back, if any, below)
             assert budget is not None and proof is not None and stacked is not None

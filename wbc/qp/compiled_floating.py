@@ -7,7 +7,8 @@ together in :func:`held_start`, and with a cascade step's work in ``z`` before i
 without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`), answer with the
 working set held (:func:`held_answer`), reading of the stages where a row pulls, from any stage (:func:`pulling`),
 rows at their bounds (:func:`at_bounds`), independent held rows (:func:`independent`) and the frozen stages' rows
-(:func:`complement`).
+(:func:`complement`), and the steps themselves, several in one call (:func:`steps`, ``wbc.qp.active_set.polish``'s
+loop: each of them where the numpy path or Python's reading of a degenerate vertex is not needed).
 
 The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
 ``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
@@ -828,11 +829,11 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
     polish's: ``z``, ``working``, the frozen rows ``F z = f`` and their null space ``frozen_null``, the first stage
     not frozen, the rows ``released``, ``settled`` and ``stuck`` (changed in place), and the working sets whose
     answer was reached (``visit_firsts[:visits]`` with ``visit_sets[:visits]``, added to in place). What polish
-    leaves to numpy, or decides in Python, is handed over at the step where it comes: a held answer numpy makes (no
-    row held, a shape it leaves to numpy), a working set reached before (a cycle), a reading declined, a pull at a
-    degenerate vertex (rows at a bound outside the working set), the independence of the rows held after a freeze
-    where numpy would copy. Answers the status (:data:`OPTIMAL`, :data:`STEPS_RUN`, :data:`HANDED_OVER`,
-    :data:`ANSWERED`, :data:`DEPENDENT`), the step polish goes on from (at :data:`OPTIMAL`: the step that proved it),
+    leaves to numpy, or decides in Python, is handed over at the step where it comes: a held answer numpy makes (a
+    shape it leaves to numpy), a working set reached before (a cycle), a reading declined, a pull at a degenerate
+    vertex (rows at a bound outside the working set), the independence of the rows held after a freeze where numpy
+    would copy. Answers the status (:data:`OPTIMAL`, :data:`STEPS_RUN`, :data:`HANDED_OVER`, :data:`ANSWERED`,
+    :data:`READ`, :data:`DEPENDENT`), the step polish goes on from (at :data:`OPTIMAL`: the step that proved it),
     the first stage not frozen, ``z`` and ``working`` at that step's start, ``F``, ``f``, ``frozen_null``, the
     visits, (:data:`ANSWERED`, :data:`READ`) that step's ``z_W`` and (:data:`READ`) its reading: the stage, the row
     (of the held ones) that pulls and the null space above the stage, as :func:`pulling` answers them. ``read_stage``,
