@@ -958,8 +958,8 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     for i in range(m):
         if passed[i] != 0:
             return PASSED, rank, z, passed, -1, -1, unread
-    if rank == k:  # (proof's reading, with its pull where it finds one)
-        verdict, stage, row, N = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, ends[0], unread)
+    if rank == k:  # (proof's reading, with its pull where it finds one; pulling's compiled code)
+        verdict, stage, row, N = pulling(D, r, ends, scales, z, H, sides, settled, clear_rank, ends[0], unread)
         if verdict == NO_PULL:
             return PROVED, rank, z, passed, -1, -1, unread
         if verdict == PULLS:
