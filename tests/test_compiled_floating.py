@@ -752,15 +752,19 @@ def test_the_compiled_active_set_steps_are_polishs_bit_for_bit(seed: int, d: int
             exact = bool(np.array_equal(active_set.independent(C, working), working))
     steps = 20 + 2 * m
 
-    def run(budget: CappedSteps | None) -> active_set.Polished:
+    def run(budget: CappedSteps | None) -> active_set.Polished | None:
         try:
             return active_set.polish(reduction, stages, C, lo, hi, z.copy(), working.copy(), steps, lambda: None,
                                      exact, (), norms, stacked, False, budget)
-        except nullspace.Inconsistent as exc:
-            return active_set.Polished(np.zeros(0), np.zeros(0, dtype=np.int8), False, -1, bool(str(exc)))
+        except nullspace.Inconsistent:  # (held rows that contradict each other: both must say so)
+            return None
 
     python, budget = run(None), CappedSteps(cap)
     compiled = run(budget)
+    if python is None:
+        assert compiled is None
+        return
+    assert compiled is not None
     assert (compiled.optimal, compiled.solves, compiled.frozen) == (python.optimal, python.solves, python.frozen)
     assert compiled.z.tobytes() == python.z.tobytes()
     assert compiled.working.tobytes() == python.working.tobytes()
@@ -768,9 +772,10 @@ def test_the_compiled_active_set_steps_are_polishs_bit_for_bit(seed: int, d: int
 
 
 def test_the_compiled_active_set_steps_change_no_tick() -> None:
-    """Example 2 under gauss in closed loop (3000 ticks, 1900 or so of them with active-set steps past a proved
-    start), its steps in compiled calls and in polish's Python loop: the same torques as bytes and the same status
-    at every tick; the compiled calls prove most answers themselves."""
+    """Example 2 under gauss in closed loop (3000 ticks; some 800 cascade steps start where a held row pulls), its
+    active-set steps in compiled calls and in polish's Python loop: the same torques as bytes and the same status
+    at every tick; the compiled calls prove most answers themselves (more than five times as many as the steps
+    they hand back)."""
     import collections
 
     from wbc import cascade as cascade_module
@@ -795,7 +800,8 @@ def test_the_compiled_active_set_steps_change_no_tick() -> None:
 
     in_kernel, in_python = run(True), run(False)
     assert in_kernel == in_python
-    assert answers[compiled.OPTIMAL] > 5 * (answers[compiled.HANDED_OVER] + answers[compiled.ANSWERED])
+    handed_back = answers[compiled.HANDED_OVER] + answers[compiled.ANSWERED] + answers[compiled.READ]
+    assert answers[compiled.OPTIMAL] > 5 * handed_back
 
 
 @given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.integers(2, 30),
