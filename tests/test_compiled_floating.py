@@ -402,7 +402,8 @@ def test_the_compiled_row_norms_are_einsums_bit_for_bit(seed: int, h: int, n: in
 @settings(max_examples=500, deadline=None)
 def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, sizes: list[int], held: int,
                                                            settle: bool, kind: str) -> None:
-    """The exact start's proof in one call (``compiled_floating.proof``) says "no row pulls" only where
+    """The exact start's proof in one call (``compiled_floating.pulling`` from the first stage, as
+    ``compiled_floating.held_start`` reads it) says "no row pulls" only where
     ``active_set._pulling`` from the first stage finds none, and, where every level has two rows or more and no
     stage is left one free direction, says it wherever that is so: the same gradients, multipliers, pulls and
     null spaces, bit for bit (rank-deficient levels and held rows, settled rows, starts that are optimal); where
@@ -431,11 +432,10 @@ def test_the_compiled_proof_is_the_stage_readings_verdict(seed: int, d: int, siz
     stage, row, N = active_set._pulling(blocks, 0, H, sides, z, settled, [None])
     compiled = kernels.floating_kernels()
     stacked = nullspace.stack_rows(blocks)
-    verdict = compiled.proof(*stacked, z, H, sides, settled, active_set.CLEAR_RANK)
-    assert verdict in (compiled.NO_PULL, compiled.DECLINED)
     reading, pull_stage, pull_row, pull_N = compiled.pulling(*stacked, z, H, sides, settled, active_set.CLEAR_RANK,
                                                              0, np.zeros((0, 0)))
-    assert (reading == compiled.NO_PULL) == (verdict == compiled.NO_PULL)
+    assert reading in (compiled.NO_PULL, compiled.DECLINED, compiled.PULLS)
+    verdict = reading
     if reading == compiled.PULLS:  # the pull _pulling finds: its stage, its row, the null space above, as bytes
         assert (pull_stage, pull_row) == (stage, row) and pull_N.shape == N.shape
         assert np.ascontiguousarray(pull_N).tobytes() == np.ascontiguousarray(N).tobytes()

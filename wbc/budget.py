@@ -123,16 +123,11 @@ class TickClock:
         the last checkpoint is recorded and ``site`` becomes the current one). False: stop now, the rest of
         the tick is the fallback."""
         now = time.perf_counter()
-        if self._count == 1:  # (_record's common case, inline: a tick passes several checkpoints)
-            self._site.add(now - self._since)
-            self._since = now
-        else:
-            self._record(now)
+        self._record(now)
         clock = self._clock
         following = clock.site(site)
         if now + following.longest + clock.fallback.longest > self.deadline:
-            following.forget()  # (its work is not run here: not measured)
-            self._site = clock.fallback
+            self._stop(following)
             return False
         self._site = following
         return True
@@ -149,11 +144,16 @@ class TickClock:
         if room < most * following.longest:  # (then longest > 0)
             most = int(room // following.longest) if room >= 0 else 0
         if most < 1:
-            following.forget()  # (its work is not run here: not measured)
-            self._site = clock.fallback
+            self._stop(following)
             return 0
         self._site = following
         return most
+
+    def _stop(self, following: Stretches) -> None:
+        """The tick stops before the work that follows: it is not run here, so not measured (its checkpoint forgets a
+        stretch), and the rest of the tick is the fallback's."""
+        following.forget()
+        self._site = self._clock.fallback
 
     def ran(self, stretches: int) -> None:
         """The work since the last checkpoint was ``stretches`` of its site's (:meth:`steps`): the stretch to the

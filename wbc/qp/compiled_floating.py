@@ -2,7 +2,7 @@
 (:func:`assemble`, :func:`wbc.floating.numpy_assembly`) and the inequality rows (:func:`inequality`), the hard rows'
 reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the
 held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
-and the proof of the exact start (:func:`proof`, ``wbc.qp.active_set._pulling`` where nothing pulls), the two
+and the proof of the exact start (``wbc.qp.active_set._pulling``: :func:`pulling` from the first stage), the two
 together in :func:`held_start`, and with a cascade step's work in ``z`` before it in :func:`held_step`; a step
 without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`), answer with the
 working set held (:func:`held_answer`), reading of the stages where a row pulls, from any stage (:func:`pulling`),
@@ -500,11 +500,11 @@ def _einsum_rows() -> bool:
 
 
 EINSUM_ROWS = _einsum_rows()
-"""numpy's einsum sums a row as :func:`_square_sum` does (:func:`proof` is then used)"""
+"""numpy's einsum sums a row as :func:`_square_sum` does (the kernels that take row norms are then used)"""
 
 NO_PULL, DECLINED, PULLS = -1, -2, -3
-""":func:`proof`'s and :func:`pulling`'s answers: no held row pulls at any stage (the start is optimal); the numpy
-path decides; a held row pulls (:func:`pulling`)"""
+""":func:`pulling`'s answers: no held row pulls at any stage (the start is optimal); the numpy path decides; a held
+row pulls"""
 
 
 @_jit
@@ -625,16 +625,6 @@ def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
             N = below[:, 0 : below.shape[1]]
             whole = False
     return NO_PULL, -1, -1, N
-
-
-@partial(_jit, signature=types.int64(_F2, _F1, _I64, _F1, _F1, _F2, _F1, _B1, types.float64))
-def proof(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
-          settled: npt.NDArray[np.bool_], clear_rank: float) -> int:
-    """:func:`wbc.qp.active_set._pulling` from the first stage, bit for bit, where it finds no pull
-    (:func:`_read_stages`): :data:`NO_PULL`, or :data:`DECLINED` where a row pulls or a shape is left to numpy."""
-    first, unread = ends[0], np.empty((0, 0))[:, 0:0]  # (0, and nothing: typed as pulling's, a literal 0 would not
-    verdict = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, first, unread)[0]  # be: one compile)
-    return NO_PULL if verdict == NO_PULL else DECLINED
 
 
 @partial(_jit, signature=types.Tuple((types.int64, types.int64, types.int64, types.Array(types.float64, 2, "A")))(
@@ -938,7 +928,8 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     """One try of ``wbc.cascade._Run._held_start`` and, where it holds, the proof of ``polish``'s exact start, bit
     for bit: the rows of ``working`` held at their bounds (:func:`wbc.qp.active_set.held_rows`, each divided by its
     norm), :func:`held_solve` of the levels ``D z = r`` with them, the test of ``lo <= C z <= hi``, and, where
-    the answer is within the bounds and the held rows independent, :func:`proof` of it. Answers the status
+    the answer is within the bounds and the held rows independent, the proof of it (:func:`pulling` from the first
+    stage). Answers the status
     (:func:`held_solve`'s where it is not :data:`SOLVED`; :data:`PASSED` with the rows passed; :data:`PROVED`;
     :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z``, the rows passed and, where the
     proof found a held row pulling, its reading as :func:`pulling` answers it (the stage, the row, the null space
@@ -1096,8 +1087,8 @@ def _warm_up() -> None:
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
     held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
                -np.ones(3), np.ones(3), np.ones(3))
-    proof(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),
-          np.zeros(1, dtype=np.bool_), 1e-6)
+    pulling(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),
+            np.zeros(1, dtype=np.bool_), 1e-6, 0, np.empty((0, 0)))
     held_start(np.eye(3), -np.ones(3), np.ones(3), np.array([1, 0, 0], dtype=np.int8), np.ones(3), np.eye(2, 3),
                np.ones(2), np.array([0, 2]), np.ones(1), 1e-6)
 
