@@ -464,6 +464,35 @@ def test_tasks_bound_by_a_controller_give_the_same_rows() -> None:
         check_drift(case, robot, q, qd, 0.4)
 
 
+def test_every_com_task_of_a_tick_reads_the_same_com_whatever_the_order() -> None:
+    """The CoM drift's pinocchio pass writes the robot's CoM again, in other round-off (most states here): a CoM
+    task read after another's drift (Example 2's sway after the height) reads the tick's CoM all the same, as a
+    task read alone; and the tick's CoM stays after the robot's next pass."""
+    robot = get_robot("talos")
+    rng = np.random.default_rng(4)
+    rewritten = 0
+    for _ in range(20):
+        terms = robot.terms(*robot.random_state(rng))
+        q, qd = terms.q, terms.qd  # (the quaternion normalised)
+        data = robot.model.createData()
+        pin.computeAllTerms(robot.model, data, q, qd)
+        com = data.com[0].copy()
+        height, sway = CoM(50.0, 14.0, axes="z"), CoM(50.0, 14.0, axes="xy")
+        for task in (height, sway):
+            task.bind(robot)
+            task.set_target(com + 0.01)
+        first = height.compute(terms, 0.0)  # (reads the drift: pinocchio's CoM is written again)
+        rewritten += int(not np.array_equal(robot.data.com[0], com))
+        after = sway.compute(terms, 0.0)
+        alone = sway.compute(robot.terms(q, qd), 0.0)
+        assert np.array_equal(terms.com(), com)
+        assert np.array_equal(after.b, alone.b) and np.array_equal(after.A, alone.A)
+        assert first.b.shape == (1,)
+        robot.terms(*robot.random_state(rng))
+        assert np.array_equal(terms.com(), com)  # (the tick's own copy)
+    assert rewritten >= 10  # (the case the test is about happens)
+
+
 # -- 3. joint selection and errors -----------------------------------------------------------------------------
 def test_posture_on_one_joint_selects_that_joint() -> None:
     robot = get_robot("panda")

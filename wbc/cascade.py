@@ -338,7 +338,7 @@ class _Run:
         # start follows as without it
         self.memory.rows[slot] = independent(C, at_bounds(C, lo, hi, polished.z)) if polished.frozen \
             else polished.working
-        x = reduction.x0 + reduction.B @ polished.z
+        x: Array = reduction.x0 + reduction.B.dot(polished.z)
         if not polished.optimal:
             self.notes.append(f"{slot}: {steps} active-set steps did not prove the answer optimal; the last "
                               "feasible point is kept")
@@ -572,7 +572,7 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
     if not float(np.maximum.reduce(np.abs(x), initial=0.0)) <= DIVERGED:  # (NaN propagates: not <=)
         return _failed(h, CascadeStatus.FAILED, run, "non-finite solution")
     with np.errstate(over="ignore", invalid="ignore"):
-        residuals = np.array([math.sqrt(float(r @ r)) for r in (lv.E @ x - lv.e for lv in h.levels)])
+        residuals = np.array([math.sqrt(float(r @ r)) for r in (lv.E.dot(x) - lv.e for lv in h.levels)])
     status = CascadeStatus.SOLVED if run.met else CascadeStatus.LEAST_SQUARES
     return CascadeResult(x, status, residuals, run.qp_count, "; ".join(run.notes))
 

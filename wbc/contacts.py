@@ -123,7 +123,7 @@ class Contact(ABC):
         the Jacobian is computed once for both."""
         J = self.jacobian(terms)
         bias = self.bias(terms)
-        return J, bias if self.kd == 0.0 else bias + self.kd * (J @ terms.qd)
+        return J, bias if self.kd == 0.0 else bias + self.kd * J.dot(terms.qd)
 
     def drift(self, terms: Terms) -> Array:
         """``Jdot_c qd + K_d J_c qd``, shape ``(dim,)``."""

@@ -91,7 +91,7 @@ class Layout:
 
     def tau(self, x: Array) -> Array:
         """The actuated torques of ``x`` [N m], shape ``(nu,)``."""
-        return np.asarray(self.T @ x + self.t0)
+        return np.asarray(self.T.dot(x) + self.t0)
 
     def force(self, x: Array, name: str) -> Array:
         for key, s in self.forces:

@@ -312,7 +312,7 @@ class Terms:
     (a floating base with a diagonal metric never needs ``Minv``).
     """
 
-    __slots__ = ("M", "_Minv", "_centroidal", "_centroidal_drift", "_com_drift", "_com_jacobian", "_drifts",
+    __slots__ = ("M", "_Minv", "_centroidal", "_centroidal_drift", "_com", "_com_drift", "_com_jacobian", "_drifts",
                  "_jacobians", "g", "h", "q", "qd", "robot", "wrenches")
 
     def __init__(self, robot: Robot, q: Array, qd: Array, M: Array, h: Array, g: Array,
@@ -328,6 +328,7 @@ class Terms:
         self.g = g
         self._jacobians: dict[int, Array] = {}
         self._drifts: dict[int, Array] = {}
+        self._com: Array | None = None
         self._com_drift: Array | None = None
         self._com_jacobian: Array | None = None
         self._centroidal: Array | None = None
@@ -387,8 +388,12 @@ class Terms:
         return drift
 
     def com(self) -> Array:
-        """Centre of mass in world coordinates [m]."""
-        return np.asarray(self.robot.data.com[0])
+        """Centre of mass in world coordinates [m]: ``computeAllTerms``', the tick's own copy, made on first use (a
+        later pinocchio pass of the tick, as :meth:`com_drift`'s, writes the robot's CoM again, in other round-off:
+        every task of the tick reads the same)."""
+        if self._com is None:
+            self._com = np.array(self.robot.data.com[0])
+        return self._com
 
     def com_jacobian(self) -> Array:
         """CoM Jacobian, shape ``(3, nv)``: the tick's own copy (a task's rows, which a problem keeps after the
@@ -407,6 +412,7 @@ class Terms:
     def centroidal_drift(self) -> Array:
         """``Adot_g qd`` (6,): the momentum rate at ``qdd = 0`` [N, N m] (computed on first use)."""
         if self._centroidal_drift is None:
+            self.com()  # (read before this pass writes it again)
             robot = self.robot
             pin.computeCentroidalMomentumTimeVariation(robot.model, robot.data, self.q, self.qd, robot._zero_v)
             self._centroidal_drift = np.array(robot.data.dhg.vector)
@@ -415,6 +421,7 @@ class Terms:
     def com_drift(self) -> Array:
         """``Jcom_dot qd`` [m/s^2], from the bias accelerations of this tick."""
         if self._com_drift is None:
+            self.com()  # (read before this pass writes it again)
             robot = self.robot
             pin.centerOfMass(robot.model, robot.data, pin.KinematicLevel.ACCELERATION, False)
             self._com_drift = np.array(robot.data.acom[0])

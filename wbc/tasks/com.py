@@ -9,7 +9,7 @@ from wbc.errors import ConfigurationError, TaskError
 from wbc.registry import TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Terms
 from wbc.spec import Node
-from wbc.tasks.base import Array, Task, TaskRows, gain_spec
+from wbc.tasks.base import Array, Task, TaskRows, gain_spec, index_view
 from wbc.tasks.frame import _as_trajectory
 from wbc.trajectories import Trajectory, read_target, target_spec
 
@@ -42,7 +42,7 @@ class CoM(Task):
                                      f"got {axes!r}")
         super().__init__(kp, kd, len(axes))
         self.axes = axes
-        self._rows = np.array([AXES.index(a) for a in axes])
+        self._rows = index_view(np.array([AXES.index(a) for a in axes]))
         self.target: Trajectory | None = None
 
     def set_target(self, target: Trajectory | npt.ArrayLike) -> None:
@@ -84,9 +84,9 @@ class CoM(Task):
         ref = self.target.sample(t)
         J = terms.com_jacobian()
         rows = self._rows
-        if rows.size < 3:
-            J = J[rows]
-            b = self.attractor(ref.acceleration[rows], ref.velocity[rows], J @ terms.qd,
+        if self.dim < 3:
+            J = J[rows].copy()  # (a row view has another layout for BLAS, which sums J qd in another order)
+            b = self.attractor(ref.acceleration[rows], ref.velocity[rows], J.dot(terms.qd),
                                (ref.position - terms.com())[rows], terms.com_drift()[rows])
         else:
             b = self.attractor(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - terms.com(),

@@ -289,6 +289,6 @@ class FramePose(FrameTask):
         error = np.concatenate([p.position - placement.translation, rotation_error(r.rotation, placement.rotation)])
         b = self.attractor(
             np.concatenate([p.acceleration, r.angular_acceleration]), np.concatenate([p.velocity, r.angular_velocity]),
-            J @ terms.qd, error, terms.frame_drift(frame),
+            J.dot(terms.qd), error, terms.frame_drift(frame),
         )
         return TaskRows(J, b)

@@ -13,7 +13,7 @@ from wbc.errors import ConfigurationError, ShapeError, TaskError, WbcError, chec
 from wbc.registry import JOINT_SPACES, TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
-from wbc.tasks.base import Array, JointCommand, Task, TaskRows, gain_spec
+from wbc.tasks.base import Array, JointCommand, Task, TaskRows, gain_spec, index_view
 from wbc.trajectories import Constant, Trajectory, read_target, target_spec
 
 JOINTS = Param("joints", "list of joint names", "", "every actuated joint")
@@ -85,6 +85,7 @@ class JointTrajectory(Task):
                 f"{len(joints)} joints ({v_idx.size} DOF) are tracked"
             )
         self._v_idx, self._q_idx = v_idx, q_idx
+        self._v_rows, self._q_rows = index_view(v_idx), index_view(q_idx)  # (the tick reads these)
         self._A = np.eye(robot.nv)[v_idx]
         super().bind(robot)
 
@@ -103,18 +104,18 @@ class JointTrajectory(Task):
     def _error_to(self, terms: Terms, position: Array) -> Array:
         """``q_d - q`` on the tracked joints for their target values ``position``: their configurations are
         vectors (``nq == nv``, checked at :meth:`bind`), where pinocchio's ``difference`` is the subtraction."""
-        return position - terms.q[self._q_idx]
+        return position - terms.q[self._q_rows]
 
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
         ref = self.trajectory.sample(t)  # (once: the error reads the same sample)
-        b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_idx], self._error_to(terms, ref.position),
+        b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_rows], self._error_to(terms, ref.position),
                            0.0)  # (no drift: A is constant)
         return TaskRows(self._A, b)
 
     def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
         """The tracked joints' values and targets [rad or m]."""
-        return terms.q[self._q_idx].copy(), self.trajectory.sample(t).position
+        return terms.q[self._q_rows].copy(), self.trajectory.sample(t).position
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> JointTrajectory:
