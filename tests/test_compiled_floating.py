@@ -252,7 +252,7 @@ def test_the_compiled_minimiser_on_the_hard_set_is_numpys_bit_for_bit(seed: int,
                                                                        linear: bool) -> None:
     """The reduction's ``x0`` about a reference or from the cost's linear term (``Reducer.around`` /
     ``minimising``) in one compiled call, equal to the numpy steps bit for bit (hard rows that leave no freedom
-    too)."""
+    too); from the linear term, also made with the reduction itself (the cascade's first step: given the term)."""
     rng = np.random.default_rng(seed)
     k = min(k, n)
     E, e = rng.standard_normal((k, n)), rng.standard_normal(k)
@@ -264,6 +264,12 @@ def test_the_compiled_minimiser_on_the_hard_set_is_numpys_bit_for_bit(seed: int,
     want = reducer._on_hard_set(v - W @ reducer.x_p if linear else W @ (v - reducer.x_p))
     assert reducer._compiled(v)
     assert got.x0.tobytes() == want.x0.tobytes() and got.B is want.B
+    if linear:
+        fused = nullspace.Reducer(W, (E, e), None, v)
+        assert (fused._minimum is not None) == (k > 1)  # (one hard row: the numpy reduction, x0 asked later)
+        made = fused.minimising(v)
+        assert made.x0.tobytes() == want.x0.tobytes() and made.B.tobytes() == want.B.tobytes()
+        assert fused.minimising(v).x0.tobytes() == want.x0.tobytes()  # (asked again: made again, the same)
 
 
 def assert_held_solve_is_numpys(answer: tuple, H: np.ndarray, h: np.ndarray, blocks: list, bounds: tuple,

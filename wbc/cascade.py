@@ -251,7 +251,7 @@ class _Run:
         if self.reducer is None:
             hard = None if h.equality is None else (h.equality.E, h.equality.e)
             try:
-                self.reducer = Reducer(h.cost, hard, h.cost_factor)
+                self.reducer = Reducer(h.cost, hard, h.cost_factor, h.linear)
             except Inconsistent as exc:
                 raise _Failed(str(exc)) from None
         if x_ref is None:

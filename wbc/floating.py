@@ -273,8 +273,7 @@ def padded_level(tasks: Sequence[tuple[tuple[Array, Array], float]], nv: int, n:
     """One level's rows over ``x = (qdd, f)`` (``n`` values, ``nv`` of them ``qdd``): its tasks' ``A`` stacked, each
     scaled by ``sqrt(weight)``, with zero columns on ``f``, and their ``b`` so scaled (one task of weight 1: its
     ``b`` as it is). Written in place, the same floats as stacking the scaled rows and padding them."""
-    E = np.empty((sum(A.shape[0] for (A, _), _ in tasks), n))
-    E[:, nv:] = 0.0
+    E = np.zeros((sum(A.shape[0] for (A, _), _ in tasks), n))  # (half the time of zeroing f's columns)
     if len(tasks) == 1 and tasks[0][1] == 1.0:
         (A, b), _ = tasks[0]
         E[:, :nv] = A

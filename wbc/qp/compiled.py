@@ -446,11 +446,12 @@ def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDA
     return (u, qdd, residuals) if ok else None
 
 
-def _lapack(name: str, arguments: int) -> Any:
-    """LAPACK's ``name`` from scipy's Cython exports (the routine scipy's own wrappers call), as a function a kernel
-    calls by a symbol of ours: numba caches code that calls a symbol, not code that holds a pointer."""
+def _lapack(name: str, arguments: int, library: str = "lapack") -> Any:
+    """LAPACK's ``name`` (or BLAS's, ``library="blas"``) from scipy's Cython exports (the routine scipy's own
+    wrappers call), as a function a kernel calls by a symbol of ours: numba caches code that calls a symbol, not
+    code that holds a pointer."""
     symbol = f"wbc_scipy_{name}"
-    llvmlite.binding.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_lapack", name))
+    llvmlite.binding.add_symbol(symbol, get_cython_function_address(f"scipy.linalg.cython_{library}", name))
     return types.ExternalFunction(symbol, types.void(*([types.voidptr] * arguments)))
 
 

@@ -72,7 +72,7 @@ base's wrench exactly: the caller gives ``f_0`` and calls again); ``N`` is a lay
 
 _dposv = _lapack("dposv", 8)  # uplo n nrhs a lda b ldb info
 _dpotrf = _lapack("dpotrf", 5)  # uplo n a lda info
-_dtrtri = _lapack("dtrtri", 6)  # uplo diag n a lda info
+_dtrsm = _lapack("dtrsm", 11, "blas")  # side uplo transa diag m n alpha a lda b ldb
 
 
 @_jit
@@ -193,7 +193,8 @@ INCONSISTENT, NOT_DEFINITE = 3, 4
 the metric is not positive definite on their solutions"""
 
 _F2_OUT = types.Array(types.float64, 2, "F")
-_REDUCTION = types.Tuple((types.int64, types.float64, types.Array(types.float64, 1, "C"), _F2_OUT, _F2_OUT, _C2))
+_REDUCTION = types.Tuple((types.int64, types.float64, types.Array(types.float64, 1, "C"), _F2_OUT, _F2_OUT, _C2,
+                          _OUT))
 
 
 @_jit
@@ -205,63 +206,13 @@ def _largest_abs(x: Array) -> float:
     return largest
 
 
-@partial(_jit, signature=_REDUCTION(_F2, _F1, _F2, types.float64))
-def reduce_hard(E: Array, e: Array, W: Array, scale: float) -> tuple[int, float, Array, Array, Array, Array]:
-    """:class:`wbc.qp.nullspace.Reducer`'s hard rows eliminated, bit for bit: ``E x = e`` (at least two rows and two
-    unknowns, ``scale`` their :func:`~wbc.qp.nullspace.row_scale`) met by its minimum-norm ``x_p`` and null space
-    ``Z`` (Fortran order, as :func:`~wbc.qp.compiled.min_norm`'s), its residual ``max |E x_p - e|`` checked, then
-    ``Z^T W Z = L L^T`` (``dpotrf``, the upper triangle zeroed, as scipy's wrapper with ``clean``) and
-    ``B = Z L^-T`` (``dtrtri``). Answers the status, the residual, ``x_p``, ``Z``, ``L`` and ``B``."""
-    k, n = E.shape
-    qr, jpvt, tau, x_p = np.empty((k, n)), np.empty(k, dtype=np.int32), np.empty(min(k, n)), np.empty(n)
-    rank = _min_norm(E, e, scale, qr, jpvt, tau, x_p)
-    r = n - rank
-    Z = np.empty((r, n)).T
-    L = np.empty((r, r)).T
-    B = np.empty((n, r))
-    if r:
-        _null_basis(qr, tau, rank, Z)
-    residual = np.empty(k)
-    matvec(E, x_p, residual)
-    for i in range(k):
-        residual[i] -= e[i]
-    off = _largest_abs(residual)
-    if off > FEASIBILITY * (1.0 + _largest_abs(e)):
-        return INCONSISTENT, off, x_p, Z, L, B
-    ZW = np.empty((r, n))
-    if not matmul(Z.T, W, ZW):
-        return NOT_BLASABLE, off, x_p, Z, L, B
-    G = np.empty((r, r))
-    matmul(ZW, Z, G)
-    L[:, :] = G
-    ints = np.zeros(4, dtype=np.int32)
-    ints[0], ints[3] = r, max(1, r)  # (the leading dimension scipy's wrappers pass)
-    chars = np.array([ord("L"), ord("N")], dtype=np.uint8)
-    _dpotrf(chars[0:].ctypes.data, ints[0:].ctypes.data, L.ctypes.data, ints[3:].ctypes.data, ints[1:].ctypes.data)
-    for j in range(r):  # (clean: the upper triangle zeroed)
-        for i in range(j):
-            L[i, j] = 0.0
-    if ints[1] != 0:
-        return NOT_DEFINITE, off, x_p, Z, L, B
-    inverse = np.empty((r, r)).T
-    inverse[:, :] = L
-    _dtrtri(chars[0:].ctypes.data, chars[1:].ctypes.data, ints[0:].ctypes.data, inverse.ctypes.data,
-            ints[3:].ctypes.data, ints[2:].ctypes.data)
-    matmul(Z, inverse.T, B)
-    return SOLVED, off, x_p, Z, L, B
-
-
 _dpotrs = _lapack("dpotrs", 8)  # uplo n nrhs a lda b ldb info
 _dgeqrf = _lapack("dgeqrf", 8)  # m n a lda tau work lwork info
 _dorgqr = _lapack("dorgqr", 9)  # m n k a lda tau work lwork info
 
 
-@partial(_jit, signature=types.void(_F2, _F1, _F2, _F2, _F1, types.boolean, _OUT))
-def on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool, x0: Array) -> None:
-    """:class:`wbc.qp.nullspace.Reducer`'s ``x0 = x_p + Z y1``, ``y1 = (L L^T)^-1 Z^T pull`` (``dpotrs``, as
-    scipy's wrapper calls it on ``L`` as it lies, Fortran), into ``x0``, bit for bit: ``pull = v - W x_p`` where
-    ``linear`` (``v`` the cost's linear term: :meth:`~wbc.qp.nullspace.Reducer.minimising`), else
-    ``W (v - x_p)`` (``v`` the reference: :meth:`~wbc.qp.nullspace.Reducer.around`)."""
+@_jit
+def _on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool, x0: Array) -> None:
     n, r = Z.shape
     pull = np.empty(n)
     if linear:
@@ -284,6 +235,15 @@ def on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool
     matvec(Z, y, x0)
     for i in range(n):
         x0[i] += x_p[i]
+
+
+@partial(_jit, signature=types.void(_F2, _F1, _F2, _F2, _F1, types.boolean, _OUT))
+def on_hard_set(W: Array, x_p: Array, Z: Array, L: Array, v: Array, linear: bool, x0: Array) -> None:
+    """:class:`wbc.qp.nullspace.Reducer`'s ``x0 = x_p + Z y1``, ``y1 = (L L^T)^-1 Z^T pull`` (``dpotrs``, as
+    scipy's wrapper calls it on ``L`` as it lies, Fortran), into ``x0``, bit for bit: ``pull = v - W x_p`` where
+    ``linear`` (``v`` the cost's linear term: :meth:`~wbc.qp.nullspace.Reducer.minimising`), else
+    ``W (v - x_p)`` (``v`` the reference: :meth:`~wbc.qp.nullspace.Reducer.around`)."""
+    _on_hard_set(W, x_p, Z, L, v, linear, x0)
 
 
 UNSUPPORTED = 5
@@ -482,6 +442,67 @@ def level_scales(D: Array, ends: npt.NDArray[np.int64], scales: Array) -> None:
             for i in range(ends[level] + 1, ends[level + 1]):
                 largest = _larger(largest, _square_sum(D[i]))
         scales[level] = np.sqrt(largest)
+
+
+@partial(_jit, signature=_REDUCTION(_F2, _F1, _F2, types.float64, _F1))
+def reduce_hard(E: Array, e: Array, W: Array, scale: float, linear: Array
+                ) -> tuple[int, float, Array, Array, Array, Array, Array]:
+    """:class:`wbc.qp.nullspace.Reducer`'s hard rows eliminated, bit for bit: ``E x = e`` (at least two rows and two
+    unknowns, ``scale`` their :func:`~wbc.qp.nullspace.row_scale`, made here where it is negative: where
+    :data:`EINSUM_ROWS`) met by its minimum-norm ``x_p`` and null space ``Z`` (Fortran order, as
+    :func:`~wbc.qp.compiled.min_norm`'s), its residual ``max |E x_p - e|`` checked, then ``Z^T W Z = L L^T``
+    (``dpotrf``, the upper triangle zeroed, as scipy's wrapper with ``clean``) and ``B = Z L^-T`` (``dtrsm``), and,
+    where ``linear`` has ``n`` entries (the cost's linear term; ``W`` C-ordered), the minimiser on the hard set that
+    :func:`on_hard_set` makes of it (:meth:`~wbc.qp.nullspace.Reducer.minimising`'s ``x0``; else no entries).
+    Answers the status, the residual, ``x_p``, ``Z``, ``L``, ``B`` and that ``x0``."""
+    k, n = E.shape
+    x0 = np.empty(n if linear.size == n else 0)
+    if scale < 0.0:
+        scales, ends = np.empty(1), np.zeros(2, dtype=np.int64)
+        ends[1] = k
+        level_scales(E, ends, scales)
+        scale = scales[0]
+    qr, jpvt, tau, x_p = np.empty((k, n)), np.empty(k, dtype=np.int32), np.empty(min(k, n)), np.empty(n)
+    rank = _min_norm(E, e, scale, qr, jpvt, tau, x_p)
+    r = n - rank
+    Z = np.empty((r, n)).T
+    L = np.empty((r, r)).T
+    B = np.empty((n, r))
+    if r:
+        _null_basis(qr, tau, rank, Z)
+    residual = np.empty(k)
+    matvec(E, x_p, residual)
+    for i in range(k):
+        residual[i] -= e[i]
+    off = _largest_abs(residual)
+    if off > FEASIBILITY * (1.0 + _largest_abs(e)):
+        return INCONSISTENT, off, x_p, Z, L, B, x0
+    ZW = np.empty((r, n))
+    if not matmul(Z.T, W, ZW):
+        return NOT_BLASABLE, off, x_p, Z, L, B, x0
+    G = np.empty((r, r))
+    matmul(ZW, Z, G)
+    L[:, :] = G
+    ints = np.zeros(4, dtype=np.int32)
+    ints[0], ints[3] = r, max(1, r)  # (the leading dimension scipy's wrappers pass)
+    chars = np.array([ord("L"), ord("N")], dtype=np.uint8)
+    _dpotrf(chars[0:].ctypes.data, ints[0:].ctypes.data, L.ctypes.data, ints[3:].ctypes.data, ints[1:].ctypes.data)
+    for j in range(r):  # (clean: the upper triangle zeroed)
+        for i in range(j):
+            L[i, j] = 0.0
+    if ints[1] != 0:
+        return NOT_DEFINITE, off, x_p, Z, L, B, x0
+    solved = np.empty((r, n)).T  # B L^T = Z (dtrsm on the right, as scipy's wrapper calls it), Fortran
+    solved[:, :] = Z
+    sides = np.array([ord("R"), ord("L"), ord("T"), ord("N")], dtype=np.uint8)
+    sizes, one = np.array([n, r, max(1, r), max(1, n)], dtype=np.int32), np.ones(1)
+    _dtrsm(sides[0:].ctypes.data, sides[1:].ctypes.data, sides[2:].ctypes.data, sides[3:].ctypes.data,
+           sizes[0:].ctypes.data, sizes[1:].ctypes.data, one.ctypes.data, L.ctypes.data, sizes[2:].ctypes.data,
+           solved.ctypes.data, sizes[3:].ctypes.data)
+    B[:, :] = solved
+    if x0.size:
+        _on_hard_set(W, x_p, Z, L, linear, True, x0)
+    return SOLVED, off, x_p, Z, L, B, x0
 
 
 def _einsum_rows() -> bool:
@@ -1084,7 +1105,7 @@ def _warm_up() -> None:
     n = 8
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
-    reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), 1.0)
+    reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), -1.0, np.ones(3))
     held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
                -np.ones(3), np.ones(3), np.ones(3))
     pulling(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),

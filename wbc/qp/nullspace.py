@@ -38,10 +38,10 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from wbc.errors import WbcError
-from wbc.qp.kernels import compiled_module, floating_kernels
+from wbc.qp.kernels import NONE, compiled_module, floating_kernels
 from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -276,9 +276,12 @@ class Reducer:
     """The hard equality eliminated and the metric factored on its solutions, once per tick: :meth:`around`
     gives the :class:`Reduction` for a reference ``x_ref`` (the gauss cascade moves it step by step)."""
 
-    def __init__(self, W: Array, hard: Rows | None, factor: Array | None = None) -> None:
+    def __init__(self, W: Array, hard: Rows | None, factor: Array | None = None, linear: Array | None = None) -> None:
+        """``linear``: the cost's linear term, where :meth:`minimising` will be asked for it (the compiled call then
+        makes that answer with the rest)."""
         self.W = W
         self.hard = hard is not None and bool(hard[0].shape[0])
+        self._minimum: tuple[Array, Array] | None = None  # (linear, x0) made with the reduction
         if not self.hard:
             self.B = factor if factor is not None else _inverse_factor(W)
             return
@@ -287,19 +290,26 @@ class Reducer:
         fits = E.shape[0] > 1 and E.shape[1] > 1 and E.dtype == e.dtype == W.dtype == float  # (the kernel's shapes)
         compiled = floating_kernels() if fits else None
         if compiled is not None:  # the same steps in one compiled call (wbc.qp.compiled_floating): the same floats
-            status, off, self.x_p, self.Z, self.L, self.B = compiled.reduce_hard(E, e, W, row_scale(E))
+            scale = -1.0 if compiled.EINSUM_ROWS else row_scale(E)  # (negative: the call takes it)
+            with_linear = (linear is not None and linear.dtype == W.dtype and linear.shape == (E.shape[1],)
+                           and W.flags.c_contiguous)  # (as minimising's own call takes it: L is Fortran)
+            status, off, self.x_p, self.Z, self.L, self.B, x0 = compiled.reduce_hard(
+                E, e, W, scale, linear if with_linear else NONE)
             if status == compiled.INCONSISTENT:
                 raise Inconsistent(_inconsistent(off))
             if status == compiled.NOT_DEFINITE:
                 raise Inconsistent(_NOT_DEFINITE)
             if status == compiled.SOLVED:
+                if with_linear:
+                    assert linear is not None
+                    self._minimum = linear, x0
                 return
         self.x_p, self.Z, _ = _meet(E, e)
         L, info = lapack.dpotrf(self.Z.T @ W @ self.Z, LOWER, 1)  # (clean: the upper triangle zeroed)
         if info != 0:
             raise Inconsistent(_NOT_DEFINITE)
         self.L = L
-        self.B = self.Z @ lapack.dtrtri(L, LOWER)[0].T
+        self.B = np.ascontiguousarray(blas.dtrsm(1.0, L, self.Z, side=1, lower=1, trans_a=1))  # B L^T = Z
 
     def around(self, x_ref: Array) -> Reduction:
         """``x0 = argmin ||x - x_ref||_W`` on the hard set, and ``B``."""
@@ -315,6 +325,9 @@ class Reducer:
         """:meth:`around` ``W^-1 linear`` (``linear = W x_ref``, the cost's linear term), with a hard equality:
         the same ``x0`` without a solve with ``W``."""
         assert self.hard
+        if self._minimum is not None and self._minimum[0] is linear:  # (made with the reduction; once)
+            x0, self._minimum = self._minimum[1], None
+            return Reduction(x0, self.B)
         if self._compiled(linear):
             x0 = np.empty(linear.size)
             floating_kernels().on_hard_set(self.W, self.x_p, self.Z, self.L, linear, True, x0)
