@@ -280,7 +280,7 @@ class _Run:
         stacked = None  # the blocks for the compiled kernels, once the bounds bind
         blocks: list[Rows] | None = None  # in z, once for every solve of the step
         held_first = inequality is not None and previous is not None and previous.shape == inequality[1].shape \
-            and bool(previous.any())
+            and np.count_nonzero(previous) > 0  # (a quarter of ndarray.any's time)
         met: bool | None = None  # whether the levels are met at the start's z, where the compiled call says
         if held_first:  # (the step's work in z and the first try in one compiled call, where it runs)
             assert inequality is not None and previous is not None
