@@ -503,7 +503,7 @@ class _Run:
         ``z``) within :data:`~wbc.tolerances.LEVEL_MET` of ``1 + ||e||``."""
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
             for level, (D, r) in zip(levels, blocks, strict=True):
-                if not norm(D @ z - r) <= LEVEL_MET * (1.0 + norm(level.e)):
+                if not norm(D.dot(z) - r) <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
 
 
@@ -572,7 +572,7 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
     if not float(np.maximum.reduce(np.abs(x), initial=0.0)) <= DIVERGED:  # (NaN propagates: not <=)
         return _failed(h, CascadeStatus.FAILED, run, "non-finite solution")
     with np.errstate(over="ignore", invalid="ignore"):
-        residuals = np.array([math.sqrt(float(r @ r)) for r in (lv.E.dot(x) - lv.e for lv in h.levels)])
+        residuals = np.array([math.sqrt(r.dot(r)) for r in (lv.E.dot(x) - lv.e for lv in h.levels)])
     status = CascadeStatus.SOLVED if run.met else CascadeStatus.LEAST_SQUARES
     return CascadeResult(x, status, residuals, run.qp_count, "; ".join(run.notes))
 
