@@ -340,6 +340,8 @@ def floating_hierarchy(
     task_levels = [(level.E[:, :nv], level.e) for level in levels]
     slices = dict(forces)
     for i, tasks in enumerate(force_levels or []):
+        if not tasks:  # (a level of motion tasks only: its rows as they are)
+            continue
         rows, rhs = [levels[i].E], [levels[i].e]
         for task, weight in tasks:
             s = slices.get(task.contact)
