@@ -208,12 +208,20 @@ def test_least_squares_levels_are_at_their_minimum(name: str, noise: float, stat
 
 # -- never NaN, and a rejected call changes nothing --------------------------------------------------------------
 
-def test_a_state_whose_dynamics_overflow_is_rejected_not_nan() -> None:
+@pytest.mark.parametrize("where", ["base position", "joint speeds"])
+def test_a_state_whose_dynamics_overflow_is_rejected_not_nan(where: str) -> None:
+    """A far-off position, or speeds whose C qd overflows in its square (a diverged simulation's state): the
+    error, and no RuntimeWarning before it."""
     ctrl = wbc.load_stack("talos_stand")
-    q = ctrl.robot.q_rest.copy()
-    q[:3] = 1e200
-    with pytest.raises(wbc.errors.StateOverflow, match="overflow"):
-        ctrl.tick(q, np.zeros(ctrl.robot.nv), 0.0)
+    q, qd = ctrl.robot.q_rest.copy(), np.zeros(ctrl.robot.nv)
+    if where == "base position":
+        q[:3] = 1e200
+    else:
+        qd[6:] = 1e100  # (C qd ~ 1e200: finite, its square not)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(wbc.errors.StateOverflow, match="overflow"):
+            ctrl.tick(q, qd, 0.0)
 
 
 @pytest.mark.parametrize("norm", [0.0, 1e-300, 2.0, 1.001])

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
+from scipy.linalg.blas import ddot
 
 from wbc.errors import ConfigurationError, FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
 from wbc.tolerances import UNIT_QUATERNION
@@ -269,8 +270,8 @@ class Robot:
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
         M, h = data.M.copy(order="K"), data.nle.copy()  # (each read of data.M or data.nle makes a new view)
-        ones = self._ones_v  # (BLAS products: a NaN or an infinity, or an overflow, makes the sum one; no warning)
-        if not math.isfinite(h.dot(h) + ones.dot(M.dot(ones))):
+        ones = self._ones_v  # (a NaN or an infinity, or an overflow, makes the sum one; scipy's ddot warns of none)
+        if not math.isfinite(ddot(h, h) + ones.dot(M.dot(ones))):
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
