@@ -211,13 +211,16 @@ def test_wbc_numba_0_assembles_on_numpy_with_the_same_torques(monkeypatch: pytes
 
 
 @given(seed=st.integers(0, 10**6), k=st.integers(2, 20), n=st.integers(2, 50), dependent=st.booleans(),
-       consistent=st.booleans(), definite=st.booleans(), layout=st.sampled_from(LAYOUTS))
+       consistent=st.booleans(), definite=st.booleans(), layout=st.sampled_from(LAYOUTS),
+       rows_layout=st.sampled_from(LAYOUTS))
 @settings(max_examples=300, deadline=None)
 def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int, dependent: bool,
-                                                      consistent: bool, definite: bool, layout: str) -> None:
+                                                      consistent: bool, definite: bool, layout: str,
+                                                      rows_layout: str) -> None:
     """The hard rows' reduction (``x_p``, ``Z``, ``L``, ``B``) equal to the numpy path's, or the same error: with
     dependent rows, consistent or not, a metric positive definite on their solutions or singular there (a floating
-    base's ``T^T N T`` without its regularisation), in every layout (numpy's copy: the numpy path runs)."""
+    base's ``T^T N T`` without its regularisation), the metric and the rows in every layout (numpy's copy: the
+    numpy path runs; the rows' scale the kernel's own on C-ordered rows only, where its sums are einsum's)."""
     rng = np.random.default_rng(seed)
     E = rng.standard_normal((k, n)) * rng.uniform(0.1, 10.0, (k, 1))
     e = rng.standard_normal(k)
@@ -226,6 +229,7 @@ def test_the_compiled_reduction_is_numpys_bit_for_bit(seed: int, k: int, n: int,
         e[-1] = 2.0 * e[0] + (0.0 if consistent else 1.0)
     root = rng.standard_normal((n, n if definite else max(1, n // 3)))
     W = laid_out(root @ root.T + (1e-3 * np.eye(n) if definite else 0.0), layout, rng)
+    E = laid_out(E, rows_layout, rng)
 
     def reduced() -> tuple[np.ndarray, ...] | str:
         try:

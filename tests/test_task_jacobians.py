@@ -29,6 +29,7 @@ from hypothesis import strategies as st
 import wbc
 from wbc.errors import ConfigurationError, FrameNotFound, JointNotFound, ShapeError, TaskError
 from wbc.tasks import CoM, FrameOrientation, FramePose, FramePosition, JointTrajectory, Posture
+from wbc.tasks.base import index_view
 from wbc.trajectories import ConstantRotation, FigureEight, MinimumJerk, Sinusoid
 
 Array = np.ndarray
@@ -491,6 +492,17 @@ def test_every_com_task_of_a_tick_reads_the_same_com_whatever_the_order() -> Non
         robot.terms(*robot.random_state(rng))
         assert np.array_equal(terms.com(), com)  # (the tick's own copy)
     assert rewritten >= 10  # (the case the test is about happens)
+
+
+def test_an_index_view_is_a_slice_only_where_it_reads_the_same_entries() -> None:
+    """Indices from 0 up, increasing by one, become a slice (a view); any other list stays as it is; either way
+    the entries read are those of the indices."""
+    x = np.arange(10.0) * 1.5
+    for indices, sliced in (([2, 3, 4], True), ([0], True), ([7, 8, 9], True), ([2, 4], False), ([3, 2], False),
+                            ([-2, -1], False), ([-1], False), ([], False), ([1, 1], False)):
+        view = index_view(np.array(indices, dtype=np.intp))
+        assert isinstance(view, slice) == sliced, indices
+        assert np.array_equal(x[view], x[np.array(indices, dtype=np.intp)]), indices
 
 
 # -- 3. joint selection and errors -----------------------------------------------------------------------------

@@ -290,7 +290,8 @@ class Reducer:
         fits = E.shape[0] > 1 and E.shape[1] > 1 and E.dtype == e.dtype == W.dtype == float  # (the kernel's shapes)
         compiled = floating_kernels() if fits else None
         if compiled is not None:  # the same steps in one compiled call (wbc.qp.compiled_floating): the same floats
-            scale = -1.0 if compiled.EINSUM_ROWS else row_scale(E)  # (negative: the call takes it)
+            # (negative: the call takes it, where its sums are einsum's: C-ordered rows)
+            scale = -1.0 if compiled.EINSUM_ROWS and E.flags.c_contiguous else row_scale(E)
             with_linear = (linear is not None and linear.dtype == W.dtype and linear.shape == (E.shape[1],)
                            and W.flags.c_contiguous)  # (as minimising's own call takes it: L is Fortran)
             status, off, self.x_p, self.Z, self.L, self.B, x0 = compiled.reduce_hard(

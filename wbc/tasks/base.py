@@ -197,10 +197,10 @@ class Task(StackTask):
 
 
 def index_view(indices: npt.NDArray[np.intp]) -> slice | npt.NDArray[np.intp]:
-    """``indices`` as a slice where they are increasing by one, else as they are: an array read through the slice is
-    a view, not numpy's copy by an index array (the same floats; rows of a matrix in a tenth of the time, a vector's
-    entries in two thirds)."""
-    if indices.size and bool(np.all(np.diff(indices) == 1)):
+    """``indices`` (from 0 up) as a slice where they are increasing by one, else as they are: an array read through
+    the slice is a view, not numpy's copy by an index array (the same floats; rows of a matrix in a tenth of the
+    time, a vector's entries in two thirds)."""
+    if indices.size and indices[0] >= 0 and bool(np.all(np.diff(indices) == 1)):
         return slice(int(indices[0]), int(indices[-1]) + 1)
     return indices
 
