@@ -292,8 +292,7 @@ class Reducer:
         if compiled is not None:  # the same steps in one compiled call (wbc.qp.compiled_floating): the same floats
             # (negative: the call takes it, where its sums are einsum's: C-ordered rows)
             scale = -1.0 if compiled.EINSUM_ROWS and E.flags.c_contiguous else row_scale(E)
-            with_linear = (linear is not None and linear.dtype == W.dtype and linear.shape == (E.shape[1],)
-                           and W.flags.c_contiguous)  # (as minimising's own call takes it: L is Fortran)
+            with_linear = linear is not None and linear.shape == (E.shape[1],) and _minimiser_compiles(W, linear)
             status, off, self.x_p, self.Z, self.L, self.B, x0 = compiled.reduce_hard(
                 E, e, W, scale, linear if with_linear else NONE)
             if status == compiled.INCONSISTENT:
@@ -337,15 +336,20 @@ class Reducer:
 
     def _compiled(self, v: Array) -> bool:
         """Whether :func:`wbc.qp.compiled_floating.on_hard_set` makes ``x0`` (the same floats in one call): where
-        numba runs, on floats, with ``W`` C-ordered (the assembly's own cost) and ``L`` Fortran (LAPACK's)."""
-        return (floating_kernels() is not None and v.dtype == self.W.dtype == float
-                and self.W.flags.c_contiguous and self.L.flags.f_contiguous and v.ndim == 1)
+        numba runs, :func:`_minimiser_compiles`, with ``L`` Fortran (LAPACK's)."""
+        return floating_kernels() is not None and _minimiser_compiles(self.W, v) and self.L.flags.f_contiguous
 
     def _on_hard_set(self, pull: Array) -> Reduction:
         """``x0 = x_p + Z y1`` with ``pull = W (x_ref - x_p)``: ``y1 = argmin ||x_p + Z y - x_ref||_W =
         (Z^T W Z)^-1 Z^T pull``."""
         y1 = lapack.dpotrs(self.L, self.Z.T @ pull, LOWER)[0] if self.L.size else np.zeros(0)  # (no freedom left)
         return Reduction(self.x_p + self.Z @ y1, self.B)
+
+
+def _minimiser_compiles(W: Array, v: Array) -> bool:
+    """Whether the compiled minimiser on the hard set takes ``W`` and the vector ``v``: floats, ``W`` C-ordered (the
+    assembly's own cost)."""
+    return v.dtype == W.dtype == float and W.flags.c_contiguous and v.ndim == 1
 
 
 def _inverse_factor(W: Array) -> Array:
