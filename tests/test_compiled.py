@@ -653,3 +653,24 @@ def test_the_cache_folders_of_earlier_sources_are_swept_once_unused(tmp_path: Pa
     assert time.time() - current.stat().st_mtime < compiled.STALE_AFTER  # marked in use
     compiled._sweep(str(tmp_path / "elsewhere" / "numba-x"), tmp_path)  # a folder not under root sweeps nothing
     assert recent.exists()
+
+
+@given(seed=st.integers(0, 10**6), dim=st.sampled_from([1, 2, 3, 6, 32]), scale=st.sampled_from([1e-3, 1.0, 1e3]))
+@settings(max_examples=200, deadline=None)
+def test_the_compiled_attractor_is_numpys_bit_for_bit(seed: int, dim: int, scale: float) -> None:
+    """A task's ``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` in one compiled call is numpy's seven operations'
+    bit for bit (signed zeros too), and a task's attractor takes what the kernel does not (a number for the drift,
+    vectors of other sizes that numpy broadcasts) to numpy."""
+    rng = np.random.default_rng(seed)
+    vectors = [rng.standard_normal(dim) * scale for _ in range(5)]
+    vectors[rng.integers(5)][0] = -0.0
+    kp, kd = rng.uniform(0, 500, dim), rng.uniform(0, 50, dim)
+    xdd, xd_d, xd, error, drift = vectors
+    expected = xdd + kd * (xd_d - xd) + kp * error - drift
+    assert compiled_module().attractor(xdd, xd_d, xd, error, drift, kp, kd).tobytes() == expected.tobytes()
+    task = FramePosition("panda_hand", 1.0, 1.0)
+    task.dim, task.kp, task.kd = dim, kp, kd
+    assert task.attractor(xdd, xd_d, xd, error, drift).tobytes() == expected.tobytes()
+    assert task.attractor(xdd, xd_d, xd, error, 0.0).tobytes() == (xdd + kd * (xd_d - xd) + kp * error).tobytes()
+    one = np.ones(1)
+    assert task.attractor(xdd, xd_d, xd, error, one).tobytes() == (xdd + kd * (xd_d - xd) + kp * error - one).tobytes()

@@ -905,3 +905,41 @@ def test_the_fused_steps_change_no_tick(cascade: str, ticks: int) -> None:
     fused, apart = run(True), run(False)
     assert fused == apart
     assert len({status for status, _ in fused}) == (2 if cascade == "gauss" else 1)  # (both statuses are met)
+
+
+SIZES = st.sampled_from([0.0, 1.0, 1e150, 1e200, np.inf, np.nan])
+
+
+@given(seed=st.integers(0, 10**6), m=DIMENSIONS, n=DIMENSIONS, layout=st.sampled_from(LAYOUTS), size=SIZES,
+       strided=st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_the_compiled_residual_and_size_of_an_answer_are_numpys_without_a_warning(
+        seed: int, m: int, n: int, layout: str, size: float, strided: bool) -> None:
+    """A level's residual ``|E x - e|`` at the cascade's answer and the answer's size (its test against DIVERGED)
+    are numpy's bit for bit, whatever the rows' layout, also where an entry is huge, infinite or NaN (an overflow
+    then: inf or NaN, as numpy's under its errstate), and with no floating-point warning."""
+    rng = np.random.default_rng(seed)
+    E = laid_out(rng.standard_normal((m, n)), layout, rng)
+    x = rng.standard_normal(2 * n)[::2] if strided else rng.standard_normal(n)
+    if n:
+        x[rng.integers(n)] = size
+    e = rng.standard_normal(m)
+    compiled = kernels.floating_kernels()
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = E @ x - e
+        expected = np.float64(np.sqrt(r.dot(r)))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = compiled.residual_norm(E, e, x)
+        largest = compiled.largest_abs(x)
+    assert np.float64(got).tobytes() == expected.tobytes()
+    assert np.float64(largest).tobytes() == np.float64(np.maximum.reduce(np.abs(x), initial=0.0)).tobytes()
+
+
+def test_a_hand_made_hierarchy_of_integers_has_its_residuals_from_numpy() -> None:
+    """Rows the compiled residual does not take (integers) are numpy's to measure: the same residuals."""
+    from wbc.cascade import Level, _residuals
+
+    E, e, x = np.array([[1, 2], [3, 4]]), np.array([1, 1]), np.array([0.5, -0.25])
+    assert _residuals([Level(E, e)], x).tolist() == [float(np.linalg.norm(E @ x - e))]

@@ -84,6 +84,8 @@ class WorkClock:
     def __init__(self) -> None:
         self._sites: dict[str, Stretches] = {}
         self.fallback = self.site(FALLBACK)
+        self.start = self.site("start")
+        """the stretches from a tick's start to its first checkpoint"""
 
     def site(self, name: str) -> Stretches:
         """The stretches after checkpoint ``name`` (none yet at first)."""
@@ -114,7 +116,7 @@ class TickClock:
     def __init__(self, clock: WorkClock, deadline: float, start: float) -> None:
         self._clock = clock
         self.deadline = deadline
-        self._site = clock.site("start")
+        self._site = clock.start
         self._since = start
         self._count = 1
 
@@ -123,9 +125,13 @@ class TickClock:
         the last checkpoint is recorded and ``site`` becomes the current one). False: stop now, the rest of
         the tick is the fallback."""
         now = time.perf_counter()
-        self._record(now)
+        if self._count == 1:  # (:meth:`_record`'s one stretch, in place: a checkpoint is on every tick's path)
+            self._site.add(now - self._since)
+            self._since = now
+        else:
+            self._record(now)
         clock = self._clock
-        following = clock.site(site)
+        following = clock._sites.get(site) or clock.site(site)
         if now + following.longest + clock.fallback.longest > self.deadline:
             self._stop(following)
             return False

@@ -569,12 +569,29 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
         return _failed(h, CascadeStatus.DEADLINE, run, "the time budget ran out")
     except _Failed as exc:
         return _failed(h, CascadeStatus.FAILED, run, str(exc))
-    if not float(np.maximum.reduce(np.abs(x), initial=0.0)) <= DIVERGED:  # (NaN propagates: not <=)
+    compiled = floating_kernels()
+    largest = (compiled.largest_abs(x) if compiled is not None  # (the same choice at each step, in one call)
+               else float(np.maximum.reduce(np.abs(x), initial=0.0)))
+    if not largest <= DIVERGED:  # (NaN propagates: not <=)
         return _failed(h, CascadeStatus.FAILED, run, "non-finite solution")
-    with np.errstate(over="ignore", invalid="ignore"):
-        residuals = np.array([math.sqrt(r.dot(r)) for r in (lv.E.dot(x) - lv.e for lv in h.levels)])
+    residuals = _residuals(h.levels, x)
     status = CascadeStatus.SOLVED if run.met else CascadeStatus.LEAST_SQUARES
     return CascadeResult(x, status, residuals, run.qp_count, "; ".join(run.notes))
+
+
+def _residuals(levels: list[Level], x: Array) -> Array:
+    """``|E_i x - e_i|`` of each level, quietly (a diverged state's overflow is inf, with no warning): in a compiled
+    call a level (:func:`wbc.qp.compiled_floating.residual_norm`, the same floats: ``E_i @ x`` as numpy's matmul
+    makes it, which ``ndarray.dot`` is on the tick's C-ordered rows) where the kernels run, else numpy under
+    ``np.errstate`` (which alone costs as much as a level's call)."""
+    compiled = floating_kernels()
+    if compiled is not None:
+        try:
+            return np.array([compiled.residual_norm(lv.E, lv.e, x) for lv in levels])
+        except TypeError:  # (not float arrays: a hand-made hierarchy's integers, say)
+            pass
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.array([math.sqrt(r.dot(r)) for r in (lv.E @ x - lv.e for lv in levels)])
 
 
 def _failed(h: Hierarchy, status: CascadeStatus, run: _Run, message: str) -> CascadeResult:

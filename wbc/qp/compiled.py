@@ -669,6 +669,20 @@ def null_space(A: Array, scale: float) -> Array:
     return _null_space_of(qr, tau, _factor(A, scale, qr, jpvt, tau))
 
 
+@partial(_jit, signature=_OUT(_F1, _F1, _F1, _F1, _F1, _F1, _F1))
+def attractor(xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array, kp: Array, kd: Array) -> Array:
+    """:meth:`wbc.tasks.base.Task.attractor`'s ``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` of vectors of one
+    size (the gains one per row), entry by entry in numpy's order of its six operations: the same floats, in one
+    call for numpy's seven. Raises ValueError where the sizes differ (numpy's broadcasting then decides)."""
+    n = xdd_d.size
+    if xd_d.size != n or xd.size != n or error.size != n or drift.size != n or kp.size != n or kd.size != n:
+        raise ValueError("the attractor's vectors differ in size")
+    b = np.empty(n)
+    for i in range(n):
+        b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * error[i] - drift[i]
+    return b
+
+
 def _warm_up() -> None:
     """One call on a one-joint problem, when the module is imported: numba's first call sets up what the later ones
     reuse (0.3 ms), so that a controller's first tick does not pay it."""

@@ -206,6 +206,12 @@ def _largest_abs(x: Array) -> float:
     return largest
 
 
+@partial(_jit, signature=types.float64(_F1))
+def largest_abs(x: Array) -> float:
+    """:func:`_largest_abs` of a vector, from Python (the cascade's test of its answer's size)."""
+    return _largest_abs(x)  # type: ignore[no-any-return]
+
+
 _dpotrs = _lapack("dpotrs", 8)  # uplo n nrhs a lda b ldb info
 _dgeqrf = _lapack("dgeqrf", 8)  # m n a lda tau work lwork info
 _dorgqr = _lapack("dorgqr", 9)  # m n k a lda tau work lwork info
@@ -1093,6 +1099,18 @@ def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: 
         off[i] -= r[i]
     met = np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e)))
     return SOLVED, x, z, D, r, scales, norms, within, met
+
+
+@partial(_jit, signature=types.float64(_F2, _F1, _F1))
+def residual_norm(E: Array, e: Array, x: Array) -> float:
+    """``|E x - e|`` as numpy makes it (``math.sqrt(r.dot(r))`` of ``r = E @ x - e``), bit for bit, with none of
+    numpy's floating-point warnings (an overflow is inf, quietly): a level's residual at the cascade's answer."""
+    m = E.shape[0]
+    r = np.empty(m)
+    matvec(E, x, r)
+    for i in range(m):
+        r[i] -= e[i]
+    return math.sqrt(dot(r, r))
 
 
 def _warm_up() -> None:

@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, TaskError, check_gain
+from wbc.qp.kernels import compiled_module
 from wbc.registry import BuildContext, Param
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -182,7 +183,16 @@ class Task(StackTask):
         self.kp, self.kd = new_kp, new_kd
 
     def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array | float) -> Array:
-        """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28)."""
+        """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28): of float vectors of the task's
+        size, in one compiled call where numba runs (:func:`wbc.qp.compiled.attractor`, the same floats); numpy's
+        otherwise."""
+        kernels = compiled_module()
+        if kernels is not None:
+            try:
+                b: Array = kernels.attractor(xdd_d, xd_d, xd, error, drift, self.kp, self.kd)
+                return b
+            except (TypeError, ValueError):  # (not float vectors of one size: numpy broadcasts them)
+                pass
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift
 
     def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:

@@ -87,6 +87,7 @@ class JointTrajectory(Task):
         self._v_idx, self._q_idx = v_idx, q_idx
         self._v_rows, self._q_rows = index_view(v_idx), index_view(q_idx)  # (the tick reads these)
         self._A = np.eye(robot.nv)[v_idx]
+        self._no_drift = np.zeros(v_idx.size)
         super().bind(robot)
 
     def set_target(self, trajectory: Trajectory | npt.ArrayLike) -> None:
@@ -110,7 +111,7 @@ class JointTrajectory(Task):
         self._bound(terms)
         ref = self.trajectory.sample(t)  # (once: the error reads the same sample)
         b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_rows], self._error_to(terms, ref.position),
-                           0.0)  # (no drift: A is constant)
+                           self._no_drift)  # (A is constant)
         return TaskRows(self._A, b)
 
     def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
