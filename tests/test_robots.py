@@ -55,6 +55,21 @@ def test_terms_keep_their_own_configuration() -> None:
     np.testing.assert_allclose(terms.Minv @ M, np.eye(robot.nv), atol=1e-9)
 
 
+def test_a_live_placement_is_the_ticks_until_the_next_pass_and_a_copy_stays() -> None:
+    """``Terms.live_placement`` (what a task reads within its tick) is the frame's placement of that tick, the copy
+    ``frame_placement`` makes the same; after the robot's next pass the live one is the new state's, the copy not."""
+    robot = wbc.load_robot("panda")
+    frame = robot.frame_id("panda_hand")
+    first = robot.terms(robot.q_rest, np.zeros(7))
+    kept = first.frame_placement(frame)
+    live = first.live_placement(frame)
+    assert np.array_equal(live.translation, kept.translation) and np.array_equal(live.rotation, kept.rotation)
+    q = robot.q_rest + 0.3
+    second = robot.terms(q, np.zeros(7))
+    assert np.array_equal(first.live_placement(frame).translation, second.frame_placement(frame).translation)
+    assert not np.allclose(kept.translation, second.frame_placement(frame).translation)
+
+
 @pytest.mark.parametrize("bad, what", [
     ("pandas", "unknown robot 'pandas'; shipped robots are: .*panda.*talos_arm"),
     ("nowhere.urdf", "does not exist"),

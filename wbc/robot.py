@@ -352,6 +352,12 @@ class Terms:
         after the robot's next :meth:`Robot.terms` (pinocchio's ``data.oMf`` entries are overwritten)."""
         return pin.SE3(self.robot._placements[frame])
 
+    def live_placement(self, frame: int) -> pin.SE3:
+        """World placement of frame ``frame`` (by index) as the robot's data holds it: no copy, so valid until the
+        robot's next :meth:`Robot.terms` (a task reads it within its tick; :meth:`frame_placement` is the copy to
+        keep)."""
+        return self.robot._placements[frame]
+
     def frame_position(self, frame: int) -> Array:
         """World position of frame ``frame``'s origin [m], shape ``(3,)``: a copy, as :meth:`frame_placement`."""
         return np.array(self.robot._placements[frame].translation)

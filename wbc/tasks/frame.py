@@ -151,10 +151,9 @@ class FramePosition(FrameTask):
             raise self._no_target()
         ref = self.target.sample(t)
         J = terms.frame_jacobian(self.frame_index)[:3]
-        b = self.attractor(
-            ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - self.position(terms),
-            terms.frame_drift(self.frame_index)[:3],
-        )
+        x = terms.live_placement(self.frame_index).translation  # (only read: the difference is a new array)
+        b = self.attractor(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - x,
+                           terms.frame_drift(self.frame_index)[:3])
         return TaskRows(J, b)
 
 
@@ -189,7 +188,7 @@ class FrameOrientation(FrameTask):
         return self.rotation_error(terms, self.target.sample(t))
 
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
-        return rotation_error(ref.rotation, terms.frame_rotation(self.frame_index))
+        return rotation_error(ref.rotation, terms.live_placement(self.frame_index).rotation)  # (only read)
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
@@ -284,9 +283,11 @@ class FramePose(FrameTask):
             raise self._no_target()
         p, r = position.sample(t), rotation.sample(t)
         frame = self.frame_index
-        placement = terms.frame_placement(frame)
+        placement = terms.live_placement(frame)  # (only read)
         J = terms.frame_jacobian(frame)
-        error = np.concatenate([p.position - placement.translation, rotation_error(r.rotation, placement.rotation)])
+        error = np.empty(6)
+        np.subtract(p.position, placement.translation, out=error[:3])
+        error[3:] = rotation_error(r.rotation, placement.rotation)
         b = self.attractor(
             np.concatenate([p.acceleration, r.angular_acceleration]), np.concatenate([p.velocity, r.angular_velocity]),
             J.dot(terms.qd), error, terms.frame_drift(frame),
