@@ -943,3 +943,70 @@ def test_a_hand_made_hierarchy_of_integers_has_its_residuals_from_numpy() -> Non
 
     E, e, x = np.array([[1, 2], [3, 4]]), np.array([1, 1]), np.array([0.5, -0.25])
     assert _residuals([Level(E, e)], x).tolist() == [float(np.linalg.norm(E @ x - e))]
+
+
+@given(seed=st.integers(0, 10**6), d=st.integers(1, 30), sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3),
+       m=st.integers(1, 40), free=st.integers(0, 30), identity=st.booleans(), layout=st.sampled_from(["C", "F"]),
+       last=st.booleans())
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_sign_problem_and_its_verdict_are_numpys(seed: int, d: int, sizes: list[int], m: int,
+                                                              free: int, identity: bool, layout: str,
+                                                              last: bool) -> None:
+    """At a degenerate vertex the sign test's non-negative least squares (``_sign_feasible``) is made in one
+    compiled call (``compiled_floating.sign_problem``) bit for bit as numpy makes it: the stage's gradient, the
+    rows at a bound in the null space above, signed by their sides, laid out as numpy's product lays them out,
+    ``b = -(N^T g)`` and ``|g|``; so the verdict is the numpy path's, on levels of any rank, the metric's stage
+    included, and with ``N`` the identity or a basis in either layout."""
+    rng = np.random.default_rng(seed)
+    blocks = [(rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))
+              for size in sizes]
+    stacked = nullspace.stack_rows(blocks)
+    stage = len(blocks) if last else int(rng.integers(len(blocks)))
+    if identity:
+        N = nullspace.identity(d)
+    else:
+        N = np.linalg.qr(rng.standard_normal((d, d)))[0][:, : min(free, d)]
+        N = np.asfortranarray(N) if layout == "F" else np.ascontiguousarray(N)
+    C = rng.standard_normal((m, d)) * rng.uniform(0.1, 10.0, (m, 1))
+    sides = rng.choice(np.array([-1, 0, 1], dtype=np.int8), m)
+    sides[rng.integers(m)] = rng.choice(np.array([-1, 1], dtype=np.int8))
+    working, at = np.where(rng.random(m) < 0.5, sides, 0).astype(np.int8), np.zeros(m, dtype=np.int8)
+    at[working == 0] = sides[working == 0]
+    z = rng.standard_normal(d)
+    compiled = kernels.floating_kernels()
+    made, At, b, g_norm = compiled.sign_problem(*stacked[:3], stage, N, C, working + at, z)
+    rows = np.flatnonzero(working + at)
+    g = active_set._gradient(blocks, stage, z)
+    A = (C[rows] @ N).T * (working + at)[rows].astype(float)
+    if made:
+        assert At.T.tobytes() == np.ascontiguousarray(A).tobytes()
+        assert (At.T.flags.c_contiguous, At.T.flags.f_contiguous) == (A.flags.c_contiguous, A.flags.f_contiguous)
+        assert b.tobytes() == (-(N.T @ g)).tobytes() and g_norm == nullspace.norm(g)
+    assert active_set._sign_feasible(blocks, stage, N, C, working, at, z, stacked) == active_set._sign_feasible(
+        blocks, stage, N, C, working, at, z)
+
+
+@given(seed=st.integers(0, 10**6), m=st.integers(1, 30), n=st.integers(1, 20), bad=st.sampled_from([None, np.nan,
+                                                                                                      np.inf]))
+@settings(max_examples=300, deadline=None)
+def test_the_nnls_routine_answers_as_scipys_nnls(seed: int, m: int, n: int, bad: float | None) -> None:
+    """The sign test's NNLS (scipy's routine without its wrapper's checks) answers as ``scipy.optimize.nnls`` bit
+    for bit, and where the problem is not finite raises ValueError as it does."""
+    from scipy.optimize import nnls
+
+    rng = np.random.default_rng(seed)
+    A, b = rng.standard_normal((m, n)), rng.standard_normal(m)
+    A = np.asfortranarray(A) if seed % 2 else A
+    if bad is not None:
+        A[rng.integers(m), rng.integers(n)] = bad
+        with pytest.raises(ValueError):
+            active_set._nnls(A, b, False)
+        return
+    try:
+        expected = nnls(A, b)
+    except RuntimeError:
+        with pytest.raises(RuntimeError):
+            active_set._nnls(A, b, True)
+        return
+    x, rnorm = active_set._nnls(A, b, True)
+    assert x.tobytes() == expected[0].tobytes() and rnorm == expected[1]

@@ -294,23 +294,73 @@ def _gradient(stages: Sequence[Rows], j: int, z: Array) -> Array:
 
 
 def _sign_feasible(stages: Sequence[Rows], j: int, N: Array, C: Array, working: Sides, at: Sides,
-                   z: Array) -> bool:
+                   z: Array, stacked: StackedRows | None = None) -> bool:
     """Whether stage ``j`` is optimal at a degenerate vertex ``z`` (rows ``at`` at a bound outside the working
     set ``W``), where a held row's multiplier pulls: stage ``j``'s multipliers of all the rows at a bound, each
     with the sign that keeps it on its bound (Lawson-Hanson's non-negative least squares of
     ``N^T g_j = -N^T H^T mu``, the columns signed by the rows' sides), meet its gradient to
     :data:`~wbc.tolerances.DUAL_TOLERANCE`. Then no direction that keeps every row within its bounds improves
     stage ``j``: the pull was one choice among the many multipliers of a degenerate point, and releasing the
-    row would only swap it for a row at a bound that blocks at once (one exact solve each)."""
+    row would only swap it for a row at a bound that blocks at once (one exact solve each). ``stacked``: ``stages``
+    for the compiled kernels, which then make the problem (:func:`wbc.qp.compiled_floating.sign_problem`, the same
+    floats) and scipy's NNLS routine solves it without its wrapper's checks (:func:`_nnls`)."""
     signs = working + at  # (at is zero on W)
+    compiled = floating_kernels() if stacked is not None else None
+    if compiled is not None:
+        assert stacked is not None
+        made, At, b, g_norm = compiled.sign_problem(stacked.D, stacked.r, stacked.ends, j, N, C, signs, z)
+        if made:  # (A^T C-ordered: A lies as the product below lays it out; both finite)
+            return _nonnegative_fit(At.T, b, g_norm, True)
     rows = np.flatnonzero(signs)
     g = _gradient(stages, j, z)
     A = (C[rows] @ N).T * signs[rows].astype(float)  # (dim N, rows): a multiplier >= 0 keeps its row on its bound
+    return _nonnegative_fit(A, -(N.T @ g), norm(g), False)
+
+
+def _nonnegative_fit(A: Array, b: Array, g_norm: float, finite: bool) -> bool:
+    """Whether ``A nu = b`` has a solution ``nu >= 0`` to :data:`~wbc.tolerances.DUAL_TOLERANCE` of ``1 + |g| +
+    |A nu|`` (:func:`_sign_feasible`'s test; ``g_norm`` its gradient's ``|g|``; ``finite``: ``A`` and ``b`` are
+    known finite); False where NNLS does not converge or the problem is not finite (not proved)."""
     try:
-        nu, residual = nnls(A, -(N.T @ g))
-    except (RuntimeError, ValueError):  # (no convergence: not proved)
+        nu, residual = _nnls(A, b, finite)
+    except (RuntimeError, ValueError):
         return False
-    return bool(residual <= DUAL_TOLERANCE * (1.0 + norm(g) + norm(A @ nu)))
+    return bool(residual <= DUAL_TOLERANCE * (1.0 + g_norm + norm(A @ nu)))
+
+
+def _scipy_nnls_routine() -> Callable[[Array, Array, int], tuple[Array, float, int]] | None:
+    """The Fortran routine scipy's ``nnls`` wraps (``scipy.optimize._slsqplib.nnls``, private), where it is there
+    and answers a small problem as the wrapper does, bit for bit; else None (the wrapper, public, is called)."""
+    try:
+        from scipy.optimize._slsqplib import nnls as routine  # (scipy's own, not public)
+    except ImportError:
+        return None
+    A = np.array([[1.0, 0.5, -0.3], [0.2, -1.0, 0.7], [0.4, 0.1, 1.0], [-0.6, 0.3, 0.2]])
+    b = np.array([1.0, -2.0, 0.5, 0.3])
+    try:
+        x, rnorm, _ = routine(A, b, 3 * A.shape[1])
+        ours, theirs = np.asarray(x, dtype=float), nnls(A, b)
+    except Exception:  # (a changed routine: the public wrapper)
+        return None
+    if ours.tobytes() != theirs[0].tobytes() or float(rnorm) != theirs[1]:
+        return None
+    return routine  # type: ignore[no-any-return]
+
+
+_NNLS_ROUTINE = _scipy_nnls_routine()
+
+
+def _nnls(A: Array, b: Array, finite: bool) -> tuple[Array, float]:
+    """``scipy.optimize.nnls(A, b)`` of float arrays: its routine called as the wrapper calls it (``A`` C-ordered, at
+    most ``3 n`` iterations, RuntimeError where they do not converge), without the wrapper's checks (12 of its 15 µs
+    on a 6 x 5 problem), where :func:`_scipy_nnls_routine` found it and ``A`` and ``b`` are finite (``finite``: known
+    so); else the wrapper itself (which raises ValueError where they are not)."""
+    if _NNLS_ROUTINE is None or not (finite or (np.isfinite(A).all() and np.isfinite(b).all())):
+        return nnls(A, b)  # type: ignore[no-any-return]
+    x, rnorm, info = _NNLS_ROUTINE(np.ascontiguousarray(A), b, 3 * A.shape[1])
+    if info == 3:
+        raise RuntimeError("Maximum number of iterations reached.")
+    return x, float(rnorm)
 
 
 def _above(stages: Sequence[Rows], j: int, nulls: list[Array | None]) -> Array | None:
@@ -483,7 +533,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
                 if outside is None:
                     outside = at_bounds(C, lo, hi, z)
                     outside[held] = 0
-                if not outside.any() or not _sign_feasible(stages, stage, N, C, working, outside, z):
+                if not outside.any() or not _sign_feasible(stages, stage, N, C, working, outside, z, stacked):
                     break
                 # a degenerate vertex where stage `stage` is optimal: read the stages below it
                 if stage == len(stages):  # (the last, the metric: z is the optimum)

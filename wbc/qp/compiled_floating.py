@@ -1101,6 +1101,49 @@ def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: 
     return SOLVED, x, z, D, r, scales, norms, within, met
 
 
+@partial(_jit, signature=types.Tuple((types.boolean, _C2, _OUT, types.float64))(
+    _F2, _F1, _I64, types.int64, types.Array(types.float64, 2, "A", readonly=True), _F2,
+    types.Array(types.int8, 1, "A", readonly=True), _F1))
+def sign_problem(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int, N: Array, C: Array,
+                 signs: npt.NDArray[np.int8], z: Array) -> tuple[bool, Array, Array, float]:
+    """``wbc.qp.active_set._sign_feasible``'s non-negative least squares at stage ``stage`` of the levels ``D z = r``
+    (level ``i`` the rows ``ends[i]:ends[i + 1]``; the last stage the metric), bit for bit: the stage's gradient
+    ``g`` at ``z`` (as :func:`_read_stages` reads it), the rows at a bound (``signs`` nonzero: their sides) in ``N``,
+    ``A^T = (C_rows N) * sides`` (C-ordered: ``A`` lies as numpy's product lays it out), ``b = -(N^T g)`` and
+    ``|g|``. Answers False first where numpy would copy ``N`` for its product, or ``A`` or ``b`` is not finite (the
+    numpy path then decides)."""
+    levels, d = ends.size - 1, z.size
+    if stage == levels:
+        g = z.copy()
+    else:
+        Dj, rj = D[ends[stage] : ends[stage + 1]], r[ends[stage] : ends[stage + 1]]
+        residual = np.empty(Dj.shape[0])
+        matvec(Dj, z, residual)
+        for i in range(residual.size):
+            residual[i] -= rj[i]
+        g = np.empty(d)
+        matvec(Dj.T, residual, g)
+    rows = np.flatnonzero(signs)
+    k, f = rows.size, N.shape[1]
+    H = np.empty((k, d))
+    for i in range(k):
+        H[i, :] = C[rows[i]]
+    At, b = np.empty((k, f)), np.empty(f)
+    if not matmul(H, N, At):
+        return False, At, b, 0.0
+    finite = True
+    for i in range(k):
+        side = float(signs[rows[i]])
+        for j in range(f):
+            At[i, j] *= side
+            finite = finite and math.isfinite(At[i, j])
+    matvec(N.T, g, b)
+    for j in range(f):
+        b[j] = -b[j]
+        finite = finite and math.isfinite(b[j])
+    return finite, At, b, math.sqrt(dot(g, g))
+
+
 @partial(_jit, signature=types.float64(_F2, _F1, _F1))
 def residual_norm(E: Array, e: Array, x: Array) -> float:
     """``|E x - e|`` as numpy makes it (``math.sqrt(r.dot(r))`` of ``r = E @ x - e``), bit for bit, with none of
