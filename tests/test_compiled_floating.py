@@ -9,6 +9,8 @@ bytes (signed zeros too)."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -917,7 +919,8 @@ def test_the_compiled_residual_and_size_of_an_answer_are_numpys_without_a_warnin
         seed: int, m: int, n: int, layout: str, size: float, strided: bool) -> None:
     """A level's residual ``|E x - e|`` at the cascade's answer and the answer's size (its test against DIVERGED)
     are numpy's bit for bit, whatever the rows' layout, also where an entry is huge, infinite or NaN (an overflow
-    then: inf or NaN, as numpy's under its errstate), and with no floating-point warning."""
+    then: inf or NaN, as numpy's under its errstate), and with no floating-point warning; and so is the test of a
+    step's level against its residual (``_note_met``)."""
     rng = np.random.default_rng(seed)
     E = laid_out(rng.standard_normal((m, n)), layout, rng)
     x = rng.standard_normal(2 * n)[::2] if strided else rng.standard_normal(n)
@@ -928,13 +931,21 @@ def test_the_compiled_residual_and_size_of_an_answer_are_numpys_without_a_warnin
     with np.errstate(over="ignore", invalid="ignore"):
         r = E @ x - e
         expected = np.float64(np.sqrt(r.dot(r)))
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         got = compiled.residual_norm(E, e, x)
         largest = compiled.largest_abs(x)
     assert np.float64(got).tobytes() == expected.tobytes()
     assert np.float64(largest).tobytes() == np.float64(np.maximum.reduce(np.abs(x), initial=0.0)).tobytes()
+    for scale in (0.0, expected / LEVEL_MET - 1.0, 1e300):  # (a level met, met at its residual, and not)
+        target = np.zeros(m)
+        if m:
+            target[0] = scale
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            met = compiled.level_met(E, e, x, target)
+        with np.errstate(over="ignore", invalid="ignore"):
+            assert met == bool(nullspace.norm(E @ x - e) <= LEVEL_MET * (1.0 + nullspace.norm(target)))
 
 
 def test_a_hand_made_hierarchy_of_integers_has_its_residuals_from_numpy() -> None:

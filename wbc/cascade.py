@@ -500,10 +500,20 @@ class _Run:
 
     def _note_met(self, levels: list[Level], blocks: list[Rows], z: Array) -> None:
         """Whether each level is met at the step's answer ``z``: its residual ``||D z - r||`` (``||E x - e||`` in
-        ``z``) within :data:`~wbc.tolerances.LEVEL_MET` of ``1 + ||e||``."""
+        ``z``) within :data:`~wbc.tolerances.LEVEL_MET` of ``1 + ||e||`` (a level a compiled call where the kernels
+        run: :func:`wbc.qp.compiled_floating.level_met`, the same floats, without ``np.errstate``)."""
+        compiled = floating_kernels()
+        if compiled is not None:
+            try:
+                for level, (D, r) in zip(levels, blocks, strict=True):
+                    if not compiled.level_met(D, r, z, level.e):
+                        self.met = False
+                return
+            except TypeError:  # (not float arrays: numpy's, below; a level found not met stays so)
+                pass
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
             for level, (D, r) in zip(levels, blocks, strict=True):
-                if not norm(D.dot(z) - r) <= LEVEL_MET * (1.0 + norm(level.e)):
+                if not norm(D @ z - r) <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
 
 

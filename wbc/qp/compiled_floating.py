@@ -1144,6 +1144,18 @@ def sign_problem(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int, N:
     return finite, At, b, math.sqrt(dot(g, g))
 
 
+@partial(_jit, signature=types.boolean(_F2, _F1, _F1, _F1))
+def level_met(D: Array, r: Array, z: Array, e: Array) -> bool:
+    """``wbc.cascade._Run._note_met`` of one level, bit for bit and quietly: ``|D @ z - r|`` within
+    :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e|`` (as :func:`held_step` tests its levels)."""
+    m = D.shape[0]
+    off = np.empty(m)
+    matvec(D, z, off)
+    for i in range(m):
+        off[i] -= r[i]
+    return bool(np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e))))
+
+
 @partial(_jit, signature=types.float64(_F2, _F1, _F1))
 def residual_norm(E: Array, e: Array, x: Array) -> float:
     """``|E x - e|`` as numpy makes it (``math.sqrt(r.dot(r))`` of ``r = E @ x - e``), bit for bit, with none of
