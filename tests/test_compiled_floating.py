@@ -948,16 +948,27 @@ def test_the_compiled_residual_and_size_of_an_answer_are_numpys_without_a_warnin
             assert met == bool(nullspace.norm(E @ x - e) <= LEVEL_MET * (1.0 + nullspace.norm(target)))
 
 
-def test_a_hand_made_hierarchy_of_integers_has_its_residuals_from_numpy() -> None:
-    """Rows the compiled residual does not take (integers) are numpy's to measure: the same residuals."""
+@given(seed=st.integers(0, 10**6), layout=st.sampled_from(LAYOUTS), rows=st.integers(1, 6), n=st.integers(1, 9))
+@settings(max_examples=200, deadline=None)
+def test_a_hand_made_hierarchys_residuals_are_numpys_in_any_layout(seed: int, layout: str, rows: int, n: int) -> None:
+    """The cascade's residuals of levels a user made (rows in any layout: a row slice of a Fortran-ordered Jacobian,
+    say; a right-hand side of one entry that numpy broadcasts; integers) are ``|E.dot(x) - e|`` bit for bit, as
+    before the compiled residual (which takes C-ordered float rows of matching sizes only)."""
     from wbc.cascade import Level, _residuals
 
-    E, e, x = np.array([[1, 2], [3, 4]]), np.array([1, 1]), np.array([0.5, -0.25])
-    assert _residuals([Level(E, e)], x).tolist() == [float(np.linalg.norm(E @ x - e))]
+    rng = np.random.default_rng(seed)
+    levels = [Level(laid_out(rng.standard_normal((rows, n)), layout, rng), rng.standard_normal(rows)),
+              Level(np.asfortranarray(rng.standard_normal((6, n)))[:3], rng.standard_normal(3)),
+              Level(rng.standard_normal((3, n)), rng.standard_normal(1)),
+              Level(rng.integers(-3, 3, (2, n)), rng.integers(-3, 3, 2))]
+    x = rng.standard_normal(n)
+    for i in range(len(levels)):
+        expected = [np.sqrt(r.dot(r)) for r in (lv.E.dot(x) - lv.e for lv in levels[i:])]
+        assert _residuals(levels[i:], x).tobytes() == np.array(expected).tobytes()
 
 
 @given(seed=st.integers(0, 10**6), d=st.integers(1, 30), sizes=st.lists(st.integers(0, 12), min_size=1, max_size=3),
-       m=st.integers(1, 40), free=st.integers(0, 30), identity=st.booleans(), layout=st.sampled_from(["C", "F"]),
+       m=st.integers(1, 40), free=st.integers(1, 30), identity=st.booleans(), layout=st.sampled_from(["C", "F"]),
        last=st.booleans())
 @settings(max_examples=400, deadline=None)
 def test_the_compiled_sign_problem_and_its_verdict_are_numpys(seed: int, d: int, sizes: list[int], m: int,
@@ -967,7 +978,8 @@ def test_the_compiled_sign_problem_and_its_verdict_are_numpys(seed: int, d: int,
     compiled call (``compiled_floating.sign_problem``) bit for bit as numpy makes it: the stage's gradient, the
     rows at a bound in the null space above, signed by their sides, laid out as numpy's product lays them out,
     ``b = -(N^T g)`` and ``|g|``; so the verdict is the numpy path's, on levels of any rank, the metric's stage
-    included, and with ``N`` the identity or a basis in either layout."""
+    included, and with ``N`` the identity or a basis in either layout (of one column or more, as the stages' reading
+    hands it; the levels C-ordered, as the tick's are)."""
     rng = np.random.default_rng(seed)
     blocks = [(rng.standard_normal((size, d)) * rng.uniform(0.01, 100.0), rng.standard_normal(size))
               for size in sizes]
@@ -1005,6 +1017,8 @@ def test_the_nnls_routine_answers_as_scipys_nnls(seed: int, m: int, n: int, bad:
     for bit, and where the problem is not finite raises ValueError as it does."""
     from scipy.optimize import nnls
 
+    if active_set._NNLS_ROUTINE is None:
+        pytest.skip("this scipy's NNLS routine is not the one wbc knows: its public nnls runs (nothing to compare)")
     rng = np.random.default_rng(seed)
     A, b = rng.standard_normal((m, n)), rng.standard_normal(m)
     A = np.asfortranarray(A) if seed % 2 else A

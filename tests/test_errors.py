@@ -43,14 +43,14 @@ def test_bad_state_is_rejected(panda: wbc.Robot, q: np.ndarray, qd: np.ndarray, 
         ctrl.tick(q, qd, 0.0)
 
 
-@given(values=st.lists(st.sampled_from([0.0, -1.5, 1e300, -1e300, 1.7e308, np.inf, -np.inf, np.nan]), min_size=1,
+@given(values=st.lists(st.sampled_from([0.0, -1.5, 1e300, -1e300, 1.7e308, np.inf, -np.inf, np.nan]), min_size=0,
                         max_size=40))
 def test_a_state_vector_is_finite_exactly_when_numpy_says_so(values: list[float]) -> None:
     """The state checks' fast finite test (the sum of the entries' squares by BLAS, then numpy's test where that sum
     is not finite) agrees with ``np.isfinite`` on every mix of NaN, infinities and entries whose squares overflow."""
     from wbc.robot import _all_finite
 
-    vector = np.array(values)
+    vector = np.array(values, dtype=float)
     assert _all_finite(vector) == bool(np.isfinite(vector).all())
 
 

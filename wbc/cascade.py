@@ -501,19 +501,20 @@ class _Run:
     def _note_met(self, levels: list[Level], blocks: list[Rows], z: Array) -> None:
         """Whether each level is met at the step's answer ``z``: its residual ``||D z - r||`` (``||E x - e||`` in
         ``z``) within :data:`~wbc.tolerances.LEVEL_MET` of ``1 + ||e||`` (a level a compiled call where the kernels
-        run: :func:`wbc.qp.compiled_floating.level_met`, the same floats, without ``np.errstate``)."""
+        run and the rows are C-ordered, as the tick's: :func:`wbc.qp.compiled_floating.level_met`, the same floats,
+        without ``np.errstate``)."""
         compiled = floating_kernels()
-        if compiled is not None:
+        if compiled is not None and all(D.flags.c_contiguous for D, _ in blocks):  # (@ is .dot there)
             try:
                 for level, (D, r) in zip(levels, blocks, strict=True):
                     if not compiled.level_met(D, r, z, level.e):
                         self.met = False
                 return
-            except TypeError:  # (not float arrays: numpy's, below; a level found not met stays so)
+            except (TypeError, ValueError):  # (numpy's, below, for other arrays; a level found not met stays so)
                 pass
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged state: inf residuals, no warning
             for level, (D, r) in zip(levels, blocks, strict=True):
-                if not norm(D @ z - r) <= LEVEL_MET * (1.0 + norm(level.e)):
+                if not norm(D.dot(z) - r) <= LEVEL_MET * (1.0 + norm(level.e)):
                     self.met = False
 
 
@@ -592,16 +593,16 @@ def solve_cascade(hierarchy: Hierarchy, semantics: str, backend: Backend | None,
 def _residuals(levels: list[Level], x: Array) -> Array:
     """``|E_i x - e_i|`` of each level, quietly (a diverged state's overflow is inf, with no warning): in a compiled
     call a level (:func:`wbc.qp.compiled_floating.residual_norm`, the same floats: ``E_i @ x`` as numpy's matmul
-    makes it, which ``ndarray.dot`` is on the tick's C-ordered rows) where the kernels run, else numpy under
-    ``np.errstate`` (which alone costs as much as a level's call)."""
+    makes it, which ``ndarray.dot`` is on C-ordered rows, the tick's) where the kernels run and every level's rows
+    are C-ordered, else numpy under ``np.errstate`` (which alone costs as much as a level's call)."""
     compiled = floating_kernels()
-    if compiled is not None:
+    if compiled is not None and all(lv.E.flags.c_contiguous for lv in levels):
         try:
             return np.array([compiled.residual_norm(lv.E, lv.e, x) for lv in levels])
-        except TypeError:  # (not float arrays: a hand-made hierarchy's integers, say)
+        except (TypeError, ValueError):  # (not float arrays, or an e numpy broadcasts: a hand-made hierarchy's)
             pass
     with np.errstate(over="ignore", invalid="ignore"):
-        return np.array([math.sqrt(r.dot(r)) for r in (lv.E @ x - lv.e for lv in levels)])
+        return np.array([math.sqrt(r.dot(r)) for r in (lv.E.dot(x) - lv.e for lv in levels)])
 
 
 def _failed(h: Hierarchy, status: CascadeStatus, run: _Run, message: str) -> CascadeResult:

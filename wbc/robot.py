@@ -299,9 +299,9 @@ def _check_state_vector(name: str, value: npt.ArrayLike, size: int) -> Array:
 def _all_finite(value: Array) -> bool:
     """Whether every entry of the float vector ``value`` is finite. Where the sum of its squares (BLAS's ``ddot``,
     scipy's: it warns of nothing) is finite, every entry is (a NaN or an infinity would make the sum one); where
-    it is not, ``np.isfinite`` decides (finite entries can square past 1.8e308). For a state vector, a tenth of
-    the time of numpy's two calls."""
-    return math.isfinite(ddot(value, value)) or bool(np.logical_and.reduce(np.isfinite(value)))
+    it is not, ``np.isfinite`` decides (finite entries can square past 1.8e308; an empty vector is finite, and
+    ``ddot`` takes none). For a state vector, a tenth of the time of numpy's two calls."""
+    return not value.size or math.isfinite(ddot(value, value)) or bool(np.logical_and.reduce(np.isfinite(value)))
 
 
 class Terms:

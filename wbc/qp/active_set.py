@@ -330,7 +330,8 @@ def _nonnegative_fit(A: Array, b: Array, g_norm: float, finite: bool) -> bool:
 
 def _scipy_nnls_routine() -> Callable[[Array, Array, int], tuple[Array, float, int]] | None:
     """The Fortran routine scipy's ``nnls`` wraps (``scipy.optimize._slsqplib.nnls``, private), where it is there
-    and answers a small problem as the wrapper does, bit for bit; else None (the wrapper, public, is called)."""
+    and answers a small problem as the wrapper does, bit for bit, and too few iterations with the code the wrapper
+    raises at; else None (the wrapper, public, is called)."""
     try:
         from scipy.optimize._slsqplib import nnls as routine  # (scipy's own, not public)
     except ImportError:
@@ -340,9 +341,10 @@ def _scipy_nnls_routine() -> Callable[[Array, Array, int], tuple[Array, float, i
     try:
         x, rnorm, _ = routine(A, b, 3 * A.shape[1])
         ours, theirs = np.asarray(x, dtype=float), nnls(A, b)
+        *_, short = routine(A, b, 1)  # (one iteration is too few here: the code the wrapper raises at)
     except Exception:  # (a changed routine: the public wrapper)
         return None
-    if ours.tobytes() != theirs[0].tobytes() or float(rnorm) != theirs[1]:
+    if ours.tobytes() != theirs[0].tobytes() or float(rnorm) != theirs[1] or short != 3:
         return None
     return routine  # type: ignore[no-any-return]
 
@@ -351,11 +353,12 @@ _NNLS_ROUTINE = _scipy_nnls_routine()
 
 
 def _nnls(A: Array, b: Array, finite: bool) -> tuple[Array, float]:
-    """``scipy.optimize.nnls(A, b)`` of float arrays: its routine called as the wrapper calls it (``A`` C-ordered, at
-    most ``3 n`` iterations, RuntimeError where they do not converge), without the wrapper's checks (12 of its 15 µs
-    on a 6 x 5 problem), where :func:`_scipy_nnls_routine` found it and ``A`` and ``b`` are finite (``finite``: known
-    so); else the wrapper itself (which raises ValueError where they are not)."""
-    if _NNLS_ROUTINE is None or not (finite or (np.isfinite(A).all() and np.isfinite(b).all())):
+    """``scipy.optimize.nnls(A, b)``: its routine called as the wrapper calls it (``A`` C-ordered, at most ``3 n``
+    iterations, RuntimeError where they do not converge), without the wrapper's checks (12 of its 15 µs on a 6 x 5
+    problem), where :func:`_scipy_nnls_routine` found it and ``A (m, n)`` and ``b (m,)`` are float arrays, finite
+    (``finite``: known so); else the wrapper itself (which raises ValueError where they are not finite)."""
+    if (_NNLS_ROUTINE is None or A.dtype != np.float64 or b.dtype != np.float64 or b.shape != (A.shape[0],)
+            or not (finite or (np.isfinite(A).all() and np.isfinite(b).all()))):
         return nnls(A, b)  # type: ignore[no-any-return]
     x, rnorm, info = _NNLS_ROUTINE(np.ascontiguousarray(A), b, 3 * A.shape[1])
     if info == 3:

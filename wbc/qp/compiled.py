@@ -672,8 +672,10 @@ def null_space(A: Array, scale: float) -> Array:
 @partial(_jit, signature=_OUT(_F1, _F1, _F1, _F1, _F1, _F1, _F1))
 def attractor(xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array, kp: Array, kd: Array) -> Array:
     """:meth:`wbc.tasks.base.Task.attractor`'s ``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` of vectors of one
-    size (the gains one per row), entry by entry in numpy's order of its six operations: the same floats, in one
-    call for numpy's seven. Raises ValueError where the sizes differ (numpy's broadcasting then decides)."""
+    size (the gains one per row), entry by entry in numpy's order of its six operations: the same floats where
+    they are finite (a NaN's sign bit may differ, and nothing warns of an overflow: the tick's checks of its answer
+    report it), in one call for numpy's seven. Raises ValueError where the sizes differ (numpy's broadcasting then
+    decides)."""
     n = xdd_d.size
     if xd_d.size != n or xd.size != n or error.size != n or drift.size != n or kp.size != n or kd.size != n:
         raise ValueError("the attractor's vectors differ in size")

@@ -1147,8 +1147,11 @@ def sign_problem(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int, N:
 @partial(_jit, signature=types.boolean(_F2, _F1, _F1, _F1))
 def level_met(D: Array, r: Array, z: Array, e: Array) -> bool:
     """``wbc.cascade._Run._note_met`` of one level, bit for bit and quietly: ``|D @ z - r|`` within
-    :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e|`` (as :func:`held_step` tests its levels)."""
+    :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e|`` (as :func:`held_step` tests its levels). Raises ValueError
+    where ``r`` is not one entry a row (numpy would broadcast it)."""
     m = D.shape[0]
+    if r.size != m:
+        raise ValueError("a level's right-hand side has another size than its rows")
     off = np.empty(m)
     matvec(D, z, off)
     for i in range(m):
@@ -1159,8 +1162,11 @@ def level_met(D: Array, r: Array, z: Array, e: Array) -> bool:
 @partial(_jit, signature=types.float64(_F2, _F1, _F1))
 def residual_norm(E: Array, e: Array, x: Array) -> float:
     """``|E x - e|`` as numpy makes it (``math.sqrt(r.dot(r))`` of ``r = E @ x - e``), bit for bit, with none of
-    numpy's floating-point warnings (an overflow is inf, quietly): a level's residual at the cascade's answer."""
+    numpy's floating-point warnings (an overflow is inf, quietly): a level's residual at the cascade's answer.
+    Raises ValueError where ``e`` is not one entry a row (numpy would broadcast it)."""
     m = E.shape[0]
+    if e.size != m:
+        raise ValueError("a level's right-hand side has another size than its rows")
     r = np.empty(m)
     matvec(E, x, r)
     for i in range(m):

@@ -184,8 +184,8 @@ class Task(StackTask):
 
     def attractor(self, xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array | float) -> Array:
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28): of float vectors of the task's
-        size, in one compiled call where numba runs (:func:`wbc.qp.compiled.attractor`, the same floats); numpy's
-        otherwise."""
+        size, in one compiled call where numba runs (:func:`wbc.qp.compiled.attractor`, the same floats where they
+        are finite); numpy's otherwise."""
         kernels = compiled_module()
         if kernels is not None:
             try:
