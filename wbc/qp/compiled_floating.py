@@ -560,6 +560,28 @@ _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 
 
 @_jit
+def _off(A: Array, x: Array, b: Array) -> Array:
+    """``A @ x - b`` as numpy makes it (numpy's matmul emulated, then the difference entry by entry)."""
+    y = np.empty(A.shape[0])
+    matvec(A, x, y)
+    for i in range(y.size):
+        y[i] -= b[i]
+    return y
+
+
+@_jit
+def _stage_gradient(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int, z: Array) -> Array:
+    """``wbc.qp.active_set._gradient`` of the levels ``D z = r`` (level ``i`` the rows ``ends[i]:ends[i + 1]``) at
+    stage ``stage``, bit for bit: ``D_j^T (D_j z - r_j)``, or a copy of ``z`` at the last stage (the metric)."""
+    if stage == ends.size - 1:
+        return z.copy()
+    Dj, rj = D[ends[stage] : ends[stage + 1]], r[ends[stage] : ends[stage + 1]]
+    g = np.empty(z.size)
+    matvec(Dj.T, _off(Dj, z, rj), g)
+    return g
+
+
+@_jit
 def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
                  settled: npt.NDArray[np.bool_], clear_rank: float, first: int, above: Array
                  ) -> tuple[int, int, int, Array]:
@@ -584,16 +606,7 @@ def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
         free = d if whole else N.shape[1]
         if free == 0:
             break
-        if stage == levels:
-            g = z.copy()
-        else:
-            Dj, rj = D[ends[stage] : ends[stage + 1]], r[ends[stage] : ends[stage + 1]]
-            residual = np.empty(Dj.shape[0])
-            matvec(Dj, z, residual)
-            for i in range(residual.size):
-                residual[i] -= rj[i]
-            g = np.empty(d)
-            matvec(Dj.T, residual, g)
+        g = _stage_gradient(D, r, ends, stage, z)
         b = np.empty(free)
         normals = np.empty((h, free))
         if whole:
@@ -1037,10 +1050,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     met = status in (SOLVED, PROVED)
     for level in range(levels if met else 0):
         a, b = ends[level], ends[level + 1]
-        off = np.empty(b - a)
-        matvec(D[a:b], z, off)
-        for i in range(b - a):
-            off[i] -= r[a + i]
+        off = _off(D[a:b], z, r[a:b])
         if not np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e[a:b], e[a:b]))):
             met = False
     return status, rank, z, passed, D, r, scales, rows, norms, low, high, met, stage, row, N
@@ -1093,10 +1103,7 @@ def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: 
         tol *= FEASIBILITY
         if cx[i] > hi[i] + tol or cx[i] < lo[i] - tol:
             within = False
-    off = np.empty(k)
-    matvec(D, z, off)
-    for i in range(k):
-        off[i] -= r[i]
+    off = _off(D, z, r)
     met = np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e)))
     return SOLVED, x, z, D, r, scales, norms, within, met
 
@@ -1112,17 +1119,8 @@ def sign_problem(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int, N:
     ``A^T = (C_rows N) * sides`` (C-ordered: ``A`` lies as numpy's product lays it out), ``b = -(N^T g)`` and
     ``|g|``. Answers False first where numpy would copy ``N`` for its product, or ``A`` or ``b`` is not finite (the
     numpy path then decides)."""
-    levels, d = ends.size - 1, z.size
-    if stage == levels:
-        g = z.copy()
-    else:
-        Dj, rj = D[ends[stage] : ends[stage + 1]], r[ends[stage] : ends[stage + 1]]
-        residual = np.empty(Dj.shape[0])
-        matvec(Dj, z, residual)
-        for i in range(residual.size):
-            residual[i] -= rj[i]
-        g = np.empty(d)
-        matvec(Dj.T, residual, g)
+    d = z.size
+    g = _stage_gradient(D, r, ends, stage, z)
     rows = np.flatnonzero(signs)
     k, f = rows.size, N.shape[1]
     H = np.empty((k, d))
@@ -1152,10 +1150,7 @@ def level_met(D: Array, r: Array, z: Array, e: Array) -> bool:
     m = D.shape[0]
     if r.size != m:
         raise ValueError("a level's right-hand side has another size than its rows")
-    off = np.empty(m)
-    matvec(D, z, off)
-    for i in range(m):
-        off[i] -= r[i]
+    off = _off(D, z, r)
     return bool(np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e))))
 
 
@@ -1167,10 +1162,7 @@ def residual_norm(E: Array, e: Array, x: Array) -> float:
     m = E.shape[0]
     if e.size != m:
         raise ValueError("a level's right-hand side has another size than its rows")
-    r = np.empty(m)
-    matvec(E, x, r)
-    for i in range(m):
-        r[i] -= e[i]
+    r = _off(E, x, e)
     return math.sqrt(dot(r, r))
 
 
