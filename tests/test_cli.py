@@ -9,7 +9,10 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
+import numpy as np
 import pytest
 
 from wbc import cli
@@ -150,6 +153,72 @@ def test_bench_ab_runs_a_commit_beside_this_checkout(tmp_path: Path) -> None:
     (run,) = json.loads(figures.read_text())["runs"]
     assert run["statuses"] == "solved 600; solved 600"
     assert 0.0 < run["this"]["median_us"] < math.inf and 0.0 < run["other"]["median_us"] < math.inf
+
+
+def test_same_floats_finds_a_difference_of_one_bit_and_none_between_equal_packages() -> None:
+    """``benchmarks/same_floats.py``'s comparison: this package against itself (two fresh controllers on the same
+    states) differs on no tick; against a package whose torques are one ulp off on one joint, on every tick,
+    from the first, with that ulp's size."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import same_floats
+
+    import wbc as package
+
+    spec = same_floats.CHECKS["panda"]()
+    same = same_floats.check(package, spec, 20, "panda")
+    assert same["differing"] == 0 and same["first"] == -1 and same["largest_u"] == 0.0
+
+    class OneUlpOff:
+        """A controller of this package whose every ``u[0]`` is moved to the next float up."""
+
+        def __init__(self, ctrl: Any) -> None:
+            self.ctrl = ctrl
+
+        def build(self, *args: Any) -> Any:
+            return self.ctrl.build(*args)
+
+        def solve_problem(self, problem: Any) -> Any:
+            result = self.ctrl.solve_problem(problem)
+            u = result.u.copy()
+            u[0] = np.nextafter(u[0], np.inf)
+            return result._replace(u=u)
+
+    off = SimpleNamespace(load_stack=lambda spec: OneUlpOff(package.load_stack(spec)))
+    found = same_floats.check(off, spec, 20, "panda")
+    assert found["differing"] == 20 and found["first"] == 0
+    assert 0.0 < found["largest_u"] < 1e-15
+
+
+def test_same_floats_runs_a_commit_beside_this_checkout(tmp_path: Path) -> None:
+    """``benchmarks/same_floats.py HEAD`` imports the commit beside this checkout and finds the same floats on
+    every tick (exit status 0, the count in its result file)."""
+    figures = tmp_path / "same.json"
+    done = subprocess.run([sys.executable, "benchmarks/same_floats.py", "HEAD", "--work", "panda", "--ticks", "50",
+                           "--json", str(figures)], capture_output=True, text=True, timeout=600,
+                          cwd=Path(__file__).resolve().parent.parent, env={**os.environ, "WBC_NUMBA": "0"})
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "the same floats on every tick" in done.stdout
+    works = json.loads(figures.read_text())["works"]
+    assert works["panda"]["differing"] == 0 and works["panda"]["statuses"] == {"solved": 50}
+
+
+def test_bench_split_times_the_pieces_of_a_tick_and_puts_them_back() -> None:
+    """``benchmarks/bench_split.py``'s timers: every piece of a Talos tick it names is called (the halves once a
+    tick, the pinocchio pass once), the inclusive times are ordered as the calls nest, and the functions and
+    methods are this package's own again afterwards."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bench_split
+
+    before = [bench_split._owner(path).__dict__[name] if isinstance(bench_split._owner(path), type)
+              else getattr(bench_split._owner(path), name) for path, name, _ in bench_split.PIECES]
+    pieces = {piece: (us, calls) for piece, us, calls in bench_split.split(bench_split.WORKS["talos"], 30, "talos")}
+    after = [bench_split._owner(path).__dict__[name] if isinstance(bench_split._owner(path), type)
+             else getattr(bench_split._owner(path), name) for path, name, _ in bench_split.PIECES]
+    assert all(a is b for a, b in zip(before, after, strict=True))
+    for piece in ("build", "solve", "pinocchio pass (Robot.terms)", "floating hierarchy", "cascade"):
+        assert pieces[piece][1] == 1.0, piece
+    assert pieces["build"][0] > pieces["floating hierarchy"][0] > pieces["  assembly"][0] > 0.0
+    assert pieces["solve"][0] > pieces["cascade"][0] > pieces["  hard rows reduced"][0] > 0.0
 
 
 def test_a_floating_base_on_pinocchio_is_refused_in_one_plain_sentence(capsys: pytest.CaptureFixture[str]) -> None:
