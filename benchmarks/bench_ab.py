@@ -2,7 +2,8 @@
 
 Usage::
 
-    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex example2 example2-gauss] [--ticks 8000]
+    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex example2 example2-gauss talos-stand]
+                                      [--ticks 8000]
                                       [--chunk 250] [--runs 1] [--json out.json]
 
 The machine is shared and drifts by 30 % within minutes: two processes run one after the other compare the
@@ -16,7 +17,9 @@ Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one lev
 ``panda3`` the same as three strict levels, ``talos`` both soles with the CoM and a 1e-3 posture in one level
 (gauss, its own ``qdd`` integrated), ``talos-lex`` the same under the lexicographic cascade; ``example2`` the
 paper's Example 2 (``tasks/talos_balance.yaml``: balance > CoM sway > rest posture, lexicographic, torque and
-joint limits, its own ``qdd`` integrated) and ``example2-gauss`` the same under the cascade ``gauss``.
+joint limits, its own ``qdd`` integrated), ``example2-gauss`` the same under the cascade ``gauss``, and
+``talos-stand`` the shipped ``tasks/talos_stand.yaml`` (CoM and pelvis at level 0, rest posture, torque metric, its
+own ``qdd`` integrated).
 
 A benchmark, not a test: nothing is asserted. ``REV``'s numba kernel, where numba is installed, is compiled in
 the snapshot's folder (14-23 s on this VM, once per run).
@@ -68,6 +71,7 @@ WORKS = {
     "talos-lex": lambda: wbc_talos.stack("lexicographic"),
     "example2": lambda: _shipped("talos_balance"),
     "example2-gauss": lambda: _shipped("talos_balance", cascade="gauss"),
+    "talos-stand": lambda: _shipped("talos_stand"),
 }
 WARMUP = 200
 

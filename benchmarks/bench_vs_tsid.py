@@ -19,7 +19,9 @@ Works (each side a script of its own, run in a process of its own, from ``/``):
     TSID: ``tsid_talos.py``; wbc: ``vs_tsid/wbc_talos.py`` under both cascades.
 
 Each side times the task references and the solve of every tick (``time.perf_counter``) and prints its
-median and p99 after 100 ticks of warm-up. TSID lives in its own venv (its pinocchio differs from ours):
+median and p99 after 100 ticks of warm-up. The rounds alternate the order of each work's sides (TSID first,
+then last: A B, B A), and each ratio is a round's figure over the same round's TSID run; the table gives their
+range and their median. TSID lives in its own venv (its pinocchio differs from ours):
 ``../shared/anchors/setup_tsid.sh DIR`` builds it; this script looks for ``DIR/bin/python`` at
 ``--tsid-python`` (default ``$WBC_TSID_PYTHON``, else ``/tmp/tsidenv/bin/python``) and the anchors at
 ``--anchors`` (default ``$WBC_TSID_ANCHORS``, else ``../shared/anchors`` next to the checkout). Without
@@ -89,6 +91,15 @@ def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
     return found
 
 
+def turn(order: list[Side], round_: int) -> list[Side]:
+    """The sides of round ``round_``: ``order`` in even rounds, each work's sides reversed in odd ones (A B, then
+    B A: a VM that slows down or speeds up within a round favours neither side over two rounds)."""
+    if round_ % 2 == 0:
+        return order
+    works = list(dict.fromkeys(side.work for side in order))
+    return [side for work in works for side in reversed([s for s in order if s.work == work])]
+
+
 def find_tsid(python: str | None, anchors: Path) -> str | None:
     """The TSID venv's python if it and the anchors are there, else None (and why, on stdout)."""
     path = python or os.environ.get("WBC_TSID_PYTHON") or "/tmp/tsidenv/bin/python"
@@ -120,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     order = sides(find_tsid(args.tsid_python, anchors), anchors)
     figures: dict[str, list[tuple[float, float]]] = {side.label: [] for side in order}
     for round_ in range(args.rounds):
-        for side in order:
+        for side in turn(order, round_):
             median, p99, line = side.run()
             figures[side.label].append((median, p99))
             print(f"round {round_ + 1}/{args.rounds}: {line}", flush=True)
@@ -131,11 +142,11 @@ def main(argv: list[str] | None = None) -> int:
         ratio = ratio_p99 = ""
         if tsid is not None and not side.label.startswith("TSID"):
             per_round = runs / np.array(tsid)  # each round against the TSID run next to it
-            ratio = f"{per_round[:, 0].min():.2f}-{per_round[:, 0].max():.2f}"
-            ratio_p99 = f"{per_round[:, 1].min():.2f}-{per_round[:, 1].max():.2f}"
+            ratio = f"{per_round[:, 0].min():.2f}-{per_round[:, 0].max():.2f} ({np.median(per_round[:, 0]):.2f})"
+            ratio_p99 = f"{per_round[:, 1].min():.2f}-{per_round[:, 1].max():.2f} ({np.median(per_round[:, 1]):.2f})"
         rows.append((side.label, " ".join(f"{m:.0f}" for m in runs[:, 0]), " ".join(f"{p:.0f}" for p in runs[:, 1]),
                      ratio, ratio_p99))
-    print_table(f"per tick [µs], {args.rounds} rounds in turns; ratios per round against TSID",
+    print_table(f"per tick [µs], {args.rounds} rounds in turns; ratios per round against TSID (their median)",
                 ("side", "median per round", "p99 per round", "median / TSID", "p99 / TSID"), rows)
     one, three = np.array(figures["wbc panda"])[:, 0], np.array(figures["wbc panda 3 levels"])[:, 0]
     levels = three / one  # each round's 3-level median against its 1-level one (the issue's aim: <= 1.5)

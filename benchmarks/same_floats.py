@@ -10,11 +10,11 @@ Commit ``REV``'s package is imported beside this checkout's as ``bench_ab.py`` i
 two controllers of each work are fed the same state at every tick: this checkout's closed loop (its own ``qdd``
 integrated, semi-implicit, 1 ms), so that one differing tick does not carry its difference into the next states.
 Every tick's torques ``u``, ``qdd``, residuals and status are compared as bytes (NaN included: a fallback's
-``qdd``); the table gives, for each work, the ticks that differ, the first of them and the largest difference of
-``u`` relative to ``1 + |u|``. Exit status 1 where any tick differs.
+``qdd``); the table gives, for each work, the ticks that differ, the first of them, the largest difference of
+``u`` relative to ``1 + |u|`` and the ticks whose status differs. Exit status 1 where any tick differs.
 
-Works: the six of ``bench_ab.py`` (``panda``, ``panda3``, ``talos``, ``talos-lex``, ``example2``,
-``example2-gauss``), ``talos-stand`` and ``talos-stand-gauss`` (``tasks/talos_stand.yaml`` under each cascade),
+Works: the seven of ``bench_ab.py`` (``panda``, ``panda3``, ``talos``, ``talos-lex``, ``example2``,
+``example2-gauss``, ``talos-stand``) and ``talos-stand-gauss`` (``tasks/talos_stand.yaml`` under gauss),
 and with ``--all`` every shipped stack of ``tasks/`` besides. ``WBC_NUMBA=0`` compares the numpy paths (both
 packages read it). A check, not a test: the tests hold the behaviour to its tolerances; this holds a refactoring
 to none.
@@ -40,8 +40,7 @@ from common import describe_environment, environment, print_table, write_json  #
 import wbc  # noqa: E402
 from wbc.config import shipped_stacks  # noqa: E402
 
-CHECKS = {**WORKS, "talos-stand": lambda: _shipped("talos_stand"),
-          "talos-stand-gauss": lambda: _shipped("talos_stand", cascade="gauss")}
+CHECKS = {**WORKS, "talos-stand-gauss": lambda: _shipped("talos_stand", cascade="gauss")}
 
 
 def _works(names: list[str] | None, every: bool) -> dict[str, Any]:
@@ -67,7 +66,7 @@ def check(other: Any, spec: dict[str, Any], ticks: int, label: str) -> dict[str,
     q = robot.standing_start() if robot.floating_base else robot.q_rest.copy()
     qd = np.zeros(robot.nv)
     dt = 1.0 / mine.rate
-    differing, first, largest, statuses = 0, -1, 0.0, {}
+    differing, first, largest, statuses, other_status = 0, -1, 0.0, {}, 0
     for k in track(range(ticks), description=f"{label:18s}", transient=True):
         t = k * dt
         a = mine.solve_problem(mine.build(q, qd, t))
@@ -75,6 +74,7 @@ def check(other: Any, spec: dict[str, Any], ticks: int, label: str) -> dict[str,
         statuses[a.status.value] = statuses.get(a.status.value, 0) + 1
         if _record(a) != _record(b):
             differing += 1
+            other_status += a.status.value != b.status.value
             first = k if first < 0 else first
             if np.shape(a.u) == np.shape(b.u):
                 u = np.asarray(a.u, dtype=float)
@@ -86,7 +86,8 @@ def check(other: Any, spec: dict[str, Any], ticks: int, label: str) -> dict[str,
             qdd = -qd / dt
         qd_next = qd + dt * qdd
         q, qd = pin.integrate(model, q, dt * 0.5 * (qd + qd_next)), qd_next
-    return {"ticks": ticks, "differing": differing, "first": first, "largest_u": largest, "statuses": statuses}
+    return {"ticks": ticks, "differing": differing, "first": first, "largest_u": largest, "statuses": statuses,
+            "other_status": other_status}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,9 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             figures[name] = found
             statuses = ", ".join(f"{k} {v}" for k, v in sorted(found["statuses"].items()))
             rows.append([name, found["ticks"], found["differing"], "-" if found["first"] < 0 else found["first"],
-                         f"{found['largest_u']:.1e}", statuses])
+                         f"{found['largest_u']:.1e}", found["other_status"], statuses])
     print_table(f"this checkout against {args.rev}, the same states, bytes compared", ["work", "ticks", "differing",
-                "first", "largest |du| / (1 + |u|)", "statuses (this checkout)"], rows)
+                "first", "largest |du| / (1 + |u|)", "other status", "statuses (this checkout)"], rows)
     write_json(args.json, env, rev=args.rev, works=figures)
     same = all(found["differing"] == 0 for found in figures.values())
     print("the same floats on every tick" if same else "SOME TICKS DIFFER")

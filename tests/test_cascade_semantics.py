@@ -185,7 +185,6 @@ def test_on_example_2s_degenerate_stretch_the_steps_end_optimal_in_few_solves_an
     ctrl = wbc.load_stack("talos_balance", {"cascade": "gauss"})
     with np.load("tests/reference/talos_balance.npz") as ref:
         t, q, qd = ref["t"], ref["q"], ref["qd"]
-    polish, qp_start = cascade_module.polish, cascade_module._Run._qp_start
     frozen_ticks: set[int] = set()
     qp_ticks: set[int] = set()
     stretch_steps = stretch_solves = 0
@@ -206,13 +205,24 @@ def test_on_example_2s_degenerate_stretch_the_steps_end_optimal_in_few_solves_an
         qp_ticks.add(tick)
         return qp_start(self, *args, **kwargs)
 
+    def started(*args, **kwargs):  # type: ignore[no-untyped-def]  # (a step the level's own start answers)
+        nonlocal stretch_steps, stretch_solves
+        tried = level_start(*args, **kwargs)
+        if tried.proved and tick >= 1100:
+            stretch_steps += 1
+            stretch_solves += tried.solves
+        return tried
+
+    polish, qp_start, level_start = cascade_module.polish, cascade_module._Run._qp_start, cascade_module.level_start
     cascade_module.polish, cascade_module._Run._qp_start = checked, counted  # type: ignore[method-assign]
+    cascade_module.level_start = started
     try:
         for tick in range(1400):
             assert ctrl.solve(q[tick], qd[tick], float(t[tick])).status is not wbc.TickStatus.FALLBACK
     finally:
         cascade_module.polish, cascade_module._Run._qp_start = polish, qp_start  # type: ignore[method-assign]
-    assert stretch_steps > 600  # the stretch is there: three bounded steps a tick
+        cascade_module.level_start = level_start
+    assert stretch_steps > 600  # the stretch is there: three bounded steps a tick (polished, or the level's start)
     assert stretch_solves < 2 * stretch_steps
     after_frozen = {k + 1 for k in frozen_ticks} - {1400}
     assert len(after_frozen) >= 5  # (313 ticks froze a stage when rows swapped at the vertex, 9 now)
@@ -293,13 +303,23 @@ def test_on_example_2s_degenerate_stretch_every_step_is_at_its_first_stages_mini
             excess.append((float(np.linalg.norm(D @ result.z - r)) - minimum) / (1.0 + minimum))
         return result
 
-    cascade_module.polish = compared
+    def started(E, e, B, x0, C, lo, hi, *args):  # type: ignore[no-untyped-def]  # (a step the level's start answers)
+        tried = level_start(E, e, B, x0, C, lo, hi, *args)
+        if tried.proved and tick >= 1100 and tick % 2 == 0:
+            cx = C @ x0
+            x, _ = bounded_least_squares(tried.D, tried.r, C @ B, lo - cx, hi - cx, regularization=1e-14)
+            minimum = float(np.linalg.norm(tried.D @ x - tried.r))
+            excess.append((float(np.linalg.norm(tried.D @ tried.z - tried.r)) - minimum) / (1.0 + minimum))
+        return tried
+
+    level_start = cascade_module.level_start
+    cascade_module.polish, cascade_module.level_start = compared, started
     try:
         for tick in range(1400):
             ctrl.solve(q[tick], qd[tick], float(t[tick]))
     finally:
-        cascade_module.polish = polish_steps
-    assert len(excess) > 300  # three bounded steps on every other tick
+        cascade_module.polish, cascade_module.level_start = polish_steps, level_start
+    assert len(excess) > 300  # three bounded steps on every other tick (polished, or the level's start)
     assert max(excess) <= 1e-10, sorted(excess)[-3:]
 
 

@@ -221,6 +221,23 @@ def test_bench_split_times_the_pieces_of_a_tick_and_puts_them_back() -> None:
     assert pieces["solve"][0] > pieces["cascade"][0] > pieces["  hard rows reduced"][0] > 0.0
 
 
+def test_bench_vs_tsid_alternates_the_order_of_each_works_sides() -> None:
+    """``benchmarks/bench_vs_tsid.py`` runs each work's sides A B in even rounds and B A in odd ones (TSID first,
+    then last), every side once a round, the works in their order."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bench_vs_tsid
+
+    order = bench_vs_tsid.sides("/a/tsid/python", Path("/anchors"))
+    even, odd = bench_vs_tsid.turn(order, 0), bench_vs_tsid.turn(order, 1)
+    assert even == order and sorted(s.label for s in odd) == sorted(s.label for s in order)
+    for work in ("panda", "talos"):
+        mine = [s.label for s in order if s.work == work]
+        assert mine[0] == f"TSID {work}"
+        assert [s.label for s in odd if s.work == work] == mine[::-1]
+    assert [s.work for s in odd] == sorted((s.work for s in order), key=["panda", "talos"].index)
+    assert bench_vs_tsid.turn(order, 2) == order
+
+
 def test_a_floating_base_on_pinocchio_is_refused_in_one_plain_sentence(capsys: pytest.CaptureFixture[str]) -> None:
     """``wbc run talos_stand --plant pinocchio`` exits 2 naming the plant, why, and the valid one (the message once
     repeated its whole reason as the name of a choice)."""

@@ -511,8 +511,16 @@ def test_the_compiled_held_start_is_the_numpy_try_and_proof(seed: int, d: int, h
             sides[np.flatnonzero(kept)[k]] *= -1
     norms = nullspace.row_norms(C)
     compiled = kernels.floating_kernels()
-    status, rank, z, passed, read_stage, read_row, read_null = compiled.held_start(
-        C, lo, hi, sides, norms, *nullspace.stack_rows(blocks), active_set.CLEAR_RANK)
+    got = compiled.held_start(C, lo, hi, sides, norms, *nullspace.stack_rows(blocks), active_set.CLEAR_RANK,
+                              np.zeros((0, 0)))
+    status, rank, z, passed, read_stage, read_row, read_null = got
+    first = next((D for D, _ in blocks if D.shape[0]), None)
+    if first is not None and first is blocks[0][0] and min(first.shape) >= 2:  # (the first level's null space given:
+        known = np.ascontiguousarray(nullspace.null_space(first, nullspace.row_scale(first)))  # the same answer)
+        again = compiled.held_start(C, lo, hi, sides, norms, *nullspace.stack_rows(blocks), active_set.CLEAR_RANK,
+                                    known)
+        assert again[0:2] == got[0:2] and again[4:6] == got[4:6]
+        assert all(a.tobytes() == b.tobytes() for a, b in zip(again[2:4] + again[6:], got[2:4] + got[6:], strict=True))
     if status == compiled.UNSUPPORTED:  # (the numpy path then tries)
         return
     H, h = held_rows(C, lo, hi, sides)
@@ -843,8 +851,9 @@ def test_the_compiled_held_step_is_the_steps_bit_for_bit(seed: int, n: int, d: i
     E, e = np.concatenate([E for E, _ in levels]), np.concatenate([e for _, e in levels])
     got = compiled.held_step(E, e, stacked.ends, reduction.B, reduction.x0, C, lo, hi,
                              CB if known else np.zeros((0, d)), norms if known else np.zeros(0), working,
-                             active_set.CLEAR_RANK)
-    want = compiled.held_start(CB, lo - cx, hi - cx, working, norms, *stacked, active_set.CLEAR_RANK)
+                             active_set.CLEAR_RANK, np.zeros((0, 0)))
+    want = compiled.held_start(CB, lo - cx, hi - cx, working, norms, *stacked, active_set.CLEAR_RANK,
+                               np.zeros((0, 0)))
     assert got[0] == want[0] and got[1] == want[1]
     for a, b in zip(got[2:4], want[2:4], strict=True):
         assert a.tobytes() == b.tobytes()

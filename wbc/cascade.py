@@ -31,8 +31,11 @@ feasible is its optimum), and no QP runs. Where they bind, the primal active-set
 :mod:`wbc.qp.active_set` (exact solves with a working set of rows held at their bounds, a ratio test, and
 each stage's multipliers, the stages proved optimal frozen) go from a feasible point to the lexicographic
 optimum, proved by the KKT conditions of every stage. Where the previous tick's step ended on a working set,
-the exact answer with it held is tried first, before the unconstrained one, and starts the steps where it is
-feasible (they release the rows that no longer bind); else, where the unconstrained answer leaves the bounds,
+the exact answer with it held is tried first, before the unconstrained one: for a step of one level first from
+the level's own factorisation, where its null space alone meets the held rows (:mod:`wbc.qp.level_start`:
+proved there, it is the step's answer, one QR of the level where the general held start makes three), and
+otherwise in general, starting the steps where it is feasible (they release the rows that no longer bind);
+else, where the unconstrained answer leaves the bounds,
 one QP of the backend (DAQP by default) of the step's levels, weighted and regularised, in the coordinates
 where the metric is the identity, is the start: a guess of the working set, which the steps prove or
 correct. The answer is thus a function of the problem alone, whatever the order of its rows, the start and
@@ -65,6 +68,7 @@ from wbc.errors import check_choice
 from wbc.qp.active_set import CLEAR_RANK, Reading, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import NONE, floating_kernels
+from wbc.qp.level_start import NO_NULL, level_start
 from wbc.qp.nullspace import (
     EqualitySolution,
     Inconsistent,
@@ -185,12 +189,17 @@ class CascadeResult(NamedTuple):
 
 @dataclass
 class ActiveSets:
-    """Each step's final working set of the previous tick (by slot): the next tick's first start."""
+    """Each step's final working set of the previous tick (by slot): the next tick's first start; and the working
+    set whose level start (:mod:`wbc.qp.level_start`) was declined last (by slot): while the step starts from the
+    same one, the general held start runs at once (a level start declined is most often declined again on the
+    next tick with the same rows: on the Talos work 752 of 785 times)."""
 
     rows: dict[str, Sides] = field(default_factory=dict)
+    declined: dict[str, bytes] = field(default_factory=dict)
 
     def clear(self) -> None:
         self.rows.clear()
+        self.declined.clear()
 
 
 class _Deadline(Exception):
@@ -265,10 +274,11 @@ class _Run:
         (None: the hierarchy's reference), under the hard rows and, if ``bounded``, the inequalities (see the
         module docstring).
 
-        Where the previous tick left a working set, the exact answer with it held comes first: if it is within
-        the bounds it starts the active-set steps (which release what no longer binds, down to the
-        unconstrained answer); else, and without a working set, the unconstrained answer, and a QP start where
-        that is outside the bounds."""
+        Where the previous tick left a working set, the exact answer with it held comes first: for one level,
+        from the level's own factorisation where the held rows leave the level alone (:mod:`wbc.qp.level_start`:
+        proved optimal there, it is the step's answer); else if it is within the bounds it starts the active-set
+        steps (which release what no longer binds, down to the unconstrained answer); else, and without a working
+        set, the unconstrained answer, and a QP start where that is outside the bounds."""
         self.check_time("cascade step")
         h = self.hierarchy
         reduction = self.reduction(x_ref)
@@ -282,9 +292,21 @@ class _Run:
         held_first = inequality is not None and previous is not None and previous.shape == inequality[1].shape \
             and np.count_nonzero(previous) > 0  # (a quarter of ndarray.any's time)
         met: bool | None = None  # whether the levels are met at the start's z, where the compiled call says
+        level_null = NO_NULL  # the level's null space, where a declined level start made it
+        if held_first and len(rows) == 1:  # (one level: its own factorisation first, where the held rows allow)
+            assert inequality is not None and previous is not None
+            rows_held = previous.tobytes()
+            if self.memory.declined.get(slot) != rows_held:
+                tried = level_start(*rows[0], reduction.B, reduction.x0, *inequality, self._x_norms(), previous)
+                if tried.proved:
+                    self.memory.rows[slot] = tried.working
+                    self._note_met(levels, [(tried.D, tried.r)], tried.z)
+                    return tried.x
+                self.memory.declined[slot] = rows_held
+                previous, level_null = tried.working, tried.null  # (with the rows its answers passed held)
         if held_first:  # (the step's work in z and the first try in one compiled call, where it runs)
             assert inequality is not None and previous is not None
-            prepared = self._held_step(rows, reduction, inequality, previous)
+            prepared = self._held_step(rows, reduction, inequality, previous, level_null)
             if prepared is not None:
                 blocks, (C, lo, hi), stacked, start, met = prepared
         if blocks is None and held_first:
@@ -329,7 +351,7 @@ class _Run:
         steps = ACTIVE_SET_STEPS + 2 * lo.size
         try:
             polished = polish(reduction, blocks, C, lo, hi, z, working, steps, self._check_active_set_step, exact,
-                              nulls, self._z_norms(), stacked, proved, self, read)
+                              nulls, self._z_norms(), stacked, proved, self, read, level_null)
         except Inconsistent as exc:
             raise _Failed(f"{slot}: {exc}") from None
         # the next tick's held start. Where a stage was frozen, the working set pins z only with the frozen rows;
@@ -350,13 +372,15 @@ class _Run:
         return x
 
     def _held_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array],
-                   previous: Sides) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows, Start | None,
-                                             bool | None] | None:
+                   previous: Sides, level_null: Array) -> tuple[list[Rows], tuple[Array, Array, Array], StackedRows,
+                                                                Start | None, bool | None] | None:
         """The levels ``rows`` in ``z``, the bounds in ``z``, the levels stacked and :meth:`_held_start` from the
         rows ``previous``, its first try in one compiled call with the rest
         (:func:`wbc.qp.compiled_floating.held_step`, the same floats), and whether the levels are met at the first
         try's answer (:meth:`_note_met`; None where a later try answers); None where that call does not run (no
-        kernels or no levels, an operand numpy would copy): the caller's steps then make them."""
+        kernels or no levels, an operand numpy would copy): the caller's steps then make them. ``level_null``: the
+        level's null space where a declined level start made it (the proof reads it: the same floats), else no
+        rows."""
         compiled = floating_kernels()
         if compiled is None or not compiled.EINSUM_ROWS or not rows:
             return None
@@ -370,7 +394,7 @@ class _Run:
         known = self.bounds_in_z is not None and self.row_norms_in_z is not None
         status, rank, z, passed, D, r, scales, CB, norms, low, high, met, stage, row, N = compiled.held_step(
             E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
-            self.row_norms_in_z if known else NONE, previous, CLEAR_RANK)
+            self.row_norms_in_z if known else NONE, previous, CLEAR_RANK, level_null)
         if status == compiled.NOT_BLASABLE:
             return None
         if not known:
@@ -384,9 +408,9 @@ class _Run:
             return blocks, bounds, stacked, start, met
         if status == compiled.PASSED:
             start = self._held_start(reduction, blocks, CB, low, high, np.where(previous != 0, previous, passed),
-                                     norms, stacked, tries=1)
+                                     norms, stacked, tries=1, level_null=level_null)
         elif status != compiled.INCONSISTENT:  # (shapes held_start leaves to numpy: its tries from the start)
-            start = self._held_start(reduction, blocks, CB, low, high, previous, norms, stacked)
+            start = self._held_start(reduction, blocks, CB, low, high, previous, norms, stacked, level_null=level_null)
         return blocks, bounds, stacked, start, None
 
     def _free_step(self, rows: list[Rows], reduction: Reduction, inequality: tuple[Array, Array, Array] | None
@@ -433,14 +457,16 @@ class _Run:
 
     @staticmethod
     def _held_start(reduction: Reduction, blocks: list[Rows], C: Array, lo: Array, hi: Array,
-                    previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2) -> Start | None:
+                    previous: Sides, norms: Array, stacked: StackedRows | None, tries: int = 2,
+                    level_null: Array = NO_NULL) -> Start | None:
         """The exact answer with the rows ``previous`` held (the previous tick's working set), where it is within
         the bounds (no QP at all); else the same with the rows it passes held too, at the bound they pass, up to
         ``tries`` solves in all (a bound that came to bind since the last tick is most often the one that is
         missing); None when none is within them. Answers the :data:`Start`: ``z``, the rows held, whether they
         are independent (the answer is then exact), whether it is proved optimal already (the compiled kernel reads
         the stages' multipliers at once, as :func:`~wbc.qp.active_set.polish` would) and that reading where a held
-        row pulls. ``stacked``: ``blocks`` for the compiled kernels (None: numpy's path)."""
+        row pulls. ``stacked``: ``blocks`` for the compiled kernels (None: numpy's path); ``level_null``: the first
+        level's null space where a declined level start made it (the compiled proof reads it: the same floats)."""
         held = previous
         compiled = floating_kernels() if stacked is not None else None
         for _ in range(tries):
@@ -448,7 +474,7 @@ class _Run:
             if fused:  # the try and the proof in one call (the same floats)
                 assert compiled is not None and stacked is not None
                 status, rank, z, passed, stage, row, N = compiled.held_start(C, lo, hi, held, norms, *stacked,
-                                                                             CLEAR_RANK)
+                                                                             CLEAR_RANK, level_null)
                 if status == compiled.INCONSISTENT:
                     return None
                 if status in (compiled.SOLVED, compiled.PROVED):

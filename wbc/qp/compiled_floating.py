@@ -557,6 +557,9 @@ def _level_null_space(A: Array, scale: float) -> Array:
 
 
 _B1 = types.Array(types.boolean, 1, "A", readonly=True)
+_KNOWN = types.Array(types.float64, 2, "C", readonly=True)
+"""the ``known`` of :func:`held_start`, :func:`held_step` and :func:`steps`: a level's null space the caller made
+from the same factorisation (:func:`_read_stages`), or no rows"""
 
 
 @_jit
@@ -583,7 +586,7 @@ def _stage_gradient(D: Array, r: Array, ends: npt.NDArray[np.int64], stage: int,
 
 @_jit
 def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: Array, H: Array, sides: Array,
-                 settled: npt.NDArray[np.bool_], clear_rank: float, first: int, above: Array
+                 settled: npt.NDArray[np.bool_], clear_rank: float, first: int, above: Array, known: Array
                  ) -> tuple[int, int, int, Array]:
     """:func:`wbc.qp.active_set._pulling` from stage ``first``, bit for bit: the stages the levels ``D z = r``
     (level ``i`` the rows ``ends[i]:ends[i + 1]``, ``scales[i]`` their row scale), then the metric; ``H`` the held rows,
@@ -594,7 +597,9 @@ def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
     N)`` where held row ``row`` pulls at ``stage`` (the first where one does; ``N`` the null space of the stages
     above it, the identity above the first, as ``_pulling``'s); or ``(DECLINED, ...)`` where a shape is left to the
     numpy path (which then reads the stages itself, to the same floats). ``clear_rank``:
-    :data:`wbc.qp.active_set.CLEAR_RANK`."""
+    :data:`wbc.qp.active_set.CLEAR_RANK`. ``known``: the null space of the first level with rows from stage
+    ``first`` where none has rows above it (C-ordered, :func:`_level_null_space`'s floats: made by the caller from
+    the same factorisation), or no rows: made here."""
     h, d = H.shape
     levels = ends.size - 1
     whole = ends[first] == 0  # no rows above: the null space so far is everything (N the identity: its products
@@ -650,7 +655,9 @@ def _read_stages(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array,
                 continue
             if m < 2 or free < 2:
                 return DECLINED, -1, -1, N
-            if whole:  # (the null space of the level itself, C-ordered as numpy's ascontiguousarray makes it)
+            if whole and known.shape[0] == d:  # (the caller's, made from the level's own factorisation)
+                below = known.copy()
+            elif whole:  # (the null space of the level itself, C-ordered as numpy's ascontiguousarray makes it)
                 basis = _level_null_space(Dj, scales[stage])
                 below = np.empty(basis.shape)
                 below[:, :] = basis
@@ -675,7 +682,7 @@ def pulling(D: Array, r: Array, ends: npt.NDArray[np.int64], scales: Array, z: A
     """:func:`wbc.qp.active_set._pulling` from stage ``first`` (``above`` the null space of the stages above it,
     read where they have rows), bit for bit: :func:`_read_stages`' answer."""
     return _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, first,  # type: ignore[no-any-return]
-                        above)
+                        above, np.empty((0, 0)))
 
 
 @_jit
@@ -845,12 +852,12 @@ _STEPS = types.Tuple((types.int64, types.int64, types.int64, types.Array(types.f
 @partial(_jit, signature=_STEPS(_F2, _F1, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1,
                                 _I64, _F1, _A2, _F1, _A2, types.int64, _BOOLS, _BOOLS, _BOOLS, _I64,
                                 types.Array(types.int8, 2, "C"), types.int64, types.int64, types.int64,
-                                types.boolean, types.float64, types.int64, types.int64, _A2))
+                                types.boolean, types.float64, types.int64, types.int64, _A2, _KNOWN))
 def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8], norms: Array, D: Array, r: Array,
           ends: npt.NDArray[np.int64], scales: Array, F: Array, f: Array, frozen_null: Array, first: int,
           released: npt.NDArray[np.bool_], settled: npt.NDArray[np.bool_], stuck: npt.NDArray[np.bool_],
           visit_firsts: npt.NDArray[np.int64], visit_sets: npt.NDArray[np.int8], visits: int, solves: int, last: int,
-          exact: bool, clear_rank: float, read_stage: int, read_row: int, read_null: Array
+          exact: bool, clear_rank: float, read_stage: int, read_row: int, read_null: Array, known: Array
           ) -> tuple[int, int, int, Array, npt.NDArray[np.int8], Array, Array, Array, int, Array, int, int, Array]:
     """The active-set steps ``solves`` to ``last`` of ``wbc.qp.active_set.polish``, bit for bit, in one call: each
     step's answer with the working set held (:func:`held_answer`), the ratio test (:func:`ratio`), the move or the
@@ -868,7 +875,8 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
     visits, (:data:`ANSWERED`, :data:`READ`) that step's ``z_W`` and (:data:`READ`) its reading: the stage, the row
     (of the held ones) that pulls and the null space above the stage, as :func:`pulling` answers them. ``read_stage``,
     ``read_row``, ``read_null``: that reading of the exact start (step 1), made already (:func:`held_start`), or
-    ``-1``. Only where :data:`EINSUM_ROWS`."""
+    ``-1``; ``known``: the first level's null space where the caller made it (:func:`_read_stages`), or no rows.
+    Only where :data:`EINSUM_ROWS`."""
     m, d = C.shape
     z, working, f, none = z.copy(), working.copy(), f.copy(), np.empty(0)
     move = np.zeros(d)
@@ -918,8 +926,8 @@ def steps(C: Array, lo: Array, hi: Array, z: Array, working: npt.NDArray[np.int8
         if at_z and read_stage >= 0:  # (the start's reading, made with it)
             verdict, stage, pulled, N = PULLS, read_stage, read_row, read_null
         else:
-            verdict, stage, pulled, N = pulling(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first,
-                                                frozen_null)
+            verdict, stage, pulled, N = _read_stages(D, r, ends, scales, z_w, H, sides, kept, clear_rank, first,
+                                                     frozen_null, known)
         if verdict == NO_PULL:
             return OPTIMAL, step, first, z_w, working, F, f, frozen_null, visits, none, -1, -1, frozen_null
         if verdict != PULLS:
@@ -961,9 +969,9 @@ _START = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C
 
 
 @partial(_jit, signature=_START(_F2, _F1, _F1, types.Array(types.int8, 1, "A", readonly=True), _F1, _F2, _F1, _I64,
-                                _F1, types.float64))
+                                _F1, types.float64, _KNOWN))
 def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_norms: Array, D: Array, r: Array,
-               ends: npt.NDArray[np.int64], scales: Array, clear_rank: float
+               ends: npt.NDArray[np.int64], scales: Array, clear_rank: float, known: Array
                ) -> tuple[int, int, Array, npt.NDArray[np.int8], int, int, Array]:
     """One try of ``wbc.cascade._Run._held_start`` and, where it holds, the proof of ``polish``'s exact start, bit
     for bit: the rows of ``working`` held at their bounds (:func:`wbc.qp.active_set.held_rows`, each divided by its
@@ -973,8 +981,9 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
     (:func:`held_solve`'s where it is not :data:`SOLVED`; :data:`PASSED` with the rows passed; :data:`PROVED`;
     :data:`SOLVED`: within the bounds, not proved here), the held rows' rank, ``z``, the rows passed and, where the
     proof found a held row pulling, its reading as :func:`pulling` answers it (the stage, the row, the null space
-    above the stage; else ``-1, -1``): polish's first step reads the same. Only where :data:`EINSUM_ROWS` (the
-    held rows' norms are taken here)."""
+    above the stage; else ``-1, -1``): polish's first step reads the same. ``known``: the first level's null space
+    where the caller has it from the same factorisation (:func:`level_start`'s, C-ordered: the proof's floats), or
+    no rows. Only where :data:`EINSUM_ROWS` (the held rows' norms are taken here)."""
     m = C.shape[0]
     H, h, sides = _held(C, lo, hi, working, C[0:0], lo[0:0])
     k = sides.size
@@ -990,7 +999,8 @@ def held_start(C: Array, lo: Array, hi: Array, working: npt.NDArray[np.int8], C_
         if passed[i] != 0:
             return PASSED, rank, z, passed, -1, -1, unread
     if rank == k:  # (proof's reading, with its pull where it finds one; pulling's compiled code)
-        verdict, stage, row, N = pulling(D, r, ends, scales, z, H, sides, settled, clear_rank, ends[0], unread)
+        verdict, stage, row, N = _read_stages(D, r, ends, scales, z, H, sides, settled, clear_rank, ends[0], unread,
+                                              known)
         if verdict == NO_PULL:
             return PROVED, rank, z, passed, -1, -1, unread
         if verdict == PULLS:
@@ -1003,9 +1013,9 @@ _STEP = types.Tuple((types.int64, types.int64, types.Array(types.float64, 1, "C"
 
 
 @partial(_jit, signature=_STEP(_F2, _F1, _I64, _F2, _F1, _F2, _F1, _F1, _F2, _F1,
-                               types.Array(types.int8, 1, "A", readonly=True), types.float64))
+                               types.Array(types.int8, 1, "A", readonly=True), types.float64, _KNOWN))
 def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Array, C: Array, lo: Array, hi: Array,
-              CB: Array, CB_norms: Array, working: npt.NDArray[np.int8], clear_rank: float
+              CB: Array, CB_norms: Array, working: npt.NDArray[np.int8], clear_rank: float, known: Array
               ) -> tuple[int, int, Array, npt.NDArray[np.int8], Array, Array, Array, Array, Array, Array, Array, bool,
                          int, int, Array]:
     """A cascade step's work in ``z`` up to its first held start, bit for bit as ``wbc.cascade._Run.step``: each
@@ -1017,8 +1027,8 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
     bounds, whether every level is met at its ``z`` (``wbc.cascade._Run._note_met``: ``|D_i z - r_i|`` within
     :data:`~wbc.tolerances.LEVEL_MET` of ``1 + |e_i|``). Answers the try's status, rank, ``z`` and rows passed,
     then ``D, r``, the scales, ``C B``, its norms, the bounds in ``z``, whether the levels are met and the try's
-    reading of a pull (:func:`held_start`); :data:`NOT_BLASABLE` first where an operand is one numpy would copy
-    (the numpy path then runs)."""
+    reading of a pull (:func:`held_start`, ``known`` its first level's null space where the caller has it);
+    :data:`NOT_BLASABLE` first where an operand is one numpy would copy (the numpy path then runs)."""
     k, d, m = E.shape[0], B.shape[1], C.shape[0]
     levels = ends.size - 1
     D, r, scales = np.empty((k, d)), np.empty(k), np.empty(levels)
@@ -1046,7 +1056,7 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
         low[i] = lo[i] - cx[i]
         high[i] = hi[i] - cx[i]
     status, rank, z, passed, stage, row, N = held_start(rows, low, high, working, norms, D, r, ends, scales,
-                                                        clear_rank)
+                                                        clear_rank, known)
     met = status in (SOLVED, PROVED)
     for level in range(levels if met else 0):
         a, b = ends[level], ends[level + 1]
@@ -1054,6 +1064,23 @@ def held_step(E: Array, e: Array, ends: npt.NDArray[np.int64], B: Array, x0: Arr
         if not np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e[a:b], e[a:b]))):
             met = False
     return status, rank, z, passed, D, r, scales, rows, norms, low, high, met, stage, row, N
+
+
+@_jit
+def _level_in_z(E: Array, e: Array, B: Array, x0: Array, D: Array, r: Array, scales: Array) -> bool:
+    """One level ``E x = e`` in ``z`` (:meth:`~wbc.qp.nullspace.Reduction.rows`: ``D = E B``, ``r = e - E x0``)
+    into ``D`` and ``r``, and its row scale (:func:`level_scales`) into ``scales[0]``; False, as
+    :func:`~wbc.qp.numpy_blas.matmul`, where numpy would copy an operand."""
+    if not matmul(E, B, D):
+        return False
+    product = np.empty(E.shape[0])
+    matvec(E, x0, product)
+    for i in range(r.size):
+        r[i] = e[i] - product[i]
+    ends = np.zeros(2, dtype=np.int64)
+    ends[1] = E.shape[0]
+    level_scales(D, ends, scales)
+    return True
 
 
 _FREE = types.Tuple((types.int64, _OUT, _OUT, _C2, _OUT, _OUT, _OUT, types.boolean, types.boolean))
@@ -1075,15 +1102,8 @@ def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: 
     x, z = np.empty(n), np.zeros(d)
     if k < 2 or d < 2:
         return UNSUPPORTED, x, z, D, r, scales, norms, False, False
-    if not matmul(E, B, D):
+    if not _level_in_z(E, e, B, x0, D, r, scales):
         return NOT_BLASABLE, x, z, D, r, scales, norms, False, False
-    product = np.empty(k)
-    matvec(E, x0, product)
-    for i in range(k):
-        r[i] = e[i] - product[i]
-    ends = np.zeros(2, dtype=np.int64)
-    ends[1] = k
-    level_scales(D, ends, scales)
     qr, jpvt, tau = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d))
     _min_norm(D, r, scales[0], qr, jpvt, tau, z)
     matvec(B, z, x)
@@ -1106,6 +1126,117 @@ def free_step(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: 
     off = _off(D, z, r)
     met = np.sqrt(dot(off, off)) <= LEVEL_MET * (1.0 + np.sqrt(dot(e, e)))
     return SOLVED, x, z, D, r, scales, norms, within, met
+
+
+_LEVEL_START = types.Tuple((types.int64, _OUT, _OUT, _I8, _C2, _OUT, types.int64, _C2))
+
+
+@partial(_jit, signature=_LEVEL_START(_F2, _F1, _F2, _F1, _F2, _F1, _F1, _F1,
+                                      types.Array(types.int8, 1, "A", readonly=True), types.float64, types.int64))
+def level_start(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi: Array, C_norms: Array,
+                working: npt.NDArray[np.int8], clear_rank: float, tries: int
+                ) -> tuple[int, Array, Array, npt.NDArray[np.int8], Array, Array, int, Array]:
+    """:func:`wbc.qp.level_start.numpy_level_start` bit for bit: the held start of one level ``E x = e`` from the
+    level's own factorisation. The level in ``z`` (``D = E B``, ``r = e - E x0``), its minimum-norm least squares
+    ``z_D`` and null space ``N`` (one pivoted QR); the rows of ``working`` in ``z`` (``A = C_W B`` and
+    ``b = bound - C_W x0``, each divided by its norm) met by ``z = z_D + N y``, ``y`` the minimum-norm answer of
+    ``A N y = b - A z_D`` (``A N`` of full row rank); ``x = x0 + B z`` within ``lo <= C x <= hi`` (``C_norms``
+    the ``|C_i|``; where it passes rows, they are held too, up to ``tries`` tries in all) and the proof that no
+    held row pulls (:func:`_read_stages` with ``N`` for the stage past the level). Answers :data:`PROVED`, ``z``,
+    ``x``, the rows held, ``D``, ``r``, the solves it made and ``N`` (C-ordered: :func:`held_step` reads it for its
+    proof where this start is declined, as :data:`DECLINED`; no rows where it was not made); :data:`NOT_BLASABLE`
+    for an operand numpy would copy."""
+    k, n = E.shape
+    d, m = B.shape[1], C.shape[0]
+    D, r, scales = np.empty((k, d)), np.empty(k), np.empty(1)
+    z, x, held = np.zeros(d), np.empty(n), working.copy()
+    if k < 2 or d < 2:
+        return DECLINED, z, x, held, D, r, 0, np.empty((0, 0))
+    if not _level_in_z(E, e, B, x0, D, r, scales):
+        return NOT_BLASABLE, z, x, held, D, r, 0, np.empty((0, 0))
+    ends = np.zeros(2, dtype=np.int64)
+    qr, jpvt, tau, z_level = np.empty((k, d)), np.empty(k, dtype=np.int32), np.empty(min(k, d)), np.empty(d)
+    rank = _min_norm(D, r, scales[0], qr, jpvt, tau, z_level)
+    free = d - rank
+    if free < 2:
+        return DECLINED, z, x, held, D, r, 0, np.empty((0, 0))
+    N = np.empty((free, d)).T  # (Fortran order, as min_norm's)
+    _null_basis(qr, tau, rank, N)
+    known = np.empty((d, free))
+    known[:, :] = N
+    for solve in range(tries):
+        rows = np.flatnonzero(held)
+        h = rows.size
+        if h == 0 or h > free:
+            return DECLINED, z, x, held, D, r, 0, known
+        Ch, bound = np.empty((h, n)), np.empty(h)
+        for i in range(h):
+            Ch[i, :] = C[rows[i]]
+            bound[i] = hi[rows[i]] if held[rows[i]] > 0 else lo[rows[i]]
+        H = np.empty((h, d))
+        if not matmul(Ch, B, H):
+            return NOT_BLASABLE, z, x, held, D, r, 0, known
+        cx = np.empty(h)
+        matvec(Ch, x0, cx)
+        norms = np.empty(h)
+        _row_norms(H, norms)
+        _as_divisors(norms)
+        A, b = np.empty((h, d)), np.empty(h)
+        for i in range(h):
+            for j in range(d):
+                A[i, j] = H[i, j] / norms[i]
+            b[i] = (bound[i] - cx[i]) / norms[i]
+        G = np.empty((h, free))
+        if not matmul(A, N, G):
+            return NOT_BLASABLE, z, x, held, D, r, 0, known
+        rhs = _off(A, z_level, b)
+        for i in range(h):
+            rhs[i] = -rhs[i]  # b - A z_D
+        y = np.zeros(free)
+        if h == 1:
+            rank_G, _ = _one_row(G[0], rhs[0], np.sqrt(_square_sum(G[0])), y)
+        else:
+            scale = np.empty(1)
+            ends[1] = h
+            level_scales(G, ends, scale)
+            qr2, jpvt2, tau2 = np.empty((h, free)), np.empty(h, dtype=np.int32), np.empty(min(h, free))
+            rank_G = _min_norm(G, rhs, scale[0], qr2, jpvt2, tau2, y)
+        if rank_G != h:
+            return DECLINED, z, x, held, D, r, 0, known
+        step = np.empty(d)
+        matvec(N, y, step)
+        for j in range(d):
+            z[j] = z_level[j] + step[j]
+        residual = _off(A, z, b)
+        if not _largest_abs(residual) <= FEASIBILITY * (1.0 + _largest_abs(b)):
+            return DECLINED, z, x, held, D, r, 0, known
+        matvec(B, z, x)
+        for i in range(n):
+            x[i] = x0[i] + x[i]
+        cxx = np.empty(m)
+        matvec(C, x, cxx)
+        size = np.sqrt(dot(x, x))
+        passed = np.zeros(m, dtype=np.int8)
+        outside = False
+        for i in range(m):
+            tol = C_norms[i] * size
+            tol += 1.0
+            tol *= FEASIBILITY
+            passed[i] = np.int8(cxx[i] > hi[i] + tol) - np.int8(cxx[i] < lo[i] - tol)
+            outside = outside or passed[i] != 0
+        if outside:
+            for i in range(m):
+                if held[i] == 0:
+                    held[i] = passed[i]
+            continue
+        sides = np.empty(h)
+        for i in range(h):
+            sides[i] = float(held[rows[i]])
+        ends[1] = k
+        verdict, _, _, _ = _read_stages(D, r, ends, scales, z, H, sides, np.zeros(h, dtype=np.bool_), clear_rank, 0,
+                                        np.empty((0, 0))[:, 0:0], known)
+        return (PROVED if verdict == NO_PULL else DECLINED), z, x, held, D, r, solve + 1, known
+    return DECLINED, z, x, held, D, r, 0, known
 
 
 @partial(_jit, signature=types.Tuple((types.boolean, _C2, _OUT, types.float64))(
@@ -1182,7 +1313,7 @@ def _warm_up() -> None:
     pulling(np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.ones(3), np.eye(1, 3), np.ones(1),
             np.zeros(1, dtype=np.bool_), 1e-6, 0, np.empty((0, 0)))
     held_start(np.eye(3), -np.ones(3), np.ones(3), np.array([1, 0, 0], dtype=np.int8), np.ones(3), np.eye(2, 3),
-               np.ones(2), np.array([0, 2]), np.ones(1), 1e-6)
+               np.ones(2), np.array([0, 2]), np.ones(1), 1e-6, np.empty((0, 0)))
 
 
 _warm_up()
