@@ -1,4 +1,4 @@
-"""wbc and TSID side by side on the same two works, in turns (A B A B), with the ratios (issue #9).
+"""wbc and TSID side by side on the same two works, in turns (A B, then B A), with the ratios (issue #9).
 
 Usage::
 
