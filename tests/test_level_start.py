@@ -119,6 +119,50 @@ def test_the_level_start_proves_where_the_held_rows_leave_the_level_alone() -> N
     assert not level_start.level_start(E, e, B, x0, C, lo, hi_seen, nullspace.row_norms(C), on_seen).proved
 
 
+def test_a_held_row_in_the_levels_own_rows_is_declined_and_a_held_row_on_its_bound_is_numpys() -> None:
+    """A held row that is a row of the level (in ``z`` under a random ``B``: ``A N`` is round-off) is declined on
+    both paths, not met by a huge excursion along ``N``; a held row exactly on its bound at ``z_D``
+    (``b - A z_D`` a zero) gives the kernel the numpy path's floats, signed zeros too."""
+    rng = np.random.default_rng(7)
+    n, d, k = 12, 9, 4
+    B, x0 = rng.standard_normal((n, d)), np.zeros(n)
+    E = rng.standard_normal((k, 3)) @ rng.standard_normal((3, n))  # (rank 3 of 9 unknowns: N has 6 columns)
+    e = rng.standard_normal(k)
+    D, r = E @ B, e - E @ x0
+    x_free = x0 + B @ nullspace.min_norm(D, r, nullspace.row_scale(D), null=False)[0]
+    C = np.vstack([E[0], rng.standard_normal((3, n))])
+    cx = C @ x_free
+    lo, hi = cx - 1.0, cx + 1.0
+    hi[0] = cx[0] - 1e-3  # the level's own row, held at a bound it passes by a little
+    working = np.array([1, 0, 0, 0], dtype=np.int8)
+    norms = nullspace.row_norms(C)
+    assert not level_start.numpy_level_start(E, e, B, x0, C, lo, hi, norms, working).proved
+    assert not level_start.level_start(E, e, B, x0, C, lo, hi, norms, working).proved
+    E2, e2 = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]), np.array([1.0, 2.0])
+    C2 = np.array([[0.0, 0.0, 1.0, 1.0], [1.0, 0.0, 0.0, 0.0]])
+    lo2, hi2 = np.array([0.0, -10.0]), np.array([10.0, 10.0])  # z_D = (1, 2, 0, 0): the first row on its bound
+    held = np.array([-1, 0], dtype=np.int8)
+    got = level_start.level_start(E2, e2, np.eye(4), np.zeros(4), C2, lo2, hi2, nullspace.row_norms(C2), held)
+    want = level_start.numpy_level_start(E2, e2, np.eye(4), np.zeros(4), C2, lo2, hi2, nullspace.row_norms(C2), held)
+    assert got.proved and want.proved
+    assert got.z.tobytes() == want.z.tobytes() and got.x.tobytes() == want.x.tobytes()
+
+
+def test_random_levels_prove_some_starts_and_decline_others() -> None:
+    """The random problems of the property tests reach both answers (so those tests compare proved starts, not
+    only declines): of 200 draws, some proved (some on the second try) and some declined."""
+    rng = np.random.default_rng(11)
+    proved = second = declined = 0
+    for _ in range(200):
+        n, d, k, rank, m = (int(rng.integers(a, b)) for a, b in ((3, 41), (2, 31), (2, 21), (1, 21), (1, 31)))
+        tried = level_start.level_start(*problem(int(rng.integers(10**6)), n, d, k, rank, m, int(rng.integers(1, 7)),
+                                                 float(rng.uniform(0.0, 2.0))))
+        proved += tried.proved
+        second += tried.proved and tried.solves == 2
+        declined += not tried.proved
+    assert proved >= 20 and second >= 1 and declined >= 20, (proved, second, declined)
+
+
 def paired(spec: Callable[[], dict[str, object]], ticks: int, first: Callable[..., level_start.LevelStart],
            second: Callable[..., level_start.LevelStart]) -> Iterator[tuple[int, wbc.TickResult, wbc.TickResult]]:
     """Two controllers of ``spec`` fed the same states, the first's closed loop (its own ``qdd`` integrated), the

@@ -4,7 +4,9 @@ reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minim
 held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
 and the proof of the exact start (``wbc.qp.active_set._pulling``: :func:`pulling` from the first stage), the two
 together in :func:`held_start`, and with a cascade step's work in ``z`` before it in :func:`held_step`; a step
-without a held start (:func:`free_step`); and the active-set steps' ratio test (:func:`ratio`), answer with the
+without a held start (:func:`free_step`), its rows in ``z`` (:func:`_level_in_z`) and the held start of one level
+from its own factorisation (:func:`level_start`, :mod:`wbc.qp.level_start`); and the active-set steps' ratio test
+(:func:`ratio`), answer with the
 working set held (:func:`held_answer`), reading of the stages where a row pulls, from any stage (:func:`pulling`),
 rows at their bounds (:func:`at_bounds`), independent held rows (:func:`independent`) and the frozen stages' rows
 (:func:`complement`), and the steps themselves, several in one call (:func:`steps`, ``wbc.qp.active_set.polish``'s
@@ -1140,12 +1142,14 @@ def level_start(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi
     level's own factorisation. The level in ``z`` (``D = E B``, ``r = e - E x0``), its minimum-norm least squares
     ``z_D`` and null space ``N`` (one pivoted QR); the rows of ``working`` in ``z`` (``A = C_W B`` and
     ``b = bound - C_W x0``, each divided by its norm) met by ``z = z_D + N y``, ``y`` the minimum-norm answer of
-    ``A N y = b - A z_D`` (``A N`` of full row rank); ``x = x0 + B z`` within ``lo <= C x <= hi`` (``C_norms``
+    ``A N y = b - A z_D`` (``A N`` of full row rank, every pivot above ``clear_rank``: ``A``'s rows are unit and
+    ``N`` orthonormal); ``x = x0 + B z`` within ``lo <= C x <= hi`` (``C_norms``
     the ``|C_i|``; where it passes rows, they are held too, up to ``tries`` tries in all) and the proof that no
     held row pulls (:func:`_read_stages` with ``N`` for the stage past the level). Answers :data:`PROVED`, ``z``,
     ``x``, the rows held, ``D``, ``r``, the solves it made and ``N`` (C-ordered: :func:`held_step` reads it for its
-    proof where this start is declined, as :data:`DECLINED`; no rows where it was not made); :data:`NOT_BLASABLE`
-    for an operand numpy would copy."""
+    proof where this start is declined, as :data:`DECLINED`; no rows where it was not made, and ``D``, ``r`` not
+    made where the level has fewer than two rows or unknowns); :data:`NOT_BLASABLE` for an operand numpy would
+    copy."""
     k, n = E.shape
     d, m = B.shape[1], C.shape[0]
     D, r, scales = np.empty((k, d)), np.empty(k), np.empty(1)
@@ -1189,18 +1193,17 @@ def level_start(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Array, hi
         G = np.empty((h, free))
         if not matmul(A, N, G):
             return NOT_BLASABLE, z, x, held, D, r, 0, known
-        rhs = _off(A, z_level, b)
+        rhs = np.empty(h)
+        matvec(A, z_level, rhs)
         for i in range(h):
-            rhs[i] = -rhs[i]  # b - A z_D
+            rhs[i] = b[i] - rhs[i]  # b - A z_D
         y = np.zeros(free)
+        clear = clear_rank / PINV_RCOND  # (A N's pivots above clear_rank count: A's rows unit, N orthonormal)
         if h == 1:
-            rank_G, _ = _one_row(G[0], rhs[0], np.sqrt(_square_sum(G[0])), y)
+            rank_G, _ = _one_row(G[0], rhs[0], clear, y)
         else:
-            scale = np.empty(1)
-            ends[1] = h
-            level_scales(G, ends, scale)
             qr2, jpvt2, tau2 = np.empty((h, free)), np.empty(h, dtype=np.int32), np.empty(min(h, free))
-            rank_G = _min_norm(G, rhs, scale[0], qr2, jpvt2, tau2, y)
+            rank_G = _min_norm(G, rhs, clear, qr2, jpvt2, tau2, y)
         if rank_G != h:
             return DECLINED, z, x, held, D, r, 0, known
         step = np.empty(d)

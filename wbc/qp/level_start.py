@@ -10,12 +10,17 @@ answer is
     ``z = z_D + N y``,  ``y`` the minimum-norm answer of ``A N y = b - A z_D``,
 
 ``z_D`` the level's minimum-norm least squares (``z_D`` is orthogonal to ``N``, and ``N`` orthonormal, so
-``||z||^2 = ||z_D||^2 + ||y||^2``). It needs one pivoted QR of the level, where the general held start
+``||z||^2 = ||z_D||^2 + ||y||^2``). ``A N`` counts as of full row rank where every pivot of its QR is above
+:data:`~wbc.qp.active_set.CLEAR_RANK` (``A``'s rows are unit and ``N`` orthonormal: a held row that lies in the
+level's own rows, ``A N`` round-off, is declined). It needs one pivoted QR of the level (and one of the small
+``A N``), where the general held start
 (:func:`wbc.qp.compiled_floating.held_step`, ``wbc.cascade._Run._held_start``) makes three: the held rows',
 the level's in their null space, and the proof's of the level itself. The proof reads the same ``N`` for its
 stage past the level (:func:`wbc.qp.active_set._pulling`): where no held row pulls, ``z`` is the step's answer.
-Where rows of ``W`` cannot be met so, ``x = x0 + B z`` passes a bound again after a second try, or a held row
-pulls, the start is declined and the general held start runs.
+The bounds are tested on ``x`` (to :data:`~wbc.tolerances.FEASIBILITY` of ``1 + |C_i| |x|``, as the
+unconstrained answer's test), where the general held start tests them in ``z``. Where rows of ``W`` cannot be met
+so, ``x = x0 + B z`` passes a bound again after a second try, or a held row pulls, the start is declined and the
+general held start runs.
 
 :func:`level_start` runs the compiled kernel where numba runs (:func:`wbc.qp.compiled_floating.level_start`),
 else :func:`numpy_level_start`: the same floats, bit for bit.
@@ -31,7 +36,7 @@ import numpy.typing as npt
 from wbc.qp.active_set import CLEAR_RANK, Sides, _pulling
 from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import divisor_norms, min_norm, norm, row_scale
-from wbc.tolerances import FEASIBILITY
+from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
 
@@ -48,9 +53,9 @@ class LevelStart(NamedTuple):
     """A try of the level start. Where ``proved``: the step's answer ``z`` and ``x = x0 + B z``, the rows held (the
     next tick's working set), the level in ``z`` (``D``, ``r``) and the exact solves made (one a try). Where
     declined: ``working`` the rows its last try held (the given ones and those its answers passed: the general held
-    start starts from them) and, where the kernel made it, the level's null space ``null`` (C-ordered; else no rows:
-    the general held start's proof and steps read it, :func:`wbc.qp.compiled_floating.held_step`'s ``known``, the
-    same floats as their own)."""
+    start starts from them). Either way, where the kernel made it, the level's null space ``null`` (C-ordered;
+    else no rows): where declined, the general held start's proof and steps read it
+    (:func:`wbc.qp.compiled_floating.held_step`'s ``known``, the same floats as their own)."""
 
     proved: bool
     z: Array
@@ -101,7 +106,7 @@ def numpy_level_start(E: Array, e: Array, B: Array, x0: Array, C: Array, lo: Arr
         A = H / divisors[:, None]
         b = (np.where(held > 0, hi, lo)[rows] - Ch @ x0) / divisors
         G = A @ N
-        y, rank_G, _ = min_norm(G, b - A @ z_level, row_scale(G), null=False)
+        y, rank_G, _ = min_norm(G, b - A @ z_level, CLEAR_RANK / PINV_RCOND, null=False)
         if rank_G != rows.size:
             return declined._replace(working=held)
         z = z_level + N @ y
