@@ -240,3 +240,42 @@ def test_a_declined_level_starts_null_space_changes_no_float(name: str, spec, ti
     for tick, a, b in paired(spec, ticks, counted, withheld):
         assert (a.status, a.u.tobytes(), a.qdd.tobytes()) == (b.status, b.u.tobytes(), b.qdd.tobytes()), (name, tick)
     assert handed > 0
+
+
+def test_the_numpy_paths_level_start_gives_the_compiled_ticks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Talos work in closed loop on the numpy path (``WBC_NUMBA=0``: ``numpy_level_start`` inside the cascade)
+    and compiled: the same torques and status as bytes at every tick, the level start proving on both."""
+    def run() -> tuple[list[tuple[str, bytes]], int]:
+        proved = 0
+        original = cascade.level_start
+
+        def counted(*args: object) -> level_start.LevelStart:
+            nonlocal proved
+            tried = original(*args)  # type: ignore[arg-type]
+            proved += tried.proved
+            return tried
+
+        ctrl = wbc.load_stack(wbc_talos.stack("gauss"))
+        robot, dt = ctrl.robot, 1.0 / ctrl.rate
+        q, qd = robot.standing_start(), np.zeros(robot.nv)
+        ticks = []
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(cascade, "level_start", counted)
+            for tick in range(700):
+                result = ctrl.solve(q, qd, tick * dt)
+                ticks.append((result.status.value, result.u.tobytes()))
+                qd_next = qd + dt * result.qdd
+                q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
+        return ticks, proved
+
+    compiled, proved_compiled = run()
+    kernels.forget()
+    monkeypatch.setenv("WBC_NUMBA", "0")
+    try:
+        assert kernels.floating_kernels() is None
+        numpy_path, proved_numpy = run()
+    finally:
+        monkeypatch.delenv("WBC_NUMBA")
+        kernels.forget()
+    assert numpy_path == compiled
+    assert proved_numpy == proved_compiled > 0
