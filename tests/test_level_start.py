@@ -163,6 +163,18 @@ def test_random_levels_prove_some_starts_and_decline_others() -> None:
     assert proved >= 20 and second >= 1 and declined >= 20, (proved, second, declined)
 
 
+class Counted:
+    """The cascade's level start (the one in place when made), counting the tries ``which`` holds of."""
+
+    def __init__(self, which: Callable[[level_start.LevelStart], bool]) -> None:
+        self.which, self.count, self.original = which, 0, cascade.level_start
+
+    def __call__(self, *args: object) -> level_start.LevelStart:
+        tried = self.original(*args)  # type: ignore[arg-type]
+        self.count += bool(self.which(tried))
+        return tried
+
+
 def paired(spec: Callable[[], dict[str, object]], ticks: int, first: Callable[..., level_start.LevelStart],
            second: Callable[..., level_start.LevelStart]) -> Iterator[tuple[int, wbc.TickResult, wbc.TickResult]]:
     """Two controllers of ``spec`` fed the same states, the first's closed loop (its own ``qdd`` integrated), the
@@ -195,25 +207,18 @@ def test_in_closed_loop_the_level_start_is_the_general_held_start(name: str, spe
     """A closed loop (its own ``qdd`` integrated) with the level start and, fed the same states, one without it
     (the general held start on every step): at every tick the same status and the torques to 1e-10 of
     ``1 + |u|``; and the level start answered some steps (counted)."""
-    answered = 0
-    original = cascade.level_start
-
-    def counted(*args: object) -> level_start.LevelStart:
-        nonlocal answered
-        found = original(*args)  # type: ignore[arg-type]
-        answered += found.proved
-        return found
+    answered = Counted(lambda tried: tried.proved)
 
     def declined(*args: object) -> level_start.LevelStart:
         return level_start.LevelStart(False, np.zeros(0), np.zeros(0), args[-1], np.zeros((0, 0)),  # type: ignore
-                                      np.zeros(0), 0, level_start.NO_NULL)
+                                      np.zeros(0), 0, active_set.NO_NULL)
 
     largest = 0.0
-    for tick, a, b in paired(spec, ticks, counted, declined):
+    for tick, a, b in paired(spec, ticks, answered, declined):
         assert a.status == b.status, (name, tick)
         largest = max(largest, float(np.max(np.abs(a.u - b.u) / (1.0 + np.abs(a.u)))))
     assert largest <= 1e-10, largest
-    assert answered > 0 and math.isfinite(largest)
+    assert answered.count > 0 and math.isfinite(largest)
 
 
 @pytest.mark.parametrize("name, spec, ticks", [
@@ -225,36 +230,21 @@ def test_a_declined_level_starts_null_space_changes_no_float(name: str, spec, ti
     null space it made (``held_step``, ``held_start``, ``steps``: ``known``) in place of making it again: fed the
     same states, a controller that hands it over and one that does not give the same torques and status as bytes
     at every tick, and some declined starts handed one over (counted)."""
-    original = cascade.level_start
-    handed = 0
-
-    def counted(*args: object) -> level_start.LevelStart:
-        nonlocal handed
-        found = original(*args)  # type: ignore[arg-type]
-        handed += not found.proved and found.null.shape[0] > 0
-        return found
+    handed = Counted(lambda tried: not tried.proved and tried.null.shape[0] > 0)
 
     def withheld(*args: object) -> level_start.LevelStart:
-        return original(*args)._replace(null=level_start.NO_NULL)  # type: ignore[arg-type]
+        return handed.original(*args)._replace(null=active_set.NO_NULL)
 
-    for tick, a, b in paired(spec, ticks, counted, withheld):
+    for tick, a, b in paired(spec, ticks, handed, withheld):
         assert (a.status, a.u.tobytes(), a.qdd.tobytes()) == (b.status, b.u.tobytes(), b.qdd.tobytes()), (name, tick)
-    assert handed > 0
+    assert handed.count > 0
 
 
 def test_the_numpy_paths_level_start_gives_the_compiled_ticks(monkeypatch: pytest.MonkeyPatch) -> None:
     """The Talos work in closed loop on the numpy path (``WBC_NUMBA=0``: ``numpy_level_start`` inside the cascade)
     and compiled: the same torques and status as bytes at every tick, the level start proving on both."""
     def run() -> tuple[list[tuple[str, bytes]], int]:
-        proved = 0
-        original = cascade.level_start
-
-        def counted(*args: object) -> level_start.LevelStart:
-            nonlocal proved
-            tried = original(*args)  # type: ignore[arg-type]
-            proved += tried.proved
-            return tried
-
+        counted = Counted(lambda tried: tried.proved)
         ctrl = wbc.load_stack(wbc_talos.stack("gauss"))
         robot, dt = ctrl.robot, 1.0 / ctrl.rate
         q, qd = robot.standing_start(), np.zeros(robot.nv)
@@ -266,7 +256,7 @@ def test_the_numpy_paths_level_start_gives_the_compiled_ticks(monkeypatch: pytes
                 ticks.append((result.status.value, result.u.tobytes()))
                 qd_next = qd + dt * result.qdd
                 q, qd = pin.integrate(robot.model, q, dt * 0.5 * (qd + qd_next)), qd_next
-        return ticks, proved
+        return ticks, counted.count
 
     compiled, proved_compiled = run()
     kernels.forget()

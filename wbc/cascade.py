@@ -65,10 +65,10 @@ from scipy.linalg import lapack
 
 from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
-from wbc.qp.active_set import CLEAR_RANK, Reading, Sides, at_bounds, held_rows, independent, polish
+from wbc.qp.active_set import CLEAR_RANK, NO_NULL, Reading, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
 from wbc.qp.kernels import NONE, floating_kernels
-from wbc.qp.level_start import NO_NULL, level_start
+from wbc.qp.level_start import level_start
 from wbc.qp.nullspace import (
     EqualitySolution,
     Inconsistent,

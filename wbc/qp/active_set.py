@@ -105,9 +105,10 @@ stage (:func:`~wbc.qp.compiled_floating.pulling`'s)"""
 
 _NO_BASIS = np.zeros((0, 0))
 """a null space not given (the stages' before any is frozen, ``N`` None): not read"""
-_NO_NULL = np.zeros((0, 0))
-"""no level null space handed over (read only)"""
-_NO_NULL.flags.writeable = False
+NO_NULL = np.zeros((0, 0))
+"""no level null space handed over to the compiled readings (read only: :mod:`wbc.qp.level_start`'s ``null``
+where it made none)"""
+NO_NULL.flags.writeable = False
 
 _UNREAD: Reading = (-1, -1, _NO_BASIS)
 
@@ -430,7 +431,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
            working: Sides, max_steps: int, check_time: Callable[[], None], exact: bool,
            nulls: Sequence[Array], norms: Array, stacked: StackedRows | None = None, proved: bool = False,
            budget: StepBudget | None = None, start_reading: Reading | None = None,
-           level_null: Array | None = None) -> Polished:
+           level_null: Array = NO_NULL) -> Polished:
     """The primal active-set steps of the module docstring, from the feasible ``z`` with ``working`` (its
     independent rows) held; ``stages`` the levels in ``z`` (``(D_j, r_j)``, :meth:`Reduction.rows
     <wbc.qp.nullspace.Reduction.rows>` of each).
@@ -446,7 +447,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
     ``start_reading``: the reading of the exact start where a row pulls, made with it
     (:func:`~wbc.qp.compiled_floating.held_start`: the first step's, the same), for the compiled steps.
     ``level_null``: the first level's null space where the caller made it from the same factorisation (a declined
-    level start's, :mod:`wbc.qp.level_start`), for the compiled steps' readings (the same floats)."""
+    level start's, :mod:`wbc.qp.level_start`), for the compiled steps' readings (the same floats); no rows: none."""
     if proved:
         return Polished(z, working, True, 1)
     proof = floating_kernels() if stacked is not None else None
@@ -473,8 +474,7 @@ def polish(reduction: Reduction, stages: Sequence[Rows], C: Array, lo: Array, hi
             allowed = budget.allow(max_steps - solves + 1)
             status, after, first, z, working, F, f, frozen_null, seen, z_w, stage, k, N = proof.steps(
                 C, lo, hi, z, working, norms, *stacked, F, f, frozen_null, first, released, settled, stuck, firsts,
-                sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK, *(start_reading or _UNREAD),
-                _NO_NULL if level_null is None else level_null)
+                sets, seen, solves, solves + allowed - 1, exact, CLEAR_RANK, *(start_reading or _UNREAD), level_null)
             begun = status in (proof.OPTIMAL, proof.ANSWERED, proof.READ)  # (the last step made, or begun, there)
             budget.ran(max(after - solves + begun, 1))
             if status == proof.OPTIMAL:

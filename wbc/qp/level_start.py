@@ -33,16 +33,12 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from wbc.qp.active_set import CLEAR_RANK, Sides, _pulling
+from wbc.qp.active_set import CLEAR_RANK, NO_NULL, Sides, _pulling
 from wbc.qp.kernels import floating_kernels
 from wbc.qp.nullspace import divisor_norms, min_norm, norm, row_scale
 from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
-
-NO_NULL = np.zeros((0, 0))
-"""no null space made (read only): :func:`level_start`'s where its kernel did not make one"""
-NO_NULL.flags.writeable = False
 
 TRIES = 2
 """solves of a start in all: the working set, then with the rows its answer passes held too (as the general held
