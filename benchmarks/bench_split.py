@@ -26,13 +26,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pinocchio as pin
 from rich.progress import track
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_ab import WORKS  # noqa: E402
+from bench_ab import WORKS, Loop  # noqa: E402
 from common import describe_environment, environment, print_table, write_json  # noqa: E402
 
 import wbc  # noqa: E402
@@ -120,20 +118,11 @@ def split(make: Callable[[], dict[str, Any]], ticks: int, label: str) -> list[tu
     for name in KERNELS if kernels is not None else ():
         timers.wrap(kernels, name, f"compiled {name}")
     try:
-        ctrl = wbc.load_stack(make())
-        model = ctrl.robot.model
-        data = model.createData()
-        floating_base = ctrl.robot.floating_base
-        q = ctrl.robot.standing_start() if floating_base else ctrl.robot.q_rest.copy()
-        qd = np.zeros(ctrl.robot.nv)
-        dt = 1.0 / ctrl.rate
+        loop = Loop(wbc, make())  # (bench_ab's closed loop: the tick's build and solve, then the plant's step)
         for k in track(range(WARMUP + ticks), description=f"{label:15s}", transient=True):
             if k == WARMUP:
                 timers.reset()
-            result = ctrl.solve_problem(ctrl.build(q, qd, k * dt))
-            qdd = result.qdd if floating_base else pin.aba(model, data, q, qd, result.u)
-            qd_next = qd + dt * qdd
-            q, qd = pin.integrate(model, q, dt * 0.5 * (qd + qd_next)), qd_next
+            loop.run(1)
     finally:
         timers.restore()
     return [(piece, timers.seconds[piece] / ticks * 1e6, timers.calls[piece] / ticks)
