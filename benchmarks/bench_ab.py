@@ -2,7 +2,8 @@
 
 Usage::
 
-    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex example2 example2-gauss talos-stand]
+    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex talos-limits example2 example2-gauss
+                                             talos-stand]
                                       [--ticks 8000]
                                       [--chunk 250] [--runs 1] [--json out.json]
 
@@ -15,7 +16,8 @@ does, it does to both. Each tick is timed by ``vs_tsid/loop.py``'s ``timed_tick`
 
 Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one level, closed on pinocchio's ABA),
 ``panda3`` the same as three strict levels, ``talos`` both soles with the CoM and a 1e-3 posture in one level
-(gauss, its own ``qdd`` integrated), ``talos-lex`` the same under the lexicographic cascade; ``example2`` the
+(gauss, its own ``qdd`` integrated, the actuation bounds as TSID's), ``talos-lex`` the same under the
+lexicographic cascade, ``talos-limits`` the same (gauss) with wbc's joint limits too; ``example2`` the
 paper's Example 2 (``tasks/talos_balance.yaml``: balance > CoM sway > rest posture, lexicographic, torque and
 joint limits, its own ``qdd`` integrated), ``example2-gauss`` the same under the cascade ``gauss``, and
 ``talos-stand`` the shipped ``tasks/talos_stand.yaml`` (CoM and pelvis at level 0, rest posture, torque metric, its
@@ -69,6 +71,7 @@ WORKS = {
     "panda3": lambda: wbc_panda.stack(3),
     "talos": lambda: wbc_talos.stack("gauss"),
     "talos-lex": lambda: wbc_talos.stack("lexicographic"),
+    "talos-limits": lambda: wbc_talos.stack("gauss", joint_limits=True),
     "example2": lambda: _shipped("talos_balance"),
     "example2-gauss": lambda: _shipped("talos_balance", cascade="gauss"),
     "talos-stand": lambda: _shipped("talos_stand"),

@@ -12,8 +12,8 @@ the ticks that ran out of it (status ``deadline``), the median, p99 and largest 
 against the budget. At each checkpoint (after the build, before a direct answer, a cascade step, a QP start
 or an active-set step) a tick goes on only if the work that follows, as long as the longest of its last 64
 stretches, still fits (:mod:`wbc.budget`): a tick passes its budget only where a stretch outlasts those or
-the OS preempts the process. The warmup teaches the stretches (they are measured without a budget too); after
-it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the stack's own objects takes
+the OS preempts the process. The warmup runs under the budget and teaches the stretches (they are measured
+under a budget only); after it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the stack's own objects takes
 ~0.9 ms here). A benchmark, not a test: nothing is asserted.
 
 Two figures tell the controller's overruns from the machine's:
@@ -51,16 +51,16 @@ OVER = 1.1
 
 def run(cascade: str, deadline: float | None, ticks: int, warmup: int, fixed: bool = False) -> dict[str, float]:
     """``ticks`` ticks of Example 2 under ``cascade`` and the budget ``deadline`` [s] (None: none), after
-    ``warmup`` ticks without a budget that are not counted. ``fixed``: every tick solves the same state (the
+    ``warmup`` ticks under the same budget that are not counted. ``fixed``: every tick solves the same state (the
     middle one of the recording), the same work each time: its spread is the machine's, not the controller's."""
     ctrl = wbc.load_stack("talos_balance", {"cascade": cascade})
     with np.load(REFERENCE) as ref:
         t, q, qd = ref["t"], ref["q"], ref["qd"]
+    ctrl.deadline = deadline  # (the warmup's ticks measure the stretches the budget's checkpoints read)
     for k in range(warmup):
         ctrl.solve(q[k % t.size], qd[k % t.size], float(t[k % t.size]))
     gc.collect()
     gc.freeze()  # as wbc serve does once its stack is built: a collection then scans the ticks' objects only
-    ctrl.deadline = deadline
     times, cpu = np.empty(ticks), np.empty(ticks)
     late = 0
     for k in range(ticks):

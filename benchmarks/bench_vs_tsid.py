@@ -16,7 +16,9 @@ Works (each side a script of its own, run in a process of its own, from ``/``):
 ``talos``
     both soles 6D, one level: CoM on a 5 cm lateral sinusoid at 0.5 Hz (weight 1, kp 20) + posture
     (weight 1e-3, kp 10), actuation bounds, each side integrating its own ``qdd``, 3000 ticks.
-    TSID: ``tsid_talos.py``; wbc: ``vs_tsid/wbc_talos.py`` under both cascades.
+    TSID: ``tsid_talos.py``; wbc: ``vs_tsid/wbc_talos.py`` under both cascades, and under gauss with wbc's joint
+    limits too (``--joint-limits``: more work than TSID's, which bounds nothing but the torques; the ratio says
+    what the limits cost).
 
 Each side times the task references and the solve of every tick (``time.perf_counter``) and prints its
 median and p99 after 100 ticks of warm-up. The rounds alternate the order of each work's sides (TSID first,
@@ -79,7 +81,9 @@ def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
                   ("8000", "--levels", "3")),
              Side("talos", "wbc talos gauss", wbc_python, HERE / "vs_tsid" / "wbc_talos.py", ("3000",)),
              Side("talos", "wbc talos lexicographic", wbc_python, HERE / "vs_tsid" / "wbc_talos.py",
-                  ("3000", "--cascade", "lexicographic"))]
+                  ("3000", "--cascade", "lexicographic")),
+             Side("talos", "wbc talos gauss, joint limits too", wbc_python, HERE / "vs_tsid" / "wbc_talos.py",
+                  ("3000", "--joint-limits"))]
     if importlib.util.find_spec("numba") is not None:  # the panda's direct tick compiled: the numpy path too
         numpy_path = (("WBC_NUMBA", "0"),)
         found[2:2] = [Side("panda", "wbc panda, numpy path", wbc_python, found[0].script, found[0].args, numpy_path),
@@ -87,7 +91,7 @@ def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
                            numpy_path)]
     if tsid_python is not None:
         found.insert(0, Side("panda", "TSID panda", tsid_python, anchors / "tsid_panda.py", ("8000",)))
-        found.insert(len(found) - 2, Side("talos", "TSID talos", tsid_python, anchors / "tsid_talos.py", ("3000",)))
+        found.insert(len(found) - 3, Side("talos", "TSID talos", tsid_python, anchors / "tsid_talos.py", ("3000",)))
     return found
 
 

@@ -238,6 +238,22 @@ def test_bench_vs_tsid_alternates_the_order_of_each_works_sides() -> None:
     assert bench_vs_tsid.turn(order, 2) == order
 
 
+def test_the_talos_work_bounds_what_tsids_bounds_and_its_variant_adds_the_joint_limits() -> None:
+    """``vs_tsid/wbc_talos.py``'s work bounds the torques only, as TSID's anchor does (``TaskActuationBounds``, no
+    joint bound); ``--joint-limits`` (``bench_vs_tsid.py``'s extra side, ``bench_ab.py``'s ``talos-limits``) adds
+    wbc's joint limits and changes nothing else."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks" / "vs_tsid"))
+    import wbc_talos
+
+    from wbc import load_stack
+
+    plain, limited = wbc_talos.stack("gauss"), wbc_talos.stack("gauss", joint_limits=True)
+    assert plain["limits"] == {"torque": True, "joints": False}
+    assert {**plain, "limits": {"torque": True, "joints": True}} == limited
+    assert load_stack(plain)._joint_limits is None
+    assert load_stack(limited)._joint_limits is not None
+
+
 def test_a_floating_base_on_pinocchio_is_refused_in_one_plain_sentence(capsys: pytest.CaptureFixture[str]) -> None:
     """``wbc run talos_stand --plant pinocchio`` exits 2 naming the plant, why, and the valid one (the message once
     repeated its whole reason as the name of a choice)."""

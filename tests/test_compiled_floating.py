@@ -95,6 +95,7 @@ def random_base(seed: int, nu: int, points: int, soles: int, metric: str, carry:
     M = root @ root.T + nv * np.eye(nv)
     nf = 3 * points + 6 * soles
     Jc = rng.standard_normal((nf, nv))
+    Jc[rng.random((nf, nv)) < 0.3] = 0.0  # (as a Jacobian's joints off the chain: -0.0 in the torque map T)
     weights = rng.uniform(0.1, 1.0, nf)
     if nf:
         weights[: min(resting * 3, nf)] = 0.0

@@ -199,7 +199,7 @@ def _shipped(name: str, **overrides: object) -> dict[str, object]:
 
 
 @pytest.mark.parametrize("name, spec, ticks", [
-    ("talos work", lambda: wbc_talos.stack("gauss"), 1500),
+    ("talos work, joint limits", lambda: wbc_talos.stack("gauss", joint_limits=True), 1500),
     ("talos_stand", lambda: _shipped("talos_stand"), 600),
     ("Example 2, gauss", lambda: _shipped("talos_balance", cascade="gauss"), 1500),
 ])
@@ -222,7 +222,7 @@ def test_in_closed_loop_the_level_start_is_the_general_held_start(name: str, spe
 
 
 @pytest.mark.parametrize("name, spec, ticks", [
-    ("talos work", lambda: wbc_talos.stack("gauss"), 1500),
+    ("talos work, joint limits", lambda: wbc_talos.stack("gauss", joint_limits=True), 1500),
     ("Example 2, gauss", lambda: _shipped("talos_balance", cascade="gauss"), 1500),
 ])
 def test_a_declined_level_starts_null_space_changes_no_float(name: str, spec, ticks: int) -> None:
@@ -245,7 +245,7 @@ def test_the_numpy_paths_level_start_gives_the_compiled_ticks(monkeypatch: pytes
     and compiled: the same torques and status as bytes at every tick, the level start proving on both."""
     def run() -> tuple[list[tuple[str, bytes]], int]:
         counted = Counted(lambda tried: tried.proved)
-        ctrl = wbc.load_stack(wbc_talos.stack("gauss"))
+        ctrl = wbc.load_stack(wbc_talos.stack("gauss", joint_limits=True))
         robot, dt = ctrl.robot, 1.0 / ctrl.rate
         q, qd = robot.standing_start(), np.zeros(robot.nv)
         ticks = []

@@ -204,6 +204,20 @@ def test_a_budget_removed_leaves_no_time_limit_on_daqp() -> None:
     assert ctrl.backend.time_limit is None
 
 
+def test_the_clock_measures_the_ticks_under_a_budget_only() -> None:
+    """A tick without a budget runs no checkpoint (on the panda's tick the clock took 7 % of the tick): its stretches
+    are not measured; the first tick under a budget measures them (from the tick's start to its first checkpoint,
+    and on), and its answer is the same."""
+    ctrl, q, qd = binding_panda()
+    free = ctrl.solve(q, qd, 0.0)
+    clock = ctrl._work_clock
+    assert clock.estimate("start") == 0.0 and clock.estimate("build") == 0.0
+    ctrl.deadline = 1.0
+    timed = ctrl.solve(q, qd, 0.0)
+    assert clock.estimate("start") > 0.0 and clock.estimate("build") > 0.0
+    assert timed.status is free.status and timed.u.tobytes() == free.u.tobytes()
+
+
 def test_a_checkpoints_estimate_is_the_longest_of_its_last_stretches() -> None:
     clock = WorkClock()
     assert clock.estimate("step") == 0.0  # never seen: no estimate

@@ -25,9 +25,10 @@ the call lets run as many as fit, ``n`` where ``t_now + n w_site + w_fallback`` 
 the stretch to the next checkpoint is recorded as that many equal ones (:meth:`TickClock.ran`): the estimate is then
 the longest of their means, and a call whose steps differ much can pass the budget by their difference.
 
-The stretches are measured on every tick, with a budget or without (a budget set later finds them known).
-A checkpoint never passed before has no estimate (0): a controller's first ticks only ask whether the
-deadline has passed. Times are ``time.perf_counter()`` [s]; a tick without a budget has an infinite one.
+The stretches are measured on the ticks with a budget only (a tick without one runs no checkpoint: on the
+panda's tick the clock took 7 % of the tick). A checkpoint never passed under a budget has no estimate (0): the
+first ticks of a controller, or of a budget set later, only ask whether the deadline has passed (a budget's first
+ticks may pass it by a stretch). Times are ``time.perf_counter()`` [s].
 """
 
 from __future__ import annotations

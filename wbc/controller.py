@@ -240,7 +240,8 @@ class Controller:
         that follows, as long as the longest of its last 64 stretches, and the fallback still fit
         (:mod:`wbc.budget`); DAQP is given the time left. A tick then passes its budget only where a
         stretch outlasts those 64 or the OS preempts the process; ``benchmarks/bench_deadline.py`` measures
-        it. The count is :attr:`deadline_misses`.
+        it. The stretches are measured under a budget only (a tick without one pays for no checkpoint): a
+        budget's first ticks only ask whether the deadline has passed. The count is :attr:`deadline_misses`.
     blas_threads:
         The BLAS threads of the process, set when the controller is built (:mod:`wbc.blas`): one by
         default, as a tick's small matrices only lose time to threads (milliseconds of p99 on a loaded
@@ -634,11 +635,12 @@ class Controller:
         can be inspected, saved with ``problem.hierarchy.save`` and replayed). ``start`` is the
         ``time.perf_counter()`` at which the tick began, for :attr:`deadline` (default: now)."""
         terms, layout = problem.terms, problem.layout
-        # the clock runs without a budget too: a budget set later finds its stretches measured (wbc.budget)
-        clock = self._work_clock.tick(time.perf_counter() if start is None else start,
-                                      math.inf if self.deadline is None else self.deadline)
+        # the clock runs under a budget only (wbc.budget: a budget's first ticks, as a new controller's, have no
+        # estimates yet); a tick without one pays for no checkpoint
+        clock = None if self.deadline is None else self._work_clock.tick(
+            time.perf_counter() if start is None else start, self.deadline)
         direct: DirectSolution | None = None
-        if not clock.go_on("build"):  # the rest of the tick would pass the budget
+        if clock is not None and not clock.go_on("build"):  # the rest of the tick would pass the budget
             x, status, qp_count, message, residuals = terms.h, TickStatus.DEADLINE, 0, "the time budget ran out", None
         elif self.backend is None:
             x = self._closed_form(problem)
@@ -651,11 +653,11 @@ class Controller:
         elif (direct := self._direct(problem)) is not None:
             self._active_sets.clear()  # as the cascade forgets its working sets where nothing binds
             x, status, qp_count, message, residuals = direct.u, TickStatus.SOLVED, 0, "", direct.residuals
-            if not clock.go_on("direct answer"):  # a command late is not sent
+            if clock is not None and not clock.go_on("direct answer"):  # a command late is not sent
                 status, message = TickStatus.DEADLINE, "the time budget ran out"
         else:
             if isinstance(self.backend, DaqpBackend):  # (None: a budget removed since leaves no limit behind)
-                self.backend.time_limit = None if self.deadline is None else max(clock.left(), 0.0)
+                self.backend.time_limit = None if clock is None else max(clock.left(), 0.0)
             result = solve_cascade(problem.hierarchy, self.cascade, self.backend, self._active_sets, clock)
             x, qp_count, message = result.x, result.qp_count, result.message
             status = _TICK_STATUS[result.status]
@@ -682,7 +684,8 @@ class Controller:
         if residuals is None:
             with np.errstate(over="ignore", invalid="ignore"):
                 residuals = np.array([math.sqrt(r.dot(r)) for r in (A @ qdd - b for A, b in problem.task_levels)])
-        clock.finish()
+        if clock is not None:
+            clock.finish()
         return TickResult(u, status, qdd, residuals, qp_count, message, forces, robot.actuator_space)
 
     def _direct(self, problem: TickProblem) -> DirectSolution | None:
@@ -803,8 +806,10 @@ _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
 
 
 @cache
+@cache
 def _level_ends(sizes: tuple[int, ...]) -> npt.NDArray[np.int64]:
-    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only)."""
+    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only: one array for each
+    ``sizes``, made once)."""
     ends = np.array([0, *accumulate(sizes)], dtype=np.int64)
     ends.flags.writeable = False
     return ends

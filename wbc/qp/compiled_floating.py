@@ -113,6 +113,18 @@ def _static_share(Jc: Array, h: Array, weights: Array, k: int, f0: Array) -> boo
     return True
 
 
+@_jit
+def _is_diagonal(N: Array) -> bool:
+    """Whether the square ``N`` is zero off its diagonal: ``N @ T`` is then each row of ``T`` scaled, ``N_ii T_ij``,
+    with matmul's floats where ``+ 0.0`` is added (its sums start at ``+0.0``: a product ``-0.0`` becomes ``+0.0``)."""
+    m = N.shape[0]
+    for i in range(m):
+        for j in range(m):
+            if i != j and N[i, j] != 0.0:
+                return False
+    return True
+
+
 @partial(_jit, signature=types.int64(_F2, _F1, _F2, _F1, _F2, _F1, _F1, types.int64, types.boolean, types.boolean,
                                      _OUT, _C2, _OUT, _C2, _OUT, _C2, _OUT))
 def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array, weights: Array, nu: int,
@@ -132,7 +144,11 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
             T[i, nv + j] = -Jc[j, k + i]
         t0[i] = h[k + i]
     NT = np.empty((nu, n))
-    if not matmul(N, T, NT):
+    if _is_diagonal(N):  # (a diagonal metric, ``torque``, ``I``: matmul's floats, each row scaled; + 0.0 as its sums)
+        for i in range(nu):
+            for j in range(n):
+                NT[i, j] = N[i, i] * T[i, j] + 0.0
+    elif not matmul(N, T, NT):
         return NOT_BLASABLE
     reference = np.empty(nu)
     if carry_weight and nf:
