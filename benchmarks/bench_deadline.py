@@ -13,8 +13,8 @@ against the budget. At each checkpoint (after the build, before a direct answer,
 or an active-set step) a tick goes on only if the work that follows, as long as the longest of its last 64
 stretches, still fits (:mod:`wbc.budget`): a tick passes its budget only where a stretch outlasts those or
 the OS preempts the process. The warmup runs under the budget and teaches the stretches (they are measured
-under a budget only); after it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the stack's own objects takes
-~0.9 ms here). A benchmark, not a test: nothing is asserted.
+under a budget only); after it the garbage collector is frozen as ``wbc serve`` freezes it (a collection of the
+stack's own objects takes ~0.9 ms here). A benchmark, not a test: nothing is asserted.
 
 Two figures tell the controller's overruns from the machine's:
 
