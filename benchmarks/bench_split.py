@@ -59,8 +59,8 @@ PIECES: list[tuple[str, str, str]] = [
     ("active_set", "_sign_feasible", "      sign test"),
 ]
 """(where it is looked up, its name, its label): the pieces timed"""
-KERNELS = ("assemble", "inequality", "reduce_hard", "held_step", "free_step", "held_start", "steps",
-           "residual_norm", "level_met", "sign_problem")
+KERNELS = ("assemble", "inequality", "reduce_hard", "held_step", "free_step", "level_start", "held_start", "steps",
+           "residual_norm", "level_met", "sign_problem", "pad_rows")
 """the compiled calls timed (``wbc.qp.compiled_floating``), where numba runs"""
 
 MODULES = {"controller": controller, "floating": floating, "robot": robot, "stack_plan": stack_plan,

@@ -140,6 +140,42 @@ def test_the_compiled_assembly_is_numpys_bit_for_bit(seed: int, nu: int, points:
         assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
+@given(seed=st.integers(0, 10**6), sizes=st.lists(st.integers(1, 12), min_size=1, max_size=4),
+       weights=st.lists(st.sampled_from([1.0, 1e-3, 0.5, 4.0, 1e-8]), min_size=4, max_size=4),
+       layout=st.sampled_from(["C", "F", "view"]))
+@settings(max_examples=200, deadline=None)
+def test_a_level_is_padded_as_numpy_pads_it_bit_for_bit(seed: int, sizes: list[int], weights: list[float],
+                                                        layout: str) -> None:
+    """``padded_level``'s rows of each task written by the kernel (``pad_rows``) are numpy's, with exact zeros and
+    signed zeros in the rows, any layout of ``A`` (C, Fortran, a row view of a larger Jacobian) and weights of 1
+    and not; the numpy path is the same function without the kernels."""
+    rng = np.random.default_rng(seed)
+    nv, n = 9, 15
+    tasks = []
+    for size, weight in zip(sizes, weights, strict=False):
+        A = rng.standard_normal((size + 2, nv))
+        A[rng.random(A.shape) < 0.3] = -0.0
+        A = np.asfortranarray(A) if layout == "F" else A
+        A = A[1:-1] if layout == "view" else A[:size]
+        tasks.append(((A, rng.standard_normal(size)), weight))
+    got = floating.padded_level(tasks, nv, n)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(floating, "floating_kernels", lambda: None)
+        want = floating.padded_level(tasks, nv, n)
+    assert got[0].tobytes() == want[0].tobytes() and got[1].tobytes() == want[1].tobytes()
+    assert np.signbit(got[0]).sum() == np.signbit(want[0]).sum()
+
+
+def test_a_task_whose_rows_do_not_fit_its_level_is_told_by_numpy() -> None:
+    """Rows of another width than the robot's ``nv`` are not written by the kernel (which checks every shape): numpy's
+    assignment raises, as without the kernels."""
+    good = ((np.ones((2, 9)), np.ones(2)), 1e-3)
+    with pytest.raises(ValueError, match="broadcast"):
+        floating.padded_level([good, ((np.ones((3, 8)), np.ones(3)), 0.5)], 9, 15)
+    with pytest.raises(ValueError, match="broadcast"):
+        floating.padded_level([good, ((np.ones((3, 9)), np.ones(4)), 0.5)], 9, 15)
+
+
 def balance_loop(cascade: str, ticks: int) -> list[wbc.TickResult]:
     """``ticks`` ticks of Talos balancing (``talos_balance``, Example 2) under ``cascade`` from its standing start,
     closed on each tick's own ``qdd``; the results."""

@@ -272,17 +272,30 @@ def assembly(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
 def padded_level(tasks: Sequence[tuple[tuple[Array, Array], float]], nv: int, n: int) -> tuple[Array, Array]:
     """One level's rows over ``x = (qdd, f)`` (``n`` values, ``nv`` of them ``qdd``): its tasks' ``A`` stacked, each
     scaled by ``sqrt(weight)``, with zero columns on ``f``, and their ``b`` so scaled (one task of weight 1: its
-    ``b`` as it is). Written in place, the same floats as stacking the scaled rows and padding them."""
-    E = np.zeros((sum(A.shape[0] for (A, _), _ in tasks), n))  # (half the time of zeroing f's columns)
+    ``b`` as it is). Written in place, the same floats as stacking the scaled rows and padding them: a task's rows
+    in one compiled call where numba runs (:func:`wbc.qp.compiled_floating.pad_rows`; in the tick a numpy
+    operation costs three to five of its own time, and a level of two tasks took five of them)."""
+    rows = 0
+    for (A, _), _ in tasks:
+        rows += A.shape[0]
+    E = np.zeros((rows, n))  # (half the time of zeroing f's columns)
     if len(tasks) == 1 and tasks[0][1] == 1.0:
         (A, b), _ = tasks[0]
         E[:, :nv] = A
         return E, b
-    e = np.empty(E.shape[0])
+    e = np.empty(rows)
+    compiled = floating_kernels()
     start = 0
     for (A, b), weight in tasks:
         stop = start + A.shape[0]
         scale = math.sqrt(weight)
+        if compiled is not None:
+            try:
+                compiled.pad_rows(E, e, start, nv, A, b, scale)
+                start = stop
+                continue
+            except (TypeError, ValueError):  # (not float arrays, or not of the level's shapes: numpy says what)
+                pass
         if scale == 1.0:  # (1.0 * x is x)
             E[start:stop, :nv], e[start:stop] = A, b
         else:

@@ -147,6 +147,9 @@ class Robot:
         self._zero_v = np.zeros(self.nv)
         self._ones_v = np.ones(self.nv)
         self._placements = self.data.oMf  # (pinocchio's vector of frame placements, read in place)
+        # pinocchio's M, C + G, G and the CoM Jacobian as numpy views of the data's own memory, made once (each read of
+        # data.M makes a new view; the data's matrices are never reallocated, and the views follow every pass)
+        self._M, self._nle, self._g, self._Jcom = self.data.M, self.data.nle, self.data.g, self.data.Jcom
 
     @classmethod
     def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None,
@@ -204,10 +207,11 @@ class Robot:
         return np.array(out, dtype=np.intp)
 
     # -- validation ------------------------------------------------------
-    def check_q(self, q: npt.ArrayLike, name: str = "q") -> Array:
+    def check_q(self, q: npt.ArrayLike, name: str = "q", own: bool = False) -> Array:
         """``q`` as a float vector of ``nq`` finite numbers; on a floating base its quaternion ``q[3:7]`` must
         have unit norm to :data:`~wbc.tolerances.UNIT_QUATERNION` (a state estimator's round-off passes; a
         quaternion of norm 0 or 2 is a bug upstream, not a rotation), and is normalised to 1 (a copy).
+        ``own``: always an array of its own (the caller's is copied where it is not normalised).
         Raises :class:`~wbc.errors.InvalidState`."""
         arr = _check_state_vector(name, q, self.nq)
         if self.floating_base:
@@ -219,7 +223,8 @@ class Robot:
             if norm != 1.0:
                 arr = arr.copy()
                 arr[3:7] /= norm
-        return arr
+                return arr
+        return arr.copy() if own else arr
 
     def check_v(self, v: npt.ArrayLike, name: str = "qd") -> Array:
         return _check_state_vector(name, v, self.nv)
@@ -265,17 +270,17 @@ class Robot:
         built from them can be solved after a later tick); the frame quantities read through it come from
         this robot's data and are valid until the next call.
         """
-        q = self.check_q(q).copy()  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
+        q = self.check_q(q, own=True)  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
         qd = self.check_v(qd).copy()
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
-        M, h = data.M.copy(order="K"), data.nle.copy()  # (each read of data.M or data.nle makes a new view)
+        M, h = self._M.copy(order="K"), self._nle.copy()  # (the tick's own: the next pass writes the data's)
         ones = self._ones_v  # (a NaN or an infinity, or an overflow, makes the sum one; scipy's ddot warns of none)
         if not math.isfinite(ddot(h, h) + ones.dot(M.dot(ones))):
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
-        return Terms(self, q, qd, M, h, data.g.copy(), wrenches)
+        return Terms(self, q, qd, M, h, self._g.copy(), wrenches)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of
@@ -406,7 +411,7 @@ class Terms:
         """CoM Jacobian, shape ``(3, nv)``: the tick's own copy (a task's rows, which a problem keeps after the
         robot's next :meth:`Robot.terms`), made on first use."""
         if self._com_jacobian is None:
-            self._com_jacobian = np.array(self.robot.data.Jcom)
+            self._com_jacobian = np.array(self.robot._Jcom)
         return self._com_jacobian
 
     def centroidal_matrix(self) -> Array:

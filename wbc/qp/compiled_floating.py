@@ -183,6 +183,27 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return SOLVED
 
 
+@partial(_jit, signature=types.void(_C2, _OUT, types.int64, types.int64, _F2, _F1, types.float64))
+def pad_rows(E: Array, e: Array, start: int, nv: int, A: Array, b: Array, scale: float) -> None:
+    """One task's rows of :func:`wbc.floating.padded_level` into ``E[start:start + k, :nv]`` and ``e[start:start + k]``
+    (the other columns of ``E`` left as they are), bit for bit: ``A`` and ``b`` as they are where ``scale`` is 1,
+    else each entry times ``scale``. Raises ValueError where ``A`` is not ``(k, nv)``, ``b`` not ``(k,)`` or the rows
+    do not fit (numpy's assignment then says what is wrong)."""
+    k = A.shape[0]
+    if A.shape[1] != nv or b.size != k or start < 0 or start + k > E.shape[0] or nv > E.shape[1] \
+            or start + k > e.size:
+        raise ValueError("a task's rows do not fit its level")
+    for i in range(k):
+        if scale == 1.0:
+            for j in range(nv):
+                E[start + i, j] = A[i, j]
+            e[start + i] = b[i]
+        else:
+            for j in range(nv):
+                E[start + i, j] = A[i, j] * scale
+            e[start + i] = b[i] * scale
+
+
 @partial(_jit, signature=types.void(_F2, _F1, _F1, _F2, _F1, types.int64, _F1, types.int64, _F1, _F1, types.float64,
                                      _I1, _I1, _F1, _F1, _F1, _F1, _C2, _OUT, _OUT))
 def inequality(rows: Array, lows: Array, highs: Array, T: Array, t0: Array, torque: int, effort: Array, joints: int,
@@ -1326,6 +1347,7 @@ def _warm_up() -> None:
     n = 8
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
+    pad_rows(np.zeros((1, n)), np.empty(1), 0, 7, np.ones((1, 7)), one, 0.5)
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), -1.0, np.ones(3))
     held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
                -np.ones(3), np.ones(3), np.ones(3))
