@@ -118,3 +118,4 @@ def test_contacts_by_the_registry() -> None:
         read({"type": "point", "frame": "x", "mu": -1})
     with pytest.raises(StackError, match=r"unknown contact type 'wheel'; valid types are 'point', 'contact_6d'"):
         read({"type": "wheel", "frame": "x"})
+

@@ -150,6 +150,7 @@ class Robot:
         # pinocchio's M, C + G, G and the CoM Jacobian as numpy views of the data's own memory, made once (each read of
         # data.M makes a new view; the data's matrices are never reallocated, and the views follow every pass)
         self._M, self._nle, self._g, self._Jcom = self.data.M, self.data.nle, self.data.g, self.data.Jcom
+        self._com, self._acom = self.data.com[0], self.data.acom[0]  # (the whole body's CoM and its acceleration)
 
     @classmethod
     def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None,
@@ -404,7 +405,7 @@ class Terms:
         later pinocchio pass of the tick, as :meth:`com_drift`'s, writes the robot's CoM again, in other round-off:
         every task of the tick reads the same)."""
         if self._com is None:
-            self._com = np.array(self.robot.data.com[0])
+            self._com = np.array(self.robot._com)
         return self._com
 
     def com_jacobian(self) -> Array:
@@ -436,5 +437,5 @@ class Terms:
             self.com()  # (read before this pass writes it again)
             robot = self.robot
             pin.centerOfMass(robot.model, robot.data, pin.KinematicLevel.ACCELERATION, False)
-            self._com_drift = np.array(robot.data.acom[0])
+            self._com_drift = np.array(robot._acom)
         return self._com_drift

@@ -156,9 +156,22 @@ class Sinusoid(Trajectory):
         self.center = _vector("center", center)
         self.dim = self.center.size
         self.amplitude = np.broadcast_to(_vector("amplitude", amplitude), (self.dim,)).copy()
-        self.phase = np.broadcast_to(_vector("phase", phase), (self.dim,)).copy()
+        self.phase = phase  # (the property: checked, one per component, read only)
         self.frequency = check_number("frequency", frequency)
         self.fade_in = check_number("fade_in (seconds)", fade_in, allow_zero=True)
+
+    @property
+    def phase(self) -> Array:
+        """The phase of each component [rad] (read only: set a new one as a whole)."""
+        return self._phase
+
+    @phase.setter
+    def phase(self, phase: npt.ArrayLike) -> None:
+        self._phase = np.broadcast_to(_vector("phase", phase), (self.dim,)).copy()
+        self._phase.flags.writeable = False
+        first = float(self._phase[0]) if self.dim else 0.0
+        # the components' one phase, where they share it: a sample takes one sine and one cosine, of floats
+        self._one_phase: float | None = first if bool(np.all(self._phase == first)) else None
 
     def envelope(self, t: float) -> tuple[float, float, float]:
         """``e(t)`` and its first two derivatives."""
@@ -168,8 +181,12 @@ class Sinusoid(Trajectory):
 
     def sample(self, t: float) -> TrajectoryPoint:
         w = 2.0 * math.pi * self.frequency
-        arg = w * t + self.phase
-        s, c = np.sin(arg), np.cos(arg)
+        one = self._one_phase
+        if one is not None:  # (libm's sine: numpy's own for float64 arrays too, but with AVX-512, to the last bit)
+            s, c = math.sin(w * t + one), math.cos(w * t + one)
+        else:
+            arg = w * t + self.phase
+            s, c = np.sin(arg), np.cos(arg)
         a = self.amplitude
         if self.fade_in == 0.0 or t >= self.fade_in:  # e = 1, de = dde = 0: the same values as below in 9 array
             return TrajectoryPoint(self.center + a * s, a * (w * c), a * (-(w * w) * s))  # operations, not 16
