@@ -182,6 +182,8 @@ class Sinusoid(Trajectory):
     def sample(self, t: float) -> TrajectoryPoint:
         w = 2.0 * math.pi * self.frequency
         one = self._one_phase
+        s: float | Array
+        c: float | Array
         if one is not None:  # (libm's sine: numpy's own for float64 arrays too, but with AVX-512, to the last bit)
             s, c = math.sin(w * t + one), math.cos(w * t + one)
         else:
