@@ -176,6 +176,30 @@ def test_a_task_whose_rows_do_not_fit_its_level_is_told_by_numpy() -> None:
         floating.padded_level([good, ((np.ones((3, 9)), np.ones(4)), 0.5)], 9, 15)
 
 
+@pytest.mark.parametrize("name", ["talos", "panda", "g1"])
+def test_the_compiled_state_check_and_copies_are_numpys_bit_for_bit(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``Robot.terms``' checks and copies in two compiled calls (``checked_state``, ``copied_dynamics``) give the
+    numpy path's ``q`` (its quaternion normalised), ``qd``, ``M`` (its layout too), ``C + G`` and ``G``, bytes
+    compared, on random states with quaternions off unit norm by a state estimator's round-off; the tick's arrays
+    are its own, not the caller's."""
+    import wbc.robot
+
+    robot = wbc.load_robot(name)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q, qd = robot.random_state(rng)
+        if robot.floating_base:
+            q[3:7] *= 1.0 + rng.uniform(-1e-6, 1e-6)
+        got = robot.terms(q, qd)
+        got_arrays = [a.copy(order="K") for a in (got.q, got.qd, got.M, got.h, got.g)]
+        assert not np.shares_memory(got.q, q) and not np.shares_memory(got.qd, qd)
+        with monkeypatch.context() as patch:
+            patch.setattr(wbc.robot, "floating_kernels", lambda: None)
+            want = robot.terms(q, qd)
+        for a, b in zip(got_arrays, (want.q, want.qd, want.M, want.h, want.g), strict=True):
+            assert a.tobytes() == b.tobytes() and a.flags.f_contiguous == b.flags.f_contiguous
+
+
 def balance_loop(cascade: str, ticks: int) -> list[wbc.TickResult]:
     """``ticks`` ticks of Talos balancing (``talos_balance``, Example 2) under ``cascade`` from its standing start,
     closed on each tick's own ``qdd``; the results."""

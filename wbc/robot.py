@@ -24,6 +24,7 @@ import pinocchio as pin
 from scipy.linalg.blas import ddot
 
 from wbc.errors import ConfigurationError, FrameNotFound, InvalidState, JointNotFound, StateOverflow, as_array
+from wbc.qp.kernels import floating_kernels
 from wbc.tolerances import UNIT_QUATERNION
 
 if TYPE_CHECKING:
@@ -151,6 +152,8 @@ class Robot:
         # data.M makes a new view; the data's matrices are never reallocated, and the views follow every pass)
         self._M, self._nle, self._g, self._Jcom = self.data.M, self.data.nle, self.data.g, self.data.Jcom
         self._com, self._acom = self.data.com[0], self.data.acom[0]  # (the whole body's CoM and its acceleration)
+        self._q_shape, self._v_shape = (self.nq,), (self.nv,)
+        self._quaternion = 3 if self.floating_base else -1  # (where the base quaternion sits in q)
 
     @classmethod
     def from_pinocchio(cls, model: pin.Model, name: str = "robot", q_rest: npt.ArrayLike | None = None,
@@ -271,17 +274,35 @@ class Robot:
         built from them can be solved after a later tick); the frame quantities read through it come from
         this robot's data and are valid until the next call.
         """
-        q = self.check_q(q, own=True)  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
-        qd = self.check_v(qd).copy()
+        compiled = floating_kernels()
+        if compiled is None or not self._state_fits(q, qd):
+            q = self.check_q(q, own=True)  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
+            qd = self.check_v(qd).copy()
+        else:  # (the same checks and copies in one compiled call; a state it refuses is told by check_q, check_v)
+            q_own, qd_own = np.empty(self.nq), np.empty(self.nv)
+            if compiled.checked_state(q, qd, self._quaternion, UNIT_QUATERNION, q_own, qd_own) != compiled.STATE_OK:
+                q_own, qd_own = self.check_q(q, own=True), self.check_v(qd).copy()
+            q, qd = q_own, qd_own
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
-        M, h = self._M.copy(order="K"), self._nle.copy()  # (the tick's own: the next pass writes the data's)
+        M = np.empty_like(self._M, order="K")  # (the tick's own M, C + G and G: the next pass writes the data's)
+        h, g = np.empty(self.nv), np.empty(self.nv)
         ones = self._ones_v  # (a NaN or an infinity, or an overflow, makes the sum one; scipy's ddot warns of none)
-        if not math.isfinite(ddot(h, h) + ones.dot(M.dot(ones))):
+        if compiled is not None:
+            finite = compiled.copied_dynamics(self._M, self._nle, self._g, ones, M, h, g)
+        else:
+            M[:], h[:], g[:] = self._M, self._nle, self._g
+            finite = math.isfinite(ddot(h, h) + ones.dot(M.dot(ones)))
+        if not finite:
             raise StateOverflow("the dynamics of this state overflow (M or C + G is not finite): q or qd is far "
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
-        return Terms(self, q, qd, M, h, self._g.copy(), wrenches)
+        return Terms(self, q, qd, M, h, g, wrenches)
+
+    def _state_fits(self, q: object, qd: object) -> bool:
+        """Whether ``q`` and ``qd`` are float vectors of the state's sizes (what the compiled check reads)."""
+        return (type(q) is np.ndarray and type(qd) is np.ndarray and q.dtype == np.float64
+                and qd.dtype == np.float64 and q.shape == self._q_shape and qd.shape == self._v_shape)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of

@@ -183,6 +183,53 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return SOLVED
 
 
+STATE_OK, STATE_NOT_FINITE, STATE_QUATERNION = 0, 1, 2
+""":func:`checked_state`'s answers: the state is checked and copied; an entry is not finite; the base quaternion's
+norm is not one (the caller's :meth:`~wbc.robot.Robot.check_q` then says what is wrong)"""
+
+
+@partial(_jit, signature=types.int64(_F1, _F1, types.int64, types.float64, _OUT, _OUT))
+def checked_state(q: Array, qd: Array, quaternion: int, tolerance: float, q_own: Array, qd_own: Array) -> int:
+    """:meth:`wbc.robot.Robot.check_q` (``own``) and ``check_v`` of one state, bit for bit, into ``q_own`` and
+    ``qd_own``: every entry finite, and on a floating base (``quaternion`` the index of its ``(x, y, z, w)``, -1
+    on a fixed base) the quaternion's norm ``sqrt(q . q)`` (numpy's ``ddot``) within ``tolerance`` of one, and the
+    quaternion divided by it where it is not one. :data:`STATE_OK`, or the first check that fails (nothing is
+    then to be read from ``q_own``)."""
+    for i in range(q.size):
+        if not np.isfinite(q[i]):
+            return STATE_NOT_FINITE
+    for i in range(qd.size):
+        if not np.isfinite(qd[i]):
+            return STATE_NOT_FINITE
+    q_own[:] = q
+    qd_own[:] = qd
+    if quaternion >= 0:
+        part = q[quaternion:quaternion + 4]
+        norm = np.sqrt(dot(part, part))
+        if not abs(norm - 1.0) <= tolerance:
+            return STATE_QUATERNION
+        if norm != 1.0:
+            for i in range(quaternion, quaternion + 4):
+                q_own[i] = q[i] / norm
+    return STATE_OK
+
+
+@partial(_jit, signature=types.boolean(_F2, _F1, _F1, _F1, types.Array(types.float64, 2, "A"), _OUT, _OUT))
+def copied_dynamics(M: Array, h: Array, g: Array, ones: Array, M_own: Array, h_own: Array, g_own: Array) -> bool:
+    """The tick's own copies of pinocchio's ``M``, ``C + G`` and ``G`` (``M_own`` laid out as ``M``), and
+    :meth:`wbc.robot.Robot.terms`' test of them, with its sums: whether ``h . h + 1^T (M 1)`` is finite (a NaN, an
+    infinity or an overflow makes it not)."""
+    n = h.size
+    for j in range(n):
+        for i in range(n):
+            M_own[i, j] = M[i, j]
+        h_own[j] = h[j]
+        g_own[j] = g[j]
+    column = np.empty(n)
+    matvec(M_own, ones, column)
+    return bool(np.isfinite(dot(h_own, h_own) + dot(ones, column)))
+
+
 @partial(_jit, signature=types.void(_C2, _OUT, types.int64, types.int64, _F2, _F1, types.float64))
 def pad_rows(E: Array, e: Array, start: int, nv: int, A: Array, b: Array, scale: float) -> None:
     """One task's rows of :func:`wbc.floating.padded_level` into ``E[start:start + k, :nv]`` and ``e[start:start + k]``
@@ -1348,6 +1395,8 @@ def _warm_up() -> None:
     assemble(M, h, Jc, np.zeros(1), np.eye(1), np.zeros(1), one, 1, True, False, np.empty(1), np.empty((1, n)),
              np.empty(1), np.empty((7, n)), np.empty(7), np.empty((n, n)), np.empty(n))
     pad_rows(np.zeros((1, n)), np.empty(1), 0, 7, np.ones((1, 7)), one, 0.5)
+    checked_state(np.ones(7), h, 3, 1e-3, np.empty(7), np.empty(7))
+    copied_dynamics(M, h, h, np.ones(7), np.empty((7, 7), order="F"), np.empty(7), np.empty(7))
     reduce_hard(np.eye(2, 3), np.ones(2), np.eye(3), -1.0, np.ones(3))
     held_solve(np.eye(1, 3), np.ones(1), np.ones(1), np.eye(2, 3), np.ones(2), np.array([0, 2]), np.ones(1), np.eye(3),
                -np.ones(3), np.ones(3), np.ones(3))
