@@ -153,6 +153,8 @@ class Robot:
         self._M, self._nle, self._g, self._Jcom = self.data.M, self.data.nle, self.data.g, self.data.Jcom
         self._com, self._acom = self.data.com[0], self.data.acom[0]  # (the whole body's CoM and its acceleration)
         self._q_shape, self._v_shape = (self.nq,), (self.nv,)
+        self._frame_views: dict[int, tuple[Array, Array]] = {}
+        """each frame's position and rotation as views of the data's placement (:meth:`Terms.live_frame`)"""
         self._quaternion = 3 if self.floating_base else -1  # (where the base quaternion sits in q)
 
     @classmethod
@@ -384,6 +386,16 @@ class Terms:
         robot's next :meth:`Robot.terms` (a task reads it within its tick; :meth:`frame_placement` is the copy to
         keep)."""
         return self.robot._placements[frame]
+
+    def live_frame(self, frame: int) -> tuple[Array, Array]:
+        """World position [m] and rotation of frame ``frame`` (by index) as :meth:`live_placement`'s ``translation``
+        and ``rotation``: views of the robot's data, made once for the robot (only read them; valid until its
+        next :meth:`Robot.terms`, which writes them anew)."""
+        views = self.robot._frame_views.get(frame)
+        if views is None:
+            placement = self.robot._placements[frame]
+            views = self.robot._frame_views[frame] = (placement.translation, placement.rotation)
+        return views
 
     def frame_position(self, frame: int) -> Array:
         """World position of frame ``frame``'s origin [m], shape ``(3,)``: a copy, as :meth:`frame_placement`."""

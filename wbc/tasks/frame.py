@@ -151,7 +151,7 @@ class FramePosition(FrameTask):
             raise self._no_target()
         ref = self.target.sample(t)
         J = terms.frame_jacobian(self.frame_index)[:3]
-        x = terms.live_placement(self.frame_index).translation  # (only read: the difference is a new array)
+        x, _ = terms.live_frame(self.frame_index)  # (only read: the difference is a new array)
         b = self.attractor(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - x,
                            terms.frame_drift(self.frame_index)[:3])
         return TaskRows(J, b)
@@ -188,7 +188,7 @@ class FrameOrientation(FrameTask):
         return self.rotation_error(terms, self.target.sample(t))
 
     def rotation_error(self, terms: Terms, ref: RotationPoint) -> Array:
-        return rotation_error(ref.rotation, terms.live_placement(self.frame_index).rotation)  # (only read)
+        return rotation_error(ref.rotation, terms.live_frame(self.frame_index)[1])  # (only read)
 
     @classmethod
     def from_spec(cls, node: Node, context: BuildContext) -> FrameOrientation:
@@ -283,11 +283,11 @@ class FramePose(FrameTask):
             raise self._no_target()
         p, r = position.sample(t), rotation.sample(t)
         frame = self.frame_index
-        placement = terms.live_placement(frame)  # (only read)
+        x, R = terms.live_frame(frame)  # (only read)
         J = terms.frame_jacobian(frame)
         error = np.empty(6)
-        np.subtract(p.position, placement.translation, out=error[:3])
-        error[3:] = rotation_error(r.rotation, placement.rotation)
+        np.subtract(p.position, x, out=error[:3])
+        error[3:] = rotation_error(r.rotation, R)
         b = self.attractor(
             np.concatenate([p.acceleration, r.angular_acceleration]), np.concatenate([p.velocity, r.angular_velocity]),
             J.dot(terms.qd), error, terms.frame_drift(frame),
