@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/bench_ab.py REV [--work panda panda3 talos talos-lex talos-limits example2 example2-gauss
-                                             talos-stand]
+    python benchmarks/bench_ab.py REV [--work panda panda3 panda3-one talos talos-lex talos-limits example2
+                                             example2-gauss talos-stand]
                                       [--ticks 8000]
                                       [--chunk 250] [--runs 1] [--json out.json]
 
@@ -15,8 +15,9 @@ does, it does to both. Each tick is timed by ``vs_tsid/loop.py``'s ``timed_tick`
 ``solve_problem``), and the median and p99 are taken after 200 ticks of warm-up.
 
 Works, the stacks of ``vs_tsid/``: ``panda`` the hand on a figure eight (one level, closed on pinocchio's ABA),
-``panda3`` the same as three strict levels, ``talos`` both soles with the CoM and a 1e-3 posture in one level
-(gauss, its own ``qdd`` integrated, the actuation bounds as TSID's), ``talos-lex`` the same under the
+``panda3`` the same as three strict levels, ``panda3-one`` those three levels' tasks in one level, ``talos``
+both soles with the CoM and a 1e-3 posture in one level (gauss, its own ``qdd`` integrated, the actuation bounds as
+TSID's), ``talos-lex`` the same under the
 lexicographic cascade, ``talos-limits`` the same (gauss) with wbc's joint limits too; ``example2`` the
 paper's Example 2 (``tasks/talos_balance.yaml``: balance > CoM sway > rest posture, lexicographic, torque and
 joint limits, its own ``qdd`` integrated), ``example2-gauss`` the same under the cascade ``gauss``, and
@@ -69,6 +70,7 @@ def _shipped(name: str, **overrides: Any) -> dict[str, Any]:
 WORKS = {
     "panda": lambda: wbc_panda.stack(1),
     "panda3": lambda: wbc_panda.stack(3),
+    "panda3-one": lambda: wbc_panda.stack(1, tasks=3),
     "talos": lambda: wbc_talos.stack("gauss"),
     "talos-lex": lambda: wbc_talos.stack("lexicographic"),
     "talos-limits": lambda: wbc_talos.stack("gauss", joint_limits=True),

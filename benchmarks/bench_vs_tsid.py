@@ -10,7 +10,8 @@ Works (each side a script of its own, run in a process of its own, from ``/``):
     the hand position on a 0.2 x 0.1 m figure eight (4 s), kp 400 / kd 40, 8000 ticks at 1 kHz.
     TSID: ``tsid_panda.py`` (the posture a 1e-3-weighted task on the same level, no limits).
     wbc: ``vs_tsid/wbc_panda.py`` (the rest posture as the joint-space command, ``M^-1``, torque and joint
-    limits on); ``--levels 3`` (three strict levels, lexicographic) is run too, for the cost of levels. Where
+    limits on); ``--levels 3`` (three strict levels, lexicographic) is run too, for the cost of levels, and
+    ``--tasks 3`` (those three levels' tasks in one level), to tell the levels' own cost from their tasks'. Where
     numba is installed, the panda's direct tick is compiled (``wbc.qp.compiled``), and both panda sides are run
     on the numpy path too (``WBC_NUMBA=0``), in the same turns.
 ``talos``
@@ -79,6 +80,8 @@ def sides(tsid_python: str | None, anchors: Path) -> list[Side]:
     found = [Side("panda", "wbc panda", wbc_python, HERE / "vs_tsid" / "wbc_panda.py", ("8000",)),
              Side("panda", "wbc panda 3 levels", wbc_python, HERE / "vs_tsid" / "wbc_panda.py",
                   ("8000", "--levels", "3")),
+             Side("panda", "wbc panda, the 3 levels' tasks in 1 level", wbc_python, HERE / "vs_tsid" / "wbc_panda.py",
+                  ("8000", "--tasks", "3")),
              Side("talos", "wbc talos gauss", wbc_python, HERE / "vs_tsid" / "wbc_talos.py", ("3000",)),
              Side("talos", "wbc talos lexicographic", wbc_python, HERE / "vs_tsid" / "wbc_talos.py",
                   ("3000", "--cascade", "lexicographic")),
@@ -155,10 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     one, three = np.array(figures["wbc panda"])[:, 0], np.array(figures["wbc panda 3 levels"])[:, 0]
     levels = three / one  # each round's 3-level median against its 1-level one (the issue's aim: <= 1.5)
     print("panda, 3 strict levels / 1 level, median, per round: " + " ".join(f"{r:.2f}" for r in levels))
+    together = three / np.array(figures["wbc panda, the 3 levels' tasks in 1 level"])[:, 0]
+    print("panda, 3 strict levels / their 3 tasks in 1 level (the levels' own cost), median, per round: "
+          + " ".join(f"{r:.2f}" for r in together))
     if "wbc panda, numpy path" in figures:
         compiled = one / np.array(figures["wbc panda, numpy path"])[:, 0]
         print("panda, compiled / numpy path, median, per round: " + " ".join(f"{r:.2f}" for r in compiled))
-    write_json(args.json, env, rounds=args.rounds, figures=figures, three_levels_over_one=levels.tolist())
+    write_json(args.json, env, rounds=args.rounds, figures=figures, three_levels_over_one=levels.tolist(),
+               three_levels_over_their_tasks_in_one=together.tolist())
     return 0
 
 
