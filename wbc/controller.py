@@ -806,10 +806,8 @@ _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
 
 
 @cache
-@cache
 def _level_ends(sizes: tuple[int, ...]) -> npt.NDArray[np.int64]:
-    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only: one array for each
-    ``sizes``, made once)."""
+    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only)."""
     ends = np.array([0, *accumulate(sizes)], dtype=np.int64)
     ends.flags.writeable = False
     return ends

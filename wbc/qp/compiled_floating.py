@@ -217,8 +217,9 @@ def checked_state(q: Array, qd: Array, quaternion: int, tolerance: float, q_own:
 @partial(_jit, signature=types.boolean(_F2, _F1, _F1, _F1, types.Array(types.float64, 2, "A"), _OUT, _OUT))
 def copied_dynamics(M: Array, h: Array, g: Array, ones: Array, M_own: Array, h_own: Array, g_own: Array) -> bool:
     """The tick's own copies of pinocchio's ``M``, ``C + G`` and ``G`` (``M_own`` laid out as ``M``), and
-    :meth:`wbc.robot.Robot.terms`' test of them, with its sums: whether ``h . h + 1^T (M 1)`` is finite (a NaN, an
-    infinity or an overflow makes it not)."""
+    :meth:`wbc.robot.Robot.terms`' test of them: whether ``h . h + 1^T (M 1)`` is finite (a NaN, an infinity or an
+    overflow makes it not; the numpy path sums ``h . h`` in scipy's BLAS, which may round it otherwise, so the two
+    may differ only at the edge of overflow)."""
     n = h.size
     for j in range(n):
         for i in range(n):
