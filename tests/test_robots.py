@@ -98,6 +98,8 @@ def test_bad_robot_file(tmp_path: Path, text: str, what: str) -> None:
 @pytest.mark.parametrize("robot", [shipped_robot("panda"), shipped_robot("talos_arm"), shipped_robot("talos"),
                                    random_chain(3)], ids=lambda r: r.name)
 def test_terms_match_separate_pinocchio_algorithms(robot: wbc.Robot) -> None:
+    """Ten states in a row on one robot: every term is that state's (the views of the robot's data that ``Terms``
+    reads are made once and must follow each pass)."""
     rng = np.random.default_rng(0)
     data = robot.model.createData()
     for _ in range(10):
@@ -110,6 +112,7 @@ def test_terms_match_separate_pinocchio_algorithms(robot: wbc.Robot) -> None:
         assert np.allclose(terms.h, pin.nonLinearEffects(robot.model, data, q, qd), atol=1e-9)
         assert np.allclose(terms.g, pin.computeGeneralizedGravity(robot.model, data, q), atol=1e-9)
         assert np.allclose(terms.com(), pin.centerOfMass(robot.model, data, q), atol=1e-12)
+        assert np.allclose(terms.com_jacobian(), pin.jacobianCenterOfMass(robot.model, data, q), atol=1e-12)
         # CoM drift: acceleration of the CoM at qdd = 0
         pin.centerOfMass(robot.model, data, q, qd, np.zeros(robot.nv))
         assert np.allclose(terms.com_drift(), data.acom[0], atol=1e-9)
@@ -118,6 +121,10 @@ def test_terms_match_separate_pinocchio_algorithms(robot: wbc.Robot) -> None:
         pin.updateFramePlacements(robot.model, data)
         acc = pin.getFrameClassicalAcceleration(robot.model, data, frame, pin.LOCAL_WORLD_ALIGNED).vector
         assert np.allclose(terms.frame_drift(frame), acc, atol=1e-9)
+        # the views made once (the robot's data, written anew by each pass) read this state's frame
+        position, rotation = terms.live_frame(frame)
+        assert np.allclose(position, data.oMf[frame].translation, atol=1e-12)
+        assert np.allclose(rotation, data.oMf[frame].rotation, atol=1e-12)
 
 
 def test_random_state_is_reproducible_and_within_limits() -> None:

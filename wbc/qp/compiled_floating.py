@@ -1,4 +1,6 @@
-"""A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the assembly
+"""A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the state's
+checks and copies and the dynamics' (:func:`checked_state`, :func:`copied_dynamics`: :meth:`wbc.robot.Robot.terms`,
+any robot's), a level's rows padded (:func:`pad_rows`, :func:`wbc.floating.padded_level`), the assembly
 (:func:`assemble`, :func:`wbc.floating.numpy_assembly`) and the inequality rows (:func:`inequality`), the hard rows'
 reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the
 held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
