@@ -27,7 +27,7 @@ from wbc import joint_limits
 from wbc.joint_limits import JointLimits
 from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.direct import DIRECT_RCOND, M_INVERSE, compiled_tick, solve_direct
-from wbc.qp.kernels import compiled_module, floating_kernels
+from wbc.qp.kernels import NONE, compiled_module, floating_kernels
 from wbc.service.log import read_log
 from wbc.tasks import FrameOrientation, FramePosition, Posture, RestPosture
 
@@ -659,18 +659,27 @@ def test_the_cache_folders_of_earlier_sources_are_swept_once_unused(tmp_path: Pa
 @settings(max_examples=200, deadline=None)
 def test_the_compiled_attractor_is_numpys_bit_for_bit(seed: int, dim: int, scale: float) -> None:
     """A task's ``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` in one compiled call is numpy's seven operations'
-    bit for bit (signed zeros too), and a task's attractor takes what the kernel does not (a number for the drift,
-    vectors of other sizes that numpy broadcasts) to numpy."""
+    bit for bit (signed zeros too), with the error given or made as ``x_d - x`` (:meth:`Task.tracking`), and a
+    task's attractor takes what the kernel does not (a number for the drift, vectors of other sizes that numpy
+    broadcasts) to numpy."""
     rng = np.random.default_rng(seed)
-    vectors = [rng.standard_normal(dim) * scale for _ in range(5)]
-    vectors[rng.integers(5)][0] = -0.0
+    vectors = [rng.standard_normal(dim) * scale for _ in range(7)]
+    vectors[rng.integers(7)][0] = -0.0
     kp, kd = rng.uniform(0, 500, dim), rng.uniform(0, 50, dim)
-    xdd, xd_d, xd, error, drift = vectors
+    xdd, xd_d, xd, error, drift, target, value = vectors
     expected = xdd + kd * (xd_d - xd) + kp * error - drift
-    assert compiled_module().attractor(xdd, xd_d, xd, error, drift, kp, kd).tobytes() == expected.tobytes()
+    out = np.full(dim, np.nan)
+    compiled_module().attractor(xdd, xd_d, xd, error, NONE, drift, kp, kd, out)
+    assert out.tobytes() == expected.tobytes()
     task = FramePosition("panda_hand", 1.0, 1.0)
     task.dim, task.kp, task.kd = dim, kp, kd
     assert task.attractor(xdd, xd_d, xd, error, drift).tobytes() == expected.tobytes()
+    tracked = xdd + kd * (xd_d - xd) + kp * (target - value) - drift
+    assert task.tracking(xdd, xd_d, xd, target, value, drift).tobytes() == tracked.tobytes()
     assert task.attractor(xdd, xd_d, xd, error, 0.0).tobytes() == (xdd + kd * (xd_d - xd) + kp * error).tobytes()
     one = np.ones(1)
     assert task.attractor(xdd, xd_d, xd, error, one).tobytes() == (xdd + kd * (xd_d - xd) + kp * error - one).tobytes()
+    assert task.tracking(xdd, xd_d, xd, target, value, 0.0).tobytes() == (
+        xdd + kd * (xd_d - xd) + kp * (target - value)).tobytes()
+    with pytest.raises(ValueError, match="differ in size"):
+        compiled_module().attractor(xdd, xd_d, xd, error, np.ones(dim + 1), drift, kp, kd, out)

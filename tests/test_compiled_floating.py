@@ -22,6 +22,7 @@ import wbc.floating as floating
 from wbc.cascade import _passed, _within
 from wbc.qp import active_set, kernels, nullspace
 from wbc.qp.active_set import held_rows
+from wbc.tasks import RestPosture
 from wbc.tolerances import LEVEL_MET
 
 pytest.importorskip("numba")
@@ -198,6 +199,46 @@ def test_the_compiled_state_check_and_copies_are_numpys_bit_for_bit(name: str, m
             want = robot.terms(q, qd)
         for a, b in zip(got_arrays, (want.q, want.qd, want.M, want.h, want.g), strict=True):
             assert a.tobytes() == b.tobytes() and a.flags.f_contiguous == b.flags.f_contiguous
+
+
+@pytest.mark.parametrize("name", ["talos", "panda", "g1"])
+def test_the_compiled_rest_command_is_numpys_bit_for_bit(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``RestPosture``'s ``u0 = M (kp (q_rest - q) - kd qd)`` in one compiled call (``rest_command``: on a floating
+    base the error pinocchio's ``difference`` and the base's accelerations zero) is the numpy path's, bytes compared,
+    on random states."""
+    import wbc.tasks.joint
+
+    robot = wbc.load_robot(name)
+    command = RestPosture(robot.q_rest, kp=10.0, kd=6.0)
+    command.bind(robot)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        terms = robot.terms(*robot.random_state(rng))
+        got = command.compute(terms, 0.0)
+        with monkeypatch.context() as patch:
+            patch.setattr(wbc.tasks.joint, "floating_kernels", lambda: None)
+            want = command.compute(terms, 0.0)
+        assert got.shape == (robot.nu,) and got.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("bad", ["short q", "long qd", "integers", "list", "matrix"])
+def test_a_state_the_compiled_check_refuses_is_told_by_check_q(bad: str) -> None:
+    """A state that is not two float vectors of the state's sizes is refused by the compiled check (its size code,
+    or numba's TypeError) and told by ``check_q`` / ``check_v``; a list of the right size is taken as numpy takes
+    it, the same terms."""
+    robot = wbc.load_robot("panda")
+    q, qd = robot.q_rest.copy(), np.zeros(robot.nv)
+    if bad == "list":
+        assert robot.terms(q.tolist(), qd.tolist()).M.tobytes() == robot.terms(q, qd).M.tobytes()
+        return
+    cases = {"short q": (q[:-1], qd), "long qd": (q, np.zeros(robot.nv + 1)),
+             "integers": (q, np.zeros(robot.nv, dtype=np.int64) + 1), "matrix": (q[None, :], qd)}
+    state = cases[bad]
+    if bad == "integers":  # numpy takes integers as their floats
+        assert robot.terms(*state).qd.tobytes() == np.ones(robot.nv).tobytes()
+        return
+    with pytest.raises(wbc.errors.InvalidState, match="shape"):
+        robot.terms(*state)
 
 
 def balance_loop(cascade: str, ticks: int) -> list[wbc.TickResult]:

@@ -12,6 +12,7 @@ and lazily, per frame, the placement, the Jacobian and the drift
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import math
 from dataclasses import dataclass, field
@@ -152,7 +153,6 @@ class Robot:
         # data.M makes a new view; the data's matrices are never reallocated, and the views follow every pass)
         self._M, self._nle, self._g, self._Jcom = self.data.M, self.data.nle, self.data.g, self.data.Jcom
         self._com, self._acom = self.data.com[0], self.data.acom[0]  # (the whole body's CoM and its acceleration)
-        self._q_shape, self._v_shape = (self.nq,), (self.nv,)
         self._frame_views: dict[int, tuple[Array, Array]] = {}
         """each frame's position and rotation as views of the data's placement (:meth:`Terms.live_frame`)"""
         self._quaternion = 3 if self.floating_base else -1  # (where the base quaternion sits in q)
@@ -277,14 +277,17 @@ class Robot:
         this robot's data and are valid until the next call.
         """
         compiled = floating_kernels()
-        if compiled is None or not self._state_fits(q, qd):
+        checked = False
+        if compiled is not None:  # (the same checks and copies in one compiled call; what it refuses, a state that
+            q_own, qd_own = np.empty(self.nq), np.empty(self.nv)  # is not two float vectors of the state's sizes
+            with contextlib.suppress(TypeError):  # or fails a check, is told by check_q, check_v)
+                checked = compiled.checked_state(q, qd, self._quaternion, UNIT_QUATERNION, q_own,
+                                                 qd_own) == compiled.STATE_OK
+        if checked:
+            q, qd = q_own, qd_own
+        else:
             q = self.check_q(q, own=True)  # Terms keeps q (the lazy M^-1 reads it): not the caller's array
             qd = self.check_v(qd).copy()
-        else:  # (the same checks and copies in one compiled call; a state it refuses is told by check_q, check_v)
-            q_own, qd_own = np.empty(self.nq), np.empty(self.nv)
-            if compiled.checked_state(q, qd, self._quaternion, UNIT_QUATERNION, q_own, qd_own) != compiled.STATE_OK:
-                q_own, qd_own = self.check_q(q, own=True), self.check_v(qd).copy()
-            q, qd = q_own, qd_own
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qd)
         M = np.empty_like(self._M, order="K")  # (the tick's own M, C + G and G: the next pass writes the data's)
@@ -300,11 +303,6 @@ class Robot:
                                "outside any physical range")
         pin.updateFramePlacements(model, data)
         return Terms(self, q, qd, M, h, g, wrenches)
-
-    def _state_fits(self, q: object, qd: object) -> bool:
-        """Whether ``q`` and ``qd`` are float vectors of the state's sizes (what the compiled check reads)."""
-        return (type(q) is np.ndarray and type(qd) is np.ndarray and q.dtype == np.float64
-                and qd.dtype == np.float64 and q.shape == self._q_shape and qd.shape == self._v_shape)
 
     def inverse_inertia(self, q: Array) -> Array:
         """``M(q)^-1`` by pinocchio's recursive ABA-like algorithm (no dense inversion), on a data of

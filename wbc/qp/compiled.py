@@ -669,20 +669,24 @@ def null_space(A: Array, scale: float) -> Array:
     return _null_space_of(qr, tau, _factor(A, scale, qr, jpvt, tau))
 
 
-@partial(_jit, signature=_OUT(_F1, _F1, _F1, _F1, _F1, _F1, _F1))
-def attractor(xdd_d: Array, xd_d: Array, xd: Array, error: Array, drift: Array, kp: Array, kd: Array) -> Array:
-    """:meth:`wbc.tasks.base.Task.attractor`'s ``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` of vectors of one
-    size (the gains one per row), entry by entry in numpy's order of its six operations: the same floats where
-    they are finite (a NaN's sign bit may differ, and nothing warns of an overflow: the tick's checks of its answer
-    report it), in one call for numpy's seven. Raises ValueError where the sizes differ (numpy's broadcasting then
-    decides)."""
+@partial(_jit, signature=types.void(_F1, _F1, _F1, _F1, _F1, _F1, _F1, _F1, _OUT))
+def attractor(xdd_d: Array, xd_d: Array, xd: Array, x_d: Array, x: Array, drift: Array, kp: Array, kd: Array,
+              b: Array) -> None:
+    """:meth:`wbc.tasks.base.Task.attractor`'s ``b = xdd_d + Kd (xd_d - xd) + Kp (x_d - x) - drift`` of vectors of
+    one size (the gains one per row; ``x`` empty: the error ``x_d`` as it is), written into ``b``, entry by entry in
+    numpy's order of its operations: the same floats where they are finite (a NaN's sign bit may differ, and
+    nothing warns of an overflow: the tick's checks of its answer report it), in one call for numpy's eight.
+    Raises ValueError where the sizes differ (numpy's broadcasting then decides)."""
     n = xdd_d.size
-    if xd_d.size != n or xd.size != n or error.size != n or drift.size != n or kp.size != n or kd.size != n:
+    if (xd_d.size != n or xd.size != n or x_d.size != n or drift.size != n or kp.size != n or kd.size != n
+            or b.size != n or (x.size != n and x.size != 0)):
         raise ValueError("the attractor's vectors differ in size")
-    b = np.empty(n)
-    for i in range(n):
-        b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * error[i] - drift[i]
-    return b
+    if x.size == 0:
+        for i in range(n):
+            b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * x_d[i] - drift[i]
+    else:
+        for i in range(n):
+            b[i] = xdd_d[i] + kd[i] * (xd_d[i] - xd[i]) + kp[i] * (x_d[i] - x[i]) - drift[i]
 
 
 def _warm_up() -> None:

@@ -1,18 +1,18 @@
-"""A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the state's
-checks and copies and the dynamics' (:func:`checked_state`, :func:`copied_dynamics`: :meth:`wbc.robot.Robot.terms`,
-any robot's), a level's rows padded (:func:`pad_rows`, :func:`wbc.floating.padded_level`), the assembly
-(:func:`assemble`, :func:`wbc.floating.numpy_assembly`) and the inequality rows (:func:`inequality`), the hard rows'
-reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`) and its minimiser (:func:`on_hard_set`), the
-held start's solve of the levels with its test of the bounds (:func:`held_solve`, ``wbc.cascade._Run._held_start``)
-and the proof of the exact start (``wbc.qp.active_set._pulling``: :func:`pulling` from the first stage), the two
-together in :func:`held_start`, and with a cascade step's work in ``z`` before it in :func:`held_step`; a step
-without a held start (:func:`free_step`), its rows in ``z`` (:func:`_level_in_z`) and the held start of one level
-from its own factorisation (:func:`level_start`, :mod:`wbc.qp.level_start`); and the active-set steps' ratio test
-(:func:`ratio`), answer with the
-working set held (:func:`held_answer`), reading of the stages where a row pulls, from any stage (:func:`pulling`),
-rows at their bounds (:func:`at_bounds`), independent held rows (:func:`independent`) and the frozen stages' rows
-(:func:`complement`), and the steps themselves, several in one call (:func:`steps`, ``wbc.qp.active_set.polish``'s
-loop: each of them where the numpy path or Python's reading of a degenerate vertex is not needed).
+"""A floating-base tick's numpy steps compiled by numba, each in one call and with the same floats: the state's checks
+and copies and the dynamics' (:func:`checked_state`, :func:`copied_dynamics`: :meth:`wbc.robot.Robot.terms`, any
+robot's), the rest posture's command (:func:`rest_command`), a level's rows padded (:func:`pad_rows`,
+:func:`wbc.floating.padded_level`), the assembly (:func:`assemble`, :func:`wbc.floating.numpy_assembly`) and the
+inequality rows (:func:`inequality`), the hard rows' reduction (:func:`reduce_hard`, :class:`wbc.qp.nullspace.Reducer`)
+and its minimiser (:func:`on_hard_set`), the held start's solve of the levels with its test of the bounds
+(:func:`held_solve`, ``wbc.cascade._Run._held_start``) and the proof of the exact start (``wbc.qp.active_set._pulling``:
+:func:`pulling` from the first stage), the two together in :func:`held_start`, and with a cascade step's work in ``z``
+before it in :func:`held_step`; a step without a held start (:func:`free_step`), its rows in ``z`` (:func:`_level_in_z`)
+and the held start of one level from its own factorisation (:func:`level_start`, :mod:`wbc.qp.level_start`); and the
+active-set steps' ratio test (:func:`ratio`), answer with the working set held (:func:`held_answer`), reading of the
+stages where a row pulls, from any stage (:func:`pulling`), rows at their bounds (:func:`at_bounds`), independent held
+rows (:func:`independent`) and the frozen stages' rows (:func:`complement`), and the steps themselves, several in one
+call (:func:`steps`, ``wbc.qp.active_set.polish``'s loop: each of them where the numpy path or Python's reading of a
+degenerate vertex is not needed).
 
 The assembly is some thirty numpy operations on a Talos tick's small arrays (``T`` is 32 x 50): the static share
 ``f_0`` (a Cholesky solve of ``B B^T``), the torque map ``T``, the hard rows ``E x = e``, the cost ``T^T N T`` with
@@ -185,9 +185,10 @@ def assemble(M: Array, h: Array, Jc: Array, drift: Array, N: Array, tau1: Array,
     return SOLVED
 
 
-STATE_OK, STATE_NOT_FINITE, STATE_QUATERNION = 0, 1, 2
+STATE_OK, STATE_NOT_FINITE, STATE_QUATERNION, STATE_SIZE = 0, 1, 2, 3
 """:func:`checked_state`'s answers: the state is checked and copied; an entry is not finite; the base quaternion's
-norm is not one (the caller's :meth:`~wbc.robot.Robot.check_q` then says what is wrong)"""
+norm is not one; a vector's size is not the state's (the caller's :meth:`~wbc.robot.Robot.check_q` then says what
+is wrong)"""
 
 
 @partial(_jit, signature=types.int64(_F1, _F1, types.int64, types.float64, _OUT, _OUT))
@@ -196,7 +197,10 @@ def checked_state(q: Array, qd: Array, quaternion: int, tolerance: float, q_own:
     ``qd_own``: every entry finite, and on a floating base (``quaternion`` the index of its ``(x, y, z, w)``, -1
     on a fixed base) the quaternion's norm ``sqrt(q . q)`` (numpy's ``ddot``) within ``tolerance`` of one, and the
     quaternion divided by it where it is not one. :data:`STATE_OK`, or the first check that fails (nothing is
-    then to be read from ``q_own``)."""
+    then to be read from ``q_own``); a ``q`` or ``qd`` of another size than ``q_own``'s, ``qd_own``'s:
+    :data:`STATE_SIZE` (one that is not a float vector: numba's TypeError)."""
+    if q.size != q_own.size or qd.size != qd_own.size:
+        return STATE_SIZE
     for i in range(q.size):
         if not np.isfinite(q[i]):
             return STATE_NOT_FINITE
@@ -231,6 +235,21 @@ def copied_dynamics(M: Array, h: Array, g: Array, ones: Array, M_own: Array, h_o
     column = np.empty(n)
     matvec(M_own, ones, column)
     return bool(np.isfinite(dot(h_own, h_own) + dot(ones, column)))
+
+
+@partial(_jit, signature=types.void(_F2, _F1, _F1, _F1, types.float64, types.float64, types.int64, _OUT))
+def rest_command(M: Array, target: Array, q: Array, qd: Array, kp: float, kd: float, k: int, u0: Array) -> None:
+    """:class:`wbc.tasks.joint.RestPosture`'s ``u0 = M (kp (target - q) - kd qd)`` into ``u0`` (``q`` empty: the
+    error ``target`` as it is, pinocchio's ``difference`` made by the caller), the first ``k`` accelerations zero
+    (a floating base's), bit for bit numpy's (its product as ``ndarray.dot``'s)."""
+    n = qd.size
+    acc = np.empty(n)
+    for i in range(n):
+        error = target[i] if q.size == 0 else target[i] - q[i]
+        acc[i] = kp * error - kd * qd[i]
+    for i in range(k):
+        acc[i] = 0.0
+    matvec(M, acc, u0)
 
 
 @partial(_jit, signature=types.void(_C2, _OUT, types.int64, types.int64, _F2, _F1, types.float64))

@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wbc.errors import ConfigurationError, TaskError, check_gain
-from wbc.qp.kernels import compiled_module
+from wbc.qp.kernels import NONE, compiled_module
 from wbc.registry import BuildContext, Param
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -186,13 +186,20 @@ class Task(StackTask):
         """``b = xdd_d + Kd (xd_d - xd) + Kp error - drift`` (eq. 9 with eq. 28): of float vectors of the task's
         size, in one compiled call where numba runs (:func:`wbc.qp.compiled.attractor`, the same floats where they
         are finite); numpy's otherwise."""
+        return self.tracking(xdd_d, xd_d, xd, error, NONE, drift)
+
+    def tracking(self, xdd_d: Array, xd_d: Array, xd: Array, x_d: Array, x: Array, drift: Array | float) -> Array:
+        """:meth:`attractor` of the error ``x_d - x`` (a vector space's: the subtraction is the kernel's, the same
+        floats; ``x`` empty: the error ``x_d`` as it is)."""
         kernels = compiled_module()
         if kernels is not None:
             try:
-                b: Array = kernels.attractor(xdd_d, xd_d, xd, error, drift, self.kp, self.kd)
+                b = np.empty(len(xdd_d))
+                kernels.attractor(xdd_d, xd_d, xd, x_d, x, drift, self.kp, self.kd, b)
                 return b
             except (TypeError, ValueError):  # (not float vectors of one size: numpy broadcasts them)
                 pass
+        error = x_d if np.size(x) == 0 else x_d - x
         return xdd_d + self.kd * (xd_d - xd) + self.kp * error - drift
 
     def contribute(self, rows: LevelRows, terms: Terms, t: float, weight: float) -> None:

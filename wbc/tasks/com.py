@@ -89,6 +89,6 @@ class CoM(Task):
             b = self.attractor(ref.acceleration[rows], ref.velocity[rows], J.dot(terms.qd),
                                (ref.position - terms.com())[rows], terms.com_drift()[rows])
         else:
-            b = self.attractor(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - terms.com(),
-                               terms.com_drift())
+            b = self.tracking(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position, terms.com(),
+                              terms.com_drift())
         return TaskRows(J, b)

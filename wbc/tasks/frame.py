@@ -152,8 +152,8 @@ class FramePosition(FrameTask):
         ref = self.target.sample(t)
         J = terms.frame_jacobian(self.frame_index)[:3]
         x, _ = terms.live_frame(self.frame_index)  # (only read: the difference is a new array)
-        b = self.attractor(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position - x,
-                           terms.frame_drift(self.frame_index)[:3])
+        b = self.tracking(ref.acceleration, ref.velocity, J.dot(terms.qd), ref.position, x,
+                          terms.frame_drift(self.frame_index)[:3])
         return TaskRows(J, b)
 
 

@@ -10,6 +10,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from wbc.errors import ConfigurationError, ShapeError, TaskError, WbcError, check_number
+from wbc.qp.kernels import NONE, floating_kernels
 from wbc.registry import JOINT_SPACES, TASKS, BuildContext, Param, TargetContext
 from wbc.robot import Robot, Terms
 from wbc.spec import Node
@@ -211,9 +212,18 @@ class RestPosture(JointCommand):
 
     def compute(self, terms: Terms, t: float) -> Array:
         robot = terms.robot
+        k = robot.n_unactuated
+        kernels = floating_kernels()
+        if kernels is not None:  # (the same floats in one call)
+            command = np.empty(robot.nv)
+            if self._vectors:
+                kernels.rest_command(terms.M, self.q_rest, terms.q, terms.qd, self.kp, self.kd, k, command)
+            else:
+                kernels.rest_command(terms.M, pin.difference(robot.model, terms.q, self.q_rest), NONE, terms.qd,
+                                     self.kp, self.kd, k, command)
+            return command[k:] if k else command
         error = self.q_rest - terms.q if self._vectors else pin.difference(robot.model, terms.q, self.q_rest)
         acc = self.kp * error - self.kd * terms.qd
-        k = robot.n_unactuated
         if k:
             acc[:k] = 0.0  # a floating base is not pulled to a rest pose: only the joints are
         u0: Array = terms.M.dot(acc)  # (ndarray.dot: half the cost of `@` on a vector)
