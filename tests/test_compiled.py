@@ -421,9 +421,9 @@ def test_a_level_nearly_dependent_on_the_levels_above_is_declined_as_by_the_nump
     assert kernel is not None
     none = np.zeros(0)
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
-    A, b = np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])
-    answer = kernel(terms.M, terms.h, u1, A, b, np.array([0, 3, 5]), M_INVERSE, terms.M, True, DIRECT_RCOND, none,
-                    terms.q, terms.qd, 1e-3, empty)
+    A = np.concatenate([a for a, _ in levels])
+    answer = kernel(terms.M, terms.h, u1, levels, M_INVERSE, terms.M, True, DIRECT_RCOND, none, terms.q, terms.qd,
+                    1e-3, empty)
     if eps <= 1e-9:
         assert answer is None, eps
     reference = solve_direct(terms.M, terms.h, u1, levels, wbc.metrics.Metric("M^-1", robot).factor(terms), "M^-1",
@@ -476,8 +476,7 @@ def test_rows_of_integers_and_read_only_arrays_are_taken_as_numpy_takes_them() -
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
     frozen = terms.M.copy()
     frozen.flags.writeable = False
-    ends = np.array([0, 2])
-    answers = [kernel(M, terms.h, terms.h, rows, rhs, ends, M_INVERSE, M, False, DIRECT_RCOND, none, terms.q,
+    answers = [kernel(M, terms.h, terms.h, [(rows, rhs)], M_INVERSE, M, False, DIRECT_RCOND, none, terms.q,
                       terms.qd, 1e-3, empty)
                for M, rows, rhs in ((frozen, A, b), (terms.M.copy(), A.astype(float), b.astype(float)))]
     assert answers[0] is not None and answers[1] is not None
@@ -683,3 +682,62 @@ def test_the_compiled_attractor_is_numpys_bit_for_bit(seed: int, dim: int, scale
         xdd + kd * (xd_d - xd) + kp * (target - value)).tobytes()
     with pytest.raises(ValueError, match="differ in size"):
         compiled_module().attractor(xdd, xd_d, xd, error, np.ones(dim + 1), drift, kp, kd, out)
+
+
+@given(seed=st.integers(0, 10**6), count=st.integers(0, 5), lexicographic=st.booleans())
+@settings(max_examples=150, deadline=None)
+def test_levels_handed_over_as_they_are_are_the_stacked_levels_bit_for_bit(seed: int, count: int,
+                                                                           lexicographic: bool) -> None:
+    """Up to ``LEVEL_SLOTS`` levels reach the kernel as they are (strided views too), more stacked by numpy first:
+    the same answer, bytes compared, as the levels stacked and handed over with their ends; and the same as the
+    numpy direct solve to round-off."""
+    compiled = compiled_module()
+    rng = np.random.default_rng(seed)
+    robot = random_chain(seed)
+    terms = robot.terms(*robot.random_state(rng))
+    sizes = rng.integers(1, 3, size=count)
+    if sizes.sum() > robot.nv:
+        sizes = np.ones(count, dtype=int)[: robot.nv]
+    levels = [(np.asfortranarray(rng.normal(size=(6, robot.nv)))[:k], rng.normal(size=k))  # (strided rows, as a
+              for k in sizes]  # frame Jacobian's)
+    u1, none = rng.normal(size=robot.nv), np.zeros(0)
+    limits = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
+    u, qdd, res = np.empty(robot.nv), np.empty(robot.nv), np.empty(len(levels))
+    ends = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    A = np.concatenate([a for a, _ in levels]) if levels else np.zeros((0, robot.nv))
+    b = np.concatenate([e for _, e in levels]) if levels else none
+    stacked = compiled._direct_tick(terms.M, terms.h, u1, A, b, kernels.NO_ROWS, NONE, kernels.NO_ROWS, NONE, ends,
+                                    M_INVERSE, terms.M, lexicographic, DIRECT_RCOND, none, terms.q, terms.qd, 1e-3,
+                                    *limits, u, qdd, res)
+    answer = compiled.direct_tick(terms.M, terms.h, u1, levels, M_INVERSE, terms.M, lexicographic, DIRECT_RCOND, none,
+                                  terms.q, terms.qd, 1e-3, limits)
+    assert (answer is not None) == stacked
+    if answer is None:
+        return
+    for got, want in zip(answer, (u, qdd, res), strict=True):
+        assert got.tobytes() == want.tobytes()
+    reference = solve_direct(terms.M, terms.h, u1, levels, wbc.metrics.Metric("M^-1", robot).factor(terms), "M^-1",
+                             "lexicographic" if lexicographic else "gauss")
+    if reference is not None:
+        assert gap(answer[0], reference.u) <= 1e-8
+
+
+def test_levels_whose_rows_do_not_fit_are_declined_by_the_kernel() -> None:
+    """A level of another width than the robot's, or whose right-hand side has another size than its rows, is
+    declined (None: the numpy path then says what is wrong), as one level and in the slots; more levels than the
+    slots are stacked by numpy, which refuses rows of another width."""
+    compiled = compiled_module()
+    robot = shipped_robot("panda")
+    terms = robot.terms(robot.q_rest, np.zeros(robot.nv))
+    none = np.zeros(0)
+    limits = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), none, none, none, none)
+    good = (np.eye(robot.nv)[:3], np.zeros(3))
+    for bad in ((np.ones((2, robot.nv + 1)), np.zeros(2)), (np.ones((2, robot.nv)), np.zeros(3))):
+        for levels in ([bad], [good, bad], [good, good, bad], [good, good, good, bad]):
+            if len(levels) > compiled.LEVEL_SLOTS and bad[0].shape[1] != robot.nv:
+                with pytest.raises(ValueError, match="dimensions"):
+                    compiled.direct_tick(terms.M, terms.h, terms.h, levels, M_INVERSE, terms.M, False, DIRECT_RCOND,
+                                         none, terms.q, terms.qd, 1e-3, limits)
+                continue
+            assert compiled.direct_tick(terms.M, terms.h, terms.h, levels, M_INVERSE, terms.M, False, DIRECT_RCOND,
+                                        none, terms.q, terms.qd, 1e-3, limits) is None

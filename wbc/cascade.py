@@ -67,7 +67,7 @@ from wbc.budget import TickClock, WorkClock
 from wbc.errors import check_choice
 from wbc.qp.active_set import CLEAR_RANK, NO_NULL, Reading, Sides, at_bounds, held_rows, independent, polish
 from wbc.qp.backends import Backend
-from wbc.qp.kernels import NONE, floating_kernels
+from wbc.qp.kernels import NO_ROWS, NONE, floating_kernels
 from wbc.qp.level_start import level_start
 from wbc.qp.nullspace import (
     EqualitySolution,
@@ -393,7 +393,7 @@ class _Run:
         C, lo, hi = inequality
         known = self.bounds_in_z is not None and self.row_norms_in_z is not None
         status, rank, z, passed, D, r, scales, CB, norms, low, high, met, stage, row, N = compiled.held_step(
-            E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else _NO_ROWS,
+            E, e, ends, reduction.B, reduction.x0, C, lo, hi, self.bounds_in_z if known else NO_ROWS,
             self.row_norms_in_z if known else NONE, previous, CLEAR_RANK, level_null)
         if status == compiled.NOT_BLASABLE:
             return None
@@ -544,8 +544,6 @@ class _Run:
                     self.met = False
 
 
-_NO_ROWS: Array = np.zeros((0, 0))
-_NO_ROWS.flags.writeable = False
 
 
 def _normalised(problem: QPProblem) -> QPProblem:

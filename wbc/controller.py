@@ -25,8 +25,6 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cache
-from itertools import accumulate
 from typing import NamedTuple
 
 import numpy as np
@@ -724,16 +722,9 @@ class Controller:
         if metric.is_function:  # the general path factors it
             return None
         S = metric.constant_factor
-        terms, levels = problem.terms, problem.task_levels
-        if len(levels) == 1:
-            A, b = levels[0]
-            ends = _level_ends((A.shape[0],))
-        else:
-            ends = _level_ends(tuple(a.shape[0] for a, _ in levels))
-            A, b = ((np.concatenate([a for a, _ in levels]), np.concatenate([e for _, e in levels])) if levels
-                    else (np.zeros((0, self.robot.nv)), NONE))
+        terms = problem.terms
         answer = kernel(
-            terms.M, h, problem.u1, A, b, ends, CONSTANT if S is not None else _METRIC_CODES[metric.name],
+            terms.M, h, problem.u1, problem.task_levels, CONSTANT if S is not None else _METRIC_CODES[metric.name],
             terms.M if S is None else S, self.cascade == "lexicographic", DIRECT_RCOND,
             self.robot.effort_limit if self.torque_limits else NONE,
             terms.q, terms.qd, problem.dt, NO_JOINT_LIMITS if problem.limits is None else problem.limits.arrays)
@@ -803,14 +794,6 @@ class Controller:
 
 
 _METRIC_CODES = {"M^-1": M_INVERSE, "M^-2": M_INVERSE_SQUARED}
-
-
-@cache
-def _level_ends(sizes: tuple[int, ...]) -> npt.NDArray[np.int64]:
-    """``[0, k_0, k_0 + k_1, ...]``: where each level's rows end in the stacked rows (read only)."""
-    ends = np.array([0, *accumulate(sizes)], dtype=np.int64)
-    ends.flags.writeable = False
-    return ends
 
 
 def _check_tone(robot: Robot, tone: npt.ArrayLike | None) -> Array:

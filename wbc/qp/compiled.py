@@ -13,7 +13,8 @@ costs a µs of dispatch for well under a µs of arithmetic. Here the same steps 
 once (cached on disk by numba: the first import on a machine takes some 20 s here, the next ones 0.4 s).
 
 :func:`direct_tick` is, step for step, :func:`wbc.qp.direct.solve_direct` followed by the controller's checks
-(:meth:`wbc.Controller._direct`) and the levels' residuals:
+(:meth:`wbc.Controller._direct`) and the levels' residuals, its levels handed over as they are (up to
+:data:`LEVEL_SLOTS`: numpy's stacking of three levels, with their ends, cost more in the loop than the solve):
 
 1. ``M = L L^T`` (Cholesky), ``qdd_1 = M^-1 (u_1 - h)``, ``r = b - A qdd_1``;
 2. ``D^T = S^T M^-1 A^T`` (``L^-1 A^T`` for ``M^-1``, whose ``S`` is ``L``; ``A^T`` for ``M^-2``, whose ``S`` is ``M``);
@@ -55,7 +56,7 @@ import tempfile
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import llvmlite.binding
 import numba
@@ -66,6 +67,7 @@ from numba.extending import get_cython_function_address
 
 from wbc.joint_limits import admitted
 from wbc.qp.direct import CONSTANT, DIRECT_RCOND, M_INVERSE, M_INVERSE_SQUARED
+from wbc.qp.kernels import NO_ENDS, NO_ROWS, NONE
 from wbc.tolerances import FEASIBILITY, PINV_RCOND
 
 Array = npt.NDArray[np.float64]
@@ -137,16 +139,18 @@ def announce_compile(module: str, what: str) -> None:
 announce_compile("compiled", "the kernels")
 
 
-def _jit(function: Any, signature: Any = None) -> Any:
-    """``numba.njit(cache=True)`` (with ``signature``: compiled now, else at the first call that needs it), its
-    cache in :data:`_CACHE` (numba reads ``config.CACHE_DIR`` when the function is wrapped; it is set back)."""
+def _jit(function: Any, signature: Any = None, inline: bool = False) -> Any:
+    """``numba.njit(cache=True)`` (with ``signature``: compiled now, else at the first call that needs it; ``inline``:
+    inlined where a kernel calls it), its cache in :data:`_CACHE` (numba reads ``config.CACHE_DIR`` when the function
+    is wrapped; it is set back)."""
     config: Any = numba.config
     previous = config.CACHE_DIR
     config.CACHE_DIR = _CACHE
+    how: Literal["always", "never"] = "always" if inline else "never"
     try:
         if signature is None:
-            return numba.njit(cache=True, nogil=True)(function)
-        return numba.njit(signature, cache=True, nogil=True)(function)
+            return numba.njit(cache=True, nogil=True, inline=how)(function)
+        return numba.njit(signature, cache=True, nogil=True, inline=how)(function)
     finally:
         config.CACHE_DIR = previous
 
@@ -156,8 +160,8 @@ _F2 = types.Array(types.float64, 2, "A", readonly=True)
 _I1 = types.Array(types.int64, 1, "A", readonly=True)
 _OUT = types.Array(types.float64, 1, "C")
 _SIGNATURE = types.boolean(
-    _F2, _F1, _F1, _F2, _F1, _I1, types.int64, _F2, types.boolean, types.float64, _F1, _F1, _F1, types.float64, _I1,
-    _I1, _F1, _F1, _F1, _F1, _OUT, _OUT, _OUT)
+    _F2, _F1, _F1, _F2, _F1, _F2, _F1, _F2, _F1, _I1, types.int64, _F2, types.boolean, types.float64, _F1, _F1, _F1,
+    types.float64, _I1, _I1, _F1, _F1, _F1, _F1, _OUT, _OUT, _OUT)
 """the entry point's one signature, on arrays of any layout and read only or not (a frame Jacobian's rows are a
 strided view; the arrays shared by the ticks are read only), so that it is compiled once"""
 
@@ -349,8 +353,12 @@ def joint_bounds(q: Array, qd: Array, dt: float,
     return lo, hi
 
 
-@partial(_jit, signature=_SIGNATURE)
-def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
+LEVEL_SLOTS = 3
+"""the levels :func:`direct_tick` hands its kernel as they are (more: stacked by numpy first)"""
+
+
+@partial(_jit, inline=True)  # (one kernel with its entry point: no call between the two)
+def _direct_core(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
                  S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
                  iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array, q_max: Array, v_max: Array,
                  a_max: Array, u: Array, qdd: Array, residuals: Array) -> bool:
@@ -424,26 +432,98 @@ def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.ND
     return True
 
 
-def direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, ends: npt.NDArray[np.int64], metric: int,
-                S: Array, lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
+@_jit
+def _stacked(A: Array, b: Array, A1: Array, b1: Array, A2: Array, b2: Array, ends: npt.NDArray[np.int64], count: int,
+             n: int) -> tuple[Array, Array, npt.NDArray[np.int64], bool]:
+    """:func:`_direct_tick`'s levels as one block of rows, their right-hand sides and where each level ends (as
+    there), and whether they fit (every row of ``n`` entries, one right-hand side a row)."""
+    at = np.zeros(count + 1, dtype=np.int64)
+    if ends.size:
+        at[:] = ends
+    else:
+        for level in range(count):
+            at[level + 1] = at[level] + (A if level == 0 else A1 if level == 1 else A2).shape[0]
+    rows, rhs = np.empty((at[count], n)), np.empty(at[count])
+    if ends.size:
+        if A.shape[1] != n or b.size != A.shape[0] or ends[count] != A.shape[0]:
+            return rows, rhs, at, False
+        rows[:, :] = A
+        rhs[:] = b
+        return rows, rhs, at, True
+    for level in range(count):
+        part, e = (A, b) if level == 0 else (A1, b1) if level == 1 else (A2, b2)
+        if part.shape[1] != n or e.size != part.shape[0]:
+            return rows, rhs, at, False
+        rows[at[level]:at[level + 1], :] = part
+        rhs[at[level]:at[level + 1]] = e
+    return rows, rhs, at, True
+
+
+@partial(_jit, signature=_SIGNATURE)
+def _direct_tick(M: Array, h: Array, u1: Array, A: Array, b: Array, A1: Array, b1: Array, A2: Array, b2: Array,
+                 ends: npt.NDArray[np.int64], metric: int, S: Array, lexicographic: bool, rcond: float, effort: Array,
+                 q: Array, qd: Array, dt: float, iq: npt.NDArray[np.int64], iv: npt.NDArray[np.int64], q_min: Array,
+                 q_max: Array, v_max: Array, a_max: Array, u: Array, qdd: Array, residuals: Array) -> bool:
+    """The entry point: the levels (``ends`` empty: ``(A, b)``, ``(A1, b1)`` and ``(A2, b2)``, as many as
+    ``residuals`` has entries; else ``A, b`` are every level's rows, level ``i`` the rows ``ends[i]:ends[i + 1]``)
+    stacked (:func:`_stacked`; one level as it is), then :func:`_direct_core`. False where they do not fit (the
+    numpy path says what is wrong)."""
+    n, count = M.shape[0], residuals.size
+    rows, rhs, at = A, b, np.array([0, A.shape[0]], dtype=np.int64)
+    if count != 1 or ends.size or A.shape[1] != n or b.size != A.shape[0]:  # (one level as it is, else stacked)
+        rows, rhs, at, fit = _stacked(A, b, A1, b1, A2, b2, ends, count, n)
+        if not fit:
+            return False
+    solved: bool = _direct_core(M, h, u1, rows, rhs, at, metric, S, lexicographic, rcond, effort, q, qd, dt, iq, iv,
+                                q_min, q_max, v_max, a_max, u, qdd, residuals)
+    return solved
+
+
+def direct_tick(M: Array, h: Array, u1: Array, levels: list[tuple[Array, Array]], metric: int, S: Array,
+                lexicographic: bool, rcond: float, effort: Array, q: Array, qd: Array, dt: float,
                 limits: tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], Array, Array, Array, Array]
                 ) -> tuple[Array, Array, Array] | None:
-    """The direct tick (module docstring): ``(u, qdd, residuals)``, or None where it declines. ``A, b`` the
-    levels' rows stacked, level ``i`` the rows ``ends[i]:ends[i + 1]``; ``metric`` a code of :mod:`wbc.qp.direct`
-    (``M_INVERSE``, ``M_INVERSE_SQUARED``, ``CONSTANT``: then ``S`` is the constant factor, ``S S^T = N^-1``);
-    ``effort`` ``tau_max`` [N m] (empty: no torque limits); ``limits`` the joint limits' ``(q index, qd index,
-    q_min, q_max, v_max, a_max)`` (empty arrays: none), over a tick of ``dt`` [s]."""
-    n = M.shape[0]
-    u, qdd, residuals = np.empty(n), np.empty(n), np.empty(ends.size - 1)  # (filled by the kernel: no boxing)
+    """The direct tick (module docstring): ``(u, qdd, residuals)``, or None where it declines. ``levels`` each
+    level's ``(A_i, b_i)``, highest priority first (up to :data:`LEVEL_SLOTS` handed over as they are, more stacked
+    first); ``metric`` a code of :mod:`wbc.qp.direct` (``M_INVERSE``, ``M_INVERSE_SQUARED``, ``CONSTANT``: then
+    ``S`` is the constant factor, ``S S^T = N^-1``); ``effort`` ``tau_max`` [N m] (empty: no torque limits);
+    ``limits`` the joint limits' ``(q index, qd index, q_min, q_max, v_max, a_max)`` (empty arrays: none), over a
+    tick of ``dt`` [s]."""
+    n, count = M.shape[0], len(levels)
+    u, qdd, residuals = np.empty(n), np.empty(n), np.empty(count)  # (filled by the kernel: no boxing)
     try:
-        ok = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt, *limits, u, qdd,
-                          residuals)
+        if count == 1:  # (the common case without a call of _slots)
+            (A, b), = levels
+            ok = _direct_tick(M, h, u1, A, b, NO_ROWS, NONE, NO_ROWS, NONE, NO_ENDS, metric, S, lexicographic, rcond,
+                              effort, q, qd, dt, *limits, u, qdd, residuals)
+        else:
+            ok = _direct_tick(M, h, u1, *_slots(levels, n), metric, S, lexicographic, rcond, effort, q, qd, dt,
+                              *limits, u, qdd, residuals)
     except TypeError:  # not all float64 arrays (a task's rows of integers, a one-row task's b a number): as numpy
-        M, h, u1, A = (np.asarray(a, dtype=np.float64) for a in (M, h, u1, A))  # would take them
-        b = np.atleast_1d(np.asarray(b, dtype=np.float64))
-        ok = _direct_tick(M, h, u1, A, b, ends, metric, S, lexicographic, rcond, effort, q, qd, dt, *limits, u, qdd,
-                          residuals)
+        M, h, u1 = (np.asarray(a, dtype=np.float64) for a in (M, h, u1))  # would take them
+        levels = [(np.asarray(A, dtype=np.float64), np.atleast_1d(np.asarray(b, dtype=np.float64)))
+                  for A, b in levels]
+        ok = _direct_tick(M, h, u1, *_slots(levels, n), metric, S, lexicographic, rcond, effort, q, qd, dt, *limits,
+                          u, qdd, residuals)
     return (u, qdd, residuals) if ok else None
+
+
+def _slots(levels: list[tuple[Array, Array]], n: int) -> tuple[npt.NDArray[Any], ...]:
+    """The kernel's ``A, b, A1, b1, A2, b2, ends`` of ``levels`` (:func:`_direct_tick`)."""
+    count = len(levels)
+    if count == 1:
+        (A, b), = levels
+        return A, b, NO_ROWS, NONE, NO_ROWS, NONE, NO_ENDS
+    if 1 < count <= LEVEL_SLOTS:
+        (A, b), (A1, b1), *rest = levels
+        A2, b2 = rest[0] if rest else (NO_ROWS, NONE)
+        return A, b, A1, b1, A2, b2, NO_ENDS
+    ends = np.zeros(count + 1, dtype=np.int64)
+    if not count:
+        return np.zeros((0, n)), NONE, NO_ROWS, NONE, NO_ROWS, NONE, ends
+    ends[1:] = np.cumsum([A.shape[0] for A, _ in levels])
+    return (np.concatenate([A for A, _ in levels]), np.concatenate([b for _, b in levels]), NO_ROWS, NONE, NO_ROWS,
+            NONE, ends)
 
 
 def _lapack(name: str, arguments: int, library: str = "lapack") -> Any:
@@ -693,8 +773,8 @@ def _warm_up() -> None:
     """One call on a one-joint problem, when the module is imported: numba's first call sets up what the later ones
     reuse (0.3 ms), so that a controller's first tick does not pay it."""
     one, zero, none, index = np.ones((1, 1)), np.zeros(1), np.zeros(0), np.zeros(0, dtype=np.int64)
-    direct_tick(one, zero, zero, one, zero, np.array([0, 1]), M_INVERSE, one, False, DIRECT_RCOND, none, zero, zero,
-                1e-3, (index, index, none, none, none, none))
+    direct_tick(one, zero, zero, [(one, zero)], M_INVERSE, one, False, DIRECT_RCOND, none, zero, zero, 1e-3,
+                (index, index, none, none, none, none))
 
 
 _warm_up()

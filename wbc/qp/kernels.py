@@ -2,7 +2,7 @@
 numpy's own BLAS): one cached look-up for every module that runs one (the direct tick, the joint limits' bounds,
 the exact solve's minimum-norm solves, the floating base's assembly), so that ``WBC_NUMBA`` is read once and a test
 can clear it in one place (:func:`forget`); and the empty operands those kernels are given where a tick has none
-(:data:`NONE`, :data:`NO_JOINT_LIMITS`)."""
+(:data:`NONE`, :data:`NO_ROWS`, :data:`NO_ENDS`, :data:`NO_JOINT_LIMITS`)."""
 
 from __future__ import annotations
 
@@ -60,5 +60,11 @@ NONE: npt.NDArray[np.float64] = np.zeros(0)
 """an empty float vector (read only): a kernel's operand that a tick does not have (no torque limits, no norms
 known yet)"""
 NONE.flags.writeable = False
+NO_ROWS: npt.NDArray[np.float64] = np.zeros((0, 0))
+"""an empty float matrix (read only): a kernel's matrix operand that a tick does not have"""
+NO_ROWS.flags.writeable = False
+NO_ENDS: npt.NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+"""no level ends (read only): :func:`wbc.qp.compiled.direct_tick`'s levels handed over as they are"""
+NO_ENDS.flags.writeable = False
 NO_JOINT_LIMITS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), NONE, NONE, NONE, NONE)
 """no joint limits, as the kernels read them (:attr:`wbc.joint_limits.JointLimits.arrays`' empty form)"""

@@ -111,8 +111,8 @@ class JointTrajectory(Task):
     def compute(self, terms: Terms, t: float) -> TaskRows:
         self._bound(terms)
         ref = self.trajectory.sample(t)  # (once: the error reads the same sample)
-        b = self.attractor(ref.acceleration, ref.velocity, terms.qd[self._v_rows], self._error_to(terms, ref.position),
-                           self._no_drift)  # (A is constant)
+        b = self.tracking(ref.acceleration, ref.velocity, terms.qd[self._v_rows], ref.position,
+                          terms.q[self._q_rows], self._no_drift)  # (A is constant; the error as _error_to's)
         return TaskRows(self._A, b)
 
     def trace(self, terms: Terms, t: float) -> tuple[Array, Array] | None:
