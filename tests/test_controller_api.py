@@ -89,3 +89,32 @@ def test_no_joint_space_means_u1_zero(panda: wbc.Robot) -> None:
     ctrl = wbc.Controller(panda)
     q, qd = panda.q_rest, np.zeros(7)
     assert np.allclose(ctrl.tick(q, qd, 0.0), 0.0)  # no task, u1 = 0: nothing to do
+
+
+@pytest.mark.parametrize("shape", [((2, 8), (2,)), ((2, 7), (3,)), ((1, 7), ()), ((7,), (7,))])
+def test_a_task_whose_rows_do_not_fit_the_robot_is_told_by_name_at_its_start(shape: tuple[tuple[int, ...],
+                                                                                           tuple[int, ...]]) -> None:
+    """A task of one's own whose rows are not ``A (k, nv)`` and ``b (k,)`` is refused at the first build with a
+    TaskError naming it and the shapes, whatever its level (the direct tick's, the stacked levels'), and the
+    controller keeps no half-started entry: removed, the stack ticks as before."""
+    from wbc.tasks.base import Task, TaskRows
+
+    class Misfit(Task):
+        def __init__(self) -> None:
+            super().__init__(1.0, 1.0, 2)
+
+        def compute(self, terms: wbc.robot.Terms, t: float) -> TaskRows:
+            return TaskRows(np.ones(shape[0]), np.zeros(shape[1]))
+
+        def error(self, terms: wbc.robot.Terms, t: float) -> np.ndarray:
+            return np.zeros(2)
+
+    for level in (0, 3):
+        ctrl = wbc.load_stack("panda_three_levels")
+        q, qd = ctrl.robot.q_rest, np.zeros(ctrl.robot.nv)
+        before = ctrl.solve(q, qd, 0.0).u
+        ctrl.add_task(Misfit(), level=level, name="misfit")
+        with pytest.raises(wbc.errors.TaskError, match=r"'misfit' \(Misfit\).*shape \(k, 7\)"):
+            ctrl.solve(q, qd, 0.0)
+        ctrl.remove_task("misfit")
+        assert ctrl.solve(q, qd, 0.0).u.tobytes() == before.tobytes()

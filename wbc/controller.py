@@ -64,7 +64,7 @@ from wbc.qp.direct import (
 from wbc.qp.kernels import NO_JOINT_LIMITS, NONE, compiled_module, floating_kernels
 from wbc.robot import ActuatorSpace, Robot, Terms
 from wbc.stack_plan import StackEntry, StackPlan, stacked
-from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, TaskRows
+from wbc.tasks.base import ForceReadings, ForceTask, JointCommand, StackTask, Task, TaskRows
 from wbc.tolerances import FEASIBILITY
 from wbc.wrenches import WrenchReadings, check_wrenches, joint_torque
 
@@ -590,10 +590,20 @@ class Controller:
     @staticmethod
     def _start_entries(plan: StackPlan, terms: Terms, t: float) -> None:
         """Run the start checks of the plan's entries that have not acted since they were added or enabled
-        (all of them, before any is marked started: a failing check changes nothing)."""
+        (all of them, before any is marked started: a failing check changes nothing), with the rows of each motion
+        task checked to fit the robot (a task of one's own whose ``A`` is not ``(k, nv)`` and ``b`` not ``(k,)``
+        is told here, by name, not by numpy's error in the middle of the solve)."""
         fresh = [e for e in plan.entries if not e.started]
+        nv = terms.robot.nv
         for entry in fresh:
             entry.task.check_start(terms, t)
+            if isinstance(entry.task, Task):
+                A, b = entry.task.compute(terms, t)
+                A_shape, b_shape = np.shape(A), np.shape(b)
+                if len(A_shape) != 2 or A_shape[1] != nv or b_shape != (A_shape[0],):
+                    raise TaskError(f"task {entry.name!r} ({type(entry.task).__name__}) gives rows A of shape "
+                                    f"{A_shape} and b of shape {b_shape}; a task's rows are A of shape (k, {nv}) "
+                                    "and b of shape (k,), one row a task coordinate, nv columns")
         for entry in fresh:
             entry.started = True
         plan.needs_start = False
