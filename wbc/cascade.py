@@ -544,8 +544,6 @@ class _Run:
                     self.met = False
 
 
-
-
 def _normalised(problem: QPProblem) -> QPProblem:
     """The same minimiser, with the cost scaled to a largest curvature of 1 and every constraint row to unit
     norm (the backends' absolute tolerances then read as relative ones)."""
