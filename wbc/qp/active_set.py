@@ -53,7 +53,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 from scipy.optimize import nnls
 
-from wbc.qp.kernels import compiled_module, floating_kernels
+from wbc.qp.kernels import NO_ROWS, compiled_module, floating_kernels
 from wbc.qp.nullspace import (
     UPPER,
     Reduction,
@@ -105,10 +105,9 @@ stage (:func:`~wbc.qp.compiled_floating.pulling`'s)"""
 
 _NO_BASIS = np.zeros((0, 0))
 """a null space not given (the stages' before any is frozen, ``N`` None): not read"""
-NO_NULL = np.zeros((0, 0))
-"""no level null space handed over to the compiled readings (read only: :mod:`wbc.qp.level_start`'s ``null``
-where it made none)"""
-NO_NULL.flags.writeable = False
+NO_NULL = NO_ROWS
+"""no level null space handed over to the compiled readings (:data:`wbc.qp.kernels.NO_ROWS`, read only:
+:mod:`wbc.qp.level_start`'s ``null`` where it made none)"""
 
 _UNREAD: Reading = (-1, -1, _NO_BASIS)
 

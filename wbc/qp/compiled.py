@@ -511,12 +511,9 @@ def direct_tick(M: Array, h: Array, u1: Array, levels: list[tuple[Array, Array]]
 def _slots(levels: list[tuple[Array, Array]], n: int) -> tuple[npt.NDArray[Any], ...]:
     """The kernel's ``A, b, A1, b1, A2, b2, ends`` of ``levels`` (:func:`_direct_tick`)."""
     count = len(levels)
-    if count == 1:
-        (A, b), = levels
-        return A, b, NO_ROWS, NONE, NO_ROWS, NONE, NO_ENDS
-    if 1 < count <= LEVEL_SLOTS:
-        (A, b), (A1, b1), *rest = levels
-        A2, b2 = rest[0] if rest else (NO_ROWS, NONE)
+    if 0 < count <= LEVEL_SLOTS:
+        slots = [*levels, *[(NO_ROWS, NONE)] * (LEVEL_SLOTS - count)]
+        (A, b), (A1, b1), (A2, b2) = slots
         return A, b, A1, b1, A2, b2, NO_ENDS
     ends = np.zeros(count + 1, dtype=np.int64)
     if not count:
